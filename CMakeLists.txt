@@ -1,0 +1,85 @@
+# strehl: a CUDA-first extreme-AO loop simulator. The CPU build is the same code with a loop driver.
+cmake_minimum_required(VERSION 3.24)
+project(strehl LANGUAGES CXX)
+
+set(STREHL_CUDA AUTO CACHE STRING "Build the CUDA backend: AUTO (if nvcc is found), ON, OFF")
+set_property(CACHE STREHL_CUDA PROPERTY STRINGS AUTO ON OFF)
+option(STREHL_TESTS "Build the GoogleTest suite" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+include(CheckLanguage)
+set(STREHL_HAVE_CUDA OFF)
+if(STREHL_CUDA STREQUAL "ON" OR STREHL_CUDA STREQUAL "AUTO")
+  if(NOT CMAKE_CUDA_COMPILER AND EXISTS /usr/local/cuda/bin/nvcc)
+    set(CMAKE_CUDA_COMPILER /usr/local/cuda/bin/nvcc)
+  endif()
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    # Hopper (sm_90) SASS plus compute_90 PTX so newer cards JIT it.
+    if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+      set(CMAKE_CUDA_ARCHITECTURES "90-real;90-virtual")
+    endif()
+    enable_language(CUDA)
+    set(CMAKE_CUDA_STANDARD 17)
+    find_package(CUDAToolkit REQUIRED)
+    set(STREHL_HAVE_CUDA ON)
+  elseif(STREHL_CUDA STREQUAL "ON")
+    message(FATAL_ERROR "STREHL_CUDA=ON but no CUDA compiler was found (set CMAKE_CUDA_COMPILER)")
+  endif()
+endif()
+message(STATUS "strehl: CUDA backend ${STREHL_HAVE_CUDA}")
+
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FFTW3F REQUIRED IMPORTED_TARGET fftw3f)
+pkg_check_modules(CFITSIO REQUIRED IMPORTED_TARGET cfitsio)
+find_path(RANDOM123_INCLUDE Random123/philox.h REQUIRED)
+find_path(CLI11_INCLUDE CLI/CLI.hpp HINTS ${CMAKE_SOURCE_DIR}/.deps/include REQUIRED)
+find_library(FFTW3F_OMP fftw3f_omp REQUIRED)
+
+set(STREHL_WARNINGS -Wall -Wextra -Wno-unused-parameter)
+
+# Sources: one library per layer of DESIGN.md. Kernel translation units (*.cu) hold the
+# __host__ __device__ arithmetic and both drivers; without CUDA they compile as plain C++.
+file(GLOB_RECURSE STREHL_KERNEL_SOURCES CONFIGURE_DEPENDS kernels/*.cu engine/*.cu)
+file(GLOB_RECURSE STREHL_ENGINE_SOURCES CONFIGURE_DEPENDS kernels/*.cpp engine/*.cpp)
+if(NOT STREHL_HAVE_CUDA)
+  set_source_files_properties(${STREHL_KERNEL_SOURCES} PROPERTIES LANGUAGE CXX)
+endif()
+
+add_library(strehl_engine STATIC ${STREHL_ENGINE_SOURCES} ${STREHL_KERNEL_SOURCES})
+target_include_directories(strehl_engine PUBLIC ${CMAKE_SOURCE_DIR} ${RANDOM123_INCLUDE})
+target_link_libraries(strehl_engine PUBLIC Eigen3::Eigen yaml-cpp PkgConfig::FFTW3F ${FFTW3F_OMP}
+                      PkgConfig::CFITSIO OpenMP::OpenMP_CXX)
+target_compile_options(strehl_engine PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${STREHL_WARNINGS}>)
+if(STREHL_HAVE_CUDA)
+  target_compile_definitions(strehl_engine PUBLIC STREHL_WITH_CUDA=1)
+  target_link_libraries(strehl_engine PUBLIC CUDA::cudart CUDA::cufft CUDA::cublas)
+  if(TARGET CUDA::nvtx3)
+    target_link_libraries(strehl_engine PUBLIC CUDA::nvtx3)
+  endif()
+  target_compile_options(strehl_engine PUBLIC
+    $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr --extended-lambda -Xcompiler=-fopenmp>)
+  set_target_properties(strehl_engine PROPERTIES CUDA_SEPARABLE_COMPILATION OFF POSITION_INDEPENDENT_CODE ON)
+else()
+  # Kernel files are C++ here: tell g++ so despite the .cu suffix.
+  set_source_files_properties(${STREHL_KERNEL_SOURCES} PROPERTIES COMPILE_OPTIONS "-xc++")
+endif()
+
+file(GLOB STREHL_APP_SOURCES CONFIGURE_DEPENDS apps/*.cpp)
+add_executable(strehl ${STREHL_APP_SOURCES})
+target_include_directories(strehl PRIVATE ${CLI11_INCLUDE})
+target_link_libraries(strehl PRIVATE strehl_engine)
+target_compile_options(strehl PRIVATE ${STREHL_WARNINGS})
+
+if(STREHL_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

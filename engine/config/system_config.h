@@ -1,0 +1,150 @@
+// The typed configuration of one AO system, one struct per object. Each struct lists its fields once
+// in visit(); the same list drives YAML reading (with validation and unknown-key errors), writing the
+// resolved config, and `--set key=value` overrides. Units are in the names.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace strehl {
+
+struct TelescopeConfig {
+  double diameter_m = 8.0;
+  double obstruction = 0.14;  // central obstruction, fraction of the diameter
+  template <class V> void visit(V& v) {
+    v.field("diameter_m", diameter_m, "telescope diameter in metres", v.positive());
+    v.field("obstruction", obstruction, "central obstruction as a fraction of D", v.range(0.0, 0.99));
+  }
+};
+
+struct LayerConfig {
+  double fraction = 1.0;           // share of the Cn2 integral
+  double altitude_m = 0.0;         // no effect on axis; kept for off-axis work
+  double wind_speed_mps = 10.0;
+  double wind_direction_deg = 0.0; // direction the layer moves towards
+  template <class V> void visit(V& v) {
+    v.field("fraction", fraction, "Cn2 fraction of this layer", v.positive());
+    v.field("altitude_m", altitude_m, "layer altitude in metres", v.at_least(0.0));
+    v.field("wind_speed_mps", wind_speed_mps, "wind speed in m/s", v.at_least(0.0));
+    v.field("wind_direction_deg", wind_direction_deg, "wind direction in degrees", v.any());
+  }
+};
+
+struct AtmosphereConfig {
+  double r0_m = 0.12;  // total Fried parameter at 500 nm
+  double L0_m = 30.0;  // outer scale
+  std::vector<LayerConfig> layers = {{0.50, 0, 15, 0}, {0.35, 4000, 15, 20}, {0.15, 10000, 35, 180}};
+  template <class V> void visit(V& v) {
+    v.field("r0_m", r0_m, "total Fried parameter at 500 nm in metres", v.positive());
+    v.field("L0_m", L0_m, "von Karman outer scale in metres", v.positive());
+    v.list("layers", layers, "turbulent layers");
+  }
+};
+
+struct PupilConfig {
+  int pixels = 448;  // samples across the pupil diameter
+  template <class V> void visit(V& v) { v.field("pixels", pixels, "pupil samples across D", v.range(8, 8192)); }
+};
+
+struct WfsConfig {
+  double wavelength_um = 0.85;
+  int subapertures = 56;              // detector pixels across one pupil image
+  int fft_size = 2048;                // focal-plane FFT size (pupil.pixels * padding)
+  double field_stop_arcsec = 2.5;     // diameter; 0 = no stop
+  std::string field_stop_shape = "round";
+  int pupil_separation_px = 56;       // offset of each pupil-image centre from the image centre, detector px
+  std::string apex = "pixel";         // pyramid apex and PSF centre on one focal pixel (COMPASS) or "corner"
+  double modulation_lambda_over_d = 0.0;
+  int modulation_points = 1;
+  double valid_fraction = 0.1;        // pupil coverage a detector pixel needs to be measured
+  std::string reference = "flat";     // masked-pixel reference: "flat" wavefront image or "uniform" (= 1)
+  double magnitude = 9.0;
+  double zero_point = 1.7e10;         // photons / m^2 / s in the WFS band
+  double throughput = 0.15;
+  bool photon_noise = true;
+  double read_noise_e = 3.0;
+  template <class V> void visit(V& v) {
+    v.field("wavelength_um", wavelength_um, "WFS wavelength in um", v.positive());
+    v.field("subapertures", subapertures, "detector pixels across a pupil image", v.range(2, 1024));
+    v.field("fft_size", fft_size, "focal-plane FFT size in pixels", v.range(16, 16384));
+    v.field("field_stop_arcsec", field_stop_arcsec, "field-stop diameter in arcsec (0: none)", v.at_least(0.0));
+    v.field("field_stop_shape", field_stop_shape, "field-stop shape", v.one_of({"round", "square"}));
+    v.field("pupil_separation_px", pupil_separation_px, "pupil-image offset from the centre, detector px", v.range(1, 4096));
+    v.field("apex", apex, "pyramid apex position", v.one_of({"pixel", "corner"}));
+    v.field("modulation_lambda_over_d", modulation_lambda_over_d, "modulation radius in lambda/D", v.at_least(0.0));
+    v.field("modulation_points", modulation_points, "modulation points on the circle", v.range(1, 1024));
+    v.field("valid_fraction", valid_fraction, "pupil coverage for a valid pixel", v.range(0.0, 1.0));
+    v.field("reference", reference, "masked-pixel reference", v.one_of({"flat", "uniform"}));
+    v.field("magnitude", magnitude, "guide-star magnitude", v.range(-5.0, 25.0));
+    v.field("zero_point", zero_point, "photons/m^2/s for magnitude 0", v.positive());
+    v.field("throughput", throughput, "optical throughput including QE", v.range(0.0, 1.0));
+    v.field("photon_noise", photon_noise, "Poisson photon noise", v.any());
+    v.field("read_noise_e", read_noise_e, "Gaussian read noise in e- RMS", v.at_least(0.0));
+  }
+};
+
+struct DmConfig {
+  int actuators = 40;            // across the pupil (Fried geometry)
+  double coupling = 0.3;         // influence-function value at one pitch
+  double um_per_volt = 0.01;
+  double margin_out = 1.44;      // candidate actuators kept within ((n-1)/2 + margin_out) pitches
+  double margin_in = 0.0;
+  double tt_arcsec_per_volt = 0.0005;
+  template <class V> void visit(V& v) {
+    v.field("actuators", actuators, "actuators across the pupil", v.range(2, 512));
+    v.field("coupling", coupling, "Gaussian influence coupling at one pitch", v.range(0.01, 0.99));
+    v.field("um_per_volt", um_per_volt, "HDDM OPD per volt in um", v.positive());
+    v.field("margin_out", margin_out, "outer actuator margin in pitches", v.at_least(0.0));
+    v.field("margin_in", margin_in, "inner actuator margin in pitches", v.at_least(0.0));
+    v.field("tt_arcsec_per_volt", tt_arcsec_per_volt, "tip-tilt stage tilt per volt in arcsec", v.positive());
+  }
+};
+
+struct ScienceConfig {
+  double wavelength_um = 1.6;
+  int fft_size = 0;  // 0: the smallest power of two above 2 x pupil pixels (COMPASS)
+  template <class V> void visit(V& v) {
+    v.field("wavelength_um", wavelength_um, "science wavelength in um", v.positive());
+    v.field("fft_size", fft_size, "PSF FFT size (0: automatic)", v.range(0, 16384));
+  }
+};
+
+struct LoopConfig {
+  double frame_s = 1e-3;
+  int frames = 5000;
+  int frames_cpu = 200;      // default frame count when running on the CPU (a paper-size frame is slow there)
+  int window_frames = 1000;  // Strehl logging window
+  int envs = 1;
+  uint32_t seed = 1234;
+  template <class V> void visit(V& v) {
+    v.field("frame_s", frame_s, "loop period in seconds", v.positive());
+    v.field("frames", frames, "frames to run", v.range(1, 100000000));
+    v.field("frames_cpu", frames_cpu, "frames to run by default on the CPU", v.range(1, 100000000));
+    v.field("window_frames", window_frames, "frames per logged Strehl window", v.range(1, 100000000));
+    v.field("envs", envs, "parallel environments", v.range(1, 4096));
+    v.field("seed", seed, "base seed; environment e uses seed + e", v.any());
+  }
+};
+
+struct SystemConfig {
+  std::string name = "paper";
+  TelescopeConfig telescope;
+  PupilConfig pupil;
+  AtmosphereConfig atmosphere;
+  WfsConfig wfs;
+  DmConfig dm;
+  ScienceConfig science;
+  LoopConfig loop;
+  template <class V> void visit(V& v) {
+    v.field("name", name, "system name", v.any());
+    v.section("telescope", telescope);
+    v.section("pupil", pupil);
+    v.section("atmosphere", atmosphere);
+    v.section("wfs", wfs);
+    v.section("dm", dm);
+    v.section("science", science);
+    v.section("loop", loop);
+  }
+};
+
+}  // namespace strehl

@@ -1,0 +1,128 @@
+#include "engine/core/context.h"
+
+#include <cstdlib>
+#include <cstring>
+
+#include "engine/core/error.h"
+#ifdef STREHL_WITH_CUDA
+#include "engine/core/cuda_check.h"
+#endif
+
+namespace strehl {
+
+Context::Context(Device device) : device_(device) {
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    cudaStream_t s;
+    STREHL_CUDA_CHECK(cudaStreamCreateWithFlags(&s, cudaStreamNonBlocking));
+    stream_ = s;
+    cublasHandle_t h;
+    STREHL_CUBLAS_CHECK(cublasCreate(&h));
+    STREHL_CUBLAS_CHECK(cublasSetStream(h, s));
+    // Strict fp32 unless a caller opts into TF32 for a given call.
+    STREHL_CUBLAS_CHECK(cublasSetMathMode(h, CUBLAS_DEFAULT_MATH));
+    cublas_ = h;
+#else
+    fail("a CUDA context was requested but this strehl was built without CUDA");
+#endif
+  }
+}
+
+Context::~Context() {
+  if (scratch_) release(scratch_);
+#ifdef STREHL_WITH_CUDA
+  if (cublas_) cublasDestroy(static_cast<cublasHandle_t>(cublas_));
+  if (stream_) cudaStreamDestroy(static_cast<cudaStream_t>(stream_));
+#endif
+}
+
+void Context::synchronize() const {
+#ifdef STREHL_WITH_CUDA
+  if (on_gpu()) STREHL_CUDA_CHECK(cudaStreamSynchronize(static_cast<cudaStream_t>(stream_)));
+#endif
+}
+
+void* Context::allocate(std::size_t bytes) const {
+  if (bytes == 0) return nullptr;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    void* p = nullptr;
+    STREHL_CUDA_CHECK(cudaMalloc(&p, bytes));
+    return p;
+#endif
+  }
+  std::size_t rounded = (bytes + 63) / 64 * 64;
+  void* p = std::aligned_alloc(64, rounded);
+  if (!p) fail("out of host memory allocating ", bytes, " bytes");
+  return p;
+}
+
+void Context::release(void* pointer) const {
+  if (!pointer) return;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    cudaFree(pointer);
+    return;
+#endif
+  }
+  std::free(pointer);
+}
+
+void Context::copy_to_device(void* dst, const void* src, std::size_t bytes) const {
+  if (bytes == 0) return;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    STREHL_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyHostToDevice, static_cast<cudaStream_t>(stream_)));
+    // The host source may be a temporary: wait so the caller can free it.
+    synchronize();
+    return;
+#endif
+  }
+  std::memcpy(dst, src, bytes);
+}
+
+void Context::copy_to_host(void* dst, const void* src, std::size_t bytes) const {
+  if (bytes == 0) return;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    STREHL_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, static_cast<cudaStream_t>(stream_)));
+    synchronize();
+    return;
+#endif
+  }
+  std::memcpy(dst, src, bytes);
+}
+
+void Context::copy_on_device(void* dst, const void* src, std::size_t bytes) const {
+  if (bytes == 0) return;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    STREHL_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToDevice, static_cast<cudaStream_t>(stream_)));
+    return;
+#endif
+  }
+  std::memmove(dst, src, bytes);
+}
+
+void Context::fill_zero(void* pointer, std::size_t bytes) const {
+  if (bytes == 0) return;
+  if (on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    STREHL_CUDA_CHECK(cudaMemsetAsync(pointer, 0, bytes, static_cast<cudaStream_t>(stream_)));
+    return;
+#endif
+  }
+  std::memset(pointer, 0, bytes);
+}
+
+void* Context::scratch(std::size_t bytes) const {
+  if (bytes > scratch_bytes_) {
+    synchronize();  // earlier users of the old block must be done before it goes
+    release(scratch_);
+    scratch_ = allocate(bytes);
+    scratch_bytes_ = bytes;
+  }
+  return scratch_;
+}
+
+}  // namespace strehl

@@ -1,0 +1,44 @@
+// The execution context every engine call takes: the device, its stream and library handles, and a
+// grow-only scratch arena (so the frame loop allocates nothing once shapes are fixed).
+// Handles are opaque here so that plain C++ translation units need no CUDA headers.
+#pragma once
+#include <cstddef>
+
+#include "engine/core/device.h"
+
+namespace strehl {
+
+class Context {
+ public:
+  explicit Context(Device device);
+  ~Context();
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+
+  Device device() const { return device_; }
+  bool on_gpu() const { return device_ == Device::cuda; }
+  void* stream() const { return stream_; }          // cudaStream_t
+  void* cublas_handle() const { return cublas_; }   // cublasHandle_t
+  void synchronize() const;
+
+  // Raw memory on this context's device (64-byte aligned host memory on the CPU).
+  void* allocate(std::size_t bytes) const;
+  void release(void* pointer) const;
+  void copy_to_device(void* device_dst, const void* host_src, std::size_t bytes) const;
+  void copy_to_host(void* host_dst, const void* device_src, std::size_t bytes) const;  // synchronises
+  void copy_on_device(void* dst, const void* src, std::size_t bytes) const;
+  void fill_zero(void* pointer, std::size_t bytes) const;
+
+  // Scratch of at least `bytes`, valid until the next scratch() call. Stream-ordered reuse is safe
+  // because every user enqueues on this context's stream.
+  void* scratch(std::size_t bytes) const;
+
+ private:
+  Device device_;
+  void* stream_ = nullptr;
+  void* cublas_ = nullptr;
+  mutable void* scratch_ = nullptr;
+  mutable std::size_t scratch_bytes_ = 0;
+};
+
+}  // namespace strehl

@@ -1,0 +1,179 @@
+// Core: buffers, for_each on both drivers, reductions, RNG streams, FFT and GEMM wrappers.
+#include <numeric>
+
+#include "engine/core/buffer.h"
+#include "engine/core/fft.h"
+#include "engine/core/gemm.h"
+#include "kernels/random.h"
+#include "kernels/reduce.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+std::vector<float> normal_samples(const Context& ctx, int64_t n, uint32_t seed) {
+  Buffer<float> out(ctx, {n});
+  float* p = out.data();
+  for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(standard_normal({seed, 99u}, i)); });
+  return out.download();
+}
+
+TEST(Core, BufferRoundTripAndMove) {
+  auto ctx = testing::cpu_context();
+  std::vector<float> host(100);
+  std::iota(host.begin(), host.end(), 0.f);
+  auto b = Buffer<float>::from_host(*ctx, {10, 10}, host);
+  Buffer<float> moved = std::move(b);
+  EXPECT_TRUE(b.empty());
+  EXPECT_EQ(moved.download(), host);
+  EXPECT_THROW(moved.upload(std::vector<float>(3)), Error);
+}
+
+TEST(Core, NormalStreamMomentsAndDeterminism) {
+  auto ctx = testing::cpu_context();
+  auto a = normal_samples(*ctx, 200000, 7);
+  auto b = normal_samples(*ctx, 200000, 7);
+  auto c = normal_samples(*ctx, 200000, 8);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  double m = 0, v = 0;
+  for (float x : a) m += x;
+  m /= a.size();
+  for (float x : a) v += (x - m) * (x - m);
+  v /= a.size();
+  EXPECT_NEAR(m, 0.0, 0.01);
+  EXPECT_NEAR(v, 1.0, 0.01);
+}
+
+TEST(Core, PoissonMeanAndVariance) {
+  auto ctx = testing::cpu_context();
+  for (double mean : {0.5, 3.0, 11.9, 12.5, 200.0, 5e4}) {
+    const int64_t n = 200000;
+    Buffer<float> out(*ctx, {n});
+    float* p = out.data();
+    for_each(*ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, mean)); });
+    auto h = out.download();
+    double m = 0, v = 0;
+    for (float x : h) m += x;
+    m /= n;
+    for (float x : h) v += (x - m) * (x - m);
+    v /= n;
+    EXPECT_NEAR(m / mean, 1.0, 5 * std::sqrt(1.0 / (mean * n)) + 1e-4) << "mean " << mean;
+    EXPECT_NEAR(v / mean, 1.0, 0.02) << "mean " << mean;
+  }
+}
+
+TEST(Core, SegmentedReductions) {
+  auto ctx = testing::cpu_context();
+  std::vector<float> host(3 * 1000);
+  for (size_t i = 0; i < host.size(); ++i) host[i] = float((i * 37) % 101) - 50.f;
+  auto in = Buffer<float>::from_host(*ctx, {3, 1000}, host);
+  Buffer<float> sum(*ctx, {3}), mx(*ctx, {3});
+  segmented_sum(*ctx, in.data(), 3, 1000, sum.data());
+  segmented_max(*ctx, in.data(), 3, 1000, mx.data());
+  for (int s = 0; s < 3; ++s) {
+    double ref = 0;
+    float refmax = -1e30f;
+    for (int i = 0; i < 1000; ++i) {
+      ref += host[s * 1000 + i];
+      refmax = std::max(refmax, host[s * 1000 + i]);
+    }
+    EXPECT_FLOAT_EQ(sum.download()[s], float(ref));
+    EXPECT_EQ(mx.download()[s], refmax);
+  }
+}
+
+TEST(Core, FftOfDeltaIsFlatAndRoundTrips) {
+  auto ctx = testing::cpu_context();
+  const int n = 64;
+  std::vector<cfloat> host(2 * n * n, cfloat{0, 0});
+  host[0] = {1, 0};
+  host[n * n + 5] = {2, 0};
+  auto b = Buffer<cfloat>::from_host(*ctx, {2, n, n}, host);
+  Fft2d fft(*ctx, 2, n, n);
+  fft.forward(b.data());
+  auto f = b.download();
+  EXPECT_NEAR(f[17].re, 1.0, 1e-6);
+  EXPECT_NEAR(std::hypot(f[n * n + 17].re, f[n * n + 17].im), 2.0, 1e-5);
+  fft.inverse(b.data());
+  auto back = b.download();
+  EXPECT_NEAR(back[n * n + 5].re / (n * n), 2.0, 1e-5);
+}
+
+TEST(Core, GemmMatchesNaiveProduct) {
+  auto ctx = testing::cpu_context();
+  const int m = 5, n = 3, k = 4;
+  std::vector<float> a(m * k), b(k * n), c(m * n, 1.f);
+  for (int i = 0; i < m * k; ++i) a[i] = float(i % 7) - 3;
+  for (int i = 0; i < k * n; ++i) b[i] = float(i % 5) - 2;
+  gemm(*ctx, Transpose::no, Transpose::no, m, n, k, 2.f, a.data(), m, b.data(), k, 1.f, c.data(), m);
+  for (int i = 0; i < m; ++i)
+    for (int j = 0; j < n; ++j) {
+      float ref = 1.f;
+      for (int l = 0; l < k; ++l) ref += 2.f * a[i + l * m] * b[l + j * k];
+      EXPECT_FLOAT_EQ(c[i + j * m], ref);
+    }
+}
+
+// ---- CPU vs GPU parity ----
+
+TEST(CoreParity, NormalAndPoissonStreams) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  auto a = normal_samples(*cpu, 100000, 3), b = normal_samples(*gpu, 100000, 3);
+  EXPECT_LT(testing::relative_l2(b, a), testing::kParityFp32);
+  const int64_t n = 100000;
+  auto poisson = [&](const Context& ctx) {
+    Buffer<float> out(ctx, {n});
+    float* p = out.data();
+    for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, 0.3 + (i % 50) * 4.0)); });
+    return out.download();
+  };
+  auto pc = poisson(*cpu), pg = poisson(*gpu);
+  int64_t differ = 0;
+  for (int64_t i = 0; i < n; ++i) differ += pc[i] != pg[i];
+  EXPECT_LE(differ, n / 10000) << "Poisson draws differing between CPU and GPU";
+}
+
+TEST(CoreParity, FftReductionGemm) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  const int n = 256, batch = 3;
+  std::vector<cfloat> host(batch * n * n);
+  for (size_t i = 0; i < host.size(); ++i) host[i] = {float(std::sin(0.01 * i)), float(std::cos(0.013 * i * i))};
+  auto run_fft = [&](const Context& ctx) {
+    auto b = Buffer<cfloat>::from_host(ctx, {batch, n, n}, host);
+    Fft2d fft(ctx, batch, n, n);
+    fft.forward(b.data());
+    auto out = b.download();
+    return std::vector<float>(reinterpret_cast<float*>(out.data()), reinterpret_cast<float*>(out.data()) + 2 * out.size());
+  };
+  EXPECT_LT(testing::relative_l2(run_fft(*gpu), run_fft(*cpu)), testing::kParityFft);
+
+  std::vector<float> data(4 * 5000);
+  for (size_t i = 0; i < data.size(); ++i) data[i] = float(std::sin(0.37 * i));
+  auto run_reduce = [&](const Context& ctx) {
+    auto in = Buffer<float>::from_host(ctx, {4, 5000}, data);
+    Buffer<float> out(ctx, {8});
+    segmented_sum(ctx, in.data(), 4, 5000, out.data());
+    segmented_max(ctx, in.data(), 4, 5000, out.data() + 4);
+    return out.download();
+  };
+  EXPECT_LT(testing::relative_l2(run_reduce(*gpu), run_reduce(*cpu)), testing::kParityReduction);
+
+  const int m = 70, k = 90, cols = 5;
+  std::vector<float> a(m * k), b(k * cols);
+  for (size_t i = 0; i < a.size(); ++i) a[i] = float(std::cos(0.1 * i));
+  for (size_t i = 0; i < b.size(); ++i) b[i] = float(std::sin(0.2 * i));
+  auto run_gemm = [&](const Context& ctx) {
+    auto A = Buffer<float>::from_host(ctx, {k, m}, a);
+    auto B = Buffer<float>::from_host(ctx, {cols, k}, b);
+    Buffer<float> C(ctx, {cols, m});
+    gemm(ctx, Transpose::no, Transpose::no, m, cols, k, 1.f, A.data(), m, B.data(), k, 0.f, C.data(), m);
+    return C.download();
+  };
+  EXPECT_LT(testing::relative_l2(run_gemm(*gpu), run_gemm(*cpu)), testing::kParityFp32);
+}
+
+}  // namespace
+}  // namespace strehl
