@@ -1,0 +1,49 @@
+# The seed paper's system (SPEC.md section 1): 8 m telescope, unmodulated pyramid at 0.85 um,
+# 40x40 HDDM + tip-tilt stage, 1 kHz, science at 1.6 um. The m*_r*.yaml files override magnitude and r0.
+name: paper
+telescope:
+  diameter_m: 8.0
+  obstruction: 0.14
+pupil:
+  pixels: 448            # 8 pupil samples per WFS pixel; dx = 17.86 mm
+atmosphere:
+  r0_m: 0.12             # total, at 500 nm
+  L0_m: 30.0
+  layers:
+    - {fraction: 0.50, altitude_m: 0,     wind_speed_mps: 15, wind_direction_deg: 0}
+    - {fraction: 0.35, altitude_m: 4000,  wind_speed_mps: 15, wind_direction_deg: 20}
+    - {fraction: 0.15, altitude_m: 10000, wind_speed_mps: 35, wind_direction_deg: 180}
+wfs:
+  wavelength_um: 0.85
+  subapertures: 56       # detector pixels across each pupil image
+  fft_size: 2048         # 4.57 focal pixels per lambda/D
+  field_stop_arcsec: 2.5
+  field_stop_shape: round
+  pupil_separation_px: 56
+  apex: pixel            # COMPASS: PSF and pyramid apex on one focal pixel
+  modulation_lambda_over_d: 0.0
+  modulation_points: 1
+  valid_fraction: 0.1
+  reference: flat
+  magnitude: 9.0
+  zero_point: 1.7e10
+  throughput: 0.15
+  photon_noise: true
+  read_noise_e: 3.0
+dm:
+  actuators: 40
+  coupling: 0.3
+  um_per_volt: 0.01
+  margin_out: 1.44
+  margin_in: 0.0
+  tt_arcsec_per_volt: 0.0005
+science:
+  wavelength_um: 1.6
+  fft_size: 0            # automatic: 1024 for a 448 px pupil
+loop:
+  frame_s: 0.001
+  frames: 5000
+  frames_cpu: 100        # a paper-size frame takes ~0.5 s on 2 CPU cores
+  window_frames: 1000
+  envs: 1
+  seed: 1234

@@ -1,0 +1,7 @@
+# Paper system, guide star M = 0, r0 = 0.12 m at 500 nm.
+base: base.yaml
+name: paper_m0_r12
+atmosphere:
+  r0_m: 0.12
+wfs:
+  magnitude: 0.0

@@ -1,0 +1,7 @@
+# Paper system, guide star M = 0, r0 = 0.16 m at 500 nm.
+base: base.yaml
+name: paper_m0_r16
+atmosphere:
+  r0_m: 0.16
+wfs:
+  magnitude: 0.0

@@ -1,0 +1,7 @@
+# Paper system, guide star M = 0, r0 = 0.08 m at 500 nm.
+base: base.yaml
+name: paper_m0_r8
+atmosphere:
+  r0_m: 0.08
+wfs:
+  magnitude: 0.0

@@ -1,0 +1,7 @@
+# Paper system, guide star M = 9, r0 = 0.08 m at 500 nm.
+base: base.yaml
+name: paper_m9_r8
+atmosphere:
+  r0_m: 0.08
+wfs:
+  magnitude: 9.0
