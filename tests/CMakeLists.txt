@@ -9,8 +9,8 @@ if(NOT STREHL_HAVE_CUDA)
 endif()
 add_executable(strehl_tests ${STREHL_TEST_SOURCES})
 target_link_libraries(strehl_tests PRIVATE strehl_engine GTest::gtest GTest::gtest_main)
-target_compile_definitions(strehl_tests PRIVATE STREHL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
-                           STREHL_BINARY="$<TARGET_FILE:strehl>")
+target_compile_definitions(strehl_tests PRIVATE STREHL_SOURCE_DIR_DEFAULT="${CMAKE_SOURCE_DIR}"
+                           STREHL_BINARY_DEFAULT="$<TARGET_FILE:strehl>")
 add_dependencies(strehl_tests strehl)
 include(GoogleTest)
 gtest_discover_tests(strehl_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -18,6 +18,14 @@ std::vector<float> normal_samples(const Context& ctx, int64_t n, uint32_t seed) 
   return out.download();
 }
 
+// Poisson draws with mean(i) = base + (i % 50) * step. (Device lambdas must live in free functions.)
+std::vector<float> poisson_samples(const Context& ctx, int64_t n, double base, double step) {
+  Buffer<float> out(ctx, {n});
+  float* p = out.data();
+  for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, base + (i % 50) * step)); });
+  return out.download();
+}
+
 TEST(Core, BufferRoundTripAndMove) {
   auto ctx = testing::cpu_context();
   std::vector<float> host(100);
@@ -49,10 +57,7 @@ TEST(Core, PoissonMeanAndVariance) {
   auto ctx = testing::cpu_context();
   for (double mean : {0.5, 3.0, 11.9, 12.5, 200.0, 5e4}) {
     const int64_t n = 200000;
-    Buffer<float> out(*ctx, {n});
-    float* p = out.data();
-    for_each(*ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, mean)); });
-    auto h = out.download();
+    auto h = poisson_samples(*ctx, n, mean, 0.0);
     double m = 0, v = 0;
     for (float x : h) m += x;
     m /= n;
@@ -123,13 +128,7 @@ TEST(CoreParity, NormalAndPoissonStreams) {
   auto a = normal_samples(*cpu, 100000, 3), b = normal_samples(*gpu, 100000, 3);
   EXPECT_LT(testing::relative_l2(b, a), testing::kParityFp32);
   const int64_t n = 100000;
-  auto poisson = [&](const Context& ctx) {
-    Buffer<float> out(ctx, {n});
-    float* p = out.data();
-    for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, 0.3 + (i % 50) * 4.0)); });
-    return out.download();
-  };
-  auto pc = poisson(*cpu), pg = poisson(*gpu);
+  auto pc = poisson_samples(*cpu, n, 0.3, 4.0), pg = poisson_samples(*gpu, n, 0.3, 4.0);
   int64_t differ = 0;
   for (int64_t i = 0; i < n; ++i) differ += pc[i] != pg[i];
   EXPECT_LE(differ, n / 10000) << "Poisson draws differing between CPU and GPU";

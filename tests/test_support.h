@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "engine/core/context.h"
@@ -14,6 +16,17 @@ namespace strehl::testing {
 constexpr double kParityFp32 = 1e-5;     // element-wise fp32 arithmetic, different libm
 constexpr double kParityFft = 1e-5;      // cuFFT vs FFTW on 2048^2 arrays
 constexpr double kParityReduction = 1e-5;
+// A chain of FFTs, masks and normalisations (WFS images and signals, PSFs) on non-trivial phases.
+constexpr double kParityPipeline = 1e-4;
+
+// Where the sources (configs/) and the strehl binary are: the build-time paths unless the
+// environment says otherwise (a build carried to another machine, see profiling/device_run.sh).
+inline const char* path_from_env(const char* variable, const char* fallback) {
+  const char* value = std::getenv(variable);
+  return value && *value ? value : fallback;
+}
+#define STREHL_SOURCE_DIR ::strehl::testing::path_from_env("STREHL_SOURCE_DIR", STREHL_SOURCE_DIR_DEFAULT)
+#define STREHL_BINARY ::strehl::testing::path_from_env("STREHL_BINARY", STREHL_BINARY_DEFAULT)
 
 inline std::unique_ptr<Context> cpu_context() { return std::make_unique<Context>(Device::cpu); }
 

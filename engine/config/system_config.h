@@ -63,6 +63,7 @@ struct WfsConfig {
   double throughput = 0.15;
   bool photon_noise = true;
   double read_noise_e = 3.0;
+  std::string propagation = "pruned";  // "full": fft_size^2 FFTs; "pruned": separable transforms, pupil images only
   template <class V> void visit(V& v) {
     v.field("wavelength_um", wavelength_um, "WFS wavelength in um", v.positive());
     v.field("subapertures", subapertures, "detector pixels across a pupil image", v.range(2, 1024));
@@ -80,6 +81,7 @@ struct WfsConfig {
     v.field("throughput", throughput, "optical throughput including QE", v.range(0.0, 1.0));
     v.field("photon_noise", photon_noise, "Poisson photon noise", v.any());
     v.field("read_noise_e", read_noise_e, "Gaussian read noise in e- RMS", v.at_least(0.0));
+    v.field("propagation", propagation, "pyramid propagation: full FFTs or pruned transforms", v.one_of({"full", "pruned"}));
   }
 };
 

@@ -38,10 +38,19 @@ PyramidWfs::PyramidWfs(const Context& ctx, const WfsConfig& config, const Telesc
                  " puts the pupil images outside the ", camera_px_, " px camera");
   STREHL_REQUIRE(2 * sep >= S, "wfs.pupil_separation_px = ", sep, " makes the pupil images (", S, " px) overlap");
   photons_ = photons_per_frame(config, telescope, frame_s);
+  STREHL_REQUIRE(config.propagation == "full" || config.propagation == "pruned", "wfs.propagation = '",
+                 config.propagation, "' must be one of: full, pruned");
 
-  fft_ = std::make_unique<Fft2d>(ctx, envs, N, N);
-  field_ = Buffer<cfloat>(ctx, {envs, N, N});
-  image_ = Buffer<float>(ctx, {envs, camera_px_, camera_px_});
+  // Modulation points as pupil tilts (rad per pupil px), plus half a focal pixel for a corner apex.
+  const int points = config.modulation_lambda_over_d > 0 ? config.modulation_points : 1;
+  const double modulation = 2 * kPi * config.modulation_lambda_over_d / P;
+  const float corner_tilt = config.apex == "corner" ? float(-kPi / N) : 0.f;
+  for (int point = 0; point < points; ++point)
+    tilts_.push_back({float(modulation * std::sin(2 * kPi * point / points)) + corner_tilt,
+                      float(modulation * std::cos(2 * kPi * point / points)) + corner_tilt});
+
+  // Zeroed once: the pruned path writes only the pupil-image regions.
+  image_ = Buffer<float>::zeros(ctx, {envs, camera_px_, camera_px_});
   noisy_image_ = Buffer<float>(ctx, {envs, camera_px_, camera_px_});
   flux_ = Buffer<float>(ctx, {envs});
   build_masks();
@@ -78,7 +87,28 @@ void PyramidWfs::build_masks() {
       double theta = -slope * (std::fabs(u) + std::fabs(v));
       mask[static_cast<std::size_t>(ky) * N + kx] = pass ? cfloat{float(std::cos(theta)), float(std::sin(theta))} : cfloat{0, 0};
     }
-  focal_mask_ = Buffer<cfloat>::from_host(ctx_, {N, N}, mask);
+  if (config_.propagation == "full") {
+    focal_mask_ = Buffer<cfloat>::from_host(ctx_, {N, N}, mask);
+    fft_ = std::make_unique<Fft2d>(ctx_, envs_, N, N);
+    field_ = Buffer<cfloat>(ctx_, {envs_, N, N});
+  } else {
+    // Pruned: the stop's bounding square of 2R + 1 bins per axis must fit in the N bins.
+    STREHL_REQUIRE(!has_stop || field_stop_radius_px_ < N / 2, "wfs.field_stop_arcsec = ", config_.field_stop_arcsec,
+                   " gives a field-stop radius of ", field_stop_radius_px_, " focal px; wfs.propagation = pruned needs it below wfs.fft_size / 2 = ",
+                   N / 2, " (use a smaller stop or wfs.propagation = full)");
+    const int origin = (N - pupil_.pixels()) / 2, sep = config_.pupil_separation_px * binning_;
+    PrunedPyramidSetup setup;
+    setup.fft_size = N;
+    setup.pupil_px = pupil_.pixels();
+    setup.binning = binning_;
+    setup.stop_radius_px = has_stop ? field_stop_radius_px_ : -1;
+    setup.band_origin_px = {origin - sep, origin + sep};
+    setup.pupil_mask = pupil_.mask();
+    setup.wavenumber_per_um = float(2 * kPi / config_.wavelength_um);
+    setup.pupil_centre_px = float(pupil_.centre());
+    setup.tilts = tilts_;
+    pruned_ = std::make_unique<PrunedPyramidPropagation>(ctx_, envs_, setup, mask);
+  }
 
   // Valid pixels: detector pixels whose geometric pupil coverage reaches valid_fraction, the same set
   // in each of the four pupil images.
@@ -123,65 +153,78 @@ void PyramidWfs::sense(const float* opd_um, uint64_t frame, bool noise) {
   const int N = config_.fft_size, P = pupil_.pixels(), C = camera_px_, bin = binning_;
   const int64_t plane = int64_t(N) * N, pupil_plane = int64_t(P) * P, camera_plane = int64_t(C) * C;
   const int origin = (N - P) / 2;
-  const float k = float(2 * kPi / config_.wavelength_um);
-  const float centre = float(pupil_.centre());
-  const float* pupil_mask = pupil_.mask();
-  const int points = config_.modulation_lambda_over_d > 0 ? config_.modulation_points : 1;
-  const double modulation = 2 * kPi * config_.modulation_lambda_over_d / P;  // rad per pupil pixel
-  const float corner_tilt = config_.apex == "corner" ? float(-kPi / N) : 0.f;  // half a focal pixel
-  cfloat* field = field_.data();
-  const cfloat* focal_mask = focal_mask_.data();
+  const float photons = float(photons_);
   float* image = image_.data();
+  float* flux = flux_.data();
 
-  image_.fill_zero();
-  for (int point = 0; point < points; ++point) {
-    const float tilt_x = float(modulation * std::sin(2 * kPi * point / points)) + corner_tilt;
-    const float tilt_y = float(modulation * std::cos(2 * kPi * point / points)) + corner_tilt;
-    // Pupil field, zero outside the pupil. Napkin: writes envs x N^2 x 8 B (32 MiB per env at 2048).
-    for_each(ctx_, plane * envs_, [=] STREHL_HD(int64_t i) {
-      int64_t e = i / plane, p = i - e * plane;
-      int y = int(p / N) - origin, x = int(p % N) - origin;
-      cfloat value{0.f, 0.f};
-      if (x >= 0 && x < P && y >= 0 && y < P) {
-        int64_t q = int64_t(y) * P + x;
-        float a = pupil_mask[q];
-        if (a != 0.f) {
-          float phase = k * opd_um[e * pupil_plane + q] + tilt_x * (x - centre) + tilt_y * (y - centre);
-          value = {a * cosf(phase), a * sinf(phase)};
+  if (pruned_) {
+    // The four pupil images and the Parseval flux, then normalised into their camera regions (the
+    // rest of the camera stays 0). Napkin: 4 S^2 values per env, nothing next to the transforms.
+    pruned_->propagate(opd_um);
+    const int S = config_.subapertures, sep = config_.pupil_separation_px, camera_origin = origin / bin;
+    const int64_t images_per_env = 4 * int64_t(S) * S;
+    const float* pupil_images = pruned_->pupil_images();
+    const float* total_flux = pruned_->flux();
+    for_each(ctx_, images_per_env * envs_, [=] STREHL_HD(int64_t i) {
+      const int64_t e = i / images_per_env, rest = i - e * images_per_env;
+      const int q = int(rest / (int64_t(S) * S)), c = int(rest % (int64_t(S) * S));
+      const int x = camera_origin + (q & 1 ? sep : -sep) + c % S, y = camera_origin + (q & 2 ? sep : -sep) + c / S;
+      const float total = total_flux[e];
+      image[e * camera_plane + int64_t(y) * C + x] = total > 0 ? pupil_images[i] * (photons / total) : 0.f;
+    });
+  } else {
+    const float k = float(2 * kPi / config_.wavelength_um);
+    const float centre = float(pupil_.centre());
+    const float* pupil_mask = pupil_.mask();
+    cfloat* field = field_.data();
+    const cfloat* focal_mask = focal_mask_.data();
+    image_.fill_zero();
+    for (const auto& tilt : tilts_) {
+      const float tilt_x = tilt[0], tilt_y = tilt[1];
+      // Pupil field, zero outside the pupil. Napkin: writes envs x N^2 x 8 B (32 MiB per env at 2048).
+      for_each(ctx_, plane * envs_, [=] STREHL_HD(int64_t i) {
+        int64_t e = i / plane, p = i - e * plane;
+        int y = int(p / N) - origin, x = int(p % N) - origin;
+        cfloat value{0.f, 0.f};
+        if (x >= 0 && x < P && y >= 0 && y < P) {
+          int64_t q = int64_t(y) * P + x;
+          float a = pupil_mask[q];
+          if (a != 0.f) {
+            float phase = k * opd_um[e * pupil_plane + q] + tilt_x * (x - centre) + tilt_y * (y - centre);
+            value = {a * cosf(phase), a * sinf(phase)};
+          }
         }
-      }
-      field[i] = value;
-    });
-    fft_->forward(field);
-    for_each(ctx_, plane * envs_, [=] STREHL_HD(int64_t i) {
-      cfloat f = field[i], m = focal_mask[i % plane];
-      field[i] = {f.re * m.re - f.im * m.im, f.re * m.im + f.im * m.re};
-    });
-    fft_->inverse(field);
-    // |E|^2 summed over bin x bin blocks onto the camera (one thread per camera pixel).
+        field[i] = value;
+      });
+      fft_->forward(field);
+      for_each(ctx_, plane * envs_, [=] STREHL_HD(int64_t i) {
+        cfloat f = field[i], m = focal_mask[i % plane];
+        field[i] = {f.re * m.re - f.im * m.im, f.re * m.im + f.im * m.re};
+      });
+      fft_->inverse(field);
+      // |E|^2 summed over bin x bin blocks onto the camera (one thread per camera pixel).
+      for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
+        int64_t e = i / camera_plane, c = i - e * camera_plane;
+        int cy = int(c / C), cx = int(c % C);
+        const cfloat* base = field + e * plane + int64_t(cy) * bin * N + int64_t(cx) * bin;
+        float acc = 0.f;
+        for (int dy = 0; dy < bin; ++dy)
+          for (int dx = 0; dx < bin; ++dx) {
+            cfloat f = base[int64_t(dy) * N + dx];
+            acc += f.re * f.re + f.im * f.im;
+          }
+        image[i] += acc;
+      });
+    }
+
+    // Flux: the whole camera holds exactly the photon budget (what the field stop removed is lost
+    // before the detector, so renormalise after it, as COMPASS does).
+    segmented_sum(ctx_, image, envs_, camera_plane, flux);
     for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
-      int64_t e = i / camera_plane, c = i - e * camera_plane;
-      int cy = int(c / C), cx = int(c % C);
-      const cfloat* base = field + e * plane + int64_t(cy) * bin * N + int64_t(cx) * bin;
-      float acc = 0.f;
-      for (int dy = 0; dy < bin; ++dy)
-        for (int dx = 0; dx < bin; ++dx) {
-          cfloat f = base[int64_t(dy) * N + dx];
-          acc += f.re * f.re + f.im * f.im;
-        }
-      image[i] += acc;
+      float total = flux[i / camera_plane];
+      image[i] = total > 0 ? image[i] * (photons / total) : 0.f;
     });
   }
-
-  // Flux: the whole camera holds exactly the photon budget (what the field stop removed is lost
-  // before the detector, so renormalise after it, as COMPASS does).
-  float* flux = flux_.data();
-  segmented_sum(ctx_, image, envs_, camera_plane, flux);
-  const float photons = float(photons_);
-  for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
-    float total = flux[i / camera_plane];
-    image[i] = total > 0 ? image[i] * (photons / total) : 0.f;
-  });
 
   float* noisy = noisy_image_.data();
   const bool poisson = noise && config_.photon_noise;

@@ -3,7 +3,10 @@
 // binning to the camera -> flux normalisation to the photon budget -> Poisson + read noise ->
 // masked-pixel measurement (valid-pixel intensity over the mean valid intensity, minus a reference).
 // Optional modulation: K tilted copies of the pupil field, one pass each, intensities summed.
+// wfs.propagation = "pruned" (default) computes the same pupil images with separable 1-D transforms
+// (PrunedPyramidPropagation) and the total flux by Parseval; "full" keeps the fft_size^2 FFTs.
 #pragma once
+#include <array>
 #include <memory>
 #include <vector>
 
@@ -11,6 +14,7 @@
 #include "engine/core/buffer.h"
 #include "engine/core/fft.h"
 #include "engine/optics/pupil.h"
+#include "engine/optics/pyramid_propagation.h"
 
 namespace strehl {
 
@@ -27,7 +31,10 @@ class PyramidWfs {
   // seed + e), so a rerun with the same frames draws the same noise. noise=false for calibration.
   void sense(const float* opd_um, uint64_t frame, bool noise = true);
 
-  const float* image() const { return image_.data(); }              // envs x C x C photons, before noise
+  // envs x C x C photons, before noise. The whole camera (light outside the pupil images included)
+  // holds the photon budget; with wfs.propagation = "pruned" only the four pupil-image regions are
+  // computed (equal to the full path's values there) and every pixel outside them is 0.
+  const float* image() const { return image_.data(); }
   const float* noisy_image() const { return noisy_image_.data(); }  // after noise (= image if noise off)
   const float* measurement() const { return measurement_.data(); }  // envs x measurement_count()
   const float* reference() const { return reference_.data(); }      // measurement_count()
@@ -42,6 +49,7 @@ class PyramidWfs {
   double focal_px_per_lambda_over_d() const { return double(config_.fft_size) / pupil_.pixels(); }
   double focal_px_arcsec() const;
   int field_stop_radius_px() const { return field_stop_radius_px_; }
+  bool pruned() const { return pruned_ != nullptr; }
   // Camera pixel index (row-major in C x C) of each measurement, pupils A, B, C, D in turn.
   const std::vector<int>& valid_camera_pixels() const { return valid_camera_pixels_; }
   // Top-left camera pixel (x, y) of pupil image q (0..3: offsets (-,-), (+,-), (-,+), (+,+)).
@@ -56,7 +64,9 @@ class PyramidWfs {
   int envs_, binning_, camera_px_, valid_per_pupil_ = 0, field_stop_radius_px_ = 0;
   uint32_t seed_;
   double photons_;
-  std::unique_ptr<Fft2d> fft_;
+  std::vector<std::array<float, 2>> tilts_;  // (x, y) rad per pupil px per modulation point, apex offset included
+  std::unique_ptr<Fft2d> fft_;                // full propagation only
+  std::unique_ptr<PrunedPyramidPropagation> pruned_;  // pruned propagation only
   Buffer<cfloat> field_, focal_mask_;
   Buffer<float> image_, noisy_image_, measurement_, reference_, flux_;
   Buffer<int> valid_index_;

@@ -27,6 +27,7 @@ ScienceCamera::ScienceCamera(const Context& ctx, const ScienceConfig& config, co
   psf_ = Buffer<float>(ctx, {envs, N, N});
   psf_sum_ = Buffer<float>::zeros(ctx, {envs, N, N});
   strehl_se_ = Buffer<float>(ctx, {envs});
+  strehl_se_sum_ = Buffer<float>::zeros(ctx, {envs});
   peak_scratch_ = Buffer<float>(ctx, {envs});
 }
 
@@ -38,6 +39,7 @@ double ScienceCamera::pixel_arcsec() const {
 
 void ScienceCamera::reset_long_exposure() {
   psf_sum_.fill_zero();
+  strehl_se_sum_.fill_zero();
   frames_ = 0;
 }
 
@@ -74,6 +76,15 @@ void ScienceCamera::expose(const float* opd_um) {
   });
   ++frames_;
   segmented_max(ctx_, psf, envs_, plane, strehl_se_.data());
+  const float* se = strehl_se_.data();
+  float* se_sum = strehl_se_sum_.data();
+  for_each(ctx_, envs_, [=] STREHL_HD(int64_t e) { se_sum[e] += se[e]; });
+}
+
+std::vector<float> ScienceCamera::mean_short_exposure_strehl_host() const {
+  auto sums = strehl_se_sum_.download();
+  for (auto& s : sums) s = frames_ > 0 ? float(s / double(frames_)) : 0.f;
+  return sums;
 }
 
 std::vector<float> ScienceCamera::short_exposure_strehl_host() const { return strehl_se_.download(); }

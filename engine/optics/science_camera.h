@@ -29,6 +29,8 @@ class ScienceCamera {
   const float* short_exposure_strehl() const { return strehl_se_.data(); }  // envs, on the device
   std::vector<float> short_exposure_strehl_host() const;
   std::vector<float> long_exposure_strehl_host() const;
+  // Mean of the short-exposure Strehl over the frames since the last reset (kept on the device).
+  std::vector<float> mean_short_exposure_strehl_host() const;
   // PSF of env e with the zero frequency moved to the centre (N/2, N/2), host copy.
   std::vector<float> centred_psf(int env, bool long_exposure) const;
 
@@ -40,7 +42,7 @@ class ScienceCamera {
   int64_t frames_ = 0;
   std::unique_ptr<Fft2d> fft_;
   Buffer<cfloat> field_;
-  Buffer<float> psf_, psf_sum_, strehl_se_;
+  Buffer<float> psf_, psf_sum_, strehl_se_, strehl_se_sum_;
   mutable Buffer<float> peak_scratch_;
 };
 

@@ -1,0 +1,48 @@
+// What every subcommand shares: the config path, --set overrides, --device, --out, and the files
+// every output directory holds (the resolved config.yaml and meta.json).
+#pragma once
+#include <CLI/CLI.hpp>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/config/system_config.h"
+#include "engine/core/context.h"
+#include "engine/core/json_writer.h"
+
+namespace strehl::cli {
+
+struct CommonOptions {
+  std::string config_path;  // empty: the built-in paper system
+  std::vector<std::string> sets;
+  std::string device = "auto";
+  std::string out;
+};
+
+// Adds CONFIG (positional; required or optional), --set and --device; --out when out_help is given.
+void add_common_options(CLI::App* command, CommonOptions& options, bool config_required, const char* out_help);
+
+struct Session {
+  SystemConfig config;
+  std::unique_ptr<Context> context;
+};
+// Loads and validates the config, resolves the device and prints one line naming both.
+Session open_session(const CommonOptions& options);
+
+// Creates the output directory (and parents); an existing file there or no permission is an error.
+void prepare_output_dir(const std::string& dir);
+// config.yaml and meta.json in dir; meta gets the device and the config's name added.
+void write_run_files(const std::string& dir, const Session& session, JsonObject meta);
+// The shape check every --phase input gets: P x P (or 1 x P x P) of um.
+std::vector<float> read_phase_file(const std::string& path, int pupil_px);
+// A default run directory: runs/<name>-<YYYYmmdd-HHMMSS>.
+std::string default_run_dir(const std::string& name);
+
+void register_run(CLI::App& app);
+void register_screens(CLI::App& app);
+void register_wfs(CLI::App& app);
+void register_psf(CLI::App& app);
+void register_bench(CLI::App& app);
+
+}  // namespace strehl::cli

@@ -1,0 +1,91 @@
+// strehl bench sim: open-loop frames per second of the system (atmosphere, mirror OPD from a
+// command vector, pyramid WFS with masked-pixel measurement, science PSF and Strehl) for several
+// batch sizes, timed with CUDA events after a warm-up. A benchmark, never a test.
+#include <iostream>
+#include <random>
+#include <sstream>
+
+#include "apps/cli_common.h"
+#include "engine/ao_env.h"
+#include "engine/core/csv_writer.h"
+#include "engine/core/timer.h"
+
+namespace strehl::cli {
+
+namespace {
+
+struct BenchOptions {
+  CommonOptions common;
+  std::string envs = "1,8,64";
+  int frames = 0;
+  int warmup = 0;
+};
+
+std::vector<int> parse_list(const std::string& text) {
+  std::vector<int> out;
+  std::stringstream s(text);
+  for (std::string item; std::getline(s, item, ',');) {
+    try {
+      out.push_back(std::stoi(item));
+    } catch (...) {
+      fail("--envs '", text, "': '", item, "' is not an integer");
+    }
+    if (out.back() <= 0) fail("--envs '", text, "': batch sizes must be positive");
+  }
+  return out;
+}
+
+void bench_sim(const BenchOptions& o) {
+  Session s = open_session(o.common);
+  const Context& ctx = *s.context;
+  const int frames = o.frames > 0 ? o.frames : (ctx.on_gpu() ? 200 : 5);
+  const int warmup = o.warmup > 0 ? o.warmup : (ctx.on_gpu() ? 20 : 1);
+  std::unique_ptr<CsvWriter> csv;
+  if (!o.common.out.empty()) {
+    prepare_output_dir(o.common.out);
+    csv = std::make_unique<CsvWriter>(o.common.out + "/bench_sim.csv",
+                                      std::vector<std::string>{"system", "device", "envs", "frames", "ms_per_frame",
+                                                               "frames_per_s", "env_frames_per_s"});
+  }
+  std::cout << "bench sim: " << s.config.name << ", " << describe_device(ctx.device()) << ", " << frames
+            << " timed frames after " << warmup << " warm-up\n";
+  std::cout << "  envs   ms/frame   frames/s   env-frames/s\n";
+  for (int envs : parse_list(o.envs)) {
+    AoEnv env(ctx, s.config, envs);
+    // Non-zero commands so that the mirror path does real work.
+    std::mt19937 rng(1);
+    std::normal_distribution<float> volts(0.f, 5.f);
+    std::vector<float> hddm(size_t(envs) * env.hddm().actuator_count()), tt(size_t(envs) * 2);
+    for (auto& v : hddm) v = volts(rng);
+    for (auto& v : tt) v = volts(rng);
+    auto d_hddm = Buffer<float>::from_host(ctx, {envs, env.hddm().actuator_count()}, hddm);
+    auto d_tt = Buffer<float>::from_host(ctx, {envs, 2}, tt);
+    for (int f = 0; f < warmup; ++f) env.step(d_hddm.data(), d_tt.data());
+    DeviceTimer timer(ctx);
+    timer.start();
+    for (int f = 0; f < frames; ++f) env.step(d_hddm.data(), d_tt.data());
+    double ms = timer.stop_ms() / frames;
+    double fps = 1e3 / ms;
+    std::printf("  %4d   %8.3f   %8.1f   %12.1f\n", envs, ms, fps, fps * envs);
+    if (csv)
+      csv->row({s.config.name, device_name(ctx.device()), csv_value(envs), csv_value(frames), csv_value(ms),
+                csv_value(fps), csv_value(fps * envs)});
+  }
+}
+
+}  // namespace
+
+void register_bench(CLI::App& app) {
+  auto* bench = app.add_subcommand("bench", "benchmarks (frames/s, timed with CUDA events on the GPU)");
+  bench->require_subcommand(1);
+  auto o = std::make_shared<BenchOptions>();
+  auto* sim = bench->add_subcommand("sim", "open-loop frame of the system for several batch sizes");
+  add_common_options(sim, o->common, false, "directory for bench_sim.csv");
+  sim->add_option("--envs", o->envs, "comma-separated batch sizes");
+  sim->add_option("--frames", o->frames, "timed frames per batch size (default 200 on GPU, 5 on CPU)")
+      ->check(CLI::PositiveNumber);
+  sim->add_option("--warmup", o->warmup, "untimed frames first")->check(CLI::PositiveNumber);
+  sim->callback([o] { bench_sim(*o); });
+}
+
+}  // namespace strehl::cli

@@ -1,0 +1,53 @@
+// The batched AO environment: B copies of the system (atmosphere, pupil, HDDM, TT stage, pyramid WFS,
+// science camera) stepped together on one device. It steps on the commands it is given and exposes
+// device views of what the sensors saw; controllers above it decide the commands (DESIGN.md).
+#pragma once
+#include <memory>
+
+#include "engine/atmosphere/atmosphere.h"
+#include "engine/config/system_config.h"
+#include "engine/optics/deformable_mirror.h"
+#include "engine/optics/pupil.h"
+#include "engine/optics/pyramid_wfs.h"
+#include "engine/optics/science_camera.h"
+#include "engine/optics/tip_tilt_stage.h"
+
+namespace strehl {
+
+class AoEnv {
+ public:
+  AoEnv(const Context& ctx, const SystemConfig& config, int envs);
+
+  // One frame, in COMPASS order: move the atmosphere; residual = turbulence + mirror shapes of the
+  // commands now on the mirrors; WFS exposure and measurement; science exposure and Strehl.
+  // hddm_v (envs x hddm_actuators) and tt_v (envs x 2) are device arrays in volts, or nullptr for none.
+  void step(const float* hddm_v, const float* tt_v);
+
+  int envs() const { return envs_; }
+  uint64_t frame() const { return frame_; }
+  const SystemConfig& config() const { return config_; }
+  const Context& context() const { return ctx_; }
+  const Pupil& pupil() const { return pupil_; }
+  Atmosphere& atmosphere() { return atmosphere_; }
+  DeformableMirror& hddm() { return hddm_; }
+  const TipTiltStage& tip_tilt() const { return tip_tilt_; }
+  PyramidWfs& wfs() { return wfs_; }
+  ScienceCamera& science() { return science_; }
+  const float* turbulence_opd() const { return turbulence_.data(); }  // envs x P x P, um
+  const float* residual_opd() const { return residual_.data(); }      // envs x P x P, um
+
+ private:
+  const Context& ctx_;
+  SystemConfig config_;
+  int envs_;
+  uint64_t frame_ = 0;
+  Pupil pupil_;
+  Atmosphere atmosphere_;
+  DeformableMirror hddm_;
+  TipTiltStage tip_tilt_;
+  PyramidWfs wfs_;
+  ScienceCamera science_;
+  Buffer<float> turbulence_, residual_;
+};
+
+}  // namespace strehl

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Run HERE (the dev machine, CUDA 13 toolkit, no GPU): build the CUDA binaries for sm_90 and bundle
+# them with the shared libraries the device machine lacks (yaml-cpp, FFTW, CFITSIO and its deps) into
+# .devbuild/, and the PyTorch baseline into .bench/. Then: device run with carry [.devbuild, .bench]
+# and command `bash profiling/device_run.sh`. cuFFT, cuBLAS and cudart come from the device's toolkit.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BUILD=${BUILD:-build-device}
+cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DSTREHL_CUDA=ON
+cmake --build "$BUILD" -j"$(nproc)"
+rm -rf .devbuild && mkdir -p .devbuild/lib
+cp "$BUILD/strehl" "$BUILD/tests/strehl_tests" .devbuild/
+# Every non-system, non-CUDA library the binaries load.
+ldd "$BUILD/strehl" "$BUILD/tests/strehl_tests" | awk '/=> \//{print $3}' | sort -u | while read -r lib; do
+  case "$(basename "$lib")" in
+    libc.so*|libm.so*|libstdc++*|libgcc_s*|ld-linux*|libpthread*|libdl.so*|librt.so*) ;;
+    libcuda*|libcufft*|libcublas*|libcudnn*|libnvrtc*|libnvJitLink*) ;;
+    *) cp -L "$lib" .devbuild/lib/ ;;
+  esac
+done
+mkdir -p .bench && cp ../shared/bench/torch_anchor.py .bench/
+du -sh .devbuild .bench

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
+# the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
+# logs under $OUT. Usage: bash profiling/device_run.sh [tests] [bench] [torch]   (default: all three)
+set -uo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-/tmp/strehl-out}
+mkdir -p "$OUT"
+export LD_LIBRARY_PATH="$PWD/.devbuild/lib:/usr/local/cuda/lib64:${LD_LIBRARY_PATH:-}"
+export STREHL_SOURCE_DIR="$PWD" STREHL_BINARY="$PWD/.devbuild/strehl"
+steps=${*:-tests bench torch}
+nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu --format=csv > "$OUT/gpu.txt" 2>&1
+cat "$OUT/gpu.txt"
+for step in $steps; do
+  case $step in
+    tests)
+      .devbuild/strehl_tests --gtest_brief=1 2>&1 | tee "$OUT/tests.log" | tail -25 ;;
+    bench)
+      .devbuild/strehl bench sim --envs 1,8,64 --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
+      .devbuild/strehl bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
+    torch)
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py pwfs 2>&1 | tee "$OUT/torch_pwfs.log" ;;
+    run)
+      .devbuild/strehl run --frames 2000 --envs 4 --out "$OUT/run" 2>&1 | tail -8 ;;
+  esac
+done

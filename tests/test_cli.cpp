@@ -1,0 +1,144 @@
+// End to end through the real command line: outputs, their shapes and metadata, and one clear
+// error line for each kind of bad input.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "engine/config/config_io.h"
+#include "engine/core/device.h"
+#include "engine/core/npy.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Result {
+  int code;
+  std::string output;
+};
+
+Result strehl_cli(const std::string& args) {
+  std::string command = std::string(STREHL_BINARY) + " " + args + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  std::string output;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+  int status = pclose(pipe);
+  return {WEXITSTATUS(status), output};
+}
+
+std::string small() { return std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml"; }
+
+fs::path fresh_dir(const std::string& name) {
+  fs::path p = fs::temp_directory_path() / ("strehl_cli_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  return p;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
+
+TEST(Cli, HelpForEverySubcommand) {
+  for (std::string sub : {"run", "screens", "wfs", "psf", "bench sim"}) {
+    auto r = strehl_cli(sub + " --help");
+    EXPECT_EQ(r.code, 0) << sub;
+    EXPECT_NE(r.output.find("--set"), std::string::npos) << sub;
+  }
+}
+
+TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
+  auto dir = fresh_dir("run");
+  auto r = strehl_cli("run " + small() + " --device cpu --frames 40 --window 20 --envs 2 --out " + dir.string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  std::string csv = read_text(dir / "metrics.csv");
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "env,seed,frame,r0_m,magnitude,sr_le,sr_se_mean");
+  EXPECT_NE(csv.find("\n1,1235,40,"), std::string::npos) << csv;
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 1 + 2 * 2);
+  auto psf = read_npy((dir / "psf_le.npy").string());
+  EXPECT_EQ(psf.shape, (std::vector<int64_t>{256, 256}));
+  auto residual = read_npy((dir / "residual_opd.npy").string());
+  EXPECT_EQ(residual.shape, (std::vector<int64_t>{2, 64, 64}));
+  EXPECT_TRUE(fs::exists(dir / "psf_le.fits"));
+  // The resolved config reloads to the same config.
+  SystemConfig reloaded = load_config((dir / "config.yaml").string());
+  EXPECT_EQ(config_to_yaml(reloaded), read_text(dir / "config.yaml"));
+  EXPECT_EQ(reloaded.loop.envs, 2);
+  std::string meta = read_text(dir / "meta.json");
+  for (const char* key : {"\"pixel_size_m\"", "\"r0_m\"", "\"L0_m\"", "\"photons_per_frame\"", "\"wavelength_um\""})
+    EXPECT_NE(meta.find(key), std::string::npos) << key;
+}
+
+TEST(Cli, ScreensWfsPsfProducts) {
+  auto dir = fresh_dir("probe");
+  auto r = strehl_cli("screens " + small() + " --device cpu --frames 5 --out " + (dir / "screens").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  auto opd = read_npy((dir / "screens/opd.npy").string());
+  EXPECT_EQ(opd.shape, (std::vector<int64_t>{5, 64, 64}));
+  EXPECT_EQ(read_npy((dir / "screens/pupil.npy").string()).shape, (std::vector<int64_t>{64, 64}));
+  std::string meta = read_text(dir / "screens/meta.json");
+  EXPECT_NE(meta.find("\"pixel_size_m\": 0.03125"), std::string::npos) << meta;
+  EXPECT_NE(meta.find("\"L0_m\": 30"), std::string::npos) << meta;
+
+  // One frame of turbulence as the WFS and PSF input.
+  std::vector<float> frame(opd.data.begin(), opd.data.begin() + 64 * 64);
+  write_npy((dir / "phase.npy").string(), frame.data(), {64, 64});
+  r = strehl_cli("wfs " + small() + " --device cpu --phase " + (dir / "phase.npy").string() + " --out " + (dir / "wfs").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_EQ(read_npy((dir / "wfs/image.npy").string()).shape, (std::vector<int64_t>{64, 64}));
+  EXPECT_EQ(read_npy((dir / "wfs/image_noisy.npy").string()).shape, (std::vector<int64_t>{64, 64}));
+  auto meas = read_npy((dir / "wfs/measurement.npy").string());
+  EXPECT_EQ(meas.shape.size(), 1u);
+  EXPECT_NE(read_text(dir / "wfs/meta.json").find("\"photons_per_frame\""), std::string::npos);
+
+  std::vector<float> flat(64 * 64, 0.f);
+  write_npy((dir / "flat.npy").string(), flat.data(), {64, 64});
+  r = strehl_cli("psf " + small() + " --device cpu --phase " + (dir / "flat.npy").string() + " --out " + (dir / "psf").string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("Strehl 1 "), std::string::npos) << r.output;
+  EXPECT_TRUE(fs::exists(dir / "psf/psf.fits"));
+  EXPECT_NE(read_text(dir / "psf/meta.json").find("\"strehl\": 1"), std::string::npos);
+}
+
+// Bad input: one line naming the problem, non-zero exit, never a crash.
+void expect_error(const std::string& args, const std::string& needle) {
+  auto r = strehl_cli(args);
+  EXPECT_NE(r.code, 0) << args;
+  EXPECT_LT(r.code, 128) << "crashed: " << args << "\n" << r.output;
+  EXPECT_NE(r.output.find(needle), std::string::npos) << args << "\n" << r.output;
+}
+
+TEST(Cli, BadInputGivesOneClearError) {
+  auto dir = fresh_dir("bad");
+  fs::create_directories(dir);
+  expect_error("run /no/such/config.yaml --device cpu", "config file '/no/such/config.yaml' does not exist");
+  write_text(dir / "broken.yaml", "atmosphere: {r0_m: [0.1\n");
+  expect_error("run " + (dir / "broken.yaml").string() + " --device cpu", "is not valid YAML");
+  write_text(dir / "unknown.yaml", "wfs:\n  magnitud: 3\n");
+  expect_error("run " + (dir / "unknown.yaml").string() + " --device cpu", "unknown key 'wfs.magnitud'");
+  write_text(dir / "negative.yaml", "atmosphere:\n  r0_m: -0.1\n");
+  expect_error("run " + (dir / "negative.yaml").string() + " --device cpu", "atmosphere.r0_m = -0.1 must be > 0");
+  write_text(dir / "type.yaml", "pupil:\n  pixels: many\n");
+  expect_error("run " + (dir / "type.yaml").string() + " --device cpu", "pupil.pixels = 'many' is not a integer");
+  expect_error("run " + small() + " --device cpu --set atmosphere.r0_m=-1", "atmosphere.r0_m = -1 must be > 0");
+  expect_error("run " + small() + " --device cpu --set wfs.apex=middle", "choose one of: pixel, corner");
+  expect_error("run " + small() + " --device cpu --set nonsense", "expected key.path=value");
+  std::vector<float> wrong(10 * 12, 0.f);
+  write_npy((dir / "wrong.npy").string(), wrong.data(), {10, 12});
+  expect_error("wfs " + small() + " --device cpu --phase " + (dir / "wrong.npy").string() + " --out " + (dir / "o").string(),
+               "shape (10, 12) does not match the pupil; expected (64, 64)");
+  expect_error("psf " + small() + " --device cpu --phase " + (dir / "missing.npy").string() + " --out " + (dir / "o").string(),
+               "missing.npy");
+  if (!cuda_device_present()) expect_error("run " + small() + " --device cuda", "--device cuda");
+}
+
+}  // namespace
+}  // namespace strehl

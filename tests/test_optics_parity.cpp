@@ -1,0 +1,150 @@
+// CPU vs GPU on the same inputs for every optics kernel: mirrors, pyramid WFS (noise-free and with
+// noise), science camera, and whole environment frames. Skipped where there is no GPU.
+#include <cmath>
+#include <random>
+
+#include "engine/ao_env.h"
+#include "engine/config/config_io.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+SystemConfig small_config() { return load_config(std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml"); }
+
+// A smooth random phase screen plus a tilt, in um: O(1) WFS signals, not a flat-wavefront zero.
+std::vector<float> test_phase(int envs, int P, unsigned seed, double rms_um) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> normal(0, 1);
+  std::vector<float> opd(size_t(envs) * P * P);
+  for (int e = 0; e < envs; ++e) {
+    double a[6];
+    for (double& v : a) v = normal(rng);
+    for (int y = 0; y < P; ++y)
+      for (int x = 0; x < P; ++x) {
+        double u = (x - 0.5 * P) / P, v = (y - 0.5 * P) / P;
+        double value = a[0] * u + a[1] * v + a[2] * std::sin(7 * u + a[3]) * std::cos(5 * v) + a[4] * std::cos(13 * u * v + a[5]);
+        opd[(size_t(e) * P + y) * P + x] = float(rms_um * value);
+      }
+  }
+  return opd;
+}
+
+template <class T>
+std::vector<T> download(const Context& ctx, const T* p, size_t n) {
+  std::vector<T> out(n);
+  ctx.copy_to_host(out.data(), p, n * sizeof(T));
+  return out;
+}
+
+TEST(OpticsParity, MirrorsAddTheSameOpd) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c;  // paper HDDM
+  const int envs = 3, P = c.pupil.pixels;
+  std::vector<float> result[2];
+  int i = 0;
+  for (const Context* ctx : {cpu.get(), gpu.get()}) {
+    Pupil pupil(*ctx, c.telescope, P);
+    DeformableMirror dm(*ctx, c.dm, pupil);
+    TipTiltStage tt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
+    std::mt19937 rng(3);
+    std::normal_distribution<float> volts(0, 10);
+    std::vector<float> cmd(size_t(envs) * dm.actuator_count()), tcmd(envs * 2);
+    for (auto& v : cmd) v = volts(rng);
+    for (auto& v : tcmd) v = volts(rng);
+    auto d_cmd = Buffer<float>::from_host(*ctx, {envs, dm.actuator_count()}, cmd);
+    auto d_tt = Buffer<float>::from_host(*ctx, {envs, 2}, tcmd);
+    auto opd = Buffer<float>::zeros(*ctx, {envs, P, P});
+    dm.add_opd(d_cmd.data(), envs, opd.data());
+    tt.add_opd(d_tt.data(), envs, opd.data());
+    result[i++] = opd.download();
+  }
+  EXPECT_LT(testing::relative_l2(result[1], result[0]), testing::kParityFp32);
+}
+
+void expect_wfs_parity(const SystemConfig& c, int envs) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  const int P = c.pupil.pixels;
+  auto phase = test_phase(envs, P, 9, 0.1);
+  std::vector<float> image[2], noisy[2], meas[2];
+  int i = 0;
+  for (const Context* ctx : {cpu.get(), gpu.get()}) {
+    Pupil pupil(*ctx, c.telescope, P);
+    PyramidWfs wfs(*ctx, c.wfs, c.telescope, pupil, envs, c.loop.frame_s, 77);
+    auto opd = Buffer<float>::from_host(*ctx, {envs, P, P}, phase);
+    wfs.sense(opd.data(), 0, false);
+    meas[i] = download(*ctx, wfs.measurement(), size_t(envs) * wfs.measurement_count());
+    wfs.sense(opd.data(), 5, true);
+    image[i] = download(*ctx, wfs.image(), size_t(envs) * wfs.camera_px() * wfs.camera_px());
+    noisy[i] = download(*ctx, wfs.noisy_image(), image[i].size());
+    ++i;
+  }
+  EXPECT_LT(testing::relative_l2(image[1], image[0]), testing::kParityPipeline);
+  EXPECT_LT(testing::relative_l2(meas[1], meas[0]), testing::kParityPipeline);
+  // Same noise streams: the Poisson integer may differ only where the mean itself differs by rounding.
+  size_t differ = 0;
+  for (size_t k = 0; k < noisy[0].size(); ++k) differ += std::fabs(noisy[1][k] - noisy[0][k]) > 1e-2 * (1 + std::fabs(noisy[0][k]));
+  EXPECT_LE(differ, noisy[0].size() / 1000) << differ << " noisy pixels differ";
+}
+
+TEST(OpticsParity, PyramidSmallSystem) { expect_wfs_parity(small_config(), 4); }
+TEST(OpticsParity, PyramidPaperSystem) { expect_wfs_parity(SystemConfig{}, 2); }
+
+TEST(OpticsParity, PyramidModulatedCornerApex) {
+  SystemConfig c = small_config();
+  c.wfs.modulation_lambda_over_d = 3;
+  c.wfs.modulation_points = 12;
+  c.wfs.apex = "corner";
+  expect_wfs_parity(c, 2);
+}
+
+TEST(OpticsParity, ScienceCamera) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c;
+  const int envs = 2, P = c.pupil.pixels;
+  std::vector<float> psf[2], se[2], le[2];
+  int i = 0;
+  for (const Context* ctx : {cpu.get(), gpu.get()}) {
+    Pupil pupil(*ctx, c.telescope, P);
+    ScienceCamera cam(*ctx, c.science, pupil, envs);
+    for (unsigned f = 0; f < 3; ++f) {
+      auto opd = Buffer<float>::from_host(*ctx, {envs, P, P}, test_phase(envs, P, 20 + f, 0.05));
+      cam.expose(opd.data());
+    }
+    psf[i] = cam.centred_psf(1, true);
+    se[i] = cam.short_exposure_strehl_host();
+    le[i] = cam.long_exposure_strehl_host();
+    ++i;
+  }
+  EXPECT_LT(testing::relative_l2(psf[1], psf[0]), testing::kParityPipeline);
+  EXPECT_LT(testing::relative_l2(se[1], se[0]), testing::kParityPipeline);
+  EXPECT_LT(testing::relative_l2(le[1], le[0]), testing::kParityPipeline);
+}
+
+TEST(OpticsParity, EnvironmentFrames) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c = small_config();
+  const int envs = 3, P = c.pupil.pixels;
+  std::vector<float> residual[2], le[2], meas[2];
+  int i = 0;
+  for (const Context* ctx : {cpu.get(), gpu.get()}) {
+    AoEnv env(*ctx, c, envs);
+    for (int f = 0; f < 10; ++f) env.step(nullptr, nullptr);
+    residual[i] = download(*ctx, env.residual_opd(), size_t(envs) * P * P);
+    meas[i] = download(*ctx, env.wfs().measurement(), size_t(envs) * env.wfs().measurement_count());
+    le[i] = env.science().long_exposure_strehl_host();
+    ++i;
+  }
+  EXPECT_LT(testing::relative_l2(residual[1], residual[0]), testing::kParityPipeline);
+  EXPECT_LT(testing::relative_l2(le[1], le[0]), testing::kParityPipeline);
+  // Noisy signals: same noise streams, so they agree to the noise-free tolerance but for rare
+  // Poisson draws at a rounding boundary.
+  EXPECT_LT(testing::relative_l2(meas[1], meas[0]), 1e-2);
+}
+
+}  // namespace
+}  // namespace strehl
