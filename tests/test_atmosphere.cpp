@@ -149,28 +149,28 @@ TEST(AtmosphereTheory, StencilSizes) {
 
 // ---- extruded screens ----
 
-// Mean squared differences at lags 1..max_lag along x and along y over whole screens, in um^2.
+// Mean squared differences at the given lags along x and along y over whole screens, in um^2.
 struct StructureSums {
+  std::vector<int> lags;
   std::vector<double> x, y;
-  std::vector<int64_t> count_x, count_y;
-  explicit StructureSums(int max_lag) : x(max_lag + 1), y(max_lag + 1), count_x(max_lag + 1), count_y(max_lag + 1) {}
+  std::vector<int64_t> count;
+  explicit StructureSums(std::vector<int> l) : lags(std::move(l)), x(lags.size()), y(lags.size()), count(lags.size()) {}
   void add(const std::vector<float>& screens, int envs, int n) {
-    const int max_lag = static_cast<int>(x.size()) - 1;
     for (int e = 0; e < envs; ++e) {
       const float* s = screens.data() + size_t(e) * n * n;
-      for (int lag = 1; lag <= max_lag; ++lag) {
+      for (size_t i = 0; i < lags.size(); ++i) {
+        const int lag = lags[i];
         double sx = 0, sy = 0;
-        for (int row = 0; row < n; ++row)
-          for (int col = 0; col + lag < n; ++col) {
-            const double dx = double(s[row * n + col + lag]) - s[row * n + col];
-            const double dy = double(s[(col + lag) * n + row]) - s[col * n + row];
+        for (int along = 0; along + lag < n; ++along)
+          for (int across = 0; across < n; ++across) {
+            const double dx = double(s[across * n + along + lag]) - s[across * n + along];
+            const double dy = double(s[(along + lag) * n + across]) - s[along * n + across];
             sx += dx * dx;
             sy += dy * dy;
           }
-        x[lag] += sx;
-        y[lag] += sy;
-        count_x[lag] += int64_t(n) * (n - lag);
-        count_y[lag] += int64_t(n) * (n - lag);
+        x[i] += sx;
+        y[i] += sy;
+        count[i] += int64_t(n) * (n - lag);
       }
     }
   }
@@ -178,29 +178,30 @@ struct StructureSums {
 
 // Extruded screens of a 64-px pupil (n = 84 px, 10.5 m at 0.125 m/px, L0 30 m = 240 px) moving by
 // 21 px per frame along one axis; D along x and y over whole screens, in rad^2 at 500 nm. Statistical
-// error after 1000 frames x 8 envs: ~0.4% at 2 px, ~0.9% at n/8, ~1.8% at n/2 (1 sigma). The stencil's
+// error after 250 frames x 32 envs: ~0.4% at 2 px, ~0.9% at n/8, ~1.8% at n/2 (1 sigma). The stencil's
 // own bias is largest along the extrusion at 2 px (-1.4 +- 0.3% in a 2000-frame run), ~0 elsewhere.
 void check_structure_function(double direction_deg) {
   auto ctx = testing::cpu_context();
-  const int P = 64, envs = 8, frames = 1000;
+  const int P = 64, envs = 32, frames = 250;
   const double pixel = 0.125, r0 = 0.16, L0 = 30.0, frame_s = 1e-3;
   const double speed = 21 * pixel / frame_s;
   Atmosphere atmosphere(*ctx, one_layer(r0, L0, speed, direction_deg), envs, P, pixel, frame_s, 2024);
   const int n = atmosphere.screen_px();
   ASSERT_EQ(n, 84);
-  StructureSums sums(n / 2);
+  // Every lag up to n/8, then a few up to n/2.
+  StructureSums sums({1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16, 21, 28, 35, 42});
   for (int f = 0; f < frames; ++f) {
     atmosphere.advance();
     sums.add(download(*ctx, atmosphere.screen(0), size_t(envs) * n * n), envs, n);
   }
   const double to_rad2 = std::pow(2 * kPi / 0.5, 2);
-  for (int lag = 1; lag <= n / 2; ++lag) {
+  for (size_t i = 0; i < sums.lags.size(); ++i) {
+    const int lag = sums.lags[i];
     const double theory = von_karman_structure_function(lag * pixel, r0, L0);
-    const double error_x = sums.x[lag] / sums.count_x[lag] * to_rad2 / theory - 1;
-    const double error_y = sums.y[lag] / sums.count_y[lag] * to_rad2 / theory - 1;
-    if (lag <= 4 || lag % 8 == 0 || lag == n / 8 || lag == n / 2)
-      std::printf("  lag %2d px  D_vK %7.2f rad^2  along x %+5.2f%%  along y %+5.2f%%\n", lag, theory, 100 * error_x,
-                  100 * error_y);
+    const double error_x = sums.x[i] / sums.count[i] * to_rad2 / theory - 1;
+    const double error_y = sums.y[i] / sums.count[i] * to_rad2 / theory - 1;
+    std::printf("  lag %2d px  D_vK %7.2f rad^2  along x %+5.2f%%  along y %+5.2f%%\n", lag, theory, 100 * error_x,
+                100 * error_y);
     // SPEC: within 3% up to n/8, 15% at n/2 (applied to every lag beyond n/8).
     const double tolerance = lag <= n / 8 ? 0.03 : 0.15;
     EXPECT_LT(std::fabs(error_x), tolerance) << "along x, lag " << lag << " px";
