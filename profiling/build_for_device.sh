@@ -13,7 +13,7 @@ cp "$BUILD/strehl" "$BUILD/tests/strehl_tests" .devbuild/
 # Every non-system, non-CUDA library the binaries load.
 ldd "$BUILD/strehl" "$BUILD/tests/strehl_tests" | awk '/=> \//{print $3}' | sort -u | while read -r lib; do
   case "$(basename "$lib")" in
-    libc.so*|libm.so*|libstdc++*|libgcc_s*|ld-linux*|libpthread*|libdl.so*|librt.so*) ;;
+    libc.so*|libm.so*|libstdc++*|libgcc_s*|ld-linux*|libpthread*|libdl.so*|librt.so*|libresolv*|libnsl*|libutil*) ;;
     libcuda*|libcufft*|libcublas*|libcudnn*|libnvrtc*|libnvJitLink*) ;;
     *) cp -L "$lib" .devbuild/lib/ ;;
   esac

@@ -28,6 +28,7 @@ ScienceCamera::ScienceCamera(const Context& ctx, const ScienceConfig& config, co
   psf_sum_ = Buffer<float>::zeros(ctx, {envs, N, N});
   strehl_se_ = Buffer<float>(ctx, {envs});
   strehl_se_sum_ = Buffer<float>::zeros(ctx, {envs});
+  frames_ = Buffer<int>::zeros(ctx, {1});
   peak_scratch_ = Buffer<float>(ctx, {envs});
 }
 
@@ -40,7 +41,7 @@ double ScienceCamera::pixel_arcsec() const {
 void ScienceCamera::reset_long_exposure() {
   psf_sum_.fill_zero();
   strehl_se_sum_.fill_zero();
-  frames_ = 0;
+  frames_.fill_zero();
 }
 
 // Napkin (P = 448, N = 1024): field write 8 MiB, FFT ~3 passes of 8 MiB, |.|^2 + accumulate 12 MiB,
@@ -74,27 +75,34 @@ void ScienceCamera::expose(const float* opd_um) {
     psf[i] = v;
     psf_sum[i] += v;
   });
-  ++frames_;
   segmented_max(ctx_, psf, envs_, plane, strehl_se_.data());
   const float* se = strehl_se_.data();
   float* se_sum = strehl_se_sum_.data();
-  for_each(ctx_, envs_, [=] STREHL_HD(int64_t e) { se_sum[e] += se[e]; });
+  int* frames = frames_.data();
+  for_each(ctx_, envs_, [=] STREHL_HD(int64_t e) {
+    se_sum[e] += se[e];
+    if (e == 0) ++*frames;
+  });
 }
+
+int64_t ScienceCamera::long_exposure_frames() const { return frames_.download()[0]; }
 
 std::vector<float> ScienceCamera::mean_short_exposure_strehl_host() const {
   auto sums = strehl_se_sum_.download();
-  for (auto& s : sums) s = frames_ > 0 ? float(s / double(frames_)) : 0.f;
+  const int64_t frames = long_exposure_frames();
+  for (auto& s : sums) s = frames > 0 ? float(s / double(frames)) : 0.f;
   return sums;
 }
 
 std::vector<float> ScienceCamera::short_exposure_strehl_host() const { return strehl_se_.download(); }
 
 std::vector<float> ScienceCamera::long_exposure_strehl_host() const {
-  if (frames_ == 0) return std::vector<float>(envs_, 0.f);
+  const int64_t frames = long_exposure_frames();
+  if (frames == 0) return std::vector<float>(envs_, 0.f);
   const int64_t plane = int64_t(fft_size_) * fft_size_;
   segmented_max(ctx_, psf_sum_.data(), envs_, plane, peak_scratch_.data());
   auto peaks = peak_scratch_.download();
-  for (auto& p : peaks) p = float(p / double(frames_));
+  for (auto& p : peaks) p = float(p / double(frames));
   return peaks;
 }
 
@@ -104,7 +112,8 @@ std::vector<float> ScienceCamera::centred_psf(int env, bool long_exposure) const
   std::vector<float> native(plane);
   const float* src = (long_exposure ? psf_sum_.data() : psf_.data()) + env * plane;
   ctx_.copy_to_host(native.data(), src, sizeof(float) * plane);
-  double scale = long_exposure && frames_ > 0 ? 1.0 / frames_ : 1.0;
+  const int64_t frames = long_exposure ? long_exposure_frames() : 1;
+  double scale = frames > 0 ? 1.0 / frames : 1.0;
   std::vector<float> centred(plane);
   for (int y = 0; y < N; ++y)
     for (int x = 0; x < N; ++x)

@@ -19,12 +19,13 @@ class ScienceCamera {
   ~ScienceCamera();
 
   // One short exposure of residual OPD (envs x P x P, um); accumulates the long exposure.
+  // Device work only: it may be captured in a CUDA graph.
   void expose(const float* opd_um);
   void reset_long_exposure();
 
   int fft_size() const { return fft_size_; }
   double pixel_arcsec() const;
-  int64_t long_exposure_frames() const { return frames_; }
+  int64_t long_exposure_frames() const;  // frames summed since the last reset (kept on the device)
   const float* short_exposure_psf() const { return psf_.data(); }  // envs x N x N, native FFT order
   const float* short_exposure_strehl() const { return strehl_se_.data(); }  // envs, on the device
   std::vector<float> short_exposure_strehl_host() const;
@@ -39,10 +40,10 @@ class ScienceCamera {
   ScienceConfig config_;
   const Pupil& pupil_;
   int envs_, fft_size_;
-  int64_t frames_ = 0;
   std::unique_ptr<Fft2d> fft_;
   Buffer<cfloat> field_;
   Buffer<float> psf_, psf_sum_, strehl_se_, strehl_se_sum_;
+  Buffer<int> frames_;  // device-side so that expose() is pure device work (CUDA-graph replayable)
   mutable Buffer<float> peak_scratch_;
 };
 

@@ -1,0 +1,39 @@
+// Replays a fixed sequence of device work as one CUDA graph: the first call runs the body directly
+// (so scratch buffers and plans reach their final size), the second captures it, later calls launch
+// the captured graph, one launch instead of dozens. The body must enqueue device work only: no host
+// state changes, no synchronisation. A different key (e.g. other input pointers) recaptures.
+// On the CPU the body simply runs every time.
+#pragma once
+#include <functional>
+
+#include "engine/core/context.h"
+
+namespace strehl {
+
+class CudaGraph {
+ public:
+  explicit CudaGraph(const Context& ctx) : ctx_(ctx) {
+#ifndef NDEBUG
+    enabled_ = false;  // debug builds synchronise after every launch, which a capture forbids
+#endif
+  }
+  ~CudaGraph();
+  CudaGraph(const CudaGraph&) = delete;
+  CudaGraph& operator=(const CudaGraph&) = delete;
+
+  void run(const void* key_a, const void* key_b, const std::function<void()>& body);
+  void set_enabled(bool enabled) { enabled_ = enabled; }
+  bool captured() const { return exec_ != nullptr; }
+
+ private:
+  void reset();
+  const Context& ctx_;
+  bool enabled_ = true;
+  int calls_ = 0;
+  const void* key_a_ = nullptr;
+  const void* key_b_ = nullptr;
+  void* graph_ = nullptr;  // cudaGraph_t
+  void* exec_ = nullptr;   // cudaGraphExec_t
+};
+
+}  // namespace strehl

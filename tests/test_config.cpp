@@ -1,0 +1,66 @@
+// Typed YAML configs: the built-in default is the paper file, base files merge, --set overrides
+// reach nested and list fields, and the resolved YAML round-trips.
+#include "engine/config/config_io.h"
+#include "engine/core/error.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+std::string configs() { return std::string(STREHL_SOURCE_DIR) + "/configs/"; }
+
+TEST(Config, BuiltInDefaultIsThePaperFileM9R12) {
+  SystemConfig builtin = load_config("");
+  SystemConfig file = load_config(configs() + "paper/m9_r12.yaml");
+  file.name = builtin.name;
+  EXPECT_EQ(config_to_yaml(builtin), config_to_yaml(file));
+}
+
+TEST(Config, SixPaperCasesDifferOnlyInMagnitudeAndR0) {
+  for (int m : {0, 9})
+    for (int r : {8, 12, 16}) {
+      SystemConfig c = load_config(configs() + "paper/m" + std::to_string(m) + "_r" + std::to_string(r) + ".yaml");
+      EXPECT_EQ(c.wfs.magnitude, m);
+      EXPECT_NEAR(c.atmosphere.r0_m, r / 100.0, 1e-12);
+      SystemConfig base = load_config(configs() + "paper/base.yaml");
+      c.wfs.magnitude = base.wfs.magnitude;
+      c.atmosphere.r0_m = base.atmosphere.r0_m;
+      c.name = base.name;
+      EXPECT_EQ(config_to_yaml(c), config_to_yaml(base));
+    }
+}
+
+TEST(Config, SmallInheritsFromPaperBase) {
+  SystemConfig c = load_config(configs() + "small.yaml");
+  EXPECT_EQ(c.pupil.pixels, 64);
+  EXPECT_EQ(c.dm.actuators, 8);
+  EXPECT_EQ(c.atmosphere.layers.size(), 3u);
+  EXPECT_DOUBLE_EQ(c.wfs.wavelength_um, 0.85);  // from the base
+}
+
+TEST(Config, SetOverridesNestedAndListFields) {
+  SystemConfig c = load_config(configs() + "small.yaml",
+                               {"atmosphere.r0_m=0.16", "atmosphere.layers.2.wind_speed_mps=40", "wfs.apex=corner",
+                                "loop.envs=4", "wfs.photon_noise=false"});
+  EXPECT_DOUBLE_EQ(c.atmosphere.r0_m, 0.16);
+  EXPECT_DOUBLE_EQ(c.atmosphere.layers[2].wind_speed_mps, 40);
+  EXPECT_DOUBLE_EQ(c.atmosphere.layers[0].wind_speed_mps, 15);
+  EXPECT_EQ(c.wfs.apex, "corner");
+  EXPECT_EQ(c.loop.envs, 4);
+  EXPECT_FALSE(c.wfs.photon_noise);
+  EXPECT_EQ(c.pupil.pixels, 64);  // the file's values survive the overrides
+  EXPECT_THROW(load_config("", {"atmosphere.layers.7.fraction=1"}), Error);
+  EXPECT_THROW(load_config("", {"loop.envs=2.5"}), Error);
+  EXPECT_THROW(load_config("", {"wfs.bogus=1"}), Error);
+}
+
+TEST(Config, ResolvedYamlRoundTrips) {
+  SystemConfig c = load_config(configs() + "small.yaml", {"atmosphere.L0_m=25.5"});
+  std::string yaml = config_to_yaml(c);
+  std::string path = ::testing::TempDir() + "/strehl_roundtrip.yaml";
+  save_config(c, path);
+  EXPECT_EQ(config_to_yaml(load_config(path)), yaml);
+}
+
+}  // namespace
+}  // namespace strehl
