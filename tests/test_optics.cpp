@@ -52,11 +52,11 @@ TEST(Flux, PhotonsPerFrameFromMagnitude) {
 TEST(Flux, ImageHoldsExactPhotonBudgetBeforeNoise) {
   auto ctx = testing::cpu_context();
   SystemConfig c = small_config();
+  c.wfs.propagation = "full";  // the whole camera image (pruned keeps only the pupil images)
   Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
   PyramidWfs wfs(*ctx, c.wfs, c.telescope, pupil, 1, c.loop.frame_s, 1);
   auto opd = Buffer<float>::from_host(*ctx, {1, 64, 64}, tilt_opd(64, 0.3, 0.85));
   wfs.sense(opd.data(), 3, true);
-  auto image = Buffer<float>(*ctx, {1}).download();
   std::vector<float> clean(wfs.camera_px() * wfs.camera_px());
   ctx->copy_to_host(clean.data(), wfs.image(), clean.size() * sizeof(float));
   double total = std::accumulate(clean.begin(), clean.end(), 0.0);
