@@ -19,6 +19,7 @@ struct BenchOptions {
   std::string envs = "1,8,64";
   int frames = 0;
   int warmup = 0;
+  bool no_graph = false;
 };
 
 std::vector<int> parse_list(const std::string& text) {
@@ -47,11 +48,13 @@ void bench_sim(const BenchOptions& o) {
                                       std::vector<std::string>{"system", "device", "envs", "frames", "ms_per_frame",
                                                                "frames_per_s", "env_frames_per_s"});
   }
-  std::cout << "bench sim: " << s.config.name << ", " << describe_device(ctx.device()) << ", " << frames
+  std::cout << "bench sim: " << s.config.name << " (wfs.propagation " << s.config.wfs.propagation << ", "
+            << (o.no_graph ? "no CUDA graph" : "CUDA graph") << "), " << describe_device(ctx.device()) << ", " << frames
             << " timed frames after " << warmup << " warm-up\n";
   std::cout << "  envs   ms/frame   frames/s   env-frames/s\n";
   for (int envs : parse_list(o.envs)) {
     AoEnv env(ctx, s.config, envs);
+    env.set_use_graphs(!o.no_graph);
     // Non-zero commands so that the mirror path does real work.
     std::mt19937 rng(1);
     std::normal_distribution<float> volts(0.f, 5.f);
@@ -85,6 +88,7 @@ void register_bench(CLI::App& app) {
   sim->add_option("--frames", o->frames, "timed frames per batch size (default 200 on GPU, 5 on CPU)")
       ->check(CLI::PositiveNumber);
   sim->add_option("--warmup", o->warmup, "untimed frames first")->check(CLI::PositiveNumber);
+  sim->add_flag("--no-graph", o->no_graph, "launch kernel by kernel instead of replaying a CUDA graph");
   sim->callback([o] { bench_sim(*o); });
 }
 

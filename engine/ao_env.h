@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "engine/atmosphere/atmosphere.h"
+#include "engine/core/cuda_graph.h"
 #include "engine/config/system_config.h"
 #include "engine/optics/deformable_mirror.h"
 #include "engine/optics/pupil.h"
@@ -22,6 +23,9 @@ class AoEnv {
   // commands now on the mirrors; WFS exposure and measurement; science exposure and Strehl.
   // hddm_v (envs x hddm_actuators) and tt_v (envs x 2) are device arrays in volts, or nullptr for none.
   void step(const float* hddm_v, const float* tt_v);
+
+  // On the GPU everything after the atmosphere is replayed as one CUDA graph (default on).
+  void set_use_graphs(bool enabled) { graph_.set_enabled(enabled); }
 
   int envs() const { return envs_; }
   uint64_t frame() const { return frame_; }
@@ -48,6 +52,8 @@ class AoEnv {
   PyramidWfs wfs_;
   ScienceCamera science_;
   Buffer<float> turbulence_, residual_;
+  Buffer<uint64_t> frame_on_device_;  // noise key of the WFS, advanced inside the graph
+  CudaGraph graph_;
 };
 
 }  // namespace strehl

@@ -148,3 +148,35 @@ TEST(OpticsParity, EnvironmentFrames) {
 
 }  // namespace
 }  // namespace strehl
+
+namespace strehl {
+namespace {
+
+// The captured frame graph replays exactly the kernels of a direct frame: same results bitwise,
+// and new noise on every replay (the noise key is a device counter).
+TEST(GraphParity, ReplayEqualsDirectLaunches) {
+  STREHL_GPU_OR_SKIP(gpu);
+  SystemConfig c = small_config();
+  const int envs = 2, P = c.pupil.pixels;
+  std::vector<float> residual[2], meas[2], le[2];
+  for (int g = 0; g < 2; ++g) {
+    AoEnv env(*gpu, c, envs);
+    env.set_use_graphs(g == 1);
+    std::vector<float> previous;
+    for (int f = 0; f < 6; ++f) {
+      env.step(nullptr, nullptr);
+      auto m = download(*gpu, env.wfs().measurement(), size_t(envs) * env.wfs().measurement_count());
+      if (!previous.empty()) EXPECT_NE(m, previous) << "frame " << f << " repeated the last frame's signals";
+      previous = m;
+    }
+    residual[g] = download(*gpu, env.residual_opd(), size_t(envs) * P * P);
+    meas[g] = previous;
+    le[g] = env.science().long_exposure_strehl_host();
+  }
+  EXPECT_EQ(residual[1], residual[0]);
+  EXPECT_EQ(meas[1], meas[0]);
+  EXPECT_EQ(le[1], le[0]);
+}
+
+}  // namespace
+}  // namespace strehl

@@ -149,7 +149,13 @@ void PyramidWfs::take_reference() {
   ctx_.synchronize();
 }
 
-void PyramidWfs::sense(const float* opd_um, uint64_t frame, bool noise) {
+void PyramidWfs::sense(const float* opd_um, uint64_t frame, bool noise) { sense_frame(opd_um, frame, nullptr, noise); }
+
+void PyramidWfs::sense_at_device_frame(const float* opd_um, const uint64_t* frame_on_device, bool noise) {
+  sense_frame(opd_um, 0, frame_on_device, noise);
+}
+
+void PyramidWfs::sense_frame(const float* opd_um, uint64_t frame, const uint64_t* frame_on_device, bool noise) {
   const int N = config_.fft_size, P = pupil_.pixels(), C = camera_px_, bin = binning_;
   const int64_t plane = int64_t(N) * N, pupil_plane = int64_t(P) * P, camera_plane = int64_t(C) * C;
   const int origin = (N - P) / 2;
@@ -232,7 +238,7 @@ void PyramidWfs::sense(const float* opd_um, uint64_t frame, bool noise) {
   const uint32_t seed = seed_;
   for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
     int64_t e = i / camera_plane, c = i - e * camera_plane;
-    uint64_t index = frame * uint64_t(camera_plane) + uint64_t(c);
+    uint64_t index = (frame_on_device ? *frame_on_device : frame) * uint64_t(camera_plane) + uint64_t(c);
     RandomKey photon_key{seed + uint32_t(e), uint32_t(RandomStream::photon_noise)};
     RandomKey read_key{seed + uint32_t(e), uint32_t(RandomStream::read_noise)};
     float v = poisson ? float(poisson_sample(photon_key, index, image[i])) : image[i];

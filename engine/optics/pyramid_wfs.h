@@ -30,6 +30,9 @@ class PyramidWfs {
   // One exposure on residual OPD (envs x P x P, um). `frame` keys the noise streams (env e uses
   // seed + e), so a rerun with the same frames draws the same noise. noise=false for calibration.
   void sense(const float* opd_um, uint64_t frame, bool noise = true);
+  // The same with the frame number read on the device, so a captured CUDA graph draws new noise
+  // on every replay (the caller advances the counter).
+  void sense_at_device_frame(const float* opd_um, const uint64_t* frame_on_device, bool noise = true);
 
   // envs x C x C photons, before noise. The whole camera (light outside the pupil images included)
   // holds the photon budget; with wfs.propagation = "pruned" only the four pupil-image regions are
@@ -56,6 +59,7 @@ class PyramidWfs {
   std::pair<int, int> pupil_image_origin(int q) const;
 
  private:
+  void sense_frame(const float* opd_um, uint64_t frame, const uint64_t* frame_on_device, bool noise);
   void build_masks();
   void take_reference();
   const Context& ctx_;

@@ -1,0 +1,11 @@
+#include "kernels/counter.h"
+
+#include "kernels/launch.h"
+
+namespace strehl {
+
+void increment_counter(const Context& ctx, uint64_t* counter) {
+  for_each(ctx, 1, [=] STREHL_HD(int64_t) { ++*counter; });
+}
+
+}  // namespace strehl
