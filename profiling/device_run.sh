@@ -16,8 +16,11 @@ for step in $steps; do
     tests)
       .devbuild/strehl_tests --gtest_brief=1 2>&1 | tee "$OUT/tests.log" | tail -25 ;;
     bench)
-      .devbuild/strehl bench sim --envs 1,8,64 --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
-      .devbuild/strehl bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
+      B=.devbuild/strehl
+      $B bench sim --envs 1,8,64 --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8 --no-graph 2>&1 | tee -a "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8 --set wfs.propagation=full 2>&1 | tee -a "$OUT/bench_sim.log"
+      $B bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
     torch)
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py pwfs 2>&1 | tee "$OUT/torch_pwfs.log" ;;
     run)

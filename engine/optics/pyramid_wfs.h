@@ -33,6 +33,9 @@ class PyramidWfs {
   // The same with the frame number read on the device, so a captured CUDA graph draws new noise
   // on every replay (the caller advances the counter).
   void sense_at_device_frame(const float* opd_um, const uint64_t* frame_on_device, bool noise = true);
+  // Both of the above (frame_on_device wins when set). Public only because CUDA device lambdas may
+  // not live in private member functions.
+  void sense_frame(const float* opd_um, uint64_t frame, const uint64_t* frame_on_device, bool noise);
 
   // envs x C x C photons, before noise. The whole camera (light outside the pupil images included)
   // holds the photon budget; with wfs.propagation = "pruned" only the four pupil-image regions are
@@ -59,7 +62,6 @@ class PyramidWfs {
   std::pair<int, int> pupil_image_origin(int q) const;
 
  private:
-  void sense_frame(const float* opd_um, uint64_t frame, const uint64_t* frame_on_device, bool noise);
   void build_masks();
   void take_reference();
   const Context& ctx_;
