@@ -260,6 +260,27 @@ TEST(Mirror, GaussianInfluenceAndPaperGeometry) {
   EXPECT_EQ(dm.influence(centre_act, 0, 0), 0.0);
 }
 
+TEST(Mirror, BatchedShapesEqualOneEnvironmentAtATime) {
+  auto ctx = testing::cpu_context();
+  SystemConfig c = small_config();
+  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
+  DeformableMirror dm(*ctx, c.dm, pupil);
+  const int envs = 11, n = dm.actuator_count(), P = c.pupil.pixels;  // crosses the 8-env thread groups
+  std::vector<float> cmd(size_t(envs) * n);
+  for (size_t i = 0; i < cmd.size(); ++i) cmd[i] = float(std::sin(0.7 * i) * 20);
+  auto d_cmd = Buffer<float>::from_host(*ctx, {envs, n}, cmd);
+  auto batched = Buffer<float>::zeros(*ctx, {envs, P, P});
+  dm.add_opd(d_cmd.data(), envs, batched.data());
+  auto all = batched.download();
+  for (int e = 0; e < envs; ++e) {
+    std::vector<float> one_cmd(cmd.begin() + size_t(e) * n, cmd.begin() + size_t(e + 1) * n);
+    auto d_one = Buffer<float>::from_host(*ctx, {1, n}, one_cmd);
+    auto one = Buffer<float>::zeros(*ctx, {1, P, P});
+    dm.add_opd(d_one.data(), 1, one.data());
+    EXPECT_EQ(one.download(), std::vector<float>(all.begin() + size_t(e) * P * P, all.begin() + size_t(e + 1) * P * P));
+  }
+}
+
 TEST(Mirror, TipTiltVoltIsHalfMilliarcsec) {
   auto ctx = testing::cpu_context();
   SystemConfig c;

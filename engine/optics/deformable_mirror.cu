@@ -81,21 +81,32 @@ void DeformableMirror::build_operator() {
   entry_weight_ = Buffer<float>::from_host(ctx_, {int64_t(entry_weight.size())}, entry_weight);
 }
 
-// Napkin: ~3.5M (pixel, actuator) entries for the paper HDDM: 28 MB of index+weight read per frame,
-// shared by all environments in L2 when envs run back to back; ~3.5M FMAs per environment.
+// Napkin: ~3.5M (pixel, actuator) entries for the paper HDDM, 28 MB of index + weight. Each thread
+// takes one pupil pixel for up to 8 environments, so the entries are read envs/8 times, not envs
+// times; ~3.5M FMAs per environment. The per-env summation order is the same on both drivers.
 void DeformableMirror::add_opd(const float* commands_v, int envs, float* opd_um) const {
+  constexpr int kEnvsPerThread = 8;
   const int* pixel_index = pixel_index_.data();
   const int* row_start = row_start_.data();
   const int* entry_actuator = entry_actuator_.data();
   const float* entry_weight = entry_weight_.data();
   const int64_t rows = rows_, plane = int64_t(pupil_.pixels()) * pupil_.pixels();
   const int n = actuator_count();
-  for_each(ctx_, rows * envs, [=] STREHL_HD(int64_t i) {
-    int64_t e = i / rows, r = i - e * rows;
-    const float* c = commands_v + e * n;
-    float acc = 0.f;
-    for (int k = row_start[r]; k < row_start[r + 1]; ++k) acc += entry_weight[k] * c[entry_actuator[k]];
-    opd_um[e * plane + pixel_index[r]] += acc;
+  const int64_t groups = (envs + kEnvsPerThread - 1) / kEnvsPerThread;
+  for_each(ctx_, rows * groups, [=] STREHL_HD(int64_t i) {
+    const int64_t g = i / rows, r = i - g * rows;
+    const int e0 = int(g) * kEnvsPerThread, count = envs - e0 < kEnvsPerThread ? envs - e0 : kEnvsPerThread;
+    float acc[kEnvsPerThread] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+    for (int k = row_start[r]; k < row_start[r + 1]; ++k) {
+      const float w = entry_weight[k];
+      const float* c = commands_v + int64_t(e0) * n + entry_actuator[k];
+#if defined(__CUDACC__)
+#pragma unroll
+#endif
+      for (int j = 0; j < kEnvsPerThread; ++j)
+        if (j < count) acc[j] += w * c[int64_t(j) * n];
+    }
+    for (int j = 0; j < count; ++j) opd_um[(e0 + j) * plane + pixel_index[r]] += acc[j];
   });
 }
 
