@@ -1,6 +1,7 @@
 // strehl bench sim: open-loop frames per second of the system (atmosphere, mirror OPD from a
 // command vector, pyramid WFS with masked-pixel measurement, science PSF and Strehl) for several
 // batch sizes, timed with CUDA events after a warm-up. A benchmark, never a test.
+#include <functional>
 #include <iostream>
 #include <random>
 #include <sstream>
@@ -20,7 +21,33 @@ struct BenchOptions {
   int frames = 0;
   int warmup = 0;
   bool no_graph = false;
+  bool stages = false;
 };
+
+// Per-stage device time of a frame (each stage timed on its own over many frames, no graph).
+void print_stage_times(const Context& ctx, AoEnv& env, const float* hddm, const float* tt, int frames) {
+  DeviceTimer timer(ctx);
+  auto time_stage = [&](const char* name, const std::function<void()>& stage) {
+    stage();
+    timer.start();
+    for (int f = 0; f < frames; ++f) stage();
+    double us = timer.stop_ms() * 1e3 / frames;
+    std::printf("         %-34s %9.1f us/frame  %8.1f us/env\n", name, us, us / env.envs());
+  };
+  const int P = env.config().pupil.pixels;
+  Buffer<float> opd(ctx, {env.envs(), P, P});
+  opd.fill_zero();
+  time_stage("atmosphere (advance + pupil read)", [&] {
+    env.atmosphere().advance();
+    env.atmosphere().add_opd(opd.data());
+  });
+  time_stage("mirrors (HDDM + TT OPD)", [&] {
+    env.hddm().add_opd(hddm, env.envs(), opd.data());
+    env.tip_tilt().add_opd(tt, env.envs(), opd.data());
+  });
+  time_stage("pyramid WFS (image, noise, signals)", [&] { env.wfs().sense(opd.data(), uint64_t(7), true); });
+  time_stage("science camera (PSF, SE/LE Strehl)", [&] { env.science().expose(opd.data()); });
+}
 
 std::vector<int> parse_list(const std::string& text) {
   std::vector<int> out;
@@ -48,7 +75,8 @@ void bench_sim(const BenchOptions& o) {
                                       std::vector<std::string>{"system", "device", "envs", "frames", "ms_per_frame",
                                                                "frames_per_s", "env_frames_per_s"});
   }
-  std::cout << "bench sim: " << s.config.name << " (wfs.propagation " << s.config.wfs.propagation << ", "
+  std::cout << "bench sim: " << s.config.name << " (wfs.propagation " << s.config.wfs.propagation
+            << ", science.window_px " << s.config.science.window_px << ", "
             << (o.no_graph ? "no CUDA graph" : "CUDA graph") << "), " << describe_device(ctx.device()) << ", " << frames
             << " timed frames after " << warmup << " warm-up\n";
   std::cout << "  envs   ms/frame   frames/s   env-frames/s\n";
@@ -70,6 +98,7 @@ void bench_sim(const BenchOptions& o) {
     double ms = timer.stop_ms() / frames;
     double fps = 1e3 / ms;
     std::printf("  %4d   %8.3f   %8.1f   %12.1f\n", envs, ms, fps, fps * envs);
+    if (o.stages) print_stage_times(ctx, env, d_hddm.data(), d_tt.data(), frames);
     if (csv)
       csv->row({s.config.name, device_name(ctx.device()), csv_value(envs), csv_value(frames), csv_value(ms),
                 csv_value(fps), csv_value(fps * envs)});
@@ -89,6 +118,7 @@ void register_bench(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   sim->add_option("--warmup", o->warmup, "untimed frames first")->check(CLI::PositiveNumber);
   sim->add_flag("--no-graph", o->no_graph, "launch kernel by kernel instead of replaying a CUDA graph");
+  sim->add_flag("--stages", o->stages, "also time each stage of the frame on its own");
   sim->callback([o] { bench_sim(*o); });
 }
 

@@ -107,7 +107,9 @@ void run_psf(const ProbeOptions& o) {
   auto phase = read_phase_file(o.phase, P);
   prepare_output_dir(o.common.out);
   Pupil pupil(ctx, c.telescope, P);
-  ScienceCamera camera(ctx, c.science, pupil, 1);
+  ScienceConfig whole = c.science;
+  whole.window_px = 0;  // this command shows the whole PSF, whatever the loop uses
+  ScienceCamera camera(ctx, whole, pupil, 1);
   auto opd = Buffer<float>::from_host(ctx, {1, P, P}, phase);
   camera.expose(opd.data());
   const int N = camera.fft_size();

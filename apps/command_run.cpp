@@ -50,7 +50,8 @@ void run_loop(const RunOptions& options) {
       .set("L0_m", config.atmosphere.L0_m)
       .set("wavelength_um", config.science.wavelength_um)
       .set("photons_per_frame", env.wfs().photons())
-      .set("psf_pixel_arcsec", env.science().pixel_arcsec());
+      .set("psf_pixel_arcsec", env.science().pixel_arcsec())
+      .set("psf_size_px", env.science().psf_size());
   write_run_files(dir, session, meta);
   std::cerr << "strehl: writing to " << dir << "\n";
 
@@ -77,7 +78,7 @@ void run_loop(const RunOptions& options) {
   progress.finish();
 
   // Final products: the last window's long-exposure PSF and the last residual OPD of every env.
-  const int N = env.science().fft_size(), P = config.pupil.pixels;
+  const int N = env.science().psf_size(), P = config.pupil.pixels;
   auto psf = env.science().centred_psf(0, true);
   write_npy(dir + "/psf_le.npy", psf.data(), {N, N});
   write_fits(dir + "/psf_le.fits", psf.data(), {N, N},

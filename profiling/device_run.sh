@@ -17,9 +17,10 @@ for step in $steps; do
       .devbuild/strehl_tests --gtest_brief=1 2>&1 | tee "$OUT/tests.log" | tail -25 ;;
     bench)
       B=.devbuild/strehl
-      $B bench sim --envs 1,8,64 --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8,64 --stages --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8,64 --stages --set science.window_px=0 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim --envs 1,8 --no-graph 2>&1 | tee -a "$OUT/bench_sim.log"
-      $B bench sim --envs 1,8 --set wfs.propagation=full 2>&1 | tee -a "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8 --set wfs.propagation=full --set science.window_px=0 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
     torch)
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py pwfs 2>&1 | tee "$OUT/torch_pwfs.log" ;;

@@ -233,6 +233,33 @@ TEST(Strehl, LongExposureIsPeakOfSummedPsfNotMeanOfShortExposures) {
   EXPECT_NEAR(cam.long_exposure_strehl_host()[0], se1, 1e-6);
 }
 
+TEST(Strehl, WindowByMatrixFourierTransformEqualsFftPixels) {
+  auto ctx = testing::cpu_context();
+  SystemConfig c = small_config();
+  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
+  ScienceConfig windowed = c.science;
+  windowed.window_px = 24;
+  ScienceCamera full(*ctx, c.science, pupil, 2), window(*ctx, windowed, pupil, 2);
+  const int N = full.fft_size(), W = windowed.window_px;
+  for (double t : {0.3, -0.8}) {  // two frames with the peak off-centre but inside the window
+    std::vector<float> opd = tilt_opd(64, t, c.science.wavelength_um, 2);
+    for (size_t i = 0; i < opd.size(); ++i) opd[i] += float(0.04 * std::sin(0.37 * i) * std::cos(0.011 * i));
+    auto d = Buffer<float>::from_host(*ctx, {2, 64, 64}, opd);
+    full.expose(d.data());
+    window.expose(d.data());
+  }
+  for (bool le : {false, true}) {
+    auto a = full.centred_psf(1, le), b = window.centred_psf(1, le);
+    std::vector<float> crop_a;
+    for (int y = 0; y < W; ++y)
+      for (int x = 0; x < W; ++x) crop_a.push_back(a[size_t(y + N / 2 - W / 2) * N + x + N / 2 - W / 2]);
+    EXPECT_LT(testing::relative_l2(b, crop_a), 1e-5) << (le ? "long" : "short") << " exposure";
+  }
+  EXPECT_NEAR(window.short_exposure_strehl_host()[0], full.short_exposure_strehl_host()[0], 1e-5);
+  EXPECT_NEAR(window.long_exposure_strehl_host()[1], full.long_exposure_strehl_host()[1], 1e-5);
+  EXPECT_EQ(window.psf_size(), W);
+}
+
 TEST(Mirror, GaussianInfluenceAndPaperGeometry) {
   auto ctx = testing::cpu_context();
   SystemConfig c;

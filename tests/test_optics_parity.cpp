@@ -100,10 +100,11 @@ TEST(OpticsParity, PyramidModulatedCornerApex) {
   expect_wfs_parity(c, 2);
 }
 
-TEST(OpticsParity, ScienceCamera) {
+void expect_science_parity(int window_px) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
   SystemConfig c;
+  c.science.window_px = window_px;
   const int envs = 2, P = c.pupil.pixels;
   std::vector<float> psf[2], se[2], le[2];
   int i = 0;
@@ -123,6 +124,9 @@ TEST(OpticsParity, ScienceCamera) {
   EXPECT_LT(testing::relative_l2(se[1], se[0]), testing::kParityPipeline);
   EXPECT_LT(testing::relative_l2(le[1], le[0]), testing::kParityPipeline);
 }
+
+TEST(OpticsParity, ScienceCameraFft) { expect_science_parity(0); }
+TEST(OpticsParity, ScienceCameraWindow) { expect_science_parity(64); }
 
 TEST(OpticsParity, EnvironmentFrames) {
   STREHL_GPU_OR_SKIP(gpu);

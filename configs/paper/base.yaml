@@ -39,7 +39,8 @@ dm:
   tt_arcsec_per_volt: 0.0005
 science:
   wavelength_um: 1.6
-  fft_size: 0            # automatic: 1024 for a 448 px pupil
+  fft_size: 0            # automatic: 1024 for a 448 px pupil (2.29 px per lambda/D)
+  window_px: 128         # Strehl from the 128 x 128 px (+-28 lambda/D) about the axis, by MFT; 0: whole PSF by FFT
 loop:
   frame_s: 0.001
   frames: 5000

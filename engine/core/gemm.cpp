@@ -1,6 +1,9 @@
 #include "engine/core/gemm.h"
 
 #include <Eigen/Dense>
+#include <complex>
+
+#include "engine/core/buffer.h"
 
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
@@ -34,6 +37,38 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
     C = alpha * product;
   else
     C = alpha * product + beta * C;
+}
+
+void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                          const cfloat* a, int lda, int64_t stride_a, const cfloat* b, int ldb, int64_t stride_b,
+                          cfloat* c, int ldc, int64_t stride_c, int batch) {
+  if (m == 0 || n == 0 || batch == 0) return;
+  if (ctx.on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
+    const cuComplex one{1.f, 0.f}, zero{0.f, 0.f};
+    STREHL_CUBLAS_CHECK(cublasCgemmStridedBatched(
+        static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k, &one,
+        reinterpret_cast<const cuComplex*>(a), lda, stride_a, reinterpret_cast<const cuComplex*>(b), ldb, stride_b,
+        &zero, reinterpret_cast<cuComplex*>(c), ldc, stride_c, batch));
+#endif
+    return;
+  }
+  using Complex = std::complex<float>;
+  using Matrix = Eigen::Matrix<Complex, Eigen::Dynamic, Eigen::Dynamic, Eigen::ColMajor>;
+  using ConstMap = Eigen::Map<const Matrix, 0, Eigen::OuterStride<>>;
+  using Map = Eigen::Map<Matrix, 0, Eigen::OuterStride<>>;
+  int a_rows = trans_a == Transpose::yes ? k : m, a_cols = trans_a == Transpose::yes ? m : k;
+  int b_rows = trans_b == Transpose::yes ? n : k, b_cols = trans_b == Transpose::yes ? k : n;
+  for (int i = 0; i < batch; ++i) {
+    ConstMap A(reinterpret_cast<const Complex*>(a + i * stride_a), a_rows, a_cols, Eigen::OuterStride<>(lda));
+    ConstMap B(reinterpret_cast<const Complex*>(b + i * stride_b), b_rows, b_cols, Eigen::OuterStride<>(ldb));
+    Map C(reinterpret_cast<Complex*>(c + i * stride_c), m, n, Eigen::OuterStride<>(ldc));
+    if (trans_a == Transpose::yes && trans_b == Transpose::yes) C.noalias() = A.transpose() * B.transpose();
+    else if (trans_a == Transpose::yes) C.noalias() = A.transpose() * B;
+    else if (trans_b == Transpose::yes) C.noalias() = A * B.transpose();
+    else C.noalias() = A * B;
+  }
 }
 
 }  // namespace strehl

@@ -1,6 +1,8 @@
 // Dense matrix products C = alpha op(A) op(B) + beta C in column-major storage (BLAS convention):
 // cuBLAS on the GPU (strict fp32), Eigen on the CPU.
 #pragma once
+#include <cstdint>
+
 #include "engine/core/context.h"
 
 namespace strehl {
@@ -9,5 +11,12 @@ enum class Transpose { no, yes };
 
 void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const float* a,
           int lda, const float* b, int ldb, float beta, float* c, int ldc);
+
+struct cfloat;
+// Batched complex products C_b = op(A_b) op(B_b) (op: transpose, never conjugate), column-major,
+// matrix b at base + b * stride. cuBLAS CgemmStridedBatched on the GPU, Eigen per matrix on the CPU.
+void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                          const cfloat* a, int lda, int64_t stride_a, const cfloat* b, int ldb, int64_t stride_b,
+                          cfloat* c, int ldc, int64_t stride_c, int batch);
 
 }  // namespace strehl
