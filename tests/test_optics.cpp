@@ -11,12 +11,13 @@
 #include "engine/optics/pyramid_wfs.h"
 #include "engine/optics/science_camera.h"
 #include "engine/optics/tip_tilt_stage.h"
+#include "tests/test_inputs.h"
 #include "tests/test_support.h"
 
 namespace strehl {
 namespace {
 
-SystemConfig small_config() { return load_config(std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml"); }
+using testing::small_config;
 
 std::vector<float> crop(const std::vector<float>& image, int width, int x0, int y0, int size) {
   std::vector<float> out;

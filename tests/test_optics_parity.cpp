@@ -5,37 +5,17 @@
 
 #include "engine/ao_env.h"
 #include "engine/config/config_io.h"
+#include "tests/test_inputs.h"
 #include "tests/test_support.h"
 
 namespace strehl {
 namespace {
 
-SystemConfig small_config() { return load_config(std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml"); }
+using testing::small_config;
 
-// A smooth random phase screen plus a tilt, in um: O(1) WFS signals, not a flat-wavefront zero.
-std::vector<float> test_phase(int envs, int P, unsigned seed, double rms_um) {
-  std::mt19937 rng(seed);
-  std::normal_distribution<double> normal(0, 1);
-  std::vector<float> opd(size_t(envs) * P * P);
-  for (int e = 0; e < envs; ++e) {
-    double a[6];
-    for (double& v : a) v = normal(rng);
-    for (int y = 0; y < P; ++y)
-      for (int x = 0; x < P; ++x) {
-        double u = (x - 0.5 * P) / P, v = (y - 0.5 * P) / P;
-        double value = a[0] * u + a[1] * v + a[2] * std::sin(7 * u + a[3]) * std::cos(5 * v) + a[4] * std::cos(13 * u * v + a[5]);
-        opd[(size_t(e) * P + y) * P + x] = float(rms_um * value);
-      }
-  }
-  return opd;
-}
+using testing::test_phase;
 
-template <class T>
-std::vector<T> download(const Context& ctx, const T* p, size_t n) {
-  std::vector<T> out(n);
-  ctx.copy_to_host(out.data(), p, n * sizeof(T));
-  return out;
-}
+using testing::download;
 
 TEST(OpticsParity, MirrorsAddTheSameOpd) {
   STREHL_GPU_OR_SKIP(gpu);
