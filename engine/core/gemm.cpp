@@ -30,13 +30,15 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
   ConstMap A(a, a_rows, a_cols, Eigen::OuterStride<>(lda));
   ConstMap B(b, b_rows, b_cols, Eigen::OuterStride<>(ldb));
   Map C(c, m, n, Eigen::OuterStride<>(ldc));
-  Matrix product = trans_a == Transpose::yes ? (trans_b == Transpose::yes ? Matrix(A.transpose() * B.transpose())
-                                                                           : Matrix(A.transpose() * B))
-                                             : (trans_b == Transpose::yes ? Matrix(A * B.transpose()) : Matrix(A * B));
+  // noalias products straight into C: no temporary matrix per call (the frame loop calls this).
   if (beta == 0.0f)
-    C = alpha * product;
-  else
-    C = alpha * product + beta * C;
+    C.setZero();
+  else if (beta != 1.0f)
+    C *= beta;
+  if (trans_a == Transpose::yes && trans_b == Transpose::yes) C.noalias() += alpha * (A.transpose() * B.transpose());
+  else if (trans_a == Transpose::yes) C.noalias() += alpha * (A.transpose() * B);
+  else if (trans_b == Transpose::yes) C.noalias() += alpha * (A * B.transpose());
+  else C.noalias() += alpha * (A * B);
 }
 
 void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k,
