@@ -16,8 +16,6 @@ wfs:
   magnitude: 6.0
 dm:
   actuators: 8
-science:
-  window_px: 0           # the whole 256 x 256 PSF: cheap at this size
 loop:
   frames: 2000
   frames_cpu: 2000

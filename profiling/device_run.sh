@@ -18,16 +18,16 @@ for step in $steps; do
     bench)
       B=.devbuild/strehl
       $B bench sim --envs 1,8,64 --stages --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
-      $B bench sim --envs 1,8,64 --stages --set science.window_px=0 2>&1 | tee -a "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8,64 --stages --set science.window_px=128 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim --envs 1,8 --no-graph 2>&1 | tee -a "$OUT/bench_sim.log"
-      $B bench sim --envs 1,8 --set wfs.propagation=full --set science.window_px=0 2>&1 | tee -a "$OUT/bench_sim.log"
+      $B bench sim --envs 1,8 --set wfs.propagation=full 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
     torch)
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py pwfs 2>&1 | tee "$OUT/torch_pwfs.log" ;;
     quick)  # the GPU paths changed since the last full run, and the headline benchmark
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:PyramidPruned.Gpu*' 2>&1 | tee "$OUT/tests.log" | tail -4
       .devbuild/strehl bench sim --envs 1,8,64 --stages --frames 100 --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
-      .devbuild/strehl bench sim --envs 1,8 --frames 100 --set science.window_px=0 2>&1 | tee -a "$OUT/bench_sim.log" ;;
+      .devbuild/strehl bench sim --envs 1,8 --frames 100 --set science.window_px=128 2>&1 | tee -a "$OUT/bench_sim.log" ;;
     run)
       .devbuild/strehl run --frames 2000 --envs 4 --out "$OUT/run" 2>&1 | tail -8 ;;
   esac

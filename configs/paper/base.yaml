@@ -40,7 +40,8 @@ dm:
 science:
   wavelength_um: 1.6
   fft_size: 0            # automatic: 1024 for a 448 px pupil (2.29 px per lambda/D)
-  window_px: 128         # Strehl from the 128 x 128 px (+-28 lambda/D) about the axis, by MFT; 0: whole PSF by FFT
+  window_px: 0           # 0: whole PSF by FFT, peak anywhere (COMPASS); e.g. 128: only the 128 x 128 px
+                         # (+-28 lambda/D) about the axis, by matrix Fourier transform (GPU path not yet run)
 loop:
   frame_s: 0.001
   frames: 5000

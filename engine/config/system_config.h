@@ -105,7 +105,7 @@ struct DmConfig {
 struct ScienceConfig {
   double wavelength_um = 1.6;
   int fft_size = 0;    // 0: the smallest power of two above 2 x pupil pixels (COMPASS)
-  int window_px = 128; // 0: the whole PSF by FFT; W > 0: only the W x W pixels about the axis, by MFT
+  int window_px = 0;   // 0: the whole PSF by FFT; W > 0: only the W x W pixels about the axis, by MFT
   template <class V> void visit(V& v) {
     v.field("wavelength_um", wavelength_um, "science wavelength in um", v.positive());
     v.field("fft_size", fft_size, "PSF sampling as an FFT size (0: automatic)", v.range(0, 16384));
