@@ -45,7 +45,7 @@ science:
 loop:
   frame_s: 0.001
   frames: 5000
-  frames_cpu: 300        # a paper-size frame takes ~0.16 s on 2 CPU cores: ~1 min in all
+  frames_cpu: 1000       # a paper-size frame takes ~50 ms on 2 CPU cores: ~1 min in all
   window_frames: 1000
   envs: 1
   seed: 1234

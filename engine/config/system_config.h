@@ -116,7 +116,7 @@ struct ScienceConfig {
 struct LoopConfig {
   double frame_s = 1e-3;
   int frames = 5000;
-  int frames_cpu = 300;      // default frame count when running on the CPU (a paper-size frame is slow there)
+  int frames_cpu = 1000;     // default frame count when running on the CPU (a paper-size frame is slow there)
   int window_frames = 1000;  // Strehl logging window
   int envs = 1;
   uint32_t seed = 1234;
