@@ -1,0 +1,156 @@
+#include "engine/calibration/calibration.h"
+
+#include <Eigen/Sparse>
+#include <cmath>
+
+#include "engine/core/buffer.h"
+#include "engine/core/error.h"
+#include "engine/optics/pyramid_wfs.h"
+
+namespace strehl {
+
+InteractionMatrix measure_interaction_matrix(const Context& ctx, const SystemConfig& config, const Pupil& pupil,
+                                             const DeformableMirror& hddm, const TipTiltStage& tip_tilt, int batch) {
+  STREHL_REQUIRE(batch >= 2 && batch % 2 == 0, "calibration batch = ", batch, " must be even and >= 2");
+  const int n = hddm.actuator_count(), columns = n + 2, P = pupil.pixels();
+  PyramidWfs wfs(ctx, config.wfs, config.telescope, pupil, batch, config.loop.frame_s, config.loop.seed);
+  const int m = wfs.measurement_count();
+  InteractionMatrix imat;
+  imat.matrix.resize(m, columns);
+  Buffer<float> opd(ctx, {batch, P, P});
+  Buffer<float> hddm_v(ctx, {batch, n}), tt_v(ctx, {batch, 2});
+  std::vector<float> hddm_host(size_t(batch) * n), tt_host(size_t(batch) * 2), signals(size_t(batch) * m);
+  const int per_launch = batch / 2;
+  for (int first = 0; first < columns; first += per_launch) {
+    const int count = std::min(per_launch, columns - first);
+    std::fill(hddm_host.begin(), hddm_host.end(), 0.f);
+    std::fill(tt_host.begin(), tt_host.end(), 0.f);
+    for (int k = 0; k < count; ++k) {
+      const int j = first + k;
+      for (int sign = 0; sign < 2; ++sign) {
+        const int env = 2 * k + sign;
+        const float s = sign == 0 ? 1.f : -1.f;
+        if (j < n)
+          hddm_host[size_t(env) * n + j] = s * float(imat.hddm_push_v);
+        else
+          tt_host[size_t(env) * 2 + (j - n)] = s * float(imat.tt_push_v);
+      }
+    }
+    hddm_v.upload(hddm_host);
+    tt_v.upload(tt_host);
+    opd.fill_zero();
+    hddm.add_opd(hddm_v.data(), batch, opd.data());
+    tip_tilt.add_opd(tt_v.data(), batch, opd.data());
+    wfs.sense(opd.data(), uint64_t(0), false);
+    ctx.copy_to_host(signals.data(), wfs.measurement(), signals.size() * sizeof(float));
+    for (int k = 0; k < count; ++k) {
+      const int j = first + k;
+      const double push = j < n ? imat.hddm_push_v : imat.tt_push_v;
+      for (int i = 0; i < m; ++i)
+        imat.matrix(i, j) = (double(signals[size_t(2 * k) * m + i]) - double(signals[size_t(2 * k + 1) * m + i])) / (2 * push);
+    }
+  }
+  return imat;
+}
+
+std::vector<int> actuators_above_threshold(const InteractionMatrix& imat, int hddm_actuators, double threshold) {
+  Eigen::VectorXd norms = imat.matrix.leftCols(hddm_actuators).colwise().norm();
+  const double limit = threshold * norms.maxCoeff();
+  std::vector<int> keep;
+  for (int a = 0; a < hddm_actuators; ++a)
+    if (norms(a) >= limit) keep.push_back(a);
+  return keep;
+}
+
+InteractionMatrix keep_actuators(const InteractionMatrix& imat, int hddm_actuators, const std::vector<int>& keep) {
+  InteractionMatrix out = imat;
+  out.matrix.resize(imat.matrix.rows(), Eigen::Index(keep.size()) + 2);
+  for (size_t k = 0; k < keep.size(); ++k) out.matrix.col(Eigen::Index(k)) = imat.matrix.col(keep[k]);
+  out.matrix.rightCols(2) = imat.matrix.middleCols(hddm_actuators, 2);
+  return out;
+}
+
+ModalBasis compute_btt_basis(const Pupil& pupil, const DeformableMirror& hddm, const TipTiltStage& tip_tilt) {
+  const int P = pupil.pixels(), n = hddm.actuator_count();
+  // Pupil pixels as rows: IF (N x n) sparse, IF_tt (N x 2) dense, tip / tilt / piston (N x 3).
+  std::vector<int> pixels;
+  for (int p = 0; p < P * P; ++p)
+    if (pupil.host_mask()[p] > 0) pixels.push_back(p);
+  const int N = int(pixels.size());
+  std::vector<Eigen::Triplet<double>> entries;
+  Eigen::MatrixXd tt(N, 2), tp(N, 3);
+  for (int r = 0; r < N; ++r) {
+    const int x = pixels[r] % P, y = pixels[r] / P;
+    tt(r, 0) = tip_tilt.opd_per_volt(0, x, y);
+    tt(r, 1) = tip_tilt.opd_per_volt(1, x, y);
+    tp(r, 0) = x - pupil.centre();
+    tp(r, 1) = y - pupil.centre();
+    tp(r, 2) = 1.0;
+  }
+  const double reach = 4 * hddm.sigma_px();
+  for (int a = 0; a < n; ++a) {
+    const Actuator& act = hddm.actuators()[a];
+    for (int r = 0; r < N; ++r) {
+      const int x = pixels[r] % P, y = pixels[r] / P;
+      if (std::fabs(x - act.x_px) > reach || std::fabs(y - act.y_px) > reach) continue;
+      const double w = hddm.influence(a, x, y);
+      if (w != 0.0) entries.emplace_back(r, a, w);
+    }
+  }
+  Eigen::SparseMatrix<double> influence(N, n);
+  influence.setFromTriplets(entries.begin(), entries.end());
+  const Eigen::MatrixXd delta = Eigen::MatrixXd(influence.transpose() * influence) / N;
+  // tau: least-squares HDDM commands reproducing tip, tilt and piston; G removes their span, Delta-orthogonally.
+  const Eigen::MatrixXd tau = delta.ldlt().solve(Eigen::MatrixXd(influence.transpose() * tp) / N);
+  const Eigen::MatrixXd G = Eigen::MatrixXd::Identity(n, n) - tau * (tau.transpose() * delta * tau).ldlt().solve(tau.transpose() * delta);
+  const Eigen::MatrixXd M = G.transpose() * delta * G;
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(M);
+  // Eigenvalues ascending: the 3 (near) null ones first; keep the rest, largest (lowest order) first.
+  const int kept = n - 3;
+  Eigen::MatrixXd B(n, kept);
+  for (int k = 0; k < kept; ++k) {
+    const int index = n - 1 - k;
+    B.col(k) = G * eigen.eigenvectors().col(index) / std::sqrt(eigen.eigenvalues()(index));
+  }
+  for (int k = 0; k < kept; ++k) {  // sign convention: first non-negligible element positive (COMPASS)
+    int i = 0;
+    while (i < n && std::fabs(B(i, k)) < 1e-12) ++i;
+    if (i < n && B(i, k) < 0) B.col(k) *= -1;
+  }
+  const Eigen::MatrixXd tt_delta = tt.transpose() * tt / N;
+  ModalBasis basis;
+  basis.btt = Eigen::MatrixXd::Zero(n + 2, n - 1);
+  basis.btt.topLeftCorner(n, kept) = B;
+  basis.btt(n, kept) = 1 / std::sqrt(tt_delta(0, 0));
+  basis.btt(n + 1, kept + 1) = 1 / std::sqrt(tt_delta(1, 1));
+  basis.delta = Eigen::MatrixXd::Zero(n + 2, n + 2);
+  basis.delta.topLeftCorner(n, n) = delta;
+  basis.delta(n, n) = tt_delta(0, 0);
+  basis.delta(n + 1, n + 1) = tt_delta(1, 1);
+  basis.projector = basis.btt.transpose() * basis.delta;
+  return basis;
+}
+
+CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalBasis& basis, int filtered) {
+  const int modes = int(basis.btt.cols()), hddm_modes = modes - 2;
+  STREHL_REQUIRE(filtered >= 0 && filtered < hddm_modes, "filtered modes = ", filtered, " must be in [0, ",
+                 hddm_modes - 1, "]");
+  STREHL_REQUIRE(imat.matrix.cols() == basis.btt.rows(), "interaction matrix has ", imat.matrix.cols(),
+                 " columns but the basis ", basis.btt.rows(), " rows (actuator sets differ)");
+  CommandMatrix c;
+  c.kept_modes = modes - filtered;
+  c.btt_filtered.resize(basis.btt.rows(), c.kept_modes);
+  c.btt_filtered << basis.btt.leftCols(hddm_modes - filtered), basis.btt.rightCols(2);
+  const Eigen::MatrixXd dm = imat.matrix * c.btt_filtered;
+  const Eigen::MatrixXd normal = dm.transpose() * dm;
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(normal, Eigen::EigenvaluesOnly);
+  const auto& l = eigen.eigenvalues();  // ascending; cond(Dm) = sqrt(l_max / l_min)
+  c.condition_number = l(0) > 0 ? std::sqrt(l(l.size() - 1) / l(0)) : INFINITY;
+  STREHL_REQUIRE(std::isfinite(c.condition_number) && c.condition_number < 1e8,
+                 "the modal interaction matrix D Btt_f is singular or ill-conditioned (condition number ",
+                 c.condition_number, "): check the WFS flux and valid pixels, the push amplitudes, or filter more modes");
+  c.cmat = c.btt_filtered * normal.ldlt().solve(dm.transpose());
+  return c;
+}
+
+}  // namespace strehl
