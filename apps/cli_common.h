@@ -44,5 +44,6 @@ void register_screens(CLI::App& app);
 void register_wfs(CLI::App& app);
 void register_psf(CLI::App& app);
 void register_bench(CLI::App& app);
+void register_calibrate(CLI::App& app);
 
 }  // namespace strehl::cli

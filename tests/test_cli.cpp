@@ -48,7 +48,7 @@ std::string read_text(const fs::path& p) {
 void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
 
 TEST(Cli, HelpForEverySubcommand) {
-  for (std::string sub : {"run", "screens", "wfs", "psf", "bench sim"}) {
+  for (std::string sub : {"run", "screens", "wfs", "psf", "calibrate", "bench sim"}) {
     auto r = strehl_cli(sub + " --help");
     EXPECT_EQ(r.code, 0) << sub;
     EXPECT_NE(r.output.find("--set"), std::string::npos) << sub;
@@ -106,6 +106,20 @@ TEST(Cli, ScreensWfsPsfProducts) {
   EXPECT_NE(r.output.find("Strehl 1 "), std::string::npos) << r.output;
   EXPECT_TRUE(fs::exists(dir / "psf/psf.fits"));
   EXPECT_NE(read_text(dir / "psf/meta.json").find("\"strehl\": 1"), std::string::npos);
+}
+
+TEST(Cli, CalibrateWritesMatricesAndCounts) {
+  auto dir = fresh_dir("calibrate");
+  auto r = strehl_cli("calibrate " + small() + " --device cpu --filter 5 --out " + dir.string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("valid actuators 60 of 76 candidates"), std::string::npos) << r.output;
+  auto imat = read_npy((dir / "imat.npy").string());
+  auto cmat = read_npy((dir / "cmat.npy").string());
+  ASSERT_EQ(imat.shape.size(), 2u);
+  EXPECT_EQ(imat.shape[1], 62);                                      // 60 HDDM + 2 TT
+  EXPECT_EQ(cmat.shape, (std::vector<int64_t>{62, imat.shape[0]}));  // volts x signals
+  EXPECT_TRUE(fs::exists(dir / "btt.fits"));
+  EXPECT_NE(read_text(dir / "meta.json").find("\"condition_number\""), std::string::npos);
 }
 
 // Bad input: one line naming the problem, non-zero exit, never a crash.
