@@ -15,8 +15,6 @@ namespace {
 
 struct CalibrateOptions {
   CommonOptions common;
-  int filtered = 100;
-  double threshold = 0.3;
   int batch = 0;
 };
 
@@ -43,16 +41,17 @@ void run_calibrate(const CalibrateOptions& o) {
   Pupil pupil(ctx, c.telescope, c.pupil.pixels);
   DeformableMirror hddm(ctx, c.dm, pupil);
   TipTiltStage tip_tilt(ctx, c.dm.tt_arcsec_per_volt, pupil);
-  const int candidates = hddm.actuator_count();
   const int batch = o.batch > 0 ? o.batch : (ctx.on_gpu() ? 256 : 16);
-  InteractionMatrix raw = measure_interaction_matrix(ctx, c, pupil, hddm, tip_tilt, batch);
-  double imat_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::vector<int> keep = actuators_above_threshold(raw, candidates, o.threshold);
-  InteractionMatrix imat = keep_actuators(raw, candidates, keep);
-  hddm.select(keep);
-  ModalBasis basis = compute_btt_basis(pupil, hddm, tip_tilt);
-  CommandMatrix cmat = compute_command_matrix(imat, basis, o.filtered);
+  Calibration cal = calibrate_system(ctx, s.config, pupil, hddm, tip_tilt, batch);
   double total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const int candidates = cal.candidate_actuators;
+  const double imat_s = cal.imat_seconds;
+  const std::vector<int>& keep = cal.valid_actuators;
+  const InteractionMatrix& imat = cal.imat;
+  const ModalBasis& basis = cal.basis;
+  const CommandMatrix& cmat = cal.command;
+  const double threshold = c.control.actuator_threshold;
+  const int filtered = c.control.filtered_modes;
 
   save_matrix(o.common.out, "imat", imat.matrix);
   save_matrix(o.common.out, "btt", basis.btt);
@@ -68,10 +67,10 @@ void run_calibrate(const CalibrateOptions& o) {
   JsonObject meta;
   meta.set("candidate_actuators", candidates)
       .set("valid_actuators", hddm.actuator_count())
-      .set("threshold", o.threshold)
+      .set("threshold", threshold)
       .set("measurements", int(imat.matrix.rows()))
       .set("modes", int(basis.btt.cols()))
-      .set("filtered_modes", o.filtered)
+      .set("filtered_modes", filtered)
       .set("kept_modes", cmat.kept_modes)
       .set("condition_number", cmat.condition_number)
       .set("imat_seconds", imat_s)
@@ -81,8 +80,8 @@ void run_calibrate(const CalibrateOptions& o) {
       .set("cmat_unit", "volts per unit signal");
   write_run_files(o.common.out, s, meta);
   std::cout << "valid actuators " << hddm.actuator_count() << " of " << candidates << " candidates (threshold "
-            << o.threshold << "), valid pixels " << imat.matrix.rows() / 4 << " per pupil (" << imat.matrix.rows()
-            << " signals), modes " << basis.btt.cols() << ", kept " << cmat.kept_modes << " (" << o.filtered
+            << threshold << "), valid pixels " << imat.matrix.rows() / 4 << " per pupil (" << imat.matrix.rows()
+            << " signals), modes " << basis.btt.cols() << ", kept " << cmat.kept_modes << " (" << filtered
             << " filtered), condition number of D Btt_f " << cmat.condition_number << "\n"
             << "interaction matrix " << imat_s << " s (" << candidates + 2 << " push-pulls, " << batch
             << " per WFS launch), all " << total_s << " s; wrote imat, btt, cmat (.npy, .fits) to " << o.common.out << "\n";
@@ -95,9 +94,6 @@ void register_calibrate(CLI::App& app) {
   auto* cmd = app.add_subcommand("calibrate", "interaction matrix, valid actuators, Btt basis and command matrix");
   add_common_options(cmd, o->common, true, "output directory");
   cmd->get_option("--out")->required();
-  cmd->add_option("--filter", o->filtered, "highest HDDM modes dropped from the command matrix")->check(CLI::NonNegativeNumber);
-  cmd->add_option("--threshold", o->threshold, "actuators kept above this fraction of the largest imat column norm")
-      ->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--batch", o->batch, "push-pull measurements per WFS launch (even; default 256 GPU, 16 CPU)")
       ->check(CLI::PositiveNumber);
   cmd->callback([o] { run_calibrate(*o); });

@@ -1,10 +1,12 @@
-// strehl run [CONFIG]: the loop of B environments, logging the Strehl per window. Open loop for now
-// (controller "none"): the closed-loop controllers arrive with calibration.
+// strehl run [CONFIG]: the loop of B environments, logging the Strehl per window. Controller "none"
+// (open loop) or "linear" (calibrated at start, integrator with the delay line).
 #include <filesystem>
 #include <iostream>
 
 #include "apps/cli_common.h"
 #include "engine/ao_env.h"
+#include "engine/calibration/calibration.h"
+#include "engine/control/integrator.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/fits.h"
 #include "engine/core/npy.h"
@@ -19,6 +21,7 @@ struct RunOptions {
   int frames = 0;
   int envs = 0;
   int window = 0;
+  std::string controller;
 };
 
 void run_loop(const RunOptions& options) {
@@ -39,9 +42,18 @@ void run_loop(const RunOptions& options) {
   std::string dir = options.common.out.empty() ? default_run_dir(config.name) : options.common.out;
   prepare_output_dir(dir);
 
+  if (!options.controller.empty()) config.control.controller = options.controller;
   AoEnv env(ctx, config, envs);
+  std::unique_ptr<Integrator> integrator;
+  if (config.control.controller == "linear") {
+    Calibration cal = calibrate_system(ctx, config, env.pupil(), env.hddm(), env.tip_tilt(), ctx.on_gpu() ? 256 : 16);
+    std::cerr << "strehl: calibrated: " << cal.valid_actuators.size() << " of " << cal.candidate_actuators
+              << " actuators, " << cal.command.kept_modes << " modes kept, condition number " << cal.command.condition_number
+              << " (" << cal.imat_seconds << " s)\n";
+    integrator = std::make_unique<Integrator>(ctx, config.control, cal.command, cal.basis, env.hddm().actuator_count(), envs);
+  }
   JsonObject meta;
-  meta.set("controller", "none")
+  meta.set("controller", config.control.controller)
       .set("frames", frames)
       .set("envs", envs)
       .set("window_frames", window)
@@ -58,7 +70,12 @@ void run_loop(const RunOptions& options) {
   CsvWriter metrics(dir + "/metrics.csv", {"env", "seed", "frame", "r0_m", "magnitude", "sr_le", "sr_se_mean"});
   Progress progress("run", frames);
   for (int f = 1; f <= frames; ++f) {
-    env.step(nullptr, nullptr);
+    if (integrator) {
+      env.step(integrator->hddm_commands(), integrator->tt_commands());
+      integrator->update(env.wfs().measurement());
+    } else {
+      env.step(nullptr, nullptr);
+    }
     bool window_end = f % window == 0 || f == frames;
     if (window_end) {
       auto le = env.science().long_exposure_strehl_host();
@@ -100,6 +117,8 @@ void register_run(CLI::App& app) {
   cmd->add_option("--frames", options->frames, "frames to run (default loop.frames; loop.frames_cpu on a CPU)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--envs", options->envs, "parallel environments (seeds seed .. seed + B - 1)")->check(CLI::PositiveNumber);
+  cmd->add_option("--controller", options->controller, "none (open loop) or linear (default: control.controller)")
+      ->check(CLI::IsMember({"none", "linear"}));
   cmd->add_option("--window", options->window, "frames per Strehl window (default loop.window_frames)")
       ->check(CLI::PositiveNumber);
   cmd->callback([options] { run_loop(*options); });

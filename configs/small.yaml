@@ -16,6 +16,8 @@ wfs:
   magnitude: 6.0
 dm:
   actuators: 8
+control:
+  filtered_modes: 5      # of 57 HDDM modes (the paper drops 100 of ~1250)
 loop:
   frames: 2000
   frames_cpu: 2000

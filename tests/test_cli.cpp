@@ -110,7 +110,7 @@ TEST(Cli, ScreensWfsPsfProducts) {
 
 TEST(Cli, CalibrateWritesMatricesAndCounts) {
   auto dir = fresh_dir("calibrate");
-  auto r = strehl_cli("calibrate " + small() + " --device cpu --filter 5 --out " + dir.string());
+  auto r = strehl_cli("calibrate " + small() + " --device cpu --set control.filtered_modes=5 --out " + dir.string());
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("valid actuators 60 of 76 candidates"), std::string::npos) << r.output;
   auto imat = read_npy((dir / "imat.npy").string());

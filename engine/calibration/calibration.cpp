@@ -1,6 +1,7 @@
 #include "engine/calibration/calibration.h"
 
 #include <Eigen/Sparse>
+#include <chrono>
 #include <cmath>
 
 #include "engine/core/buffer.h"
@@ -133,7 +134,7 @@ ModalBasis compute_btt_basis(const Pupil& pupil, const DeformableMirror& hddm, c
 
 CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalBasis& basis, int filtered) {
   const int modes = int(basis.btt.cols()), hddm_modes = modes - 2;
-  STREHL_REQUIRE(filtered >= 0 && filtered < hddm_modes, "filtered modes = ", filtered, " must be in [0, ",
+  STREHL_REQUIRE(filtered >= 0 && filtered < hddm_modes, "control.filtered_modes = ", filtered, " must be in [0, ",
                  hddm_modes - 1, "]");
   STREHL_REQUIRE(imat.matrix.cols() == basis.btt.rows(), "interaction matrix has ", imat.matrix.cols(),
                  " columns but the basis ", basis.btt.rows(), " rows (actuator sets differ)");
@@ -150,6 +151,21 @@ CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalB
                  "the modal interaction matrix D Btt_f is singular or ill-conditioned (condition number ",
                  c.condition_number, "): check the WFS flux and valid pixels, the push amplitudes, or filter more modes");
   c.cmat = c.btt_filtered * normal.ldlt().solve(dm.transpose());
+  return c;
+}
+
+Calibration calibrate_system(const Context& ctx, const SystemConfig& config, const Pupil& pupil, DeformableMirror& hddm,
+                             const TipTiltStage& tip_tilt, int batch) {
+  Calibration c;
+  auto start = std::chrono::steady_clock::now();
+  c.candidate_actuators = hddm.actuator_count();
+  InteractionMatrix raw = measure_interaction_matrix(ctx, config, pupil, hddm, tip_tilt, batch);
+  c.imat_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  c.valid_actuators = actuators_above_threshold(raw, c.candidate_actuators, config.control.actuator_threshold);
+  c.imat = keep_actuators(raw, c.candidate_actuators, c.valid_actuators);
+  hddm.select(c.valid_actuators);
+  c.basis = compute_btt_basis(pupil, hddm, tip_tilt);
+  c.command = compute_command_matrix(c.imat, c.basis, config.control.filtered_modes);
   return c;
 }
 

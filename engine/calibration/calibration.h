@@ -48,4 +48,18 @@ struct CommandMatrix {
 // cmat = Btt_f (Dm^T Dm)^-1 Dm^T with Dm = D Btt_f, dropping the `filtered` highest HDDM modes.
 CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalBasis& basis, int filtered);
 
+struct Calibration {
+  int candidate_actuators = 0;
+  std::vector<int> valid_actuators;  // indices into the candidates, kept by the threshold
+  InteractionMatrix imat;            // valid HDDM actuators + 2 TT columns
+  ModalBasis basis;
+  CommandMatrix command;
+  double imat_seconds = 0;
+};
+
+// The whole calibration: measure, threshold (the HDDM keeps only the valid actuators afterwards),
+// basis, command matrix, with config.control.actuator_threshold and filtered_modes.
+Calibration calibrate_system(const Context& ctx, const SystemConfig& config, const Pupil& pupil, DeformableMirror& hddm,
+                             const TipTiltStage& tip_tilt, int batch);
+
 }  // namespace strehl

@@ -113,6 +113,25 @@ struct ScienceConfig {
   }
 };
 
+struct ControlConfig {
+  std::string controller = "none";  // "none" (open loop) or "linear" (integrator on the modal cmat)
+  double gain_hddm = 0.5;
+  double gain_tt = 0.5;
+  int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2)
+  double clip_v = 1000.0;    // HDDM command clip
+  int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
+  double actuator_threshold = 0.3;
+  template <class V> void visit(V& v) {
+    v.field("controller", controller, "controller", v.one_of({"none", "linear"}));
+    v.field("gain_hddm", gain_hddm, "integrator gain of the HDDM", v.range(0.0, 2.0));
+    v.field("gain_tt", gain_tt, "integrator gain of the TT stage", v.range(0.0, 2.0));
+    v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror", v.range(1, 3));
+    v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
+    v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
+    v.field("actuator_threshold", actuator_threshold, "imat column-norm threshold for valid actuators", v.range(0.0, 1.0));
+  }
+};
+
 struct LoopConfig {
   double frame_s = 1e-3;
   int frames = 5000;
@@ -138,6 +157,7 @@ struct SystemConfig {
   WfsConfig wfs;
   DmConfig dm;
   ScienceConfig science;
+  ControlConfig control;
   LoopConfig loop;
   template <class V> void visit(V& v) {
     v.field("name", name, "system name", v.any());
@@ -147,6 +167,7 @@ struct SystemConfig {
     v.section("wfs", wfs);
     v.section("dm", dm);
     v.section("science", science);
+    v.section("control", control);
     v.section("loop", loop);
   }
 };

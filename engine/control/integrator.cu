@@ -1,0 +1,95 @@
+#include "engine/control/integrator.h"
+
+#include "engine/core/gemm.h"
+#include "kernels/launch.h"
+
+namespace strehl {
+
+namespace {
+std::vector<float> column_major(const Eigen::MatrixXd& m) {
+  std::vector<float> out(size_t(m.rows()) * m.cols());
+  for (Eigen::Index c = 0; c < m.cols(); ++c)
+    for (Eigen::Index r = 0; r < m.rows(); ++r) out[size_t(c) * m.rows() + r] = float(m(r, c));
+  return out;
+}
+}  // namespace
+
+Integrator::Integrator(const Context& ctx, const ControlConfig& config, const CommandMatrix& cmat,
+                       const ModalBasis& basis, int hddm_actuators, int envs)
+    : ctx_(ctx), config_(config), hddm_actuators_(hddm_actuators), envs_(envs), measurements_(int(cmat.cmat.cols())) {
+  const int total = hddm_actuators + 2;
+  STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
+  // Modal filter F = Btt_f P_f: project on the basis, keep the kept modes, back to volts.
+  const int hddm_modes = int(basis.btt.cols()) - 2, kept_hddm = cmat.kept_modes - 2;
+  Eigen::MatrixXd projector_kept(cmat.kept_modes, total);
+  projector_kept << basis.projector.topRows(kept_hddm), basis.projector.bottomRows(2);
+  (void)hddm_modes;
+  const Eigen::MatrixXd filter = cmat.btt_filtered * projector_kept;
+  cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major(cmat.cmat));
+  filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major(filter));
+  correction_ = Buffer<float>::zeros(ctx, {envs, total});
+  filtered_ = Buffer<float>::zeros(ctx, {envs, total});
+  command_ = Buffer<float>::zeros(ctx, {envs, total});
+  ring_ = Buffer<float>::zeros(ctx, {config.delay_frames, envs, total});
+  hddm_ = Buffer<float>::zeros(ctx, {envs, hddm_actuators});
+  tt_ = Buffer<float>::zeros(ctx, {envs, 2});
+}
+
+// out[e] = alpha * matrix (rows x cols) * in[e] for every env. One GEMM on the GPU; on the CPU one
+// product per env, so that env e's bits do not depend on how many envs run beside it (Eigen takes
+// another path for one column than for several).
+void Integrator::batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const {
+  if (ctx_.on_gpu()) {
+    gemm(ctx_, Transpose::no, Transpose::no, rows, envs_, cols, alpha, matrix, rows, in, cols, 0.0f, out, rows);
+    return;
+  }
+  for (int e = 0; e < envs_; ++e)
+    gemm(ctx_, Transpose::no, Transpose::no, rows, 1, cols, alpha, matrix, rows, in + int64_t(e) * cols, cols, 0.0f,
+         out + int64_t(e) * rows, rows);
+}
+
+void Integrator::update(const float* measurement) {
+  const int total = hddm_actuators_ + 2;
+  // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
+  batched_gemm(total, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
+  integrate_and_split();
+  ++updates_;
+}
+
+void Integrator::integrate_and_split() {
+  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
+  const int64_t count = int64_t(envs_) * total;
+  const float gain_hddm = float(config_.gain_hddm), gain_tt = float(config_.gain_tt), clip = float(config_.clip_v);
+  float* command = command_.data();
+  const float* correction = correction_.data();
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+    const int j = int(i % total);
+    command[i] += (j < n ? gain_hddm : gain_tt) * correction[i];
+  });
+  batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
+  // C_t = clip(F C): stored as the integrator state and in the delay line slot of this update.
+  const int delay = config_.delay_frames;
+  float* slot = ring_.data() + (updates_ % delay) * count;
+  const float* filtered = filtered_.data();
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+    const int j = int(i % total);
+    float v = filtered[i];
+    if (j < n) v = v > clip ? clip : (v < -clip ? -clip : v);
+    command[i] = v;
+    slot[i] = v;
+  });
+  // Applied at the next frame: the command of delay - 1 updates ago (the oldest slot).
+  const float* oldest = ring_.data() + ((updates_ + 1) % delay) * count;
+  float* hddm = hddm_.data();
+  float* tt = tt_.data();
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+    const int64_t e = i / total;
+    const int j = int(i % total);
+    if (j < n)
+      hddm[e * n + j] = oldest[i];
+    else
+      tt[e * 2 + (j - n)] = oldest[i];
+  });
+}
+
+}  // namespace strehl

@@ -1,0 +1,42 @@
+// The linear integrator of the paper's baseline: c_t = -cmat s_t, C_t = clip(F(C_{t-1} + g c_t)) with
+// F the modal filter (Btt_f P_f: removes HDDM piston, tip/tilt and the filtered modes) and separate HDDM
+// and TT gains, then a delay line so that the command computed from the exposure of frame k is on
+// the mirrors at frame k + delay_frames. Batched over environments; the products are GEMMs.
+#pragma once
+#include <Eigen/Dense>
+
+#include "engine/calibration/calibration.h"
+#include "engine/config/system_config.h"
+#include "engine/core/buffer.h"
+
+namespace strehl {
+
+class Integrator {
+ public:
+  Integrator(const Context& ctx, const ControlConfig& config, const CommandMatrix& cmat, const ModalBasis& basis,
+             int hddm_actuators, int envs);
+
+  // Integrates this frame's signals (envs x measurements, on the device) and advances the delay line.
+  void update(const float* measurement);
+  // Commands to apply at the next frame: envs x hddm_actuators and envs x 2 volts, on the device.
+  const float* hddm_commands() const { return hddm_.data(); }
+  const float* tt_commands() const { return tt_.data(); }
+  int envs() const { return envs_; }
+
+  // Public only because CUDA device lambdas may not live in private member functions.
+  void integrate_and_split();
+
+ private:
+  void batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const;
+  const Context& ctx_;
+  ControlConfig config_;
+  int hddm_actuators_, envs_, measurements_;
+  int64_t updates_ = 0;
+  Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
+  Buffer<float> correction_, filtered_; // envs x (n+2)
+  Buffer<float> command_;               // envs x (n+2): C_t
+  Buffer<float> ring_;                  // delay x envs x (n+2)
+  Buffer<float> hddm_, tt_;
+};
+
+}  // namespace strehl
