@@ -20,10 +20,9 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   const int total = hddm_actuators + 2;
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
   // Modal filter F = Btt_f P_f: project on the basis, keep the kept modes, back to volts.
-  const int hddm_modes = int(basis.btt.cols()) - 2, kept_hddm = cmat.kept_modes - 2;
+  const int kept_hddm = cmat.kept_modes - 2;
   Eigen::MatrixXd projector_kept(cmat.kept_modes, total);
   projector_kept << basis.projector.topRows(kept_hddm), basis.projector.bottomRows(2);
-  (void)hddm_modes;
   const Eigen::MatrixXd filter = cmat.btt_filtered * projector_kept;
   cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major(cmat.cmat));
   filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major(filter));
