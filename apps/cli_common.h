@@ -45,5 +45,6 @@ void register_wfs(CLI::App& app);
 void register_psf(CLI::App& app);
 void register_bench(CLI::App& app);
 void register_calibrate(CLI::App& app);
+void register_scan_gain(CLI::App& app);
 
 }  // namespace strehl::cli

@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   strehl::cli::register_wfs(app);
   strehl::cli::register_psf(app);
   strehl::cli::register_calibrate(app);
+  strehl::cli::register_scan_gain(app);
   strehl::cli::register_bench(app);
   try {
     app.parse(argc, argv);

@@ -17,6 +17,8 @@ wfs:
 dm:
   actuators: 8
 control:
+  gain_hddm: 0.5
+  gain_tt: 0.5
   filtered_modes: 5      # of 57 HDDM modes (the paper drops 100 of ~1250)
 loop:
   frames: 2000

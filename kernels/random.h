@@ -3,6 +3,7 @@
 // thread order. Floats derived from them agree to the last few ulps (libm vs CUDA math).
 // Streams name what the numbers are for, so that no two uses of one seed overlap.
 #pragma once
+#include <vector>
 #include <Random123/philox.h>
 
 #include <cmath>
@@ -73,6 +74,14 @@ STREHL_HD inline double poisson_sample(RandomKey key, uint64_t index, double mea
     if (k < 0 || (us < 0.013 && v > us)) continue;
     if (log(v) + log(inv_alpha) - log(a / (us * us) + b) <= -mean + k * loglam - lgamma(k + 1)) return k;
   }
+}
+
+// The house convention for B environments: env e uses seed + e (DESIGN.md). Runs that vary other
+// things across envs (a gain scan) pass their own per-env seeds instead.
+inline std::vector<uint32_t> consecutive_seeds(uint32_t seed, int envs) {
+  std::vector<uint32_t> seeds(envs > 0 ? envs : 0);
+  for (int e = 0; e < envs; ++e) seeds[e] = seed + uint32_t(e);
+  return seeds;
 }
 
 }  // namespace strehl

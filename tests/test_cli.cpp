@@ -21,7 +21,9 @@ struct Result {
 };
 
 Result strehl_cli(const std::string& args) {
-  std::string command = std::string(STREHL_BINARY) + " " + args + " 2>&1";
+  // Runs that calibrate keep their cache under the temp folder, not the user's home.
+  const std::string cache = (std::filesystem::temp_directory_path() / "strehl_cli_cache").string();
+  std::string command = "STREHL_CACHE=" + cache + " " + std::string(STREHL_BINARY) + " " + args + " 2>&1";
   FILE* pipe = popen(command.c_str(), "r");
   std::string output;
   char buffer[4096];
@@ -47,8 +49,16 @@ std::string read_text(const fs::path& p) {
 
 void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
 
+// Bad input: one line naming the problem, non-zero exit, never a crash.
+void expect_error(const std::string& args, const std::string& needle) {
+  auto r = strehl_cli(args);
+  EXPECT_NE(r.code, 0) << args;
+  EXPECT_LT(r.code, 128) << "crashed: " << args << "\n" << r.output;
+  EXPECT_NE(r.output.find(needle), std::string::npos) << args << "\n" << r.output;
+}
+
 TEST(Cli, HelpForEverySubcommand) {
-  for (std::string sub : {"run", "screens", "wfs", "psf", "calibrate", "bench sim"}) {
+  for (std::string sub : {"run", "screens", "wfs", "psf", "calibrate", "scan-gain", "bench sim"}) {
     auto r = strehl_cli(sub + " --help");
     EXPECT_EQ(r.code, 0) << sub;
     EXPECT_NE(r.output.find("--set"), std::string::npos) << sub;
@@ -57,10 +67,11 @@ TEST(Cli, HelpForEverySubcommand) {
 
 TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
   auto dir = fresh_dir("run");
-  auto r = strehl_cli("run " + small() + " --device cpu --frames 40 --window 20 --envs 2 --out " + dir.string());
+  auto r = strehl_cli("run " + small() + " --device cpu --controller none --frames 40 --window 20 --envs 2 --out " +
+                      dir.string());
   ASSERT_EQ(r.code, 0) << r.output;
   std::string csv = read_text(dir / "metrics.csv");
-  EXPECT_EQ(csv.substr(0, csv.find('\n')), "env,seed,frame,r0_m,magnitude,sr_le,sr_se_mean");
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "env,seed,frame,r0_m,magnitude,gain_hddm,gain_tt,sr_le,sr_se_mean");
   EXPECT_NE(csv.find("\n1,1235,40,"), std::string::npos) << csv;
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 1 + 2 * 2);
   auto psf = read_npy((dir / "psf_le.npy").string());
@@ -75,6 +86,45 @@ TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
   std::string meta = read_text(dir / "meta.json");
   for (const char* key : {"\"pixel_size_m\"", "\"r0_m\"", "\"L0_m\"", "\"photons_per_frame\"", "\"wavelength_um\""})
     EXPECT_NE(meta.find(key), std::string::npos) << key;
+}
+
+TEST(Cli, ClosedLoopCalibratesOnceThenReusesTheCache) {
+  auto dir = fresh_dir("closed"), cache = fresh_dir("closed_cache");
+  const std::string args = "run " + small() + " --device cpu --frames 30 --window 30 --cache " + cache.string();
+  auto first = strehl_cli(args + " --out " + (dir / "a").string());
+  ASSERT_EQ(first.code, 0) << first.output;
+  EXPECT_NE(first.output.find("calibration measured"), std::string::npos) << first.output;
+  // Another r0 and magnitude: the same calibration serves, found by its hash.
+  auto second = strehl_cli(args + " --set atmosphere.r0_m=0.16 --set wfs.magnitude=3 --out " + (dir / "b").string());
+  ASSERT_EQ(second.code, 0) << second.output;
+  EXPECT_NE(second.output.find("calibration reused from " + cache.string()), std::string::npos) << second.output;
+  EXPECT_EQ(read_text(dir / "a/metrics.csv").size() > 0, true);
+  // An entry used explicitly with another mirror is refused, naming the key.
+  std::string entry;
+  for (const auto& e : fs::directory_iterator(cache)) entry = e.path().string();
+  auto refused = strehl_cli(args + " --set dm.coupling=0.2 --calibration " + entry + " --out " + (dir / "c").string());
+  EXPECT_NE(refused.code, 0);
+  EXPECT_NE(refused.output.find("was built for another config"), std::string::npos) << refused.output;
+  EXPECT_NE(refused.output.find("coupling"), std::string::npos) << refused.output;
+}
+
+TEST(Cli, ScanGainWritesTableAndBestGainPerCase) {
+  auto dir = fresh_dir("scan"), cache = fresh_dir("scan_cache");
+  auto r = strehl_cli("scan-gain " + small() + " --device cpu --gains 0.6,0.2 --seeds 2 --frames 30 --eval-seeds 1 " +
+                      "--vary r0=0.1,0.2 --cache " + cache.string() + " --out " + dir.string());
+  ASSERT_EQ(r.code, 0) << r.output;
+  std::string scan = read_text(dir / "scan.csv");
+  EXPECT_EQ(scan.substr(0, scan.find('\n')), "case,r0_m,magnitude,gain_hddm,gain_tt,seed,sr_le,sr_se_mean");
+  EXPECT_EQ(std::count(scan.begin(), scan.end(), '\n'), 1 + 2 * 2 * 2);  // cases x gains x seeds
+  std::string best = read_text(dir / "best.csv");
+  EXPECT_EQ(std::count(best.begin(), best.end(), '\n'), 1 + 2);
+  EXPECT_NE(best.find("\n0,0.1,6,"), std::string::npos) << best;
+  EXPECT_NE(best.find("\n1,0.2,6,"), std::string::npos) << best;
+  EXPECT_TRUE(fs::exists(dir / "eval/metrics.csv"));
+  EXPECT_TRUE(fs::exists(dir / "scan/metrics.csv"));
+  expect_error("scan-gain " + small() + " --device cpu --vary wind=3 --out " + dir.string(), "unknown key 'wind'");
+  expect_error("scan-gain " + small() + " --device cpu --gains 0.5:0.9 --out " + dir.string(), "first:last:count");
+  expect_error("run " + small() + " --device cpu --vary gain=3 --out " + dir.string(), "must be in [0, 2]");
 }
 
 TEST(Cli, ScreensWfsPsfProducts) {
@@ -119,15 +169,8 @@ TEST(Cli, CalibrateWritesMatricesAndCounts) {
   EXPECT_EQ(imat.shape[1], 62);                                      // 60 HDDM + 2 TT
   EXPECT_EQ(cmat.shape, (std::vector<int64_t>{62, imat.shape[0]}));  // volts x signals
   EXPECT_TRUE(fs::exists(dir / "btt.fits"));
-  EXPECT_NE(read_text(dir / "meta.json").find("\"condition_number\""), std::string::npos);
-}
-
-// Bad input: one line naming the problem, non-zero exit, never a crash.
-void expect_error(const std::string& args, const std::string& needle) {
-  auto r = strehl_cli(args);
-  EXPECT_NE(r.code, 0) << args;
-  EXPECT_LT(r.code, 128) << "crashed: " << args << "\n" << r.output;
-  EXPECT_NE(r.output.find(needle), std::string::npos) << args << "\n" << r.output;
+  EXPECT_TRUE(fs::exists(dir / "key.yaml"));
+  EXPECT_NE(read_text(dir / "calibration.json").find("\"condition_number\""), std::string::npos);
 }
 
 TEST(Cli, BadInputGivesOneClearError) {

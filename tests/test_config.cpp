@@ -16,15 +16,21 @@ TEST(Config, BuiltInDefaultIsThePaperFileM9R12) {
   EXPECT_EQ(config_to_yaml(builtin), config_to_yaml(file));
 }
 
-TEST(Config, SixPaperCasesDifferOnlyInMagnitudeAndR0) {
+TEST(Config, SixPaperCasesDifferOnlyInMagnitudeR0AndTheAuthorsGains) {
   for (int m : {0, 9})
     for (int r : {8, 12, 16}) {
       SystemConfig c = load_config(configs() + "paper/m" + std::to_string(m) + "_r" + std::to_string(r) + ".yaml");
       EXPECT_EQ(c.wfs.magnitude, m);
       EXPECT_NEAR(c.atmosphere.r0_m, r / 100.0, 1e-12);
+      // SPEC.md section 2: 0.99 everywhere at M = 0; 0.99 / 0.9 / 0.7 at M = 9.
+      const double gain = m == 0 || r == 8 ? 0.99 : (r == 12 ? 0.9 : 0.7);
+      EXPECT_EQ(c.control.gain_hddm, gain);
+      EXPECT_EQ(c.control.gain_tt, gain);
       SystemConfig base = load_config(configs() + "paper/base.yaml");
       c.wfs.magnitude = base.wfs.magnitude;
       c.atmosphere.r0_m = base.atmosphere.r0_m;
+      c.control.gain_hddm = base.control.gain_hddm;
+      c.control.gain_tt = base.control.gain_tt;
       c.name = base.name;
       EXPECT_EQ(config_to_yaml(c), config_to_yaml(base));
     }

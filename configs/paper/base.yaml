@@ -42,6 +42,15 @@ science:
   fft_size: 0            # automatic: 1024 for a 448 px pupil (2.29 px per lambda/D)
   window_px: 0           # 0: whole PSF by FFT, peak anywhere (COMPASS); e.g. 128: only the 128 x 128 px
                          # (+-28 lambda/D) about the axis, by matrix Fourier transform (GPU path not yet run)
+control:
+  controller: linear     # the paper's baseline: modal integrator on the push-pull calibration
+  gain_hddm: 0.9         # the authors' best gain at M = 9, r0 = 0.12 (each m*_r*.yaml sets its own)
+  gain_tt: 0.9
+  tt_gain_factor: 1.0    # experiment 6: 0.1
+  delay_frames: 2        # WFS exposure of frame k on the mirrors at frame k + 2
+  clip_v: 1000.0
+  filtered_modes: 100
+  actuator_threshold: 0.3
 loop:
   frame_s: 0.001
   frames: 5000

@@ -5,3 +5,6 @@ atmosphere:
   r0_m: 0.16
 wfs:
   magnitude: 9.0
+control:                 # the authors' gain for this case (SPEC.md section 2)
+  gain_hddm: 0.7
+  gain_tt: 0.7

@@ -16,7 +16,7 @@ namespace atmosphere_kernels {
 // rhs[e] = [z - z_ref (stencil values) ; amplitude * w (n normals)]. Per extrusion and env this reads
 // stencil + 1 floats and draws n normals: ~1.4k values for n = 468, nothing next to the GEMM.
 void gather_extrusion_rhs(const Context& ctx, const float* screens, const int32_t* indices, int stencil, int n, int envs,
-                          float* rhs, int rhs_ld, double amplitude, uint32_t seed, uint32_t layer, uint64_t counter) {
+                          float* rhs, int rhs_ld, double amplitude, const uint32_t* seeds, uint32_t layer, uint64_t counter) {
   const int rows = stencil + n;
   const int64_t area = int64_t(n) * n;
   const uint32_t stream = static_cast<uint32_t>(RandomStream::screen_extrusion);
@@ -27,7 +27,7 @@ void gather_extrusion_rhs(const Context& ctx, const float* screens, const int32_
     if (k < stencil) {
       value = screen[indices[k]] - screen[indices[stencil]];
     } else {
-      const RandomKey key{seed + static_cast<uint32_t>(e), stream};
+      const RandomKey key{seeds[e], stream};
       value = static_cast<float>(amplitude * standard_normal(key, counter * uint64_t(n) + uint64_t(k - stencil), layer));
     }
     rhs[int64_t(e) * rhs_ld + k] = value;
@@ -69,7 +69,7 @@ struct LayerReads {
 // out[e][y][x] += scale * sum_l bilinear(screen_l, x + margin + ax_l, y + margin + ay_l). With a zero
 // offset the weights are exactly (1, 0, 0, 0), so whole-pixel motion reads the screen bit-for-bit.
 void add_layers(const Context& ctx, const LayerReads& reads, int envs, int n, int pupil, int margin, float* out,
-                float scale) {
+                float scale, const float* env_scale) {
   const int64_t area = int64_t(n) * n, pupil_area = int64_t(pupil) * pupil;
   for_each(ctx, int64_t(envs) * pupil_area, [=] STREHL_HD(int64_t i) {
     const int64_t e = i / pupil_area;
@@ -85,7 +85,7 @@ void add_layers(const Context& ctx, const LayerReads& reads, int envs, int n, in
       const float bottom = (1.0f - fx) * s[n] + fx * s[n + 1];
       sum += (1.0f - fy) * top + fy * bottom;
     }
-    out[i] += scale * sum;
+    out[i] += scale * env_scale[e] * sum;
   });
 }
 
@@ -98,8 +98,13 @@ int round_up(int value, int multiple) { return (value + multiple - 1) / multiple
 
 Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs, int pupil_px, double pixel_size_m,
                        double frame_s, uint32_t seed)
-    : ctx_(ctx), envs_(envs), pupil_px_(pupil_px), pixel_size_m_(pixel_size_m), r0_m_(cfg.r0_m), seed_(seed) {
+    : Atmosphere(ctx, cfg, envs, pupil_px, pixel_size_m, frame_s, consecutive_seeds(seed, envs)) {}
+
+Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs, int pupil_px, double pixel_size_m,
+                       double frame_s, const std::vector<uint32_t>& seeds)
+    : ctx_(ctx), envs_(envs), pupil_px_(pupil_px), pixel_size_m_(pixel_size_m), r0_m_(cfg.r0_m) {
   STREHL_REQUIRE(envs >= 1, "atmosphere: envs = ", envs, " must be >= 1");
+  STREHL_REQUIRE(int(seeds.size()) == envs, "atmosphere: ", seeds.size(), " seeds for ", envs, " environments");
   STREHL_REQUIRE(pupil_px >= 2, "atmosphere: pupil_px = ", pupil_px, " must be >= 2");
   STREHL_REQUIRE(pixel_size_m > 0 && frame_s > 0, "atmosphere: pixel_size_m = ", pixel_size_m, " and frame_s = ", frame_s,
                  " must be > 0");
@@ -122,6 +127,9 @@ Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs
     indices.push_back(screen_index(n_, direction, operator_->reference.u, operator_->reference.v));
   }
   stencil_indices_ = Buffer<int32_t>::from_host(ctx, {4, stencil + 1}, indices);
+  seeds_ = Buffer<uint32_t>::from_host(ctx, {envs}, seeds);
+  env_r0_m_.assign(envs, cfg.r0_m);
+  env_scale_ = Buffer<float>::from_host(ctx, {envs}, std::vector<float>(envs, 1.0f));
   rhs_ = Buffer<float>::zeros(ctx, {envs, rhs_ld_});
   column_ = Buffer<float>::zeros(ctx, {envs, column_ld_});
 
@@ -170,7 +178,7 @@ void Atmosphere::extrude(int l, ExtrusionDirection direction) {
   const int32_t* indices = stencil_indices_.data() + d * (stencil + 1);
   const int32_t reference = screen_index(n_, direction, operator_->reference.u, operator_->reference.v);
   atmosphere_kernels::gather_extrusion_rhs(ctx_, layer.screen.data(), indices, stencil, n_, envs_, rhs_.data(), rhs_ld_,
-                                           layer.amplitude_um, seed_, static_cast<uint32_t>(l), layer.extrusions);
+                                           layer.amplitude_um, seeds_.data(), static_cast<uint32_t>(l), layer.extrusions);
   // column = A (z - z_ref) + B (amplitude w) for all envs. On the GPU one GEMM n x envs x (stencil + n).
   // On the CPU one product per env, so that env e's arithmetic (Eigen picks GEMV for one column, GEMM
   // blocking for several) and thus its bits do not depend on how many envs run beside it.
@@ -212,7 +220,7 @@ void Atmosphere::add_opd(float* out_um, float scale) const {
     reads.offset_x[l] = static_cast<float>(layers_[l].accum_x);
     reads.offset_y[l] = static_cast<float>(layers_[l].accum_y);
   }
-  atmosphere_kernels::add_layers(ctx_, reads, envs_, n_, pupil_px_, kMarginPx, out_um, scale);
+  atmosphere_kernels::add_layers(ctx_, reads, envs_, n_, pupil_px_, kMarginPx, out_um, scale, env_scale_.data());
 }
 
 void Atmosphere::set_r0(double r0_m) {
@@ -223,6 +231,19 @@ void Atmosphere::set_r0(double r0_m) {
   for (Layer& layer : layers_) atmosphere_kernels::scale_in_place(ctx_, layer.screen.data(), layer.screen.size(), factor);
   r0_m_ = r0_m;
   set_amplitudes();
+  set_env_r0(std::vector<double>(envs_, r0_m));
+}
+
+void Atmosphere::set_env_r0(const std::vector<double>& r0_m) {
+  STREHL_REQUIRE(int(r0_m.size()) == envs_, "atmosphere: ", r0_m.size(), " r0 values for ", envs_, " environments");
+  std::vector<float> scale(envs_);
+  for (int e = 0; e < envs_; ++e) {
+    STREHL_REQUIRE(r0_m[e] > 0, "atmosphere: r0_m = ", r0_m[e], " of environment ", e, " must be > 0");
+    // Exactly 1 for r0_e == r0, so an unvaried run keeps its bits.
+    scale[e] = r0_m[e] == r0_m_ ? 1.0f : static_cast<float>(std::pow(r0_m[e] / r0_m_, -5.0 / 6.0));
+  }
+  env_r0_m_ = r0_m;
+  env_scale_.upload(scale);
 }
 
 double Atmosphere::layer_r0_m(int layer) const {

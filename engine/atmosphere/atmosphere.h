@@ -30,6 +30,9 @@ class Atmosphere {
 
   Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs, int pupil_px, double pixel_size_m, double frame_s,
              uint32_t seed);
+  // The same with one seed per environment (seeds.size() == envs).
+  Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs, int pupil_px, double pixel_size_m, double frame_s,
+             const std::vector<uint32_t>& seeds);
   ~Atmosphere();
   Atmosphere(const Atmosphere&) = delete;
   Atmosphere& operator=(const Atmosphere&) = delete;
@@ -41,6 +44,11 @@ class Atmosphere {
   // New total r0 at 500 nm. The existing screens are rescaled by (r0_new / r0_old)^(-5/6), so the
   // statistics change at once (COMPASS changes only the amplitude of future extrusions).
   void set_r0(double r0_m);
+  // A different r0 per environment (envs values, 500 nm): env e's OPD is scaled by
+  // (r0_e / r0)^(-5/6) when read, which is exactly the screen a run at r0_e draws from the same normals.
+  // set_r0 afterwards moves every environment to the new value.
+  void set_env_r0(const std::vector<double>& r0_m);
+  double env_r0_m(int env) const { return env_r0_m_.at(env); }
 
   int screen_px() const { return n_; }
   int margin_px() const { return kMarginPx; }
@@ -72,7 +80,9 @@ class Atmosphere {
   double pixel_size_m_;
   double r0_m_;
   std::vector<double> fractions_;
-  uint32_t seed_;
+  std::vector<double> env_r0_m_;
+  Buffer<uint32_t> seeds_;
+  Buffer<float> env_scale_;         // envs: (r0_e / r0)^(-5/6)
   std::shared_ptr<const ExtrusionOperator> operator_;
   int rhs_ld_, column_ld_;          // per-env strides, padded to 16 floats so every env has one alignment
   Buffer<float> ab_;                // [A | B], n x (stencil + n), column-major

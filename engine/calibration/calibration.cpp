@@ -6,6 +6,7 @@
 
 #include "engine/core/buffer.h"
 #include "engine/core/error.h"
+#include "engine/calibration/influence.h"
 #include "engine/optics/pyramid_wfs.h"
 
 namespace strehl {
@@ -15,6 +16,8 @@ InteractionMatrix measure_interaction_matrix(const Context& ctx, const SystemCon
   STREHL_REQUIRE(batch >= 2 && batch % 2 == 0, "calibration batch = ", batch, " must be even and >= 2");
   const int n = hddm.actuator_count(), columns = n + 2, P = pupil.pixels();
   PyramidWfs wfs(ctx, config.wfs, config.telescope, pupil, batch, config.loop.frame_s, config.loop.seed);
+  // Noise-free and normalised: the flux cancels, so fix it (the cache key leaves the magnitude out).
+  wfs.set_photons(std::vector<double>(batch, PyramidWfs::kFluxFreePhotons));
   const int m = wfs.measurement_count();
   InteractionMatrix imat;
   imat.matrix.resize(m, columns);
@@ -72,34 +75,15 @@ InteractionMatrix keep_actuators(const InteractionMatrix& imat, int hddm_actuato
 }
 
 ModalBasis compute_btt_basis(const Pupil& pupil, const DeformableMirror& hddm, const TipTiltStage& tip_tilt) {
-  const int P = pupil.pixels(), n = hddm.actuator_count();
-  // Pupil pixels as rows: IF (N x n) sparse, IF_tt (N x 2) dense, tip / tilt / piston (N x 3).
-  std::vector<int> pixels;
-  for (int p = 0; p < P * P; ++p)
-    if (pupil.host_mask()[p] > 0) pixels.push_back(p);
-  const int N = int(pixels.size());
-  std::vector<Eigen::Triplet<double>> entries;
-  Eigen::MatrixXd tt(N, 2), tp(N, 3);
-  for (int r = 0; r < N; ++r) {
-    const int x = pixels[r] % P, y = pixels[r] / P;
-    tt(r, 0) = tip_tilt.opd_per_volt(0, x, y);
-    tt(r, 1) = tip_tilt.opd_per_volt(1, x, y);
-    tp(r, 0) = x - pupil.centre();
-    tp(r, 1) = y - pupil.centre();
-    tp(r, 2) = 1.0;
-  }
-  const double reach = 4 * hddm.sigma_px();
-  for (int a = 0; a < n; ++a) {
-    const Actuator& act = hddm.actuators()[a];
-    for (int r = 0; r < N; ++r) {
-      const int x = pixels[r] % P, y = pixels[r] / P;
-      if (std::fabs(x - act.x_px) > reach || std::fabs(y - act.y_px) > reach) continue;
-      const double w = hddm.influence(a, x, y);
-      if (w != 0.0) entries.emplace_back(r, a, w);
-    }
-  }
-  Eigen::SparseMatrix<double> influence(N, n);
-  influence.setFromTriplets(entries.begin(), entries.end());
+  return compute_btt_basis(sample_influence(pupil, hddm, tip_tilt));
+}
+
+ModalBasis compute_btt_basis(const PupilInfluence& f) {
+  const int n = int(f.hddm.cols());
+  const int N = int(f.pixels.size());
+  const Eigen::SparseMatrix<double>& influence = f.hddm;
+  const Eigen::MatrixXd& tt = f.tip_tilt;
+  const Eigen::MatrixXd& tp = f.tip_tilt_piston;
   const Eigen::MatrixXd delta = Eigen::MatrixXd(influence.transpose() * influence) / N;
   // tau: least-squares HDDM commands reproducing tip, tilt and piston; G removes their span, Delta-orthogonally.
   const Eigen::MatrixXd tau = delta.ldlt().solve(Eigen::MatrixXd(influence.transpose() * tp) / N);
@@ -164,7 +148,10 @@ Calibration calibrate_system(const Context& ctx, const SystemConfig& config, con
   c.valid_actuators = actuators_above_threshold(raw, c.candidate_actuators, config.control.actuator_threshold);
   c.imat = keep_actuators(raw, c.candidate_actuators, c.valid_actuators);
   hddm.select(c.valid_actuators);
-  c.basis = compute_btt_basis(pupil, hddm, tip_tilt);
+  const PupilInfluence influence = sample_influence(pupil, hddm, tip_tilt);
+  c.basis = compute_btt_basis(influence);
+  c.tt_projectors = compute_tt_projectors(influence);
+  c.vdm = build_virtual_dm(hddm);
   c.command = compute_command_matrix(c.imat, c.basis, config.control.filtered_modes);
   return c;
 }

@@ -7,6 +7,8 @@
 #include <Eigen/Dense>
 #include <vector>
 
+#include "engine/calibration/influence.h"
+#include "engine/calibration/virtual_dm.h"
 #include "engine/config/system_config.h"
 #include "engine/optics/deformable_mirror.h"
 #include "engine/optics/pupil.h"
@@ -37,6 +39,7 @@ struct ModalBasis {
 
 // The Btt basis from the pupil-sampled influence functions of the HDDM and the TT stage.
 ModalBasis compute_btt_basis(const Pupil& pupil, const DeformableMirror& hddm, const TipTiltStage& tip_tilt);
+ModalBasis compute_btt_basis(const PupilInfluence& influence);
 
 struct CommandMatrix {
   Eigen::MatrixXd cmat;         // (n + 2) x measurements: volts per unit signal
@@ -54,11 +57,14 @@ struct Calibration {
   InteractionMatrix imat;            // valid HDDM actuators + 2 TT columns
   ModalBasis basis;
   CommandMatrix command;
+  VirtualDm vdm;
+  TipTiltProjectors tt_projectors;
   double imat_seconds = 0;
 };
 
 // The whole calibration: measure, threshold (the HDDM keeps only the valid actuators afterwards),
-// basis, command matrix, with config.control.actuator_threshold and filtered_modes.
+// basis, command matrix, virtual DM and TT projectors, with config.control.actuator_threshold and
+// filtered_modes.
 Calibration calibrate_system(const Context& ctx, const SystemConfig& config, const Pupil& pupil, DeformableMirror& hddm,
                              const TipTiltStage& tip_tilt, int batch);
 

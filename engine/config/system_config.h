@@ -114,10 +114,11 @@ struct ScienceConfig {
 };
 
 struct ControlConfig {
-  std::string controller = "none";  // "none" (open loop) or "linear" (integrator on the modal cmat)
-  double gain_hddm = 0.5;
-  double gain_tt = 0.5;
-  int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2)
+  std::string controller = "linear";  // "none" (open loop) or "linear" (integrator on the modal cmat)
+  double gain_hddm = 0.9;  // the authors' gains at M = 9, r0 = 0.12 (the built-in system)
+  double gain_tt = 0.9;
+  double tt_gain_factor = 1.0;  // multiplies gain_tt (experiment 6: 0.1)
+  int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
   double actuator_threshold = 0.3;
@@ -125,7 +126,8 @@ struct ControlConfig {
     v.field("controller", controller, "controller", v.one_of({"none", "linear"}));
     v.field("gain_hddm", gain_hddm, "integrator gain of the HDDM", v.range(0.0, 2.0));
     v.field("gain_tt", gain_tt, "integrator gain of the TT stage", v.range(0.0, 2.0));
-    v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror", v.range(1, 3));
+    v.field("tt_gain_factor", tt_gain_factor, "factor on the TT gain", v.range(0.0, 10.0));
+    v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
     v.field("actuator_threshold", actuator_threshold, "imat column-norm threshold for valid actuators", v.range(0.0, 1.0));

@@ -1,5 +1,8 @@
 #include "engine/control/integrator.h"
 
+#include <algorithm>
+#include <cmath>
+
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
 
@@ -29,7 +32,10 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
   filtered_ = Buffer<float>::zeros(ctx, {envs, total});
   command_ = Buffer<float>::zeros(ctx, {envs, total});
-  ring_ = Buffer<float>::zeros(ctx, {config.delay_frames, envs, total});
+  STREHL_REQUIRE(config.delay_frames >= 0 && config.delay_frames <= 3, "control.delay_frames = ", config.delay_frames,
+                 " must be in [0, 3]");
+  ring_ = Buffer<float>::zeros(ctx, {std::max(config.delay_frames, 1), envs, total});
+  set_gains(std::vector<double>(envs, config.gain_hddm), std::vector<double>(envs, config.gain_tt * config.tt_gain_factor));
   hddm_ = Buffer<float>::zeros(ctx, {envs, hddm_actuators});
   tt_ = Buffer<float>::zeros(ctx, {envs, 2});
 }
@@ -47,6 +53,22 @@ void Integrator::batched_gemm(int rows, int cols, float alpha, const float* matr
          out + int64_t(e) * rows, rows);
 }
 
+void Integrator::set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt) {
+  STREHL_REQUIRE(int(gain_hddm.size()) == envs_ && int(gain_tt.size()) == envs_, "integrator: ", gain_hddm.size(), " and ",
+                 gain_tt.size(), " gains for ", envs_, " environments");
+  std::vector<float> gains(size_t(envs_) * 2);
+  for (int e = 0; e < envs_; ++e) {
+    STREHL_REQUIRE(std::isfinite(gain_hddm[e]) && std::isfinite(gain_tt[e]), "integrator: gain of environment ", e,
+                   " is not finite");
+    gains[2 * e] = float(gain_hddm[e]);
+    gains[2 * e + 1] = float(gain_tt[e]);
+  }
+  if (!gains_.data())
+    gains_ = Buffer<float>::from_host(ctx_, {envs_, 2}, gains);
+  else
+    gains_.upload(gains);
+}
+
 void Integrator::update(const float* measurement) {
   const int total = hddm_actuators_ + 2;
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
@@ -58,16 +80,19 @@ void Integrator::update(const float* measurement) {
 void Integrator::integrate_and_split() {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const int64_t count = int64_t(envs_) * total;
-  const float gain_hddm = float(config_.gain_hddm), gain_tt = float(config_.gain_tt), clip = float(config_.clip_v);
+  const float clip = float(config_.clip_v);
+  const float* gains = gains_.data();
   float* command = command_.data();
   const float* correction = correction_.data();
   for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+    const int64_t e = i / total;
     const int j = int(i % total);
-    command[i] += (j < n ? gain_hddm : gain_tt) * correction[i];
+    command[i] += gains[2 * e + (j < n ? 0 : 1)] * correction[i];
   });
   batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
   // C_t = clip(F C): stored as the integrator state and in the delay line slot of this update.
-  const int delay = config_.delay_frames;
+  // Delay 0 uses the single slot as C_t itself.
+  const int delay = std::max(config_.delay_frames, 1);
   float* slot = ring_.data() + (updates_ % delay) * count;
   const float* filtered = filtered_.data();
   for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
@@ -77,7 +102,8 @@ void Integrator::integrate_and_split() {
     command[i] = v;
     slot[i] = v;
   });
-  // Applied at the next frame: the command of delay - 1 updates ago (the oldest slot).
+  // Applied at the next frame: the command of delay - 1 updates ago (the oldest slot); with delay 0
+  // or 1 that is C_t.
   const float* oldest = ring_.data() + ((updates_ + 1) % delay) * count;
   float* hddm = hddm_.data();
   float* tt = tt_.data();

@@ -1,7 +1,9 @@
 // The linear integrator of the paper's baseline: c_t = -cmat s_t, C_t = clip(F(C_{t-1} + g c_t)) with
 // F the modal filter (Btt_f P_f: removes HDDM piston, tip/tilt and the filtered modes) and separate HDDM
-// and TT gains, then a delay line so that the command computed from the exposure of frame k is on
-// the mirrors at frame k + delay_frames. Batched over environments; the products are GEMMs.
+// and TT gains (per environment; the TT gain times control.tt_gain_factor), then a delay line so that
+// the command computed from the exposure of frame k is on the mirrors at frame k + delay_frames.
+// Delay 0 (the non-physical reference of experiment 5) hands C_t out at once: ClosedLoop then applies
+// it to the science exposure of the same frame. Batched over environments; the products are GEMMs.
 #pragma once
 #include <Eigen/Dense>
 
@@ -18,6 +20,9 @@ class Integrator {
 
   // Integrates this frame's signals (envs x measurements, on the device) and advances the delay line.
   void update(const float* measurement);
+  // Per-environment gains (envs values each, used as given: no tt_gain_factor applied).
+  void set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt);
+  int delay_frames() const { return config_.delay_frames; }
   // Commands to apply at the next frame: envs x hddm_actuators and envs x 2 volts, on the device.
   const float* hddm_commands() const { return hddm_.data(); }
   const float* tt_commands() const { return tt_.data(); }
@@ -34,6 +39,7 @@ class Integrator {
   int64_t updates_ = 0;
   Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
   Buffer<float> correction_, filtered_; // envs x (n+2)
+  Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t
   Buffer<float> ring_;                  // delay x envs x (n+2)
   Buffer<float> hddm_, tt_;

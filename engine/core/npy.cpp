@@ -298,7 +298,11 @@ NpyArray read_npy(const std::string& path) {
     fail("read_npy: ", path, ": truncated data: shape ", shape_tuple(out.shape), " of ", out.dtype, " needs ",
          data_bytes, " bytes, the file holds ", got);
 
-  if (out.dtype == "<f8") convert<double>(bytes.data(), out.data);
+  if (out.dtype == "<f8") {
+    convert<double>(bytes.data(), out.data);
+    out.data_f64.resize(out.data.size());
+    if (data_bytes) std::memcpy(out.data_f64.data(), bytes.data(), data_bytes);
+  }
   else if (out.dtype == "<i4") convert<int32_t>(bytes.data(), out.data);
   else if (out.dtype == "<i8") convert<int64_t>(bytes.data(), out.data);
   else if (item_size == 1) convert<uint8_t>(bytes.data(), out.data);

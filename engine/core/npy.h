@@ -12,6 +12,7 @@ namespace strehl {
 struct NpyArray {
   std::vector<int64_t> shape;  // empty for a 0-d array (one element)
   std::vector<float> data;     // C order
+  std::vector<double> data_f64;  // the exact values of a '<f8' file (empty for other dtypes)
   std::string dtype;
 };
 

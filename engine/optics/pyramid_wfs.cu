@@ -23,7 +23,13 @@ double photons_per_frame(const WfsConfig& wfs, const TelescopeConfig& t, double 
 
 PyramidWfs::PyramidWfs(const Context& ctx, const WfsConfig& config, const TelescopeConfig& telescope,
                        const Pupil& pupil, int envs, double frame_s, uint32_t seed)
-    : ctx_(ctx), config_(config), pupil_(pupil), envs_(envs), seed_(seed) {
+    : PyramidWfs(ctx, config, telescope, pupil, envs, frame_s, consecutive_seeds(seed, envs)) {}
+
+PyramidWfs::PyramidWfs(const Context& ctx, const WfsConfig& config, const TelescopeConfig& telescope,
+                       const Pupil& pupil, int envs, double frame_s, const std::vector<uint32_t>& seeds)
+    : ctx_(ctx), config_(config), pupil_(pupil), envs_(envs) {
+  STREHL_REQUIRE(envs >= 1 && int(seeds.size()) == envs, "wfs: ", seeds.size(), " seeds for ", envs, " environments");
+  seeds_ = Buffer<uint32_t>::from_host(ctx, {envs}, seeds);
   const int P = pupil.pixels(), N = config.fft_size, S = config.subapertures;
   STREHL_REQUIRE(P % S == 0, "wfs.subapertures = ", S, " must divide pupil.pixels = ", P,
                  " (each detector pixel bins an integer number of pupil samples)");
@@ -54,10 +60,26 @@ PyramidWfs::PyramidWfs(const Context& ctx, const WfsConfig& config, const Telesc
   noisy_image_ = Buffer<float>(ctx, {envs, camera_px_, camera_px_});
   flux_ = Buffer<float>(ctx, {envs});
   build_masks();
+  // The reference at a fixed flux: in exact arithmetic the normalised signal does not depend on it,
+  // and this way its float bits do not depend on the magnitude either (batches of magnitudes).
+  set_photons(std::vector<double>(envs, kFluxFreePhotons));
   take_reference();
+  set_photons(std::vector<double>(envs, photons_));
 }
 
 PyramidWfs::~PyramidWfs() = default;
+
+void PyramidWfs::set_photons(const std::vector<double>& photons_per_env) {
+  STREHL_REQUIRE(int(photons_per_env.size()) == envs_, "wfs: ", photons_per_env.size(), " photon counts for ", envs_,
+                 " environments");
+  for (double p : photons_per_env) STREHL_REQUIRE(p >= 0 && std::isfinite(p), "wfs: photons per frame ", p, " must be >= 0");
+  env_photons_ = photons_per_env;
+  std::vector<float> host(photons_per_env.begin(), photons_per_env.end());
+  if (!photons_per_env_.data())
+    photons_per_env_ = Buffer<float>::from_host(ctx_, {envs_}, host);
+  else
+    photons_per_env_.upload(host);  // in place: a captured frame graph keeps its pointer
+}
 
 double PyramidWfs::focal_px_arcsec() const {
   double lambda_over_d_arcsec = config_.wavelength_um * 1e-6 / pupil_.diameter_m() * kArcsecPerRad;
@@ -159,7 +181,7 @@ void PyramidWfs::sense_frame(const float* opd_um, uint64_t frame, const uint64_t
   const int N = config_.fft_size, P = pupil_.pixels(), C = camera_px_, bin = binning_;
   const int64_t plane = int64_t(N) * N, pupil_plane = int64_t(P) * P, camera_plane = int64_t(C) * C;
   const int origin = (N - P) / 2;
-  const float photons = float(photons_);
+  const float* photons = photons_per_env_.data();
   float* image = image_.data();
   float* flux = flux_.data();
 
@@ -176,7 +198,7 @@ void PyramidWfs::sense_frame(const float* opd_um, uint64_t frame, const uint64_t
       const int q = int(rest / (int64_t(S) * S)), c = int(rest % (int64_t(S) * S));
       const int x = camera_origin + (q & 1 ? sep : -sep) + c % S, y = camera_origin + (q & 2 ? sep : -sep) + c / S;
       const float total = total_flux[e];
-      image[e * camera_plane + int64_t(y) * C + x] = total > 0 ? pupil_images[i] * (photons / total) : 0.f;
+      image[e * camera_plane + int64_t(y) * C + x] = total > 0 ? pupil_images[i] * (photons[e] / total) : 0.f;
     });
   } else {
     const float k = float(2 * kPi / config_.wavelength_um);
@@ -227,20 +249,21 @@ void PyramidWfs::sense_frame(const float* opd_um, uint64_t frame, const uint64_t
     // before the detector, so renormalise after it, as COMPASS does).
     segmented_sum(ctx_, image, envs_, camera_plane, flux);
     for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
-      float total = flux[i / camera_plane];
-      image[i] = total > 0 ? image[i] * (photons / total) : 0.f;
+      const int64_t e = i / camera_plane;
+      const float total = flux[e];
+      image[i] = total > 0 ? image[i] * (photons[e] / total) : 0.f;
     });
   }
 
   float* noisy = noisy_image_.data();
   const bool poisson = noise && config_.photon_noise;
   const float read_noise = noise ? float(config_.read_noise_e) : 0.f;
-  const uint32_t seed = seed_;
+  const uint32_t* seeds = seeds_.data();
   for_each(ctx_, camera_plane * envs_, [=] STREHL_HD(int64_t i) {
     int64_t e = i / camera_plane, c = i - e * camera_plane;
     uint64_t index = (frame_on_device ? *frame_on_device : frame) * uint64_t(camera_plane) + uint64_t(c);
-    RandomKey photon_key{seed + uint32_t(e), uint32_t(RandomStream::photon_noise)};
-    RandomKey read_key{seed + uint32_t(e), uint32_t(RandomStream::read_noise)};
+    RandomKey photon_key{seeds[e], uint32_t(RandomStream::photon_noise)};
+    RandomKey read_key{seeds[e], uint32_t(RandomStream::read_noise)};
     float v = poisson ? float(poisson_sample(photon_key, index, image[i])) : image[i];
     if (read_noise > 0.f) v += read_noise * float(standard_normal(read_key, index));
     noisy[i] = v;

@@ -23,9 +23,20 @@ double photons_per_frame(const WfsConfig& wfs, const TelescopeConfig& telescope,
 
 class PyramidWfs {
  public:
+  // The flux of noise-free exposures whose normalised signal must not depend on the magnitude (the
+  // reference, the calibration).
+  static constexpr double kFluxFreePhotons = 1e6;
+
   PyramidWfs(const Context& ctx, const WfsConfig& config, const TelescopeConfig& telescope, const Pupil& pupil,
              int envs, double frame_s, uint32_t seed);
+  // The same with one noise seed per environment (seeds.size() == envs).
+  PyramidWfs(const Context& ctx, const WfsConfig& config, const TelescopeConfig& telescope, const Pupil& pupil,
+             int envs, double frame_s, const std::vector<uint32_t>& seeds);
   ~PyramidWfs();
+
+  // Photons per frame of each environment (guide stars of different magnitudes in one batch);
+  // the default is photons_per_frame of the config for all.
+  void set_photons(const std::vector<double>& photons_per_env);
 
   // One exposure on residual OPD (envs x P x P, um). `frame` keys the noise streams (env e uses
   // seed + e), so a rerun with the same frames draws the same noise. noise=false for calibration.
@@ -51,7 +62,8 @@ class PyramidWfs {
   int fft_size() const { return config_.fft_size; }
   int valid_per_pupil() const { return valid_per_pupil_; }
   int measurement_count() const { return 4 * valid_per_pupil_; }
-  double photons() const { return photons_; }
+  double photons() const { return photons_; }  // of the config's magnitude
+  double photons(int env) const { return env_photons_.at(env); }
   double focal_px_per_lambda_over_d() const { return double(config_.fft_size) / pupil_.pixels(); }
   double focal_px_arcsec() const;
   int field_stop_radius_px() const { return field_stop_radius_px_; }
@@ -68,14 +80,16 @@ class PyramidWfs {
   WfsConfig config_;
   const Pupil& pupil_;
   int envs_, binning_, camera_px_, valid_per_pupil_ = 0, field_stop_radius_px_ = 0;
-  uint32_t seed_;
   double photons_;
+  std::vector<double> env_photons_;
   std::vector<std::array<float, 2>> tilts_;  // (x, y) rad per pupil px per modulation point, apex offset included
   std::unique_ptr<Fft2d> fft_;                // full propagation only
   std::unique_ptr<PrunedPyramidPropagation> pruned_;  // pruned propagation only
   Buffer<cfloat> field_, focal_mask_;
   Buffer<float> image_, noisy_image_, measurement_, reference_, flux_;
   Buffer<int> valid_index_;
+  Buffer<uint32_t> seeds_;
+  Buffer<float> photons_per_env_;
   std::vector<int> valid_camera_pixels_;
 };
 

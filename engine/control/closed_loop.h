@@ -1,0 +1,38 @@
+// One frame of the AO loop: the environment and the linear integrator (or no controller) in the
+// order the integrator's delay needs. Delay >= 1: one AoEnv::step on the commands now on the mirrors,
+// then the update. Delay 0 (reference): sense through C_{t-1}, update to C_t, and expose the science
+// camera through C_t, so the correction of frame k's measurement already acts on frame k.
+#pragma once
+#include "engine/ao_env.h"
+#include "engine/control/integrator.h"
+
+namespace strehl {
+
+class ClosedLoop {
+ public:
+  ClosedLoop(AoEnv& env, Integrator* integrator) : env_(env), integrator_(integrator) {}
+
+  void step() {
+    if (!integrator_) {
+      env_.step(nullptr, nullptr);
+      return;
+    }
+    if (integrator_->delay_frames() == 0) {
+      env_.sense(integrator_->hddm_commands(), integrator_->tt_commands());
+      integrator_->update(env_.wfs().measurement());
+      env_.expose_science(integrator_->hddm_commands(), integrator_->tt_commands());
+      return;
+    }
+    env_.step(integrator_->hddm_commands(), integrator_->tt_commands());
+    integrator_->update(env_.wfs().measurement());
+  }
+
+  AoEnv& env() { return env_; }
+  Integrator* integrator() { return integrator_; }
+
+ private:
+  AoEnv& env_;
+  Integrator* integrator_;
+};
+
+}  // namespace strehl
