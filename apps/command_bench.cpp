@@ -49,7 +49,9 @@ void print_stage_times(const Context& ctx, AoEnv& env, const float* hddm, const 
   time_stage("science camera (PSF, SE/LE Strehl)", [&] { env.science().expose(opd.data()); });
 }
 
-std::vector<int> parse_list(const std::string& text) {
+}  // namespace
+
+std::vector<int> parse_batch_sizes(const std::string& text) {
   std::vector<int> out;
   std::stringstream s(text);
   for (std::string item; std::getline(s, item, ',');) {
@@ -62,6 +64,8 @@ std::vector<int> parse_list(const std::string& text) {
   }
   return out;
 }
+
+namespace {
 
 void bench_sim(const BenchOptions& o) {
   Session s = open_session(o.common);
@@ -80,7 +84,7 @@ void bench_sim(const BenchOptions& o) {
             << (o.no_graph ? "no CUDA graph" : "CUDA graph") << "), " << describe_device(ctx.device()) << ", " << frames
             << " timed frames after " << warmup << " warm-up\n";
   std::cout << "  envs   ms/frame   frames/s   env-frames/s\n";
-  for (int envs : parse_list(o.envs)) {
+  for (int envs : parse_batch_sizes(o.envs)) {
     AoEnv env(ctx, s.config, envs);
     env.set_use_graphs(!o.no_graph);
     // Non-zero commands so that the mirror path does real work.
@@ -120,6 +124,7 @@ void register_bench(CLI::App& app) {
   sim->add_flag("--no-graph", o->no_graph, "launch kernel by kernel instead of replaying a CUDA graph");
   sim->add_flag("--stages", o->stages, "also time each stage of the frame on its own");
   sim->callback([o] { bench_sim(*o); });
+  register_bench_loop(bench);
 }
 
 }  // namespace strehl::cli
