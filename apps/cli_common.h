@@ -49,5 +49,7 @@ void register_bench_loop(CLI::App* bench);
 std::vector<int> parse_batch_sizes(const std::string& text);
 void register_calibrate(CLI::App& app);
 void register_scan_gain(CLI::App& app);
+void register_dataset(CLI::App& app);
+void register_train_unet(CLI::App& app);
 
 }  // namespace strehl::cli

@@ -14,6 +14,8 @@ int main(int argc, char** argv) {
   strehl::cli::register_psf(app);
   strehl::cli::register_calibrate(app);
   strehl::cli::register_scan_gain(app);
+  strehl::cli::register_dataset(app);
+  strehl::cli::register_train_unet(app);
   strehl::cli::register_bench(app);
   try {
     app.parse(argc, argv);

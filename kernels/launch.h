@@ -40,7 +40,9 @@ void for_each(const Context& ctx, int64_t n, F f) {
 #endif
     return;
   }
-#pragma omp parallel for schedule(static)
+  // Loops under 4096 elements run on one thread: an OpenMP barrier costs microseconds (a time slice
+  // when the cores are shared), more than a few thousand element functions.
+#pragma omp parallel for schedule(static) if (n >= 4096)
   for (int64_t i = 0; i < n; ++i) f(i);
 }
 

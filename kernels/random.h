@@ -18,6 +18,8 @@ enum class RandomStream : uint32_t {
   photon_noise = 2,
   read_noise = 3,
   screen_initial = 4,
+  dataset_commands = 5,
+  nn_initialiser = 6,
   test = 99,
 };
 

@@ -51,6 +51,15 @@ control:
   clip_v: 1000.0
   filtered_modes: 100
   actuator_threshold: 0.3
+unet:                    # the U-Net reconstructor and its offline training (SPEC.md section 4)
+  base_width: 64
+  levels: 6
+  batch: 32
+  learning_rate: 2.0e-4
+  plateau_factor: 0.2
+  patience: 5
+  early_stop: 20
+  max_epochs: 1000
 loop:
   frame_s: 0.001
   frames: 5000

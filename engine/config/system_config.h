@@ -134,6 +134,27 @@ struct ControlConfig {
   }
 };
 
+struct UNetConfigSection {
+  int base_width = 64;          // pix2pix ngf; the paper's 64
+  int levels = 6;               // 64 x 64 down to 1 x 1
+  int batch = 32;
+  double learning_rate = 2e-4;
+  double plateau_factor = 0.2;  // learning rate x this after `patience` epochs without improvement
+  int patience = 5;
+  int early_stop = 20;          // epochs without improvement before stopping
+  int max_epochs = 1000;
+  template <class V> void visit(V& v) {
+    v.field("base_width", base_width, "U-Net base width (channels of the first level)", v.range(1, 1024));
+    v.field("levels", levels, "U-Net levels (the input is 2^levels px)", v.range(1, 10));
+    v.field("batch", batch, "training batch", v.range(1, 65536));
+    v.field("learning_rate", learning_rate, "Adam learning rate", v.positive());
+    v.field("plateau_factor", plateau_factor, "learning-rate factor on a plateau", v.range(0.0, 1.0));
+    v.field("patience", patience, "epochs without improvement before the learning rate drops", v.range(0, 100000));
+    v.field("early_stop", early_stop, "epochs without improvement before training stops", v.range(1, 100000));
+    v.field("max_epochs", max_epochs, "most epochs", v.range(1, 1000000));
+  }
+};
+
 struct LoopConfig {
   double frame_s = 1e-3;
   int frames = 5000;
@@ -160,6 +181,7 @@ struct SystemConfig {
   DmConfig dm;
   ScienceConfig science;
   ControlConfig control;
+  UNetConfigSection unet;
   LoopConfig loop;
   template <class V> void visit(V& v) {
     v.field("name", name, "system name", v.any());
@@ -170,6 +192,7 @@ struct SystemConfig {
     v.section("dm", dm);
     v.section("science", science);
     v.section("control", control);
+    v.section("unet", unet);
     v.section("loop", loop);
   }
 };

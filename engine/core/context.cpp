@@ -30,9 +30,27 @@ Context::Context(Device device) : device_(device) {
 
 Context::~Context() {
   if (scratch_) release(scratch_);
+#ifdef STREHL_WITH_CUDNN
+  if (cudnn_) cudnnDestroy(static_cast<cudnnHandle_t>(cudnn_));
+#endif
 #ifdef STREHL_WITH_CUDA
   if (cublas_) cublasDestroy(static_cast<cublasHandle_t>(cublas_));
   if (stream_) cudaStreamDestroy(static_cast<cudaStream_t>(stream_));
+#endif
+}
+
+void* Context::cudnn_handle() const {
+  STREHL_REQUIRE(on_gpu(), "internal: a cuDNN handle was requested on a CPU context");
+#ifdef STREHL_WITH_CUDNN
+  if (!cudnn_) {
+    cudnnHandle_t h;
+    STREHL_CUDNN_CHECK(cudnnCreate(&h));
+    STREHL_CUDNN_CHECK(cudnnSetStream(h, static_cast<cudaStream_t>(stream_)));
+    cudnn_ = h;
+  }
+  return cudnn_;
+#else
+  fail("this strehl was built without cuDNN: the neural-network layers cannot run on the GPU");
 #endif
 }
 

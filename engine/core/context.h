@@ -19,6 +19,8 @@ class Context {
   bool on_gpu() const { return device_ == Device::cuda; }
   void* stream() const { return stream_; }          // cudaStream_t
   void* cublas_handle() const { return cublas_; }   // cublasHandle_t
+  // cudnnHandle_t on this stream, created on first use so that runs without networks skip cuDNN start-up.
+  void* cudnn_handle() const;
   void synchronize() const;
 
   // Raw memory on this context's device (64-byte aligned host memory on the CPU).
@@ -37,6 +39,7 @@ class Context {
   Device device_;
   void* stream_ = nullptr;
   void* cublas_ = nullptr;
+  mutable void* cudnn_ = nullptr;
   mutable void* scratch_ = nullptr;
   mutable std::size_t scratch_bytes_ = 0;
 };

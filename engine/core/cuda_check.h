@@ -1,8 +1,12 @@
-// Checked calls into the CUDA runtime and libraries. Only included by code built with STREHL_WITH_CUDA.
+// Checked calls into the CUDA runtime and libraries (cuDNN where built with it). Only included by code
+// built with STREHL_WITH_CUDA.
 #pragma once
 #include <cublas_v2.h>
 #include <cuda_runtime.h>
 #include <cufft.h>
+#ifdef STREHL_WITH_CUDNN
+#include <cudnn.h>
+#endif
 
 #include "engine/core/error.h"
 
@@ -31,6 +35,15 @@ const char* cublas_status_name(cublasStatus_t s);
     if (strehl_s != CUBLAS_STATUS_SUCCESS)                                                            \
       ::strehl::throw_call_error("cuBLAS", strehl_s, ::strehl::cublas_status_name(strehl_s), #call, __FILE__, __LINE__); \
   } while (0)
+
+#ifdef STREHL_WITH_CUDNN
+#define STREHL_CUDNN_CHECK(call)                                                                      \
+  do {                                                                                                \
+    cudnnStatus_t strehl_d = (call);                                                                  \
+    if (strehl_d != CUDNN_STATUS_SUCCESS)                                                             \
+      ::strehl::throw_call_error("cuDNN", strehl_d, cudnnGetErrorString(strehl_d), #call, __FILE__, __LINE__); \
+  } while (0)
+#endif
 
 // After a kernel launch: catch launch-configuration errors at once; a debug build also synchronises
 // so an asynchronous fault is reported at the launch that caused it.

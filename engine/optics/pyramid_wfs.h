@@ -58,6 +58,7 @@ class PyramidWfs {
 
   int envs() const { return envs_; }
   int camera_px() const { return camera_px_; }
+  int subapertures() const { return config_.subapertures; }  // pixels across one pupil image
   int binning() const { return binning_; }
   int fft_size() const { return config_.fft_size; }
   int valid_per_pupil() const { return valid_per_pupil_; }

@@ -1,0 +1,100 @@
+#include "nn/conv_transpose2d.h"
+
+#include "engine/core/gemm.h"
+#include "nn/channel_bias.h"
+#include "nn/im2col.h"
+
+namespace strehl::nn {
+
+ConvTranspose2d::ConvTranspose2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig& config)
+    : slab_(slab), config_(config) {
+  const Conv2dConfig& c = config;
+  STREHL_REQUIRE(c.in_channels > 0 && c.out_channels > 0 && c.kernel > 0 && c.stride > 0 && c.padding >= 0,
+                 "transposed conv '", name, "': channels, kernel and stride must be > 0 and padding >= 0 (got in ",
+                 c.in_channels, ", out ", c.out_channels, ", kernel ", c.kernel, ", stride ", c.stride, ", padding ",
+                 c.padding, ")");
+  weight_ = slab.add_parameter(name + ".weight", {c.in_channels, c.out_channels, c.kernel, c.kernel}, c.weight_init);
+  if (c.bias) bias_ = slab.add_parameter(name + ".bias", {c.out_channels}, c.bias_init);
+}
+
+Dims ConvTranspose2d::output_dims(Dims x) const {
+  const int k = config_.kernel, s = config_.stride, p = config_.padding;
+  return {x.n, config_.out_channels, (x.h - 1) * s - 2 * p + k, (x.w - 1) * s - 2 * p + k};
+}
+
+void ConvTranspose2d::check_input(Dims x) const {
+  STREHL_REQUIRE(x.c == config_.in_channels, "transposed conv '", slab_.tensor(weight_).name, "' expects ",
+                 config_.in_channels, " input channels, got an input of shape ", x.str());
+  Dims y = output_dims(x);
+  STREHL_REQUIRE(x.n > 0 && y.h > 0 && y.w > 0, "transposed conv '", slab_.tensor(weight_).name, "': input ",
+                 x.str(), " gives an empty output ", y.str());
+}
+
+ConvolutionShape ConvTranspose2d::adjoint_shape(Dims x) const {
+  return {output_dims(x), config_.in_channels, config_.kernel, config_.kernel, config_.stride, config_.padding};
+}
+
+ConvGeometry ConvTranspose2d::adjoint_geometry(Dims x) const {
+  Dims y = output_dims(x);
+  return {y.n, y.c, y.h, y.w, config_.kernel, config_.kernel, config_.stride, config_.padding};
+}
+
+ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
+  check_input(x.dims);
+  Tensor y = output_.resize(ctx, output_dims(x.dims));
+  const float* w = slab_.value(weight_);
+  if (ctx.on_gpu()) {
+    cudnn_.prepare(ctx, adjoint_shape(x.dims));
+    cudnn_.backward_data(ctx, w, x.data, y.data, 0.f);
+  } else {
+    const ConvGeometry g = adjoint_geometry(x.dims);
+    const int64_t rows = g.rows(), cols = g.columns();  // rows = out k k, cols = n h w of x
+    const int in = config_.in_channels;
+    float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + in) * cols));
+    float* x_cnhw = columns + rows * cols;
+    nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, x_cnhw);
+    // columns (rows x cols) = w^T (rows x in) * x (in x cols)
+    gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), w, int(rows), 0.f,
+         columns, int(cols));
+    col2im(ctx, g, columns, y.data);
+  }
+  if (bias_ >= 0) add_channel_bias(ctx, y, slab_.value(bias_));
+  return y;
+}
+
+ConstTensor ConvTranspose2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad) {
+  check_input(x.dims);
+  STREHL_REQUIRE(dy.dims == output_dims(x.dims), "transposed conv '", slab_.tensor(weight_).name,
+                 "': output gradient ", dy.dims.str(), " does not match the output ", output_dims(x.dims).str());
+  const float* w = slab_.value(weight_);
+  float* dw = slab_.grad(weight_);
+  if (bias_ >= 0) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
+  Tensor dx{};
+  if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
+  if (ctx.on_gpu()) {
+    cudnn_.prepare(ctx, adjoint_shape(x.dims));
+    // The adjoint convolution reads dy (its input) and x (its output gradient).
+    cudnn_.backward_filter(ctx, dy.data, x.data, dw, 1.f);
+    if (dx.data) cudnn_.forward(ctx, dy.data, w, dx.data, 0.f);
+    return dx;
+  }
+  const ConvGeometry g = adjoint_geometry(x.dims);
+  const int64_t rows = g.rows(), cols = g.columns();
+  const int in = config_.in_channels;
+  float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + 2 * in) * cols));
+  float* x_cnhw = columns + rows * cols;
+  float* dx_cnhw = x_cnhw + in * cols;
+  im2col(ctx, g, dy.data, columns);
+  nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, x_cnhw);
+  // dw (in x rows) += x (in x cols) * columns^T
+  gemm(ctx, Transpose::yes, Transpose::no, int(rows), in, int(cols), 1.f, columns, int(cols), x_cnhw, int(cols), 1.f,
+       dw, int(rows));
+  if (!dx.data) return dx;
+  // dx (in x cols) = w (in x rows) * columns
+  gemm(ctx, Transpose::no, Transpose::no, int(cols), in, int(rows), 1.f, columns, int(cols), w, int(rows), 0.f,
+       dx_cnhw, int(cols));
+  cnhw_to_nchw(ctx, x.dims.n, in, x.dims.plane(), dx_cnhw, dx.data);
+  return dx;
+}
+
+}  // namespace strehl::nn

@@ -1,0 +1,35 @@
+// 2-D transposed convolution (PyTorch nn.ConvTranspose2d): the adjoint of a Conv2d from the output
+// back to the input. Weight (in x out x k x k); output size (in - 1) * stride - 2 * padding + k.
+// y = conv^T(x, w) + b.  Gradients: dx = conv(dy, w); dw[c,o] += x[n,c] (*) dy[n,o]; db[o] += sum dy.
+// GPU: cuDNN's backward-data as the forward. CPU: one GEMM into columns, then col2im.
+#pragma once
+#include <string>
+
+#include "nn/conv2d.h"
+#include "nn/im2col.h"
+
+namespace strehl::nn {
+
+class ConvTranspose2d {
+ public:
+  // Registers "<name>.weight" (in x out x k x k) and, with bias, "<name>.bias" (out).
+  ConvTranspose2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig& config);
+
+  Dims output_dims(Dims input) const;
+  ConstTensor forward(const Context& ctx, ConstTensor x);
+  ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
+  const Conv2dConfig& config() const { return config_; }
+
+ private:
+  void check_input(Dims x) const;
+  // The convolution this layer is the adjoint of: from our output (big) to our input (small).
+  ConvolutionShape adjoint_shape(Dims x) const;
+  ConvGeometry adjoint_geometry(Dims x) const;
+  ParameterSlab& slab_;
+  Conv2dConfig config_;
+  int weight_ = -1, bias_ = -1;
+  TensorStorage output_, input_grad_;
+  CudnnConvolution cudnn_;
+};
+
+}  // namespace strehl::nn

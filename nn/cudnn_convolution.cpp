@@ -1,0 +1,130 @@
+#include "nn/cudnn_convolution.h"
+
+#include "engine/core/error.h"
+#include "nn/cudnn_support.h"
+
+namespace strehl::nn {
+
+#ifdef STREHL_WITH_CUDNN
+
+namespace {
+bool uses_tensor_cores(cudnnMathType_t m) { return m == CUDNN_TENSOR_OP_MATH || m == CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION; }
+
+// The fastest heuristic choice that runs in strict fp32, else the always-supported algorithm 0.
+template <class Perf, class Algo>
+Algo pick(const Perf* results, int count, Algo fallback) {
+  for (int i = 0; i < count; ++i)
+    if (results[i].status == CUDNN_STATUS_SUCCESS && !uses_tensor_cores(results[i].mathType)) return results[i].algo;
+  return fallback;
+}
+}  // namespace
+
+struct CudnnConvolution::Plan {
+  ConvolutionShape shape{};
+  TensorDescriptor x, y;
+  cudnnFilterDescriptor_t w = nullptr;
+  cudnnConvolutionDescriptor_t conv = nullptr;
+  cudnnConvolutionFwdAlgo_t forward_algo{};
+  cudnnConvolutionBwdDataAlgo_t data_algo{};
+  cudnnConvolutionBwdFilterAlgo_t filter_algo{};
+  size_t forward_bytes = 0, data_bytes = 0, filter_bytes = 0;
+  Plan() {
+    STREHL_CUDNN_CHECK(cudnnCreateFilterDescriptor(&w));
+    STREHL_CUDNN_CHECK(cudnnCreateConvolutionDescriptor(&conv));
+  }
+  ~Plan() {
+    cudnnDestroyFilterDescriptor(w);
+    cudnnDestroyConvolutionDescriptor(conv);
+  }
+};
+
+CudnnConvolution::CudnnConvolution() = default;
+CudnnConvolution::~CudnnConvolution() = default;
+
+void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
+  if (plan_ && plan_->shape == s) return;
+  if (!plan_) plan_ = std::make_unique<Plan>();
+  Plan& p = *plan_;
+  cudnnHandle_t h = cudnn(ctx);
+  p.shape = s;
+  p.x.set(s.input);
+  STREHL_CUDNN_CHECK(cudnnSetFilter4dDescriptor(p.w, CUDNN_DATA_FLOAT, CUDNN_TENSOR_NCHW, s.out_channels, s.input.c,
+                                                s.kernel_h, s.kernel_w));
+  STREHL_CUDNN_CHECK(cudnnSetConvolution2dDescriptor(p.conv, s.padding, s.padding, s.stride, s.stride, 1, 1,
+                                                     CUDNN_CROSS_CORRELATION, CUDNN_DATA_FLOAT));
+  STREHL_CUDNN_CHECK(cudnnSetConvolutionMathType(p.conv, CUDNN_FMA_MATH));
+  int n, c, oh, ow;
+  STREHL_CUDNN_CHECK(cudnnGetConvolution2dForwardOutputDim(p.conv, p.x.get(), p.w, &n, &c, &oh, &ow));
+  Dims y = s.output();
+  STREHL_REQUIRE(n == y.n && c == y.c && oh == y.h && ow == y.w, "internal: cuDNN output shape (", n, " x ", c,
+                 " x ", oh, " x ", ow, ") differs from ", y.str());
+  p.y.set(y);
+
+  int found = 0;
+  cudnnConvolutionFwdAlgoPerf_t forward[CUDNN_CONVOLUTION_FWD_ALGO_COUNT];
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
+                                                            CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
+  p.forward_algo = pick(forward, found, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardWorkspaceSize(h, p.x.get(), p.w, p.conv, p.y.get(), p.forward_algo,
+                                                             &p.forward_bytes));
+
+  cudnnConvolutionBwdDataAlgoPerf_t data[CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT];
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
+                                                                 CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
+  p.data_algo = pick(data, found, CUDNN_CONVOLUTION_BWD_DATA_ALGO_0);
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataWorkspaceSize(h, p.w, p.y.get(), p.conv, p.x.get(), p.data_algo,
+                                                                  &p.data_bytes));
+
+  cudnnConvolutionBwdFilterAlgoPerf_t filter[CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT];
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
+      h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
+  p.filter_algo = pick(filter, found, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_0);
+  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterWorkspaceSize(h, p.x.get(), p.y.get(), p.conv, p.w,
+                                                                    p.filter_algo, &p.filter_bytes));
+}
+
+void CudnnConvolution::forward(const Context& ctx, const float* x, const float* w, float* y, float beta) const {
+  const Plan& p = *plan_;
+  const float one = 1.f;
+  void* work = p.forward_bytes ? ctx.scratch(p.forward_bytes) : nullptr;
+  STREHL_CUDNN_CHECK(cudnnConvolutionForward(cudnn(ctx), &one, p.x.get(), x, p.w, w, p.conv, p.forward_algo, work,
+                                             p.forward_bytes, &beta, p.y.get(), y));
+}
+
+void CudnnConvolution::backward_data(const Context& ctx, const float* w, const float* dy, float* dx,
+                                     float beta) const {
+  const Plan& p = *plan_;
+  const float one = 1.f;
+  void* work = p.data_bytes ? ctx.scratch(p.data_bytes) : nullptr;
+  STREHL_CUDNN_CHECK(cudnnConvolutionBackwardData(cudnn(ctx), &one, p.w, w, p.y.get(), dy, p.conv, p.data_algo, work,
+                                                  p.data_bytes, &beta, p.x.get(), dx));
+}
+
+void CudnnConvolution::backward_filter(const Context& ctx, const float* x, const float* dy, float* dw,
+                                       float beta) const {
+  const Plan& p = *plan_;
+  const float one = 1.f;
+  void* work = p.filter_bytes ? ctx.scratch(p.filter_bytes) : nullptr;
+  STREHL_CUDNN_CHECK(cudnnConvolutionBackwardFilter(cudnn(ctx), &one, p.x.get(), x, p.y.get(), dy, p.conv,
+                                                    p.filter_algo, work, p.filter_bytes, &beta, p.w, dw));
+}
+
+#else  // built without cuDNN: the layers call these only on a GPU context, which then reports why not.
+
+struct CudnnConvolution::Plan {};
+CudnnConvolution::CudnnConvolution() = default;
+CudnnConvolution::~CudnnConvolution() = default;
+void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape&) { ctx.cudnn_handle(); }
+void CudnnConvolution::forward(const Context& ctx, const float*, const float*, float*, float) const {
+  ctx.cudnn_handle();
+}
+void CudnnConvolution::backward_data(const Context& ctx, const float*, const float*, float*, float) const {
+  ctx.cudnn_handle();
+}
+void CudnnConvolution::backward_filter(const Context& ctx, const float*, const float*, float*, float) const {
+  ctx.cudnn_handle();
+}
+
+#endif
+
+}  // namespace strehl::nn

@@ -1,0 +1,46 @@
+// One convolution shape on cuDNN (legacy API): descriptors, and the forward / backward-data /
+// backward-filter algorithms chosen once per shape by cuDNN's heuristics and cached until the shape
+// changes. Strict fp32 (FMA math, no TF32) so that the GPU matches the CPU oracle to 1e-4.
+// Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards.
+#pragma once
+#include <memory>
+
+#include "nn/tensor.h"
+
+namespace strehl::nn {
+
+struct ConvolutionShape {
+  Dims input;              // x of the convolution, NCHW
+  int out_channels, kernel_h, kernel_w, stride, padding;
+  Dims output() const {
+    return {input.n, out_channels, (input.h + 2 * padding - kernel_h) / stride + 1,
+            (input.w + 2 * padding - kernel_w) / stride + 1};
+  }
+  bool operator==(const ConvolutionShape& o) const {
+    return input == o.input && out_channels == o.out_channels && kernel_h == o.kernel_h &&
+           kernel_w == o.kernel_w && stride == o.stride && padding == o.padding;
+  }
+};
+
+class CudnnConvolution {
+ public:
+  CudnnConvolution();
+  ~CudnnConvolution();
+  CudnnConvolution(const CudnnConvolution&) = delete;
+  CudnnConvolution& operator=(const CudnnConvolution&) = delete;
+
+  // Rebuilds descriptors and algorithm choices only when the shape differs from the cached one.
+  void prepare(const Context& ctx, const ConvolutionShape& shape);
+  // y = beta y + conv(x, w); weight is (out_channels, input.c, kh, kw).
+  void forward(const Context& ctx, const float* x, const float* w, float* y, float beta) const;
+  // dx = beta dx + conv^T(dy, w)
+  void backward_data(const Context& ctx, const float* w, const float* dy, float* dx, float beta) const;
+  // dw = beta dw + correlation of x with dy
+  void backward_filter(const Context& ctx, const float* x, const float* dy, float* dw, float beta) const;
+
+ private:
+  struct Plan;
+  std::unique_ptr<Plan> plan_;
+};
+
+}  // namespace strehl::nn

@@ -1,0 +1,61 @@
+#include "nn/im2col.h"
+
+#include "kernels/launch.h"
+
+namespace strehl::nn {
+
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns) {
+  const int oh = g.out_h(), ow = g.out_w();
+  const int64_t cols = g.columns();
+  const ConvGeometry geo = g;
+  for_each(ctx, g.rows() * cols, [=] STREHL_HD(int64_t i) {
+    int64_t row = i / cols, col = i % cols;
+    int kx = int(row % geo.kw), ky = int(row / geo.kw % geo.kh), c = int(row / (geo.kw * geo.kh));
+    int x = int(col % ow), y = int(col / ow % oh), n = int(col / (int64_t(ow) * oh));
+    int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
+    bool inside = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
+    columns[i] = inside ? image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix] : 0.f;
+  });
+}
+
+void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image) {
+  const int oh = g.out_h(), ow = g.out_w();
+  const int64_t cols = g.columns();
+  const ConvGeometry geo = g;
+  for_each(ctx, int64_t(g.n) * g.c * g.h * g.w, [=] STREHL_HD(int64_t i) {
+    int ix = int(i % geo.w), iy = int(i / geo.w % geo.h), c = int(i / (int64_t(geo.w) * geo.h) % geo.c);
+    int n = int(i / (int64_t(geo.w) * geo.h * geo.c));
+    float sum = 0.f;
+    for (int ky = 0; ky < geo.kh; ++ky) {
+      int ty = iy + geo.padding - ky;  // = y * stride for the output row y that reads this pixel
+      if (ty < 0 || ty % geo.stride) continue;
+      int y = ty / geo.stride;
+      if (y >= oh) continue;
+      for (int kx = 0; kx < geo.kw; ++kx) {
+        int tx = ix + geo.padding - kx;
+        if (tx < 0 || tx % geo.stride) continue;
+        int x = tx / geo.stride;
+        if (x >= ow) continue;
+        int64_t row = (int64_t(c) * geo.kh + ky) * geo.kw + kx;
+        sum += columns[row * cols + (int64_t(n) * oh + y) * ow + x];
+      }
+    }
+    image[i] = sum;
+  });
+}
+
+void nchw_to_cnhw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out) {
+  for_each(ctx, int64_t(n) * c * plane, [=] STREHL_HD(int64_t i) {
+    int64_t p = i % plane, ch = i / plane % c, b = i / (plane * c);
+    out[(ch * n + b) * plane + p] = in[i];
+  });
+}
+
+void cnhw_to_nchw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out) {
+  for_each(ctx, int64_t(n) * c * plane, [=] STREHL_HD(int64_t i) {
+    int64_t p = i % plane, ch = i / plane % c, b = i / (plane * c);
+    out[i] = in[(ch * n + b) * plane + p];
+  });
+}
+
+}  // namespace strehl::nn

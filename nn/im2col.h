@@ -1,0 +1,28 @@
+// The CPU convolution's data movement: im2col / col2im over a whole batch and the NCHW <-> CNHW
+// permutes that turn a batched convolution into one GEMM (the GPU path uses cuDNN instead).
+// Column matrix layout, row-major: row = (c, kh, kw), column = (n, oh, ow).
+#pragma once
+#include <cstdint>
+
+#include "engine/core/context.h"
+
+namespace strehl::nn {
+
+// A convolution's geometry on one side: image (c, h, w) -> output (oh, ow) for kernel k, stride, padding.
+struct ConvGeometry {
+  int n, c, h, w;
+  int kh, kw, stride, padding;
+  int out_h() const { return (h + 2 * padding - kh) / stride + 1; }
+  int out_w() const { return (w + 2 * padding - kw) / stride + 1; }
+  int64_t rows() const { return int64_t(c) * kh * kw; }
+  int64_t columns() const { return int64_t(n) * out_h() * out_w(); }
+};
+
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns);
+// image = sum of the columns scattered back (written as a gather: no atomics, overwrites image).
+void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image);
+// (n, c, plane) <-> (c, n, plane)
+void nchw_to_cnhw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out);
+void cnhw_to_nchw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out);
+
+}  // namespace strehl::nn

@@ -1,0 +1,99 @@
+#include "nn/unet.h"
+
+namespace strehl::nn {
+
+UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
+  const int levels = config.levels;
+  STREHL_REQUIRE(levels >= 2 && levels <= 10, "U-Net levels must be in 2..10, got ", levels);
+  STREHL_REQUIRE(config.in_channels > 0 && config.out_channels > 0 && config.base_width > 0,
+                 "U-Net channels and base width must be > 0");
+  down_.resize(levels);
+  up_.resize(levels);
+  gradient_sums_.resize(levels);
+  for (int i = 0; i < levels; ++i) {
+    const std::string name = "down." + std::to_string(i);
+    Down& d = down_[i];
+    const int in = i == 0 ? config.in_channels : config.width(i - 1);
+    if (i > 0) d.leaky_relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::leaky_relu(0.2f));
+    d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init()});
+    if (i > 0 && i < levels - 1) d.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", config.width(i), batch_norm_init());
+  }
+  for (int i = 0; i < levels; ++i) {
+    const std::string name = "up." + std::to_string(i);
+    Up& u = up_[i];
+    const bool innermost = i == levels - 1, outermost = i == 0;
+    const int in = innermost ? config.width(i) : 2 * config.width(i);
+    const int out = outermost ? config.out_channels : config.width(i - 1);
+    if (!innermost) u.concat = std::make_unique<ChannelConcat>();
+    u.relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::relu());
+    u.conv = std::make_unique<ConvTranspose2d>(slab, name + ".conv",
+                                               Conv2dConfig{in, out, 4, 2, 1, outermost, conv_init(), Initialiser::zeros()});
+    if (outermost) u.tanh = std::make_unique<ElementwiseActivation>(ElementwiseActivation::tanh());
+    else u.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", out, batch_norm_init());
+  }
+}
+
+void UNet::set_training(bool training) {
+  for (Down& d : down_)
+    if (d.bn) d.bn->set_training(training);
+  for (Up& u : up_)
+    if (u.bn) u.bn->set_training(training);
+}
+
+ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
+  const int levels = config_.levels, multiple = 1 << levels;
+  STREHL_REQUIRE(x.dims.c == config_.in_channels && x.dims.n > 0 && x.dims.h > 0 && x.dims.w > 0 &&
+                     x.dims.h % multiple == 0 && x.dims.w % multiple == 0,
+                 "U-Net input ", x.dims.str(), ": expected (n x ", config_.in_channels, " x h x w) with h and w multiples of ",
+                 multiple);
+  input_ = x;
+  ConstTensor t = x;
+  for (int i = 0; i < levels; ++i) {
+    Down& d = down_[i];
+    d.input = d.leaky_relu ? d.leaky_relu->forward(ctx, t) : t;
+    d.conv_out = d.conv->forward(ctx, d.input);
+    d.out = d.bn ? d.bn->forward(ctx, d.conv_out) : d.conv_out;
+    t = d.out;
+  }
+  for (int i = levels - 1; i >= 0; --i) {
+    Up& u = up_[i];
+    u.input = u.concat ? u.concat->forward(ctx, down_[i].out, up_[i + 1].out) : down_[i].out;
+    u.relu_out = u.relu->forward(ctx, u.input);
+    u.conv_out = u.conv->forward(ctx, u.relu_out);
+    u.out = u.bn ? u.bn->forward(ctx, u.conv_out) : u.tanh->forward(ctx, u.conv_out);
+  }
+  return up_[0].out;
+}
+
+void UNet::backward(const Context& ctx, ConstTensor dy) {
+  const int levels = config_.levels;
+  STREHL_REQUIRE(up_[0].out.data && dy.dims == up_[0].out.dims, "U-Net backward: gradient ", dy.dims.str(),
+                 " does not match the last forward's output ", up_[0].out.dims.str());
+  // Up the path in reverse: each level hands the deeper level its share and keeps the skip's.
+  std::vector<ConstTensor> skip_grad(levels);
+  ConstTensor g = dy;
+  for (int i = 0; i < levels; ++i) {
+    Up& u = up_[i];
+    g = u.bn ? u.bn->backward(ctx, u.conv_out, g) : u.tanh->backward(ctx, u.conv_out, g);
+    g = u.conv->backward(ctx, u.relu_out, g);
+    g = u.relu->backward(ctx, u.input, g);
+    if (u.concat) std::tie(skip_grad[i], g) = u.concat->backward(ctx, g);
+    else skip_grad[i] = g;
+  }
+  // Down the path in reverse: a level's output feeds its skip and the next level down.
+  ConstTensor from_deeper{};
+  for (int i = levels - 1; i >= 0; --i) {
+    Down& d = down_[i];
+    ConstTensor total = skip_grad[i];
+    if (from_deeper.data) {
+      Tensor sum = gradient_sums_[i].resize(ctx, total.dims);
+      add_tensors(ctx, total, from_deeper, sum);
+      total = sum;
+    }
+    ConstTensor gc = d.bn ? d.bn->backward(ctx, d.conv_out, total) : total;
+    ConstTensor ga = d.conv->backward(ctx, d.input, gc, i == 0 ? InputGrad::skip : InputGrad::compute);
+    if (i > 0) from_deeper = d.leaky_relu->backward(ctx, down_[i - 1].out, ga);
+  }
+}
+
+}  // namespace strehl::nn

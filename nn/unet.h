@@ -1,0 +1,66 @@
+// The pix2pix U-Net reconstructor of SPEC section 4 (Isola et al. 2017, UnetGenerator): `levels`
+// 4x4 stride-2 convolutions down (widths base, 2 base, 4 base, 8 base, 8 base, ...), transposed
+// convolutions back up with the skip concatenated first, BatchNorm except on the outermost layers and
+// the innermost down layer, LeakyReLU(0.2) going down, ReLU going up, tanh out; no bias before a
+// BatchNorm (as pix2pix). Key names: down.{i}.conv / down.{i}.bn for the level at 64 / 2^(i+1) pixels
+// and up.{i}.conv / up.{i}.bn for the transposed convolution back to that level's input size; up.0 is
+// the output layer (the only transposed convolution with a bias, then tanh).
+#pragma once
+#include <memory>
+#include <vector>
+
+#include "nn/batch_norm2d.h"
+#include "nn/concat.h"
+#include "nn/conv2d.h"
+#include "nn/conv_transpose2d.h"
+#include "nn/elementwise.h"
+
+namespace strehl::nn {
+
+struct UNetConfig {
+  int in_channels = 4;
+  int out_channels = 1;
+  int base_width = 64;  // the paper; tests use 4-8
+  int levels = 6;       // 64 x 64 down to 1 x 1
+  int width(int level) const { return base_width << (level < 3 ? level : 3); }
+};
+
+class UNet {
+ public:
+  // Registers every tensor in `slab` (allocate and initialise it afterwards).
+  UNet(ParameterSlab& slab, const UNetConfig& config);
+  // pix2pix init_weights('normal', 0.02): conv weights N(0, 0.02), BN weights N(1, 0.02), biases 0.
+  static Initialiser conv_init() { return Initialiser::normal(0.f, 0.02f); }
+  static Initialiser batch_norm_init() { return Initialiser::normal(1.f, 0.02f); }
+
+  void set_training(bool training);
+  // x: (n, in_channels, h, w) with h and w multiples of 2^levels. Output (n, out_channels, h, w) in
+  // [-1, 1], valid until the next forward.
+  ConstTensor forward(const Context& ctx, ConstTensor x);
+  // dy: gradient of the loss with respect to the last forward's output. Accumulates into the slab.
+  void backward(const Context& ctx, ConstTensor dy);
+  const UNetConfig& config() const { return config_; }
+
+ private:
+  struct Down {
+    std::unique_ptr<ElementwiseActivation> leaky_relu;  // absent on level 0
+    std::unique_ptr<Conv2d> conv;
+    std::unique_ptr<BatchNorm2d> bn;  // absent on level 0 and the innermost level
+    ConstTensor input, conv_out, out;  // of the last forward
+  };
+  struct Up {
+    std::unique_ptr<ChannelConcat> concat;  // absent on the innermost level
+    std::unique_ptr<ElementwiseActivation> relu;
+    std::unique_ptr<ConvTranspose2d> conv;
+    std::unique_ptr<BatchNorm2d> bn;              // absent on level 0
+    std::unique_ptr<ElementwiseActivation> tanh;  // level 0 only
+    ConstTensor input, relu_out, conv_out, out;
+  };
+  UNetConfig config_;
+  std::vector<Down> down_;
+  std::vector<Up> up_;
+  ConstTensor input_;
+  std::vector<TensorStorage> gradient_sums_;  // per down level: the skip's and the deeper level's gradient
+};
+
+}  // namespace strehl::nn

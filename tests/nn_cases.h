@@ -1,0 +1,128 @@
+// The layer cases of the consistency harness: each a factory, an input shape and input values. The
+// finite-difference test and the CPU-vs-GPU parity test run the same list.
+#pragma once
+#include <string>
+#include <vector>
+
+#include "nn/batch_norm2d.h"
+#include "nn/concat.h"
+#include "nn/conv2d.h"
+#include "nn/conv_transpose2d.h"
+#include "nn/crop_pad.h"
+#include "nn/elementwise.h"
+#include "nn/unet.h"
+#include "tests/nn_harness.h"
+
+namespace strehl::nn::testing {
+
+// Channel concat of the input's first `split` channels with the rest (batch 1: both are contiguous).
+struct SplitConcat : LayerUnderTest {
+  explicit SplitConcat(int split) : split_(split) {}
+  ConstTensor forward(const Context& ctx, ConstTensor x) override {
+    Dims a{1, split_, x.dims.h, x.dims.w}, b{1, x.dims.c - split_, x.dims.h, x.dims.w};
+    return concat_.forward(ctx, {x.data, a}, {x.data + a.count(), b});
+  }
+  ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy) override {
+    auto [da, db] = concat_.backward(ctx, dy);
+    Tensor dx = grad_.resize(ctx, x.dims);
+    ctx.copy_on_device(dx.data, da.data, da.dims.count() * sizeof(float));
+    ctx.copy_on_device(dx.data + da.dims.count(), db.data, db.dims.count() * sizeof(float));
+    return dx;
+  }
+  int split_;
+  ChannelConcat concat_;
+  TensorStorage grad_;
+};
+
+// BatchNorm2d in eval mode with running statistics moved away from (0, 1) by a few training passes.
+struct EvalBatchNorm : LayerUnderTest {
+  EvalBatchNorm(ParameterSlab& slab, int channels) : bn(slab, "bn", channels, Initialiser::normal(1.f, 0.3f)) {}
+  ConstTensor forward(const Context& ctx, ConstTensor x) override {
+    for (; warmups_ < 3; ++warmups_) {  // all on the first call: finite differences see fixed statistics
+      bn.set_training(true);
+      bn.forward(ctx, x);
+    }
+    bn.set_training(false);
+    return bn.forward(ctx, x);
+  }
+  ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy) override { return bn.backward(ctx, x, dy); }
+  BatchNorm2d bn;
+  int warmups_ = 0;
+};
+
+// The whole U-Net as one layer (it produces no input gradient: its input is data).
+struct UNetUnderTest : LayerUnderTest {
+  UNetUnderTest(ParameterSlab& slab, const UNetConfig& config) : net(slab, config) {}
+  ConstTensor forward(const Context& ctx, ConstTensor x) override { return net.forward(ctx, x); }
+  ConstTensor backward(const Context& ctx, ConstTensor, ConstTensor dy) override {
+    net.backward(ctx, dy);
+    return {};
+  }
+  UNet net;
+};
+
+struct LayerCase {
+  std::string name;
+  LayerFactory factory;
+  Dims input;
+  bool away_from_zero = false;  // inputs with |x| >= 0.2 (kinks)
+  float eps = 1e-2f;            // finite-difference step
+};
+
+inline std::vector<LayerCase> layer_cases() {
+  auto conv = [](Conv2dConfig c) {
+    return [c](ParameterSlab& s) -> std::unique_ptr<LayerUnderTest> {
+      Conv2dConfig cfg = c;
+      cfg.bias_init = Initialiser::normal(0.f, 0.5f);
+      return std::make_unique<Adapted<Conv2d>>(s, "conv", cfg);
+    };
+  };
+  auto transposed = [](Conv2dConfig c) {
+    return [c](ParameterSlab& s) -> std::unique_ptr<LayerUnderTest> {
+      Conv2dConfig cfg = c;
+      cfg.bias_init = Initialiser::normal(0.f, 0.5f);
+      return std::make_unique<Adapted<ConvTranspose2d>>(s, "deconv", cfg);
+    };
+  };
+  auto activation = [](ActivationKind kind, float slope = 0.f) {
+    return [kind, slope](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> {
+      return std::make_unique<Adapted<ElementwiseActivation>>(kind, slope);
+    };
+  };
+  return {
+      {"conv3x3_stride1_pad1_bias", conv({3, 4, 3, 1, 1, true}), {2, 3, 6, 5}},
+      {"conv4x4_stride2_pad1", conv({2, 3, 4, 2, 1, false}), {2, 2, 8, 8}},
+      {"conv2x2_stride3_pad0_bias", conv({3, 2, 2, 3, 0, true}), {3, 3, 7, 8}},
+      {"deconv4x4_stride2_pad1_bias", transposed({3, 2, 4, 2, 1, true}), {2, 3, 4, 4}},
+      {"deconv3x3_stride1_pad0", transposed({2, 3, 3, 1, 0, false}), {2, 2, 3, 4}},
+      {"deconv4x4_stride2_pad1_to_1x1", transposed({4, 3, 4, 2, 1, false}), {3, 4, 1, 1}},
+      {"batch_norm_train",
+       [](ParameterSlab& s) -> std::unique_ptr<LayerUnderTest> {
+         return std::make_unique<Adapted<BatchNorm2d>>(s, "bn", 3, Initialiser::normal(1.f, 0.3f));
+       },
+       {4, 3, 3, 3}, false, 5e-3f},
+      {"batch_norm_eval", [](ParameterSlab& s) -> std::unique_ptr<LayerUnderTest> { return std::make_unique<EvalBatchNorm>(s, 3); },
+       {4, 3, 3, 3}},
+      {"relu", activation(ActivationKind::relu), {2, 3, 4, 4}, true},
+      {"leaky_relu", activation(ActivationKind::leaky_relu, 0.2f), {2, 3, 4, 4}, true},
+      {"tanh", activation(ActivationKind::tanh), {2, 3, 4, 4}, false, 5e-3f},
+      {"concat", [](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> { return std::make_unique<SplitConcat>(2); },
+       {1, 5, 3, 4}},
+      {"crop",
+       [](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> {
+         return std::make_unique<Adapted<Crop2d>>(Window{2, 1, 4, 5});
+       },
+       {2, 2, 8, 8}},
+      {"pad",
+       [](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> {
+         return std::make_unique<Adapted<ZeroPad2d>>(ZeroPad2d::centred(3, 4, 5));
+       },
+       {2, 2, 4, 5}},
+  };
+}
+
+inline std::vector<float> case_input(const LayerCase& c, uint32_t seed = 3) {
+  return c.away_from_zero ? values_away_from_zero(c.input.count(), seed) : random_values(c.input.count(), seed);
+}
+
+}  // namespace strehl::nn::testing

@@ -1,0 +1,150 @@
+// nn/ layers on the CPU: every backward against central finite differences, batch-norm statistics
+// against their formulas, and the shape errors.
+#include <cmath>
+
+#include "tests/nn_cases.h"
+
+namespace strehl::nn {
+namespace {
+
+using testing::check_gradients;
+using testing::kFiniteDifference;
+
+TEST(nnLayers, EveryBackwardMatchesFiniteDifferences) {
+  for (const auto& c : testing::layer_cases()) {
+    auto e = check_gradients(c.factory, c.input, testing::case_input(c), c.eps);
+    EXPECT_LT(e.input, kFiniteDifference) << c.name << ": input gradient";
+    EXPECT_LT(e.parameters, kFiniteDifference) << c.name << ": parameter gradient of " << e.worst;
+  }
+}
+
+TEST(nnLayers, ConvMatchesDirectSum) {
+  // One output pixel by hand: conv 2->1, 3x3, stride 2, padding 1 on a 5x5 image.
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  Conv2d conv(slab, "conv", {2, 1, 3, 2, 1, true, Initialiser::normal(0.f, 1.f), Initialiser::constant(0.25f)});
+  slab.allocate(*ctx);
+  slab.initialise(1);
+  auto x = testing::random_values(2 * 25, 5);
+  ConstTensor y = conv.forward(*ctx, {x.data(), {1, 2, 5, 5}});
+  ASSERT_EQ(y.dims, (Dims{1, 1, 3, 3}));
+  const float* w = slab.value(slab.find("conv.weight"));
+  for (int oy = 0; oy < 3; ++oy)
+    for (int ox = 0; ox < 3; ++ox) {
+      double sum = 0.25;
+      for (int c = 0; c < 2; ++c)
+        for (int ky = 0; ky < 3; ++ky)
+          for (int kx = 0; kx < 3; ++kx) {
+            int iy = oy * 2 - 1 + ky, ix = ox * 2 - 1 + kx;
+            if (iy >= 0 && iy < 5 && ix >= 0 && ix < 5) sum += w[(c * 3 + ky) * 3 + kx] * x[(c * 5 + iy) * 5 + ix];
+          }
+      EXPECT_NEAR(y.data[oy * 3 + ox], sum, 1e-5);
+    }
+}
+
+TEST(nnLayers, TransposedConvIsTheAdjointOfConv) {
+  // <conv(x), y> = <x, conv^T(y)> with the same weight tensor (PyTorch's definition of ConvTranspose2d).
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  Conv2d conv(slab, "conv", {3, 2, 4, 2, 1, false, Initialiser::normal(0.f, 1.f)});
+  ConvTranspose2d deconv(slab, "deconv", {2, 3, 4, 2, 1, false, Initialiser::zeros()});
+  slab.allocate(*ctx);
+  slab.initialise(2);
+  ctx->copy_on_device(slab.value(slab.find("deconv.weight")), slab.value(slab.find("conv.weight")), 3 * 2 * 16 * 4);
+  auto x = testing::random_values(3 * 64, 1), y = testing::random_values(2 * 16, 2);
+  ConstTensor cx = conv.forward(*ctx, {x.data(), {1, 3, 8, 8}});
+  ConstTensor ty = deconv.forward(*ctx, {y.data(), {1, 2, 4, 4}});
+  ASSERT_EQ(ty.dims, (Dims{1, 3, 8, 8}));  // (4 - 1) * 2 - 2 + 4
+  double left = 0, right = 0;
+  for (int i = 0; i < 32; ++i) left += double(cx.data[i]) * y[i];
+  for (int i = 0; i < 192; ++i) right += double(x[i]) * ty.data[i];
+  EXPECT_NEAR(left, right, 1e-4 * std::abs(left));
+}
+
+TEST(nnLayers, BatchNormTrainingUpdatesRunningStatisticsLikePyTorch) {
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  BatchNorm2d bn(slab, "bn", 2);
+  slab.allocate(*ctx);
+  slab.initialise(0);
+  const Dims d{3, 2, 2, 2};
+  auto x = testing::random_values(d.count(), 9, -2.f, 3.f);
+  ConstTensor y = bn.forward(*ctx, {x.data(), d});
+  for (int c = 0; c < 2; ++c) {
+    double sum = 0, squares = 0;
+    for (int n = 0; n < 3; ++n)
+      for (int i = 0; i < 4; ++i) sum += x[(n * 2 + c) * 4 + i];
+    double mean = sum / 12;
+    for (int n = 0; n < 3; ++n)
+      for (int i = 0; i < 4; ++i) squares += std::pow(x[(n * 2 + c) * 4 + i] - mean, 2);
+    EXPECT_NEAR(slab.value(slab.find("bn.running_mean"))[c], 0.1 * mean, 1e-6);
+    EXPECT_NEAR(slab.value(slab.find("bn.running_var"))[c], 0.9 + 0.1 * squares / 11, 1e-6);  // unbiased
+    for (int n = 0; n < 3; ++n)
+      for (int i = 0; i < 4; ++i) {
+        int k = (n * 2 + c) * 4 + i;
+        EXPECT_NEAR(y.data[k], (x[k] - mean) / std::sqrt(squares / 12 + 1e-5), 1e-5);  // weight 1, bias 0
+      }
+  }
+}
+
+TEST(nnLayers, BatchNormEvalUsesTheRunningStatistics) {
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  BatchNorm2d bn(slab, "bn", 2);
+  slab.allocate(*ctx);
+  const float mean[2] = {0.5f, -1.f}, var[2] = {4.f, 0.25f}, gamma[2] = {1.5f, -0.5f}, beta[2] = {0.1f, 2.f};
+  for (int c = 0; c < 2; ++c) {
+    slab.value(slab.find("bn.running_mean"))[c] = mean[c];
+    slab.value(slab.find("bn.running_var"))[c] = var[c];
+    slab.value(slab.find("bn.weight"))[c] = gamma[c];
+    slab.value(slab.find("bn.bias"))[c] = beta[c];
+  }
+  bn.set_training(false);
+  const Dims d{2, 2, 3, 1};
+  auto x = testing::random_values(d.count(), 4, -3.f, 3.f);
+  ConstTensor y = bn.forward(*ctx, {x.data(), d});
+  for (int k = 0; k < 12; ++k) {
+    int c = k / 3 % 2;
+    EXPECT_NEAR(y.data[k], (x[k] - mean[c]) / std::sqrt(var[c] + 1e-5) * gamma[c] + beta[c], 1e-5);
+  }
+  EXPECT_EQ(slab.value(slab.find("bn.running_mean"))[0], 0.5f);  // eval leaves the statistics alone
+}
+
+TEST(nnLayers, CropAndPadRoundTripTheActuatorMap) {
+  auto ctx = strehl::testing::cpu_context();
+  auto map = testing::random_values(2 * 40 * 40, 3);
+  ZeroPad2d pad = ZeroPad2d::centred(12, 40, 40);
+  Crop2d crop({12, 12, 40, 40});
+  ConstTensor framed = pad.forward(*ctx, {map.data(), {2, 1, 40, 40}});
+  ASSERT_EQ(framed.dims, (Dims{2, 1, 64, 64}));
+  EXPECT_EQ(framed.data[0], 0.f);
+  EXPECT_EQ(framed.data[12 * 64 + 12], map[0]);
+  ConstTensor back = crop.forward(*ctx, framed);
+  EXPECT_EQ(std::vector<float>(back.data, back.data + back.dims.count()), map);
+}
+
+TEST(nnLayers, WrongShapesThrowNamingTheProblem) {
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  Conv2d conv(slab, "down.0.conv", {4, 8, 4, 2, 1, false});
+  BatchNorm2d bn(slab, "down.1.bn", 8);
+  slab.allocate(*ctx);
+  std::vector<float> x(3 * 16 * 16);
+  try {
+    conv.forward(*ctx, {x.data(), {1, 3, 16, 16}});
+    FAIL() << "a 3-channel input to a 4-channel conv was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("down.0.conv.weight"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("(1 x 3 x 16 x 16)"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(bn.forward(*ctx, {x.data(), {1, 3, 16, 16}}), Error);
+  EXPECT_THROW(bn.forward(*ctx, {x.data(), {1, 8, 1, 1}}), Error);  // one value per channel in training
+  ChannelConcat concat;
+  EXPECT_THROW(concat.forward(*ctx, {x.data(), {1, 1, 4, 4}}, {x.data(), {1, 1, 4, 5}}), Error);
+  Crop2d crop({0, 0, 20, 20});
+  EXPECT_THROW(crop.forward(*ctx, {x.data(), {1, 3, 16, 16}}), Error);
+  EXPECT_THROW(Conv2d(slab, "late", {1, 1, 3}), Error);  // registered after allocate
+}
+
+}  // namespace
+}  // namespace strehl::nn

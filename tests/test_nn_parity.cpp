@@ -1,0 +1,97 @@
+// nn/ on the GPU against the CPU oracle: every layer case forward and backward, the U-Net, the
+// initialisers, the losses and Adam (relative L2 under 1e-4 in fp32). Skipped without a GPU.
+#include "nn/loss.h"
+#include "tests/nn_cases.h"
+
+namespace strehl::nn {
+namespace {
+
+using strehl::testing::relative_l2;
+using testing::kLayerParity;
+
+void expect_runs_agree(const testing::LayerRun& gpu, const testing::LayerRun& cpu, const std::string& name) {
+  EXPECT_LT(relative_l2(gpu.output, cpu.output), kLayerParity) << name << ": output";
+  EXPECT_LT(relative_l2(gpu.input_grad, cpu.input_grad), kLayerParity) << name << ": input gradient";
+  EXPECT_LT(relative_l2(gpu.parameter_grads, cpu.parameter_grads), kLayerParity) << name << ": parameter gradients";
+  EXPECT_LT(relative_l2(gpu.states, cpu.states), kLayerParity) << name << ": running statistics";
+  EXPECT_LT(relative_l2(gpu.values, cpu.values), 1e-6) << name << ": initial values";
+}
+
+TEST(nnParity, EveryLayerForwardAndBackward) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  for (const auto& c : testing::layer_cases()) {
+    auto x = testing::case_input(c);
+    // The output shape comes from a CPU forward; the gradient is random.
+    auto reference = testing::run_layer(*cpu, c.factory, c.input, x, {});
+    auto dy = testing::random_values(int64_t(reference.output.size()), 17);
+    auto on_cpu = testing::run_layer(*cpu, c.factory, c.input, x, dy, 2);
+    auto on_gpu = testing::run_layer(*gpu, c.factory, c.input, x, dy, 2);
+    expect_runs_agree(on_gpu, on_cpu, c.name);
+  }
+}
+
+TEST(nnParity, UNetTrainingAndEvalPasses) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  UNetConfig config;
+  config.base_width = 8;
+  const Dims input{4, 4, 64, 64};
+  for (bool training : {true, false}) {
+    testing::LayerFactory factory = [config, training](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+      auto net = std::make_unique<testing::UNetUnderTest>(slab, config);
+      net->net.set_training(training);
+      return net;
+    };
+    auto x = testing::random_values(input.count(), 5, 0.f, 1.f);
+    auto dy = testing::random_values(input.count() / 4, 6);
+    auto on_cpu = testing::run_layer(*cpu, factory, input, x, dy);
+    auto on_gpu = testing::run_layer(*gpu, factory, input, x, dy);
+    expect_runs_agree(on_gpu, on_cpu, training ? "U-Net train" : "U-Net eval");
+  }
+}
+
+std::vector<float> loss_and_gradient(const Context& ctx, bool relative, const std::vector<float>& p,
+                                     const std::vector<float>& y, const std::vector<float>& mask, Dims d) {
+  auto bp = Buffer<float>::from_host(ctx, {d.count()}, p), by = Buffer<float>::from_host(ctx, {d.count()}, y);
+  auto bm = Buffer<float>::from_host(ctx, {d.plane()}, mask);
+  Buffer<float> grad(ctx, {d.count()}), loss(ctx, {1});
+  if (relative) l1_relative_loss(ctx, {bp.data(), d}, {by.data(), d}, bm.data(), loss.data(), grad.data());
+  else mse_loss(ctx, {bp.data(), d}, {by.data(), d}, loss.data(), grad.data());
+  auto out = grad.download();
+  out.push_back(loss.download()[0]);
+  return out;
+}
+
+TEST(nnParity, LossesAndAdam) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  const Dims d{8, 1, 64, 64};
+  auto p = testing::random_values(d.count(), 1), y = testing::random_values(d.count(), 2);
+  std::vector<float> mask(size_t(d.plane()), 0.f);
+  for (int r = 12; r < 52; ++r)
+    for (int c = 12; c < 52; ++c) mask[r * 64 + c] = 1.f;
+  for (bool relative : {false, true})
+    EXPECT_LT(relative_l2(loss_and_gradient(*gpu, relative, p, y, mask, d), loss_and_gradient(*cpu, relative, p, y, mask, d)),
+              kLayerParity)
+        << (relative ? "L1-relative" : "MSE");
+
+  auto adam_values = [](const Context& ctx) {
+    ParameterSlab slab;
+    slab.add_parameter("w", {1000}, Initialiser::normal(0.f, 1.f));
+    slab.allocate(ctx);
+    slab.initialise(8);
+    auto g = testing::random_values(1000, 9);
+    for (int t = 1; t <= 3; ++t) {
+      ctx.copy_to_device(slab.grads(), g.data(), g.size() * sizeof(float));
+      slab.adam_step(AdamConfig{}, t);
+    }
+    std::vector<float> out(1000);
+    ctx.copy_to_host(out.data(), slab.values(), out.size() * sizeof(float));
+    return out;
+  };
+  EXPECT_LT(relative_l2(adam_values(*gpu), adam_values(*cpu)), 1e-6);
+}
+
+}  // namespace
+}  // namespace strehl::nn

@@ -1,0 +1,121 @@
+// U-Net training around the layers: the plateau / early-stop rules against PyTorch's
+// ReduceLROnPlateau on a hand-made loss sequence, the dataset as the network sees it (inputs in
+// [0, 1] on the training side, targets spanning 0.9 and masked), and a short training through the
+// real command line that writes its metrics and a loadable best checkpoint.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "engine/calibration/calibration.h"
+#include "engine/dataset/command_dataset.h"
+#include "nn/checkpoint.h"
+#include "nn/plateau_schedule.h"
+#include "nn/unet.h"
+#include "nn/unet_dataset.h"
+#include "tests/test_inputs.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+TEST(nnSchedule, PlateauAndEarlyStopFollowPyTorch) {
+  nn::PlateauSchedule s(1.0, 0.2, 2, 4);
+  // epoch: 1 best; 2 best; 3, 4 bad (<= patience); 5 bad -> x0.2; 6 = 0.99999 x best: within the
+  // 1e-4 threshold, still bad, but a new best for early stopping; 7, 8, 9 bad -> x0.2 at 8; stop at 10.
+  const double losses[] = {1.0, 0.5, 0.6, 0.6, 0.6, 0.499995, 0.7, 0.7, 0.7, 0.7};
+  const double rates[] = {1, 1, 1, 1, 0.2, 0.2, 0.2, 0.04, 0.04, 0.04};
+  const bool best[] = {true, true, false, false, false, true, false, false, false, false};
+  for (int e = 0; e < 10; ++e) {
+    EXPECT_EQ(s.record(losses[e]), best[e]) << "epoch " << e + 1;
+    EXPECT_NEAR(s.learning_rate(), rates[e], 1e-12) << "epoch " << e + 1;
+    EXPECT_EQ(s.should_stop(), e == 9) << "epoch " << e + 1;
+  }
+}
+
+std::string make_dataset(const std::string& name, int size) {
+  auto ctx = testing::cpu_context();
+  SystemConfig c = testing::small_config();
+  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
+  DeformableMirror hddm(*ctx, c.dm, pupil);
+  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
+  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
+  const std::string dir = ::testing::TempDir() + "/strehl_unet_" + name;
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  DatasetSpec spec;
+  spec.size = size;
+  spec.batch = 16;
+  spec.shard_size = 16;
+  generate_command_dataset(*ctx, c, cal, spec, dir);
+  return dir;
+}
+
+TEST(nnDataset, LoadedAsTheNetworkSeesIt) {
+  auto ctx = testing::cpu_context();
+  const std::string dir = make_dataset("load", 40);
+  nn::UNetDataset d = nn::load_unet_dataset(*ctx, dir);
+  EXPECT_EQ(d.train, 32);
+  EXPECT_EQ(d.eval, 8);
+  EXPECT_EQ(d.px, 64);
+  auto in = testing::download(*ctx, d.inputs.data(), size_t(d.samples()) * 4 * 64 * 64);
+  auto label = testing::download(*ctx, d.labels.data(), size_t(d.samples()) * 64 * 64);
+  auto mask = testing::download(*ctx, d.mask.data(), 64 * 64);
+  float in_max = 0, lo = 0, hi = 0;
+  for (size_t i = 0; i < size_t(d.train) * 4 * 4096; ++i) in_max = std::max(in_max, in[i]);
+  for (size_t i = 0; i < size_t(d.train) * 4096; ++i) {
+    lo = std::min(lo, label[i]);
+    hi = std::max(hi, label[i]);
+    if (mask[i % 4096] == 0) ASSERT_EQ(label[i], 0.0f);
+  }
+  EXPECT_FLOAT_EQ(in_max, 1.0f);
+  EXPECT_NEAR(hi - lo, 0.9, 1e-5);
+  std::filesystem::remove(dir + "/labels_00001.npy");
+  EXPECT_THROW(nn::load_unet_dataset(*ctx, dir), Error);
+}
+
+std::string read_text(const std::string& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
+  const std::string data = make_dataset("cli", 48);
+  const std::string out = ::testing::TempDir() + "/strehl_unet_cli_out";
+  std::filesystem::remove_all(out);
+  const std::string command = std::string(STREHL_BINARY) + " train-unet " + STREHL_SOURCE_DIR +
+                              "/configs/small.yaml --device cpu --set unet.base_width=4 --set unet.batch=8 --epochs 3 " +
+                              "--data " + data + " --out " + out + " 2>&1";
+  FILE* pipe = popen(command.c_str(), "r");
+  std::string output;
+  char buffer[4096];
+  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+  ASSERT_EQ(WEXITSTATUS(pclose(pipe)), 0) << output;
+  const std::string metrics = read_text(out + "/metrics.csv");
+  EXPECT_EQ(metrics.substr(0, metrics.find('\n')), "epoch,learning_rate,train_loss,eval_loss,best_eval,seconds,samples_per_s");
+  EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 4);
+  EXPECT_NE(read_text(out + "/meta.json").find("\"label_scale\""), std::string::npos);
+  // The best checkpoint loads into the same network and is refused by a wider one, by name.
+  auto ctx = testing::cpu_context();
+  nn::UNetConfig config;
+  config.base_width = 4;
+  nn::ParameterSlab slab;
+  nn::UNet net(slab, config);
+  slab.allocate(*ctx);
+  EXPECT_NO_THROW(nn::load_checkpoint(slab, out + "/unet_best.safetensors"));
+  config.base_width = 8;
+  nn::ParameterSlab wide_slab;
+  nn::UNet wide(wide_slab, config);
+  wide_slab.allocate(*ctx);
+  try {
+    nn::load_checkpoint(wide_slab, out + "/unet_best.safetensors");
+    ADD_FAILURE() << "a checkpoint of another width loaded";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("down.0.conv.weight"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace strehl
