@@ -60,8 +60,8 @@ set(STREHL_WARNINGS -Wall -Wextra -Wno-unused-parameter)
 
 # Sources: one library per layer of DESIGN.md. Kernel translation units (*.cu) hold the
 # __host__ __device__ arithmetic and both drivers; without CUDA they compile as plain C++.
-file(GLOB_RECURSE STREHL_KERNEL_SOURCES CONFIGURE_DEPENDS kernels/*.cu engine/*.cu nn/*.cu)
-file(GLOB_RECURSE STREHL_ENGINE_SOURCES CONFIGURE_DEPENDS kernels/*.cpp engine/*.cpp nn/*.cpp)
+file(GLOB_RECURSE STREHL_KERNEL_SOURCES CONFIGURE_DEPENDS kernels/*.cu engine/*.cu nn/*.cu rl/*.cu)
+file(GLOB_RECURSE STREHL_ENGINE_SOURCES CONFIGURE_DEPENDS kernels/*.cpp engine/*.cpp nn/*.cpp rl/*.cpp)
 if(NOT STREHL_HAVE_CUDA)
   set_source_files_properties(${STREHL_KERNEL_SOURCES} PROPERTIES LANGUAGE CXX)
 endif()

@@ -9,6 +9,7 @@
 #include "engine/core/fits.h"
 #include "engine/core/npy.h"
 #include "engine/core/progress.h"
+#include "rl/unet_reconstructor.h"
 
 namespace strehl::cli {
 
@@ -33,26 +34,38 @@ LoopOutcome run_batched_loop(Session& session, const LoopSpec& spec, JsonObject 
   const SystemConfig& config = session.config;
   const Context& ctx = *session.context;
   STREHL_REQUIRE(!spec.envs.empty(), "the loop needs at least one environment");
-  STREHL_REQUIRE(spec.controller == "none" || spec.controller == "linear", "controller '", spec.controller,
-                 "' is not one of: none, linear");
+  const bool uses_unet = spec.controller == "unet" || spec.controller == "unet+linear";
+  STREHL_REQUIRE(spec.controller == "none" || spec.controller == "linear" || uses_unet, "controller '", spec.controller,
+                 "' is not one of: none, linear, unet, unet+linear");
   const int envs = int(spec.envs.size());
   AoEnv env(ctx, config, conditions_of(spec.envs));
   std::unique_ptr<Integrator> integrator;
-  if (spec.controller == "linear") {
+  std::unique_ptr<UNetReconstructor> unet;
+  if (spec.controller != "none") {
     CachedCalibration cal = calibrate_env(ctx, config, env, spec.calibration);
     integrator = std::make_unique<Integrator>(ctx, config.control, cal.calibration.command, cal.calibration.basis,
                                               env.hddm().actuator_count(), envs);
-    std::vector<double> gain_hddm, gain_tt;
+    std::vector<double> gain_hddm, gain_tt, gain_nl;
     for (const EnvSetting& s : spec.envs) {
       gain_hddm.push_back(s.gain_hddm);
       gain_tt.push_back(s.gain_tt);
+      gain_nl.push_back(s.gain_nl);
     }
     integrator->set_gains(gain_hddm, gain_tt);
+    integrator->set_nonlinear_gains(gain_nl);
+    integrator->set_linear_enabled(spec.controller != "unet");
+    if (uses_unet) {
+      STREHL_REQUIRE(!config.control.unet.empty(), "controller '", spec.controller,
+                     "' needs control.unet: the folder of a strehl train-unet run (--set control.unet=DIR)");
+      unet = std::make_unique<UNetReconstructor>(ctx, cal.calibration, env.wfs(), read_trained_unet(config.control.unet),
+                                                 envs);
+      meta.set("unet", config.control.unet);
+    }
     meta.set("calibration", cal.dir.empty() ? std::string("(not cached)") : cal.dir)
         .set("valid_actuators", env.hddm().actuator_count())
         .set("condition_number", cal.calibration.command.condition_number);
   }
-  ClosedLoop loop(env, integrator.get());
+  ClosedLoop loop(env, integrator.get(), unet.get());
   meta.set("controller", spec.controller)
       .set("frames", spec.frames)
       .set("settle_frames", spec.settle)
@@ -71,7 +84,7 @@ LoopOutcome run_batched_loop(Session& session, const LoopSpec& spec, JsonObject 
             << "\n";
 
   CsvWriter metrics(spec.dir + "/metrics.csv", {"env", "seed", "frame", "r0_m", "magnitude", "gain_hddm", "gain_tt",
-                                                "sr_le", "sr_se_mean"});
+                                                "gain_nl", "sr_le", "sr_se_mean"});
   LoopOutcome outcome;
   const int total = spec.settle + spec.frames;
   Progress progress("run", total);
@@ -90,7 +103,7 @@ LoopOutcome run_batched_loop(Session& session, const LoopSpec& spec, JsonObject 
       for (int e = 0; e < envs; ++e) {
         const EnvSetting& s = spec.envs[e];
         metrics.row({csv_value(e), csv_value(s.condition.seed), csv_value(logged), csv_value(s.condition.r0_m),
-                     csv_value(s.condition.magnitude), csv_value(s.gain_hddm), csv_value(s.gain_tt),
+                     csv_value(s.condition.magnitude), csv_value(s.gain_hddm), csv_value(s.gain_tt), csv_value(s.gain_nl),
                      csv_value(double(outcome.sr_le[e])), csv_value(double(outcome.sr_se_mean[e]))});
         mean += outcome.sr_le[e] / envs;
       }

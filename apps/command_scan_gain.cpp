@@ -1,4 +1,5 @@
-// strehl scan-gain CONFIG: the integrator gain scan of the paper as one batched run. Every case
+// strehl scan-gain CONFIG: the integrator gain scan of the paper as one batched run (with a U-Net
+// controller, over g_nl and the linear gain: the 2-D grid of SPEC.md section 4). Every case
 // (combination of --vary r0/magnitude values) x every gain x every seed is one environment, all with
 // the same seeds per case; the long-exposure Strehl over the run picks the best gain per case (mean
 // over seeds). --eval-seeds N then runs the best gain of every case on N fresh seeds (a second
@@ -22,7 +23,9 @@ struct ScanOptions {
   CommonOptions common;
   CalibrationOptions calibration;
   std::string gains = kPaperGains;
+  std::string nl_gains;  // with a U-Net controller: the g_nl values (a 2-D scan with --gains)
   std::string parameter = "gain";
+  std::string controller = "linear";
   int frames = 1000;
   int seeds = 5;
   int eval_seeds = 0;
@@ -44,7 +47,8 @@ Stats stats_of(const std::vector<double>& v) {
 void run_scan(const ScanOptions& o) {
   Session session = open_session(o.common);
   SystemConfig& config = session.config;
-  config.control.controller = "linear";
+  config.control.controller = o.controller;
+  STREHL_REQUIRE(o.nl_gains.empty() || o.controller != "linear", "--nl-gains needs --controller unet or unet+linear");
   prepare_output_dir(o.common.out);
   std::vector<Variation> variations;
   for (const std::string& v : o.vary) {
@@ -52,12 +56,21 @@ void run_scan(const ScanOptions& o) {
     STREHL_REQUIRE(variations.back().key == "r0" || variations.back().key == "magnitude", "scan-gain --vary ",
                    variations.back().key, ": only r0 and magnitude define cases here (the gain is scanned)");
   }
-  Variation gain = parse_variation(o.parameter + "=" + o.gains);
-  variations.push_back(gain);  // last: env = (case x gains + gain) x seeds + seed
-  const int G = int(gain.values.size()), S = o.seeds;
+  // The scanned gains last (g_nl, then the linear gain): env = (case x G + combination) x S + seed.
+  int G = 1;
+  const std::string nl_gains = o.controller == "unet" && o.nl_gains.empty() ? o.gains : o.nl_gains;
+  if (!nl_gains.empty()) {
+    variations.push_back(parse_variation("gain_nl=" + nl_gains));
+    G *= int(variations.back().values.size());
+  }
+  if (o.controller != "unet") {
+    variations.push_back(parse_variation(o.parameter + "=" + o.gains));
+    G *= int(variations.back().values.size());
+  }
+  const int S = o.seeds;
 
   LoopSpec spec;
-  spec.controller = "linear";
+  spec.controller = o.controller;
   spec.frames = o.frames;
   spec.window = o.frames;
   spec.settle = o.settle;
@@ -71,7 +84,7 @@ void run_scan(const ScanOptions& o) {
   LoopOutcome scan = run_batched_loop(session, spec, JsonObject().set("scan", o.parameter).set("gains", o.gains));
 
   CsvWriter table(o.common.out + "/scan.csv",
-                  {"case", "r0_m", "magnitude", "gain_hddm", "gain_tt", "seed", "sr_le", "sr_se_mean"});
+                  {"case", "r0_m", "magnitude", "gain_hddm", "gain_tt", "gain_nl", "seed", "sr_le", "sr_se_mean"});
   const int cases = int(spec.envs.size()) / (G * S);
   std::vector<int> best(cases, 0);
   std::vector<Stats> best_stats(cases);
@@ -83,7 +96,7 @@ void run_scan(const ScanOptions& o) {
         const int e = (c * G + g) * S + s;
         const EnvSetting& x = spec.envs[e];
         table.row({csv_value(c), csv_value(x.condition.r0_m), csv_value(x.condition.magnitude), csv_value(x.gain_hddm),
-                   csv_value(x.gain_tt), csv_value(x.condition.seed), csv_value(double(scan.sr_le[e])),
+                   csv_value(x.gain_tt), csv_value(x.gain_nl), csv_value(x.condition.seed), csv_value(double(scan.sr_le[e])),
                    csv_value(double(scan.sr_se_mean[e]))});
         le.push_back(scan.sr_le[e]);
       }
@@ -116,7 +129,7 @@ void run_scan(const ScanOptions& o) {
   }
 
   CsvWriter summary(o.common.out + "/best.csv",
-                    {"case", "r0_m", "magnitude", "best_gain_hddm", "best_gain_tt", "scan_seeds", "scan_sr_le_mean",
+                    {"case", "r0_m", "magnitude", "best_gain_hddm", "best_gain_tt", "best_gain_nl", "scan_seeds", "scan_sr_le_mean",
                      "scan_sr_le_std", "eval_seeds", "eval_sr_le_mean", "eval_sr_le_std", "eval_sr_se_mean"});
   std::cout << "case  r0_m   mag  best_gain  scan SR_LE (mean +- std)" << (o.eval_seeds ? "  eval SR_LE" : "") << "\n";
   for (int c = 0; c < cases; ++c) {
@@ -132,7 +145,7 @@ void run_scan(const ScanOptions& o) {
       ev_se = stats_of(se);
     }
     summary.row({csv_value(c), csv_value(x.condition.r0_m), csv_value(x.condition.magnitude), csv_value(x.gain_hddm),
-                 csv_value(x.gain_tt), csv_value(S), csv_value(best_stats[c].mean), csv_value(best_stats[c].std),
+                 csv_value(x.gain_tt), csv_value(x.gain_nl), csv_value(S), csv_value(best_stats[c].mean), csv_value(best_stats[c].std),
                  csv_value(o.eval_seeds), o.eval_seeds ? csv_value(ev.mean) : "", o.eval_seeds ? csv_value(ev.std) : "",
                  o.eval_seeds ? csv_value(ev_se.mean) : ""});
     std::cout << c << "  " << x.condition.r0_m << "  " << x.condition.magnitude << "  " << x.gain_hddm << "  "
@@ -154,6 +167,9 @@ void register_scan_gain(CLI::App& app) {
   cmd->add_option("--gains", o->gains, "gains: v1,v2,... or first:last:count (default: the paper's 12)");
   cmd->add_option("--scan", o->parameter, "which gain: gain (HDDM and TT together), gain_hddm or gain_tt")
       ->check(CLI::IsMember({"gain", "gain_hddm", "gain_tt"}));
+  cmd->add_option("--controller", o->controller, "linear, unet (scans --nl-gains only) or unet+linear (2-D scan)")
+      ->check(CLI::IsMember({"linear", "unet", "unet+linear"}));
+  cmd->add_option("--nl-gains", o->nl_gains, "g_nl values of the U-Net correction (v1,v2,... or first:last:count)");
   cmd->add_option("--frames", o->frames, "frames per environment (the long-exposure window)")->check(CLI::PositiveNumber);
   cmd->add_option("--seeds", o->seeds, "seeds per case and gain")->check(CLI::PositiveNumber);
   cmd->add_option("--eval-seeds", o->eval_seeds, "then run the best gain of each case on this many fresh seeds")

@@ -41,6 +41,7 @@ void run_train_unet(const TrainUNetOptions& o) {
   nn::UNetTrainingConfig t;
   t.batch = u.batch;
   t.learning_rate = u.learning_rate;
+  t.adam_beta1 = u.adam_beta1;
   t.plateau_factor = u.plateau_factor;
   t.patience = u.patience;
   t.early_stop = u.early_stop;
@@ -50,9 +51,10 @@ void run_train_unet(const TrainUNetOptions& o) {
   JsonObject meta;
   meta.set("dataset", o.data)
       .set("parameters", slab.parameter_count())
+      .set("input_scale", data.input_scale)
       .set("input_max", data.input_max)
       .set("label_scale", data.label_scale)
-      .set("input_normalisation", "network input = stored dataset input / input_max")
+      .set("input_normalisation", "network input = camera photons x input_scale / input_max")
       .set("output_denormalisation", "volts on the HDDM grid = network output x label_scale")
       .set("best_checkpoint", "unet_best.safetensors");
   write_run_files(o.common.out, s, meta);

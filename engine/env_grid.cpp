@@ -8,7 +8,7 @@
 namespace strehl {
 
 namespace {
-const std::vector<std::string> kKeys = {"r0", "magnitude", "gain", "gain_hddm", "gain_tt"};
+const std::vector<std::string> kKeys = {"r0", "magnitude", "gain", "gain_hddm", "gain_tt", "gain_nl"};
 
 double parse_number(const std::string& token, const std::string& what) {
   char* end = nullptr;
@@ -53,7 +53,7 @@ Variation parse_variation(const std::string& text) {
   v.key = text.substr(0, eq);
   bool known = false;
   for (const auto& k : kKeys) known = known || k == v.key;
-  if (!known) fail("--vary '", text, "': unknown key '", v.key, "' (allowed: r0, magnitude, gain, gain_hddm, gain_tt)");
+  if (!known) fail("--vary '", text, "': unknown key '", v.key, "' (allowed: r0, magnitude, gain, gain_hddm, gain_tt, gain_nl)");
   v.values = parse_values(text.substr(eq + 1), "--vary " + v.key);
   for (double x : v.values) {
     if (v.key == "r0" && x <= 0) fail("--vary r0: ", x, " must be > 0 (metres at 500 nm)");
@@ -73,6 +73,7 @@ std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const
   base.condition = {config.loop.seed, config.atmosphere.r0_m, config.wfs.magnitude};
   base.gain_hddm = config.control.gain_hddm;
   base.gain_tt = config.control.gain_tt;
+  base.gain_nl = config.control.gain_nl;
   // Odometer over the variations (the first given varies slowest), then the seeds.
   std::vector<size_t> index(variations.size(), 0);
   while (true) {
@@ -85,6 +86,7 @@ std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const
       else if (key == "magnitude") s.condition.magnitude = x;
       else if (key == "gain") s.gain_hddm = s.gain_tt = x;
       else if (key == "gain_hddm") s.gain_hddm = x;
+      else if (key == "gain_nl") s.gain_nl = x;
       else s.gain_tt = x;
       if (!is_gain(key)) case_index = case_index * int(variations[v].values.size()) + int(index[v]);
     }

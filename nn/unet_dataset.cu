@@ -48,6 +48,7 @@ UNetDataset load_unet_dataset(const Context& ctx, const std::string& dir) {
   d.eval = info_value<int64_t>(info, info_path, "eval");
   const int shards = info_value<int>(info, info_path, "shards");
   d.input_max = info_value<double>(info, info_path, "input_max");
+  d.input_scale = info_value<double>(info, info_path, "input_scale");
   const double label_min = info_value<double>(info, info_path, "label_min");
   const double label_max = info_value<double>(info, info_path, "label_max");
   d.label_scale = (label_max - label_min) / 0.9;

@@ -15,6 +15,7 @@ struct UNetDataset {
   int64_t train = 0, eval = 0;
   int channels = 4, px = 64;
   double input_max = 1, label_scale = 1;  // network input = stored / input_max; target = label / label_scale
+  double input_scale = 1;                 // stored input = photons x input_scale (from strehl dataset)
   int64_t samples() const { return train + eval; }
 };
 

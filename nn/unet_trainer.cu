@@ -60,6 +60,7 @@ UNetTrainingResult train_unet(const Context& ctx, UNet& net, ParameterSlab& slab
   std::mt19937 rng(config.seed);
 
   AdamConfig adam;
+  adam.beta1 = config.adam_beta1;
   PlateauSchedule schedule(config.learning_rate, config.plateau_factor, config.patience, config.early_stop);
   UNetTrainingResult result;
   int64_t step = 0;

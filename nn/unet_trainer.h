@@ -1,4 +1,5 @@
-// Offline training of the U-Net reconstructor (SPEC.md section 4): Adam (2e-4), batch 32, the
+// Offline training of the U-Net reconstructor (SPEC.md section 4): Adam (2e-4, betas 0.5 / 0.999 as
+// pix2pix), batch 32, the
 // L1-relative loss on the valid actuators, the learning rate x0.2 after `patience` epochs without an
 // eval improvement (PyTorch ReduceLROnPlateau, mode min, threshold 1e-4 rel), early stop after
 // `early_stop` such epochs, and the best-eval checkpoint kept (not the last). All on the context's
@@ -15,6 +16,7 @@ namespace strehl::nn {
 struct UNetTrainingConfig {
   int batch = 32;
   double learning_rate = 2e-4;
+  double adam_beta1 = 0.5;
   double plateau_factor = 0.2;
   int patience = 5;
   int early_stop = 20;

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-loop] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -40,6 +40,23 @@ for step in $steps; do
       rm -rf "$OUT/cache" "$OUT"/baseline/m*/eval/residual_opd.npy
       # Only a few files come back from the device: one archive of the whole table folder.
       tar czf "$OUT/baseline.tgz" -C "$OUT" baseline && rm -rf "$OUT/baseline" ;;
+    nn)  # the U-Net path on the paper system: dataset speed, training speed, PyTorch's training step
+      mkdir -p "$OUT/nn"
+      export STREHL_CACHE="$OUT/cache"
+      .devbuild/strehl dataset configs/paper/m9_r12.yaml --size 20000 --float16 --out /tmp/strehl-ds 2>&1 \
+        | grep -v "^dataset .*ETA" | tee "$OUT/nn/dataset.log"
+      cp /tmp/strehl-ds/info.json "$OUT/nn/dataset_info.json"
+      .devbuild/strehl train-unet configs/paper/m9_r12.yaml --data /tmp/strehl-ds --epochs 3 --out "$OUT/nn/train" 2>&1 \
+        | tail -6 | tee "$OUT/nn/train.log"
+      rm -f "$OUT"/nn/train/*.safetensors
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py unet 2>&1 | tee "$OUT/nn/torch_unet.log"
+      rm -rf "$OUT/cache" /tmp/strehl-ds
+      unset STREHL_CACHE
+      tar czf "$OUT/nn.tgz" -C "$OUT" nn && rm -rf "$OUT/nn" ;;
+    unet-loop)  # dataset + training + linear+U-Net closed loop on the paper system (profiling/unet_loop.sh)
+      STREHL_CACHE="$OUT/cache" bash profiling/unet_loop.sh .devbuild/strehl "$OUT/unet_loop" ${UNET_SAMPLES:-100000} ${UNET_EPOCHS:-10}
+      rm -rf "$OUT/cache" "$OUT"/unet_loop/scan/eval/residual_opd.npy
+      tar czf "$OUT/unet_loop.tgz" -C "$OUT" unet_loop && rm -rf "$OUT/unet_loop" ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
     run)

@@ -72,7 +72,8 @@ inline LayerRun run_layer(const Context& ctx, const LayerFactory& factory, Dims 
   auto input = Buffer<float>::from_host(ctx, {x_dims.count()}, x);
   ConstTensor y{};
   for (int i = 0; i < forwards; ++i) y = layer->forward(ctx, {input.data(), x_dims});
-  auto out_grad = Buffer<float>::from_host(ctx, {y.dims.count()}, dy);
+  // An empty dy (a run made only to learn the output shape) back-propagates zeros.
+  auto out_grad = dy.empty() ? Buffer<float>::zeros(ctx, {y.dims.count()}) : Buffer<float>::from_host(ctx, {y.dims.count()}, dy);
   ConstTensor dx = layer->backward(ctx, {input.data(), x_dims}, {out_grad.data(), y.dims});
   LayerRun run;
   run.output.resize(size_t(y.dims.count()));

@@ -71,7 +71,7 @@ TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
                       dir.string());
   ASSERT_EQ(r.code, 0) << r.output;
   std::string csv = read_text(dir / "metrics.csv");
-  EXPECT_EQ(csv.substr(0, csv.find('\n')), "env,seed,frame,r0_m,magnitude,gain_hddm,gain_tt,sr_le,sr_se_mean");
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "env,seed,frame,r0_m,magnitude,gain_hddm,gain_tt,gain_nl,sr_le,sr_se_mean");
   EXPECT_NE(csv.find("\n1,1235,40,"), std::string::npos) << csv;
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 1 + 2 * 2);
   auto psf = read_npy((dir / "psf_le.npy").string());
@@ -114,7 +114,7 @@ TEST(Cli, ScanGainWritesTableAndBestGainPerCase) {
                       "--vary r0=0.1,0.2 --cache " + cache.string() + " --out " + dir.string());
   ASSERT_EQ(r.code, 0) << r.output;
   std::string scan = read_text(dir / "scan.csv");
-  EXPECT_EQ(scan.substr(0, scan.find('\n')), "case,r0_m,magnitude,gain_hddm,gain_tt,seed,sr_le,sr_se_mean");
+  EXPECT_EQ(scan.substr(0, scan.find('\n')), "case,r0_m,magnitude,gain_hddm,gain_tt,gain_nl,seed,sr_le,sr_se_mean");
   EXPECT_EQ(std::count(scan.begin(), scan.end(), '\n'), 1 + 2 * 2 * 2);  // cases x gains x seeds
   std::string best = read_text(dir / "best.csv");
   EXPECT_EQ(std::count(best.begin(), best.end(), '\n'), 1 + 2);

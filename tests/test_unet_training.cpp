@@ -13,6 +13,7 @@
 #include "nn/plateau_schedule.h"
 #include "nn/unet.h"
 #include "nn/unet_dataset.h"
+#include "rl/unet_reconstructor.h"
 #include "tests/test_inputs.h"
 #include "tests/test_support.h"
 
@@ -97,6 +98,31 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   EXPECT_EQ(metrics.substr(0, metrics.find('\n')), "epoch,learning_rate,train_loss,eval_loss,best_eval,seconds,samples_per_s");
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 4);
   EXPECT_NE(read_text(out + "/meta.json").find("\"label_scale\""), std::string::npos);
+  // The trained network closes the loop beside the linear reconstructor, and in a 2-D gain scan.
+  auto run = [](const std::string& args) {
+    FILE* p = popen((std::string(STREHL_BINARY) + " " + args + " 2>&1").c_str(), "r");
+    std::string text;
+    char b[4096];
+    while (size_t n = fread(b, 1, sizeof b, p)) text.append(b, n);
+    return std::make_pair(WEXITSTATUS(pclose(p)), text);
+  };
+  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
+                            ::testing::TempDir() + "/strehl_unet_cache";
+  auto loop = run("run " + small + " --controller unet+linear --set control.unet=" + out + " --frames 20 --out " + out +
+                  "/loop");
+  ASSERT_EQ(loop.first, 0) << loop.second;
+  EXPECT_NE(read_text(out + "/loop/metrics.csv").find(",0.5,"), std::string::npos);  // gain_nl column
+  auto scan = run("scan-gain " + small + " --controller unet+linear --set control.unet=" + out +
+                  " --nl-gains 0.2,0.5 --gains 0.4 --seeds 1 --frames 10 --out " + out + "/scan");
+  ASSERT_EQ(scan.first, 0) << scan.second;
+  const std::string best = read_text(out + "/scan/best.csv");
+  EXPECT_NE(best.find("best_gain_nl"), std::string::npos);
+  EXPECT_EQ(std::count(best.begin(), best.end(), '\n'), 2);
+  const std::string table = read_text(out + "/scan/scan.csv");
+  EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3);
+  auto missing = run("run " + small + " --controller unet --frames 5 --out " + out + "/missing");
+  EXPECT_NE(missing.first, 0);
+  EXPECT_NE(missing.second.find("needs control.unet"), std::string::npos) << missing.second;
   // The best checkpoint loads into the same network and is refused by a wider one, by name.
   auto ctx = testing::cpu_context();
   nn::UNetConfig config;
@@ -115,6 +141,36 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("down.0.conv.weight"), std::string::npos) << e.what();
   }
+}
+
+}  // namespace
+}  // namespace strehl
+
+namespace strehl {
+namespace {
+
+// -split of SPEC.md section 3: a pure tilt on the HDDM grid goes to the TT stage (HDDM part ~ 0), and
+// a filtered-basis HDDM mode stays on the HDDM.
+TEST(UNetSplit, TiltGoesToTheStageModesStayOnTheMirror) {
+  auto ctx = testing::cpu_context();
+  SystemConfig c = testing::small_config();
+  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
+  DeformableMirror hddm(*ctx, c.dm, pupil);
+  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
+  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
+  const int n = int(cal.valid_actuators.size());
+  const Eigen::MatrixXd split = negative_split_matrix(cal);
+  ASSERT_EQ(split.rows(), n + 2);
+  for (int axis = 0; axis < 2; ++axis) {
+    Eigen::VectorXd c_nl = split * cal.tt_projectors.tt2pzt.col(axis);
+    EXPECT_NEAR(c_nl(n + axis), -1.0, 0.01);
+    EXPECT_NEAR(c_nl(n + 1 - axis), 0.0, 0.01);
+    EXPECT_LT(c_nl.head(n).norm(), 0.05 * cal.tt_projectors.tt2pzt.col(axis).norm());
+  }
+  Eigen::VectorXd mode = cal.basis.btt.col(4).head(n);
+  Eigen::VectorXd c_nl = split * mode;
+  EXPECT_LT((c_nl.head(n) + mode).norm(), 1e-6 * mode.norm());
+  EXPECT_LT(c_nl.tail(2).norm(), 1e-6 * mode.norm() + 1e-9);
 }
 
 }  // namespace

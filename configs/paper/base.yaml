@@ -56,6 +56,7 @@ unet:                    # the U-Net reconstructor and its offline training (SPE
   levels: 6
   batch: 32
   learning_rate: 2.0e-4
+  adam_beta1: 0.5        # pix2pix's Adam betas (0.5, 0.999)
   plateau_factor: 0.2
   patience: 5
   early_stop: 20

@@ -138,6 +138,13 @@ CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalB
   return c;
 }
 
+Eigen::MatrixXd modal_filter_matrix(const CommandMatrix& cmat, const ModalBasis& basis) {
+  const int kept_hddm = cmat.kept_modes - 2;
+  Eigen::MatrixXd projector_kept(cmat.kept_modes, basis.projector.cols());
+  projector_kept << basis.projector.topRows(kept_hddm), basis.projector.bottomRows(2);
+  return cmat.btt_filtered * projector_kept;
+}
+
 Calibration calibrate_system(const Context& ctx, const SystemConfig& config, const Pupil& pupil, DeformableMirror& hddm,
                              const TipTiltStage& tip_tilt, int batch) {
   Calibration c;

@@ -51,6 +51,10 @@ struct CommandMatrix {
 // cmat = Btt_f (Dm^T Dm)^-1 Dm^T with Dm = D Btt_f, dropping the `filtered` highest HDDM modes.
 CommandMatrix compute_command_matrix(const InteractionMatrix& imat, const ModalBasis& basis, int filtered);
 
+// The modal filter F = Btt_f P_f ((n + 2) x (n + 2)): project volts on the basis, keep the kept
+// modes, back to volts. It removes HDDM piston, tip/tilt and the filtered modes.
+Eigen::MatrixXd modal_filter_matrix(const CommandMatrix& cmat, const ModalBasis& basis);
+
 struct Calibration {
   int candidate_actuators = 0;
   std::vector<int> valid_actuators;  // indices into the candidates, kept by the threshold

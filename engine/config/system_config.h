@@ -114,19 +114,23 @@ struct ScienceConfig {
 };
 
 struct ControlConfig {
-  std::string controller = "linear";  // "none" (open loop) or "linear" (integrator on the modal cmat)
+  std::string controller = "linear";  // none | linear | unet | unet+linear (integrator on z, SPEC.md section 4)
   double gain_hddm = 0.9;  // the authors' gains at M = 9, r0 = 0.12 (the built-in system)
   double gain_tt = 0.9;
   double tt_gain_factor = 1.0;  // multiplies gain_tt (experiment 6: 0.1)
+  double gain_nl = 0.5;         // g_nl of the U-Net correction (the authors' 0.5 with linear, 0.7 alone)
+  std::string unet = "";        // train-unet output folder (unet_best.safetensors, meta.json)
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
   double actuator_threshold = 0.3;
   template <class V> void visit(V& v) {
-    v.field("controller", controller, "controller", v.one_of({"none", "linear"}));
+    v.field("controller", controller, "controller", v.one_of({"none", "linear", "unet", "unet+linear"}));
     v.field("gain_hddm", gain_hddm, "integrator gain of the HDDM", v.range(0.0, 2.0));
     v.field("gain_tt", gain_tt, "integrator gain of the TT stage", v.range(0.0, 2.0));
     v.field("tt_gain_factor", tt_gain_factor, "factor on the TT gain", v.range(0.0, 10.0));
+    v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
+    v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
@@ -139,6 +143,7 @@ struct UNetConfigSection {
   int levels = 6;               // 64 x 64 down to 1 x 1
   int batch = 32;
   double learning_rate = 2e-4;
+  double adam_beta1 = 0.5;      // pix2pix's Adam betas (0.5, 0.999)
   double plateau_factor = 0.2;  // learning rate x this after `patience` epochs without improvement
   int patience = 5;
   int early_stop = 20;          // epochs without improvement before stopping
@@ -148,6 +153,7 @@ struct UNetConfigSection {
     v.field("levels", levels, "U-Net levels (the input is 2^levels px)", v.range(1, 10));
     v.field("batch", batch, "training batch", v.range(1, 65536));
     v.field("learning_rate", learning_rate, "Adam learning rate", v.positive());
+    v.field("adam_beta1", adam_beta1, "Adam beta1 (beta2 is 0.999)", v.range(0.0, 0.9999));
     v.field("plateau_factor", plateau_factor, "learning-rate factor on a plateau", v.range(0.0, 1.0));
     v.field("patience", patience, "epochs without improvement before the learning rate drops", v.range(0, 100000));
     v.field("early_stop", early_stop, "epochs without improvement before training stops", v.range(1, 100000));

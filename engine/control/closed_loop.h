@@ -1,16 +1,19 @@
 // One frame of the AO loop: the environment and the linear integrator (or no controller) in the
 // order the integrator's delay needs. Delay >= 1: one AoEnv::step on the commands now on the mirrors,
 // then the update. Delay 0 (reference): sense through C_{t-1}, update to C_t, and expose the science
-// camera through C_t, so the correction of frame k's measurement already acts on frame k.
+// camera through C_t, so the correction of frame k's measurement already acts on frame k. With a
+// CorrectionSource (the U-Net) its correction of the same exposure joins the update.
 #pragma once
 #include "engine/ao_env.h"
+#include "engine/control/correction_source.h"
 #include "engine/control/integrator.h"
 
 namespace strehl {
 
 class ClosedLoop {
  public:
-  ClosedLoop(AoEnv& env, Integrator* integrator) : env_(env), integrator_(integrator) {}
+  ClosedLoop(AoEnv& env, Integrator* integrator, CorrectionSource* nonlinear = nullptr)
+      : env_(env), integrator_(integrator), nonlinear_(nonlinear) {}
 
   void step() {
     if (!integrator_) {
@@ -19,20 +22,25 @@ class ClosedLoop {
     }
     if (integrator_->delay_frames() == 0) {
       env_.sense(integrator_->hddm_commands(), integrator_->tt_commands());
-      integrator_->update(env_.wfs().measurement());
+      update();
       env_.expose_science(integrator_->hddm_commands(), integrator_->tt_commands());
       return;
     }
     env_.step(integrator_->hddm_commands(), integrator_->tt_commands());
-    integrator_->update(env_.wfs().measurement());
+    update();
   }
 
   AoEnv& env() { return env_; }
   Integrator* integrator() { return integrator_; }
 
  private:
+  void update() {
+    const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
+    integrator_->update(env_.wfs().measurement(), c_nl);
+  }
   AoEnv& env_;
   Integrator* integrator_;
+  CorrectionSource* nonlinear_;
 };
 
 }  // namespace strehl

@@ -22,11 +22,7 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
     : ctx_(ctx), config_(config), hddm_actuators_(hddm_actuators), envs_(envs), measurements_(int(cmat.cmat.cols())) {
   const int total = hddm_actuators + 2;
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
-  // Modal filter F = Btt_f P_f: project on the basis, keep the kept modes, back to volts.
-  const int kept_hddm = cmat.kept_modes - 2;
-  Eigen::MatrixXd projector_kept(cmat.kept_modes, total);
-  projector_kept << basis.projector.topRows(kept_hddm), basis.projector.bottomRows(2);
-  const Eigen::MatrixXd filter = cmat.btt_filtered * projector_kept;
+  const Eigen::MatrixXd filter = modal_filter_matrix(cmat, basis);
   cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major(cmat.cmat));
   filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
@@ -36,6 +32,7 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
                  " must be in [0, 3]");
   ring_ = Buffer<float>::zeros(ctx, {std::max(config.delay_frames, 1), envs, total});
   set_gains(std::vector<double>(envs, config.gain_hddm), std::vector<double>(envs, config.gain_tt * config.tt_gain_factor));
+  set_nonlinear_gains(std::vector<double>(envs, config.gain_nl));
   hddm_ = Buffer<float>::zeros(ctx, {envs, hddm_actuators});
   tt_ = Buffer<float>::zeros(ctx, {envs, 2});
 }
@@ -69,25 +66,41 @@ void Integrator::set_gains(const std::vector<double>& gain_hddm, const std::vect
     gains_.upload(gains);
 }
 
-void Integrator::update(const float* measurement) {
+void Integrator::set_nonlinear_gains(const std::vector<double>& gain_nl) {
+  STREHL_REQUIRE(int(gain_nl.size()) == envs_, "integrator: ", gain_nl.size(), " non-linear gains for ", envs_,
+                 " environments");
+  std::vector<float> gains(gain_nl.begin(), gain_nl.end());
+  if (!nonlinear_gains_.data())
+    nonlinear_gains_ = Buffer<float>::from_host(ctx_, {envs_}, gains);
+  else
+    nonlinear_gains_.upload(gains);
+}
+
+void Integrator::update(const float* measurement, const float* nonlinear) {
   const int total = hddm_actuators_ + 2;
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
-  batched_gemm(total, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
-  integrate_and_split();
+  if (linear_enabled_)
+    batched_gemm(total, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
+  else
+    correction_.fill_zero();
+  integrate_and_split(nonlinear);
   ++updates_;
 }
 
-void Integrator::integrate_and_split() {
+void Integrator::integrate_and_split(const float* nonlinear) {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const int64_t count = int64_t(envs_) * total;
   const float clip = float(config_.clip_v);
   const float* gains = gains_.data();
+  const float* gains_nl = nonlinear_gains_.data();
   float* command = command_.data();
   const float* correction = correction_.data();
   for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
     const int64_t e = i / total;
     const int j = int(i % total);
-    command[i] += gains[2 * e + (j < n ? 0 : 1)] * correction[i];
+    float z = gains[2 * e + (j < n ? 0 : 1)] * correction[i];
+    if (nonlinear) z += gains_nl[e] * nonlinear[i];
+    command[i] += z;
   });
   batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
   // C_t = clip(F C): stored as the integrator state and in the delay line slot of this update.

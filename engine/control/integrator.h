@@ -18,8 +18,14 @@ class Integrator {
   Integrator(const Context& ctx, const ControlConfig& config, const CommandMatrix& cmat, const ModalBasis& basis,
              int hddm_actuators, int envs);
 
-  // Integrates this frame's signals (envs x measurements, on the device) and advances the delay line.
-  void update(const float* measurement);
+  // Integrates this frame's signals (envs x measurements, on the device) and advances the delay line:
+  // z = g (-cmat s) (+ g_nl c_nl when `nonlinear`, envs x (n + 2) volts, is given: the U-Net's
+  // correction of SPEC.md section 4), C_t = clip(F(C_{t-1} + z)).
+  void update(const float* measurement, const float* nonlinear = nullptr);
+  // Per-environment gain of the non-linear correction (default control.gain_nl).
+  void set_nonlinear_gains(const std::vector<double>& gain_nl);
+  // Off: the linear term is skipped (controller "unet": the U-Net alone).
+  void set_linear_enabled(bool enabled) { linear_enabled_ = enabled; }
   // Per-environment gains (envs values each, used as given: no tt_gain_factor applied).
   void set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt);
   int delay_frames() const { return config_.delay_frames; }
@@ -29,7 +35,7 @@ class Integrator {
   int envs() const { return envs_; }
 
   // Public only because CUDA device lambdas may not live in private member functions.
-  void integrate_and_split();
+  void integrate_and_split(const float* nonlinear);
 
  private:
   void batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const;
@@ -37,6 +43,8 @@ class Integrator {
   ControlConfig config_;
   int hddm_actuators_, envs_, measurements_;
   int64_t updates_ = 0;
+  bool linear_enabled_ = true;
+  Buffer<float> nonlinear_gains_;       // envs
   Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
   Buffer<float> correction_, filtered_; // envs x (n+2)
   Buffer<float> gains_;                 // envs x 2: HDDM, TT

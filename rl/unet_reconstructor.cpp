@@ -1,0 +1,75 @@
+#include "rl/unet_reconstructor.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <filesystem>
+
+#include "engine/config/config_io.h"
+#include "engine/core/error.h"
+#include "engine/core/gemm.h"
+#include "nn/checkpoint.h"
+
+namespace strehl {
+
+TrainedUNet read_trained_unet(const std::string& dir) {
+  TrainedUNet t;
+  t.checkpoint = dir + "/unet_best.safetensors";
+  for (const char* file : {"/config.yaml", "/meta.json", "/unet_best.safetensors"})
+    if (!std::filesystem::exists(dir + file))
+      fail("U-Net folder '", dir, "': ", file + 1, " is missing (make it with strehl train-unet; set control.unet)");
+  const SystemConfig trained = load_config(dir + "/config.yaml");
+  t.net.base_width = trained.unet.base_width;
+  t.net.levels = trained.unet.levels;
+  YAML::Node meta = YAML::LoadFile(dir + "/meta.json");
+  for (const char* key : {"input_scale", "input_max", "label_scale"})
+    if (!meta[key]) fail(dir, "/meta.json: key '", key, "' is missing");
+  t.input_scale = meta["input_scale"].as<double>();
+  t.input_max = meta["input_max"].as<double>();
+  t.label_scale = meta["label_scale"].as<double>();
+  return t;
+}
+
+Eigen::MatrixXd negative_split_matrix(const Calibration& calibration) {
+  const int n = int(calibration.valid_actuators.size());
+  const Eigen::MatrixXd filter = modal_filter_matrix(calibration.command, calibration.basis);
+  Eigen::MatrixXd split(n + 2, n);
+  split << filter.topLeftCorner(n, n), calibration.tt_projectors.pzt2tt;
+  return -split;
+}
+
+UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& calibration, const PyramidWfs& wfs,
+                                     const TrainedUNet& trained, int envs)
+    : ctx_(ctx),
+      envs_(envs),
+      actuators_(int(calibration.valid_actuators.size())),
+      crops_(pupil_crop_geometry(wfs, 4, 1 << trained.net.levels)),
+      grid_(ctx, calibration.vdm, 1 << trained.net.levels),
+      input_factor_(float(trained.input_scale / trained.input_max)),
+      label_scale_(float(trained.label_scale)) {
+  net_ = std::make_unique<nn::UNet>(slab_, trained.net);
+  slab_.allocate(ctx);
+  nn::load_checkpoint(slab_, trained.checkpoint);
+  net_->set_training(false);
+  const int n = actuators_, total = n + 2, px = crops_.out_px;
+  const Eigen::MatrixXd split = negative_split_matrix(calibration);
+  std::vector<float> host(size_t(total) * n);
+  for (int c = 0; c < n; ++c)
+    for (int r = 0; r < total; ++r) host[size_t(c) * total + r] = float(split(r, c));
+  split_ = Buffer<float>::from_host(ctx, {n, total}, host);
+  input_ = Buffer<float>(ctx, {envs, 4, px, px});
+  v_ = Buffer<float>(ctx, {envs, n});
+  correction_ = Buffer<float>(ctx, {envs, total});
+}
+
+const float* UNetReconstructor::correction(const float* camera) {
+  const int px = crops_.out_px, n = actuators_, total = n + 2;
+  extract_pupil_crops(ctx_, crops_, camera, envs_, input_factor_, input_.data());
+  nn::ConstTensor out = net_->forward(ctx_, {input_.data(), {envs_, 4, px, px}});
+  grid_.gather(out.data, envs_, v_.data());
+  // c_nl = split (label_scale v), one GEMM for all envs: (n + 2) x n times n x envs.
+  gemm(ctx_, Transpose::no, Transpose::no, total, envs_, n, label_scale_, split_.data(), total, v_.data(), n, 0.0f,
+       correction_.data(), total);
+  return correction_.data();
+}
+
+}  // namespace strehl
