@@ -125,6 +125,7 @@ void register_bench(CLI::App& app) {
   sim->add_flag("--stages", o->stages, "also time each stage of the frame on its own");
   sim->callback([o] { bench_sim(*o); });
   register_bench_loop(bench);
+  register_bench_nn(bench);
 }
 
 }  // namespace strehl::cli

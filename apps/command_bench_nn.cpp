@@ -1,0 +1,124 @@
+// strehl bench nn: the U-Net's training step at batch 32 (forward, L1-relative loss, backward, Adam)
+// and its inference latency at batch 1 in eval mode with the paper's protocol (timed runs after a
+// warm-up; median, mean, std, p99), each run timed with CUDA events. The policy network joins the
+// latency figure with the SAC issue. A benchmark, never a test.
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <random>
+
+#include "apps/cli_common.h"
+#include "engine/core/csv_writer.h"
+#include "engine/core/timer.h"
+#include "nn/loss.h"
+#include "nn/unet.h"
+
+namespace strehl::cli {
+
+namespace {
+
+struct BenchNnOptions {
+  CommonOptions common;
+  int runs = 0, warmup = 0, train_steps = 0;
+};
+
+struct Summary {
+  double median = 0, mean = 0, std = 0, p99 = 0;
+};
+Summary summarise(std::vector<double> t) {
+  std::sort(t.begin(), t.end());
+  Summary s;
+  s.median = t[t.size() / 2];
+  s.p99 = t[std::min(t.size() - 1, size_t(std::ceil(0.99 * t.size())) - 1)];
+  for (double v : t) s.mean += v / t.size();
+  for (double v : t) s.std += (v - s.mean) * (v - s.mean) / t.size();
+  s.std = std::sqrt(s.std);
+  return s;
+}
+
+std::vector<float> uniform(size_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  std::vector<float> v(n);
+  for (float& x : v) x = u(rng);
+  return v;
+}
+
+void bench_nn(const BenchNnOptions& o) {
+  Session s = open_session(o.common);
+  const Context& ctx = *s.context;
+  const bool gpu = ctx.on_gpu();
+  const int runs = o.runs > 0 ? o.runs : (gpu ? 9000 : 20), warmup = o.warmup > 0 ? o.warmup : (gpu ? 1000 : 2);
+  const int steps = o.train_steps > 0 ? o.train_steps : (gpu ? 200 : 3), B = s.config.unet.batch;
+  nn::UNetConfig config;
+  config.base_width = s.config.unet.base_width;
+  config.levels = s.config.unet.levels;
+  const int px = 1 << config.levels;
+  nn::ParameterSlab slab;
+  nn::UNet net(slab, config);
+  slab.allocate(ctx);
+  slab.initialise(1);
+  auto x = Buffer<float>::from_host(ctx, {B, 4, px, px}, uniform(size_t(B) * 4 * px * px, 1));
+  auto y = Buffer<float>::from_host(ctx, {B, 1, px, px}, uniform(size_t(B) * px * px, 2));
+  auto mask = Buffer<float>::from_host(ctx, {px, px}, std::vector<float>(size_t(px) * px, 1.f));
+  Buffer<float> grad(ctx, {B, 1, px, px}), loss(ctx, {1});
+  nn::AdamConfig adam;
+  adam.learning_rate = s.config.unet.learning_rate;
+  adam.beta1 = s.config.unet.adam_beta1;
+  DeviceTimer timer(ctx);
+  auto train_step = [&](int64_t step) {
+    nn::ConstTensor out = net.forward(ctx, {x.data(), {B, 4, px, px}});
+    nn::l1_relative_loss(ctx, out, {y.data(), out.dims}, mask.data(), loss.data(), grad.data());
+    slab.zero_grad();
+    net.backward(ctx, {grad.data(), out.dims});
+    slab.adam_step(adam, step);
+  };
+  net.set_training(true);
+  for (int i = 0; i < std::max(3, steps / 10); ++i) train_step(i + 1);
+  std::vector<double> train_ms;
+  for (int i = 0; i < steps; ++i) {
+    timer.start();
+    train_step(i + 100);
+    train_ms.push_back(timer.stop_ms());
+  }
+  const Summary train = summarise(train_ms);
+
+  net.set_training(false);
+  auto one = Buffer<float>::from_host(ctx, {1, 4, px, px}, uniform(size_t(4) * px * px, 3));
+  for (int i = 0; i < warmup; ++i) net.forward(ctx, {one.data(), {1, 4, px, px}});
+  std::vector<double> infer_us;
+  for (int i = 0; i < runs; ++i) {
+    timer.start();
+    net.forward(ctx, {one.data(), {1, 4, px, px}});
+    infer_us.push_back(1e3 * timer.stop_ms());
+  }
+  const Summary infer = summarise(infer_us);
+  std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s\n", config.base_width, config.levels,
+              static_cast<long long>(slab.parameter_count()), describe_device(ctx.device()).c_str());
+  std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
+              train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
+  std::printf("  inference, batch 1, eval, no graph: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
+              infer.median, infer.mean, infer.std, infer.p99, runs, warmup);
+  if (!o.common.out.empty()) {
+    prepare_output_dir(o.common.out);
+    CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
+    csv.row({"unet_train_step_batch" + std::to_string(B), device_name(ctx.device()), csv_value(train.median),
+             csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
+    csv.row({"unet_inference_batch1", device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
+             csv_value(infer.std), csv_value(infer.p99), "us", csv_value(runs)});
+  }
+}
+
+}  // namespace
+
+void register_bench_nn(CLI::App* bench) {
+  auto o = std::make_shared<BenchNnOptions>();
+  auto* cmd = bench->add_subcommand("nn", "U-Net training step (batch 32) and batch-1 inference latency");
+  add_common_options(cmd, o->common, false, "directory for bench_nn.csv");
+  cmd->add_option("--runs", o->runs, "timed inference runs (default 9000 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--warmup", o->warmup, "untimed inference runs first (default 1000 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--train-steps", o->train_steps, "timed training steps (default 200 on GPU)")->check(CLI::PositiveNumber);
+  cmd->callback([o] { bench_nn(*o); });
+}
+
+}  // namespace strehl::cli
