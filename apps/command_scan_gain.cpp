@@ -131,7 +131,8 @@ void run_scan(const ScanOptions& o) {
   CsvWriter summary(o.common.out + "/best.csv",
                     {"case", "r0_m", "magnitude", "best_gain_hddm", "best_gain_tt", "best_gain_nl", "scan_seeds", "scan_sr_le_mean",
                      "scan_sr_le_std", "eval_seeds", "eval_sr_le_mean", "eval_sr_le_std", "eval_sr_se_mean"});
-  std::cout << "case  r0_m   mag  best_gain  scan SR_LE (mean +- std)" << (o.eval_seeds ? "  eval SR_LE" : "") << "\n";
+  std::cout << "case  r0_m   mag  best_gain  best_gain_nl  scan SR_LE (mean +- std)" << (o.eval_seeds ? "  eval SR_LE" : "")
+            << "\n";
   for (int c = 0; c < cases; ++c) {
     const EnvSetting& x = spec.envs[(c * G + best[c]) * S];
     Stats ev, ev_se;
@@ -148,8 +149,8 @@ void run_scan(const ScanOptions& o) {
                  csv_value(x.gain_tt), csv_value(x.gain_nl), csv_value(S), csv_value(best_stats[c].mean), csv_value(best_stats[c].std),
                  csv_value(o.eval_seeds), o.eval_seeds ? csv_value(ev.mean) : "", o.eval_seeds ? csv_value(ev.std) : "",
                  o.eval_seeds ? csv_value(ev_se.mean) : ""});
-    std::cout << c << "  " << x.condition.r0_m << "  " << x.condition.magnitude << "  " << x.gain_hddm << "  "
-              << best_stats[c].mean << " +- " << best_stats[c].std;
+    std::cout << c << "  " << x.condition.r0_m << "  " << x.condition.magnitude << "  " << x.gain_hddm << "  " << x.gain_nl
+              << "  " << best_stats[c].mean << " +- " << best_stats[c].std;
     if (o.eval_seeds) std::cout << "  " << ev.mean << " +- " << ev.std;
     std::cout << "\n";
   }
