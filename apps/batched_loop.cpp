@@ -45,14 +45,8 @@ LoopOutcome run_batched_loop(Session& session, const LoopSpec& spec, JsonObject 
     CachedCalibration cal = calibrate_env(ctx, config, env, spec.calibration);
     integrator = std::make_unique<Integrator>(ctx, config.control, cal.calibration.command, cal.calibration.basis,
                                               env.hddm().actuator_count(), envs);
-    std::vector<double> gain_hddm, gain_tt, gain_nl;
-    for (const EnvSetting& s : spec.envs) {
-      gain_hddm.push_back(s.gain_hddm);
-      gain_tt.push_back(s.gain_tt);
-      gain_nl.push_back(s.gain_nl);
-    }
-    integrator->set_gains(gain_hddm, gain_tt);
-    integrator->set_nonlinear_gains(gain_nl);
+    integrator->set_gains(gains_of(spec.envs, &EnvSetting::gain_hddm), gains_of(spec.envs, &EnvSetting::gain_tt));
+    integrator->set_nonlinear_gains(gains_of(spec.envs, &EnvSetting::gain_nl));
     integrator->set_linear_enabled(spec.controller != "unet");
     if (uses_unet) {
       STREHL_REQUIRE(!config.control.unet.empty(), "controller '", spec.controller,

@@ -114,4 +114,10 @@ std::vector<EnvCondition> conditions_of(const std::vector<EnvSetting>& settings)
   return out;
 }
 
+std::vector<double> gains_of(const std::vector<EnvSetting>& settings, double EnvSetting::*gain) {
+  std::vector<double> out;
+  for (const EnvSetting& s : settings) out.push_back(s.*gain);
+  return out;
+}
+
 }  // namespace strehl

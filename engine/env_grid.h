@@ -33,5 +33,7 @@ struct EnvSetting {
 std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const std::vector<Variation>& variations);
 
 std::vector<EnvCondition> conditions_of(const std::vector<EnvSetting>& settings);
+// One gain of every setting, e.g. gains_of(grid, &EnvSetting::gain_hddm), for Integrator::set_gains.
+std::vector<double> gains_of(const std::vector<EnvSetting>& settings, double EnvSetting::*gain);
 
 }  // namespace strehl

@@ -23,12 +23,7 @@ std::vector<float> run_grid(const SystemConfig& c, const std::vector<EnvSetting>
     Calibration cal = calibrate_system(*ctx, c, env.pupil(), env.hddm(), env.tip_tilt(), 16);
     integrator = std::make_unique<Integrator>(*ctx, c.control, cal.command, cal.basis, env.hddm().actuator_count(),
                                               env.envs());
-    std::vector<double> gain_hddm, gain_tt;
-    for (const EnvSetting& s : grid) {
-      gain_hddm.push_back(s.gain_hddm);
-      gain_tt.push_back(s.gain_tt);
-    }
-    integrator->set_gains(gain_hddm, gain_tt);
+    integrator->set_gains(gains_of(grid, &EnvSetting::gain_hddm), gains_of(grid, &EnvSetting::gain_tt));
   }
   ClosedLoop loop(env, integrator.get());
   for (int f = 0; f < frames; ++f) {
@@ -45,11 +40,8 @@ std::vector<float> run_loop(const SystemConfig& c, int envs, int frames, int win
 TEST(ClosedLoop, CommandReachesTheMirrorAfterTheDelay) {
   auto ctx = testing::cpu_context();
   SystemConfig c = testing::small_config();
-  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
-  DeformableMirror hddm(*ctx, c.dm, pupil);
-  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
-  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
-  const int m = int(cal.imat.matrix.rows()), n = hddm.actuator_count();
+  Calibration cal = testing::calibrate(*ctx, c);
+  const int m = int(cal.imat.matrix.rows()), n = int(cal.valid_actuators.size());
   // A signal that the command matrix turns into a non-zero command: the response to one mode.
   Eigen::VectorXd mode_signal = cal.imat.matrix * cal.command.btt_filtered.col(3);
   std::vector<float> signal(m), zero(m, 0.f);
@@ -146,10 +138,7 @@ TEST(ClosedLoop, TtGainFactorScalesOnlyTheTtGain) {
   EXPECT_DOUBLE_EQ(grid[3].gain_tt, 0.04);
   // The integrator's default gains take the factor too: the TT command of one update is 0.1 x.
   auto ctx = testing::cpu_context();
-  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
-  DeformableMirror hddm(*ctx, c.dm, pupil);
-  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
-  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
+  Calibration cal = testing::calibrate(*ctx, c);
   const int m = int(cal.imat.matrix.rows());
   Eigen::VectorXd tilt_signal = cal.imat.matrix.col(cal.imat.matrix.cols() - 2);
   std::vector<float> signal(m);
@@ -159,7 +148,7 @@ TEST(ClosedLoop, TtGainFactorScalesOnlyTheTtGain) {
   for (int k = 0; k < 2; ++k) {
     c.control.tt_gain_factor = k == 0 ? 1.0 : 0.1;
     c.control.delay_frames = 1;
-    Integrator integrator(*ctx, c.control, cal.command, cal.basis, hddm.actuator_count(), 1);
+    Integrator integrator(*ctx, c.control, cal.command, cal.basis, int(cal.valid_actuators.size()), 1);
     integrator.update(d_signal.data());
     tt[k] = testing::download(*ctx, integrator.tt_commands(), 2);
   }

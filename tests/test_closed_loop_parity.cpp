@@ -15,13 +15,6 @@ namespace {
 using testing::download;
 using testing::small_config;
 
-Calibration calibrate_on(const Context& ctx, const SystemConfig& c) {
-  Pupil pupil(ctx, c.telescope, c.pupil.pixels);
-  DeformableMirror hddm(ctx, c.dm, pupil);
-  TipTiltStage tip_tilt(ctx, c.dm.tt_arcsec_per_volt, pupil);
-  return calibrate_system(ctx, c, pupil, hddm, tip_tilt, ctx.on_gpu() ? 64 : 16);
-}
-
 // LE Strehl per env after `frames` closed-loop frames of the grid's environments.
 std::vector<float> closed_loop(const Context& ctx, const SystemConfig& c, const Calibration& cal,
                                const std::vector<EnvSetting>& grid, int frames, bool graphs = true) {
@@ -29,12 +22,7 @@ std::vector<float> closed_loop(const Context& ctx, const SystemConfig& c, const 
   env.set_use_graphs(graphs);
   env.hddm().select(cal.valid_actuators);
   Integrator integrator(ctx, c.control, cal.command, cal.basis, env.hddm().actuator_count(), env.envs());
-  std::vector<double> gh, gt;
-  for (const EnvSetting& s : grid) {
-    gh.push_back(s.gain_hddm);
-    gt.push_back(s.gain_tt);
-  }
-  integrator.set_gains(gh, gt);
+  integrator.set_gains(gains_of(grid, &EnvSetting::gain_hddm), gains_of(grid, &EnvSetting::gain_tt));
   ClosedLoop loop(env, &integrator);
   for (int f = 0; f < frames; ++f) loop.step();
   return env.science().long_exposure_strehl_host();
@@ -44,7 +32,7 @@ TEST(ClosedLoopParity, InteractionMatrixAndUpdateMatchCpu) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
   SystemConfig c = small_config();
-  Calibration on_cpu = calibrate_on(*cpu, c), on_gpu = calibrate_on(*gpu, c);
+  Calibration on_cpu = testing::calibrate(*cpu, c), on_gpu = testing::calibrate(*gpu, c);
   ASSERT_EQ(on_gpu.valid_actuators, on_cpu.valid_actuators);
   const double scale = on_cpu.imat.matrix.cwiseAbs().maxCoeff();
   EXPECT_LT((on_gpu.imat.matrix - on_cpu.imat.matrix).cwiseAbs().maxCoeff(), 1e-4 * scale);
@@ -74,7 +62,7 @@ TEST(ClosedLoopParity, ShortLoopMatchesCpu) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
   SystemConfig c = small_config();
-  Calibration cal = calibrate_on(*cpu, c);
+  Calibration cal = testing::calibrate(*cpu, c);
   auto grid = expand_grid(c, 2, {});
   auto le_cpu = closed_loop(*cpu, c, cal, grid, 60), le_gpu = closed_loop(*gpu, c, cal, grid, 60);
   // Same noise streams; rare Poisson draws at a rounding boundary make the runs drift apart slowly.
@@ -84,7 +72,7 @@ TEST(ClosedLoopParity, ShortLoopMatchesCpu) {
 TEST(ClosedLoopParity, VariedGpuBatchEqualsSingleGpuRuns) {
   STREHL_GPU_OR_SKIP(gpu);
   SystemConfig c = small_config();
-  Calibration cal = calibrate_on(*gpu, c);
+  Calibration cal = testing::calibrate(*gpu, c);
   auto grid = expand_grid(c, 2, {parse_variation("magnitude=3,8"), parse_variation("gain=0.7,0.3")});
   auto batch = closed_loop(*gpu, c, cal, grid, 60);
   for (size_t e = 0; e < grid.size(); ++e) {
@@ -98,7 +86,7 @@ TEST(ClosedLoopParity, ZeroDelayGraphsReplayEqualDirectLaunches) {
   STREHL_GPU_OR_SKIP(gpu);
   SystemConfig c = small_config();
   c.control.delay_frames = 0;
-  Calibration cal = calibrate_on(*gpu, c);
+  Calibration cal = testing::calibrate(*gpu, c);
   auto grid = expand_grid(c, 2, {});
   EXPECT_EQ(closed_loop(*gpu, c, cal, grid, 30, true), closed_loop(*gpu, c, cal, grid, 30, false));
 }

@@ -22,10 +22,7 @@ struct Fixture {
   SystemConfig config = testing::small_config();
   Calibration calibration;
   Fixture() {
-    Pupil pupil(*ctx, config.telescope, config.pupil.pixels);
-    DeformableMirror hddm(*ctx, config.dm, pupil);
-    TipTiltStage tip_tilt(*ctx, config.dm.tt_arcsec_per_volt, pupil);
-    calibration = calibrate_system(*ctx, config, pupil, hddm, tip_tilt, 16);
+    calibration = testing::calibrate(*ctx, config);
   }
 };
 const Fixture& fixture() {

@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/calibration/calibration.h"
 #include "engine/config/config_io.h"
 #include "tests/test_support.h"
 
@@ -28,6 +29,14 @@ inline std::vector<float> test_phase(int envs, int P, unsigned seed, double rms_
       }
   }
   return opd;
+}
+
+// The whole calibration of a system on ctx's device (its own pupil and mirrors, discarded after).
+inline Calibration calibrate(const Context& ctx, const SystemConfig& c) {
+  Pupil pupil(ctx, c.telescope, c.pupil.pixels);
+  DeformableMirror hddm(ctx, c.dm, pupil);
+  TipTiltStage tip_tilt(ctx, c.dm.tt_arcsec_per_volt, pupil);
+  return calibrate_system(ctx, c, pupil, hddm, tip_tilt, ctx.on_gpu() ? 64 : 16);
 }
 
 template <class T>

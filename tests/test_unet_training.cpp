@@ -37,10 +37,7 @@ TEST(nnSchedule, PlateauAndEarlyStopFollowPyTorch) {
 std::string make_dataset(const std::string& name, int size) {
   auto ctx = testing::cpu_context();
   SystemConfig c = testing::small_config();
-  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
-  DeformableMirror hddm(*ctx, c.dm, pupil);
-  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
-  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
+  Calibration cal = testing::calibrate(*ctx, c);
   const std::string dir = ::testing::TempDir() + "/strehl_unet_" + name;
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
@@ -154,10 +151,7 @@ namespace {
 TEST(UNetSplit, TiltGoesToTheStageModesStayOnTheMirror) {
   auto ctx = testing::cpu_context();
   SystemConfig c = testing::small_config();
-  Pupil pupil(*ctx, c.telescope, c.pupil.pixels);
-  DeformableMirror hddm(*ctx, c.dm, pupil);
-  TipTiltStage tip_tilt(*ctx, c.dm.tt_arcsec_per_volt, pupil);
-  Calibration cal = calibrate_system(*ctx, c, pupil, hddm, tip_tilt, 16);
+  Calibration cal = testing::calibrate(*ctx, c);
   const int n = int(cal.valid_actuators.size());
   const Eigen::MatrixXd split = negative_split_matrix(cal);
   ASSERT_EQ(split.rows(), n + 2);

@@ -17,29 +17,23 @@ namespace {
 
 constexpr int kFormatVersion = 1;  // bump when the files or their meaning change
 
-std::vector<float> row_major_float(const Eigen::MatrixXd& m) {
-  std::vector<float> out(size_t(m.rows()) * m.cols());
+template <class T>
+std::vector<T> row_major(const Eigen::MatrixXd& m) {
+  std::vector<T> out(size_t(m.rows()) * m.cols());
   for (Eigen::Index r = 0; r < m.rows(); ++r)
-    for (Eigen::Index c = 0; c < m.cols(); ++c) out[size_t(r) * m.cols() + c] = float(m(r, c));
-  return out;
-}
-
-std::vector<double> row_major_double(const Eigen::MatrixXd& m) {
-  std::vector<double> out(size_t(m.rows()) * m.cols());
-  for (Eigen::Index r = 0; r < m.rows(); ++r)
-    for (Eigen::Index c = 0; c < m.cols(); ++c) out[size_t(r) * m.cols() + c] = m(r, c);
+    for (Eigen::Index c = 0; c < m.cols(); ++c) out[size_t(r) * m.cols() + c] = T(m(r, c));
   return out;
 }
 
 // float32 matrices (what the loop uploads anyway), as .npy and FITS.
 void save_float_matrix(const std::string& dir, const std::string& name, const Eigen::MatrixXd& m) {
-  auto data = row_major_float(m);
+  auto data = row_major<float>(m);
   write_npy(dir + "/" + name + ".npy", data.data(), {m.rows(), m.cols()});
   write_fits(dir + "/" + name + ".fits", data.data(), {m.rows(), m.cols()});
 }
 
 void save_double_matrix(const std::string& dir, const std::string& name, const Eigen::MatrixXd& m) {
-  auto data = row_major_double(m);
+  auto data = row_major<double>(m);
   write_npy(dir + "/" + name + ".npy", data.data(), {m.rows(), m.cols()});
 }
 

@@ -30,9 +30,6 @@ class ClosedLoop {
     update();
   }
 
-  AoEnv& env() { return env_; }
-  Integrator* integrator() { return integrator_; }
-
  private:
   void update() {
     const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
