@@ -95,6 +95,8 @@ add_executable(strehl ${STREHL_APP_SOURCES})
 target_include_directories(strehl PRIVATE ${CLI11_INCLUDE})
 target_link_libraries(strehl PRIVATE strehl_engine)
 target_compile_options(strehl PRIVATE ${STREHL_WARNINGS})
+# Where draw_plot() finds profiling/plots/ when $STREHL_SOURCE_DIR is not set.
+target_compile_definitions(strehl PRIVATE STREHL_SOURCE_DIR_DEFAULT="${CMAKE_SOURCE_DIR}")
 
 if(STREHL_TESTS)
   enable_testing()

@@ -52,5 +52,6 @@ void register_calibrate(CLI::App& app);
 void register_scan_gain(CLI::App& app);
 void register_dataset(CLI::App& app);
 void register_train_unet(CLI::App& app);
+void register_eval_reconstruction(CLI::App& app);
 
 }  // namespace strehl::cli

@@ -53,6 +53,7 @@ void bench_nn(const BenchNnOptions& o) {
   nn::UNetConfig config;
   config.base_width = s.config.unet.base_width;
   config.levels = s.config.unet.levels;
+  config.tf32 = s.config.unet.math == "tf32";
   const int px = 1 << config.levels;
   nn::ParameterSlab slab;
   nn::UNet net(slab, config);
@@ -93,8 +94,9 @@ void bench_nn(const BenchNnOptions& o) {
     infer_us.push_back(1e3 * timer.stop_ms());
   }
   const Summary infer = summarise(infer_us);
-  std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s\n", config.base_width, config.levels,
-              static_cast<long long>(slab.parameter_count()), describe_device(ctx.device()).c_str());
+  std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s convolutions, %s\n", config.base_width,
+              config.levels, static_cast<long long>(slab.parameter_count()), s.config.unet.math.c_str(),
+              describe_device(ctx.device()).c_str());
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
               train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
   std::printf("  inference, batch 1, eval, no graph: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
@@ -102,7 +104,7 @@ void bench_nn(const BenchNnOptions& o) {
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
-    csv.row({"unet_train_step_batch" + std::to_string(B), device_name(ctx.device()), csv_value(train.median),
+    csv.row({"unet_train_step_batch" + std::to_string(B) + "_" + s.config.unet.math, device_name(ctx.device()), csv_value(train.median),
              csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
     csv.row({"unet_inference_batch1", device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
              csv_value(infer.std), csv_value(infer.p99), "us", csv_value(runs)});

@@ -17,6 +17,7 @@ struct TrainUNetOptions {
   std::string data;
   int max_epochs = 0;
   uint32_t seed = 1;
+  double max_minutes = 0;  // 0: no time budget
 };
 
 void run_train_unet(const TrainUNetOptions& o) {
@@ -34,6 +35,7 @@ void run_train_unet(const TrainUNetOptions& o) {
   net_config.in_channels = data.channels;
   net_config.base_width = u.base_width;
   net_config.levels = u.levels;
+  net_config.tf32 = u.math == "tf32";
   nn::ParameterSlab slab;
   nn::UNet net(slab, net_config);
   slab.allocate(ctx);
@@ -47,6 +49,7 @@ void run_train_unet(const TrainUNetOptions& o) {
   t.early_stop = u.early_stop;
   t.max_epochs = o.max_epochs > 0 ? o.max_epochs : u.max_epochs;
   t.seed = o.seed;
+  t.max_seconds = 60.0 * o.max_minutes;
 
   JsonObject meta;
   meta.set("dataset", o.data)
@@ -71,7 +74,7 @@ void run_train_unet(const TrainUNetOptions& o) {
   });
   progress.finish();
   nn::save_checkpoint(slab, o.common.out + "/unet_last.safetensors");
-  std::cout << "train-unet: " << r.epochs << " epochs" << (r.stopped_early ? " (early stop)" : "") << ", best eval loss "
+  std::cout << "train-unet: " << r.epochs << " epochs" << (r.stopped_early ? " (early stop)" : r.stopped_on_time ? " (time budget)" : "") << ", best eval loss "
             << r.best_eval << " at epoch " << r.best_epoch << "; wrote unet_best.safetensors, unet_last.safetensors, "
             << "metrics.csv to " << o.common.out << "\n";
 }
@@ -86,6 +89,8 @@ void register_train_unet(CLI::App& app) {
   cmd->add_option("--data", o->data, "dataset folder (from strehl dataset)")->required();
   cmd->add_option("--epochs", o->max_epochs, "most epochs (default unet.max_epochs)")->check(CLI::PositiveNumber);
   cmd->add_option("--seed", o->seed, "weights and batch order");
+  cmd->add_option("--max-minutes", o->max_minutes, "stop after the first epoch that ends past this wall time")
+      ->check(CLI::PositiveNumber);
   cmd->callback([o] { run_train_unet(*o); });
 }
 

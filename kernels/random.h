@@ -20,6 +20,9 @@ enum class RandomStream : uint32_t {
   screen_initial = 4,
   dataset_commands = 5,
   nn_initialiser = 6,
+  reconstruction_trials = 7,  // eval-reconstruction's random mirror shapes
+  replay_sampling = 8,        // the SAC replay ring's batch indices
+  policy_noise = 9,           // the SAC policy's Gaussian samples
   test = 99,
 };
 

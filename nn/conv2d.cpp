@@ -25,7 +25,7 @@ void Conv2d::check_input(Dims x) const {
 }
 
 ConvolutionShape Conv2d::shape(Dims x) const {
-  return {x, config_.out_channels, config_.kernel, config_.kernel, config_.stride, config_.padding};
+  return {x, config_.out_channels, config_.kernel, config_.kernel, config_.stride, config_.padding, config_.tf32};
 }
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }

@@ -16,6 +16,7 @@ struct Conv2dConfig {
   bool bias = true;
   Initialiser weight_init = Initialiser::xavier_uniform();
   Initialiser bias_init = Initialiser::zeros();
+  bool tf32 = false;  // GPU only: TF32 tensor cores (the CPU path is always fp32)
 };
 
 class Conv2d {

@@ -10,11 +10,13 @@ namespace strehl::nn {
 namespace {
 bool uses_tensor_cores(cudnnMathType_t m) { return m == CUDNN_TENSOR_OP_MATH || m == CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION; }
 
-// The fastest heuristic choice that runs in strict fp32, else the always-supported algorithm 0.
+// The fastest heuristic choice allowed by the math mode (strict fp32: no tensor cores), else the
+// always-supported algorithm 0.
 template <class Perf, class Algo>
-Algo pick(const Perf* results, int count, Algo fallback) {
+Algo pick(const Perf* results, int count, bool tf32, Algo fallback) {
   for (int i = 0; i < count; ++i)
-    if (results[i].status == CUDNN_STATUS_SUCCESS && !uses_tensor_cores(results[i].mathType)) return results[i].algo;
+    if (results[i].status == CUDNN_STATUS_SUCCESS && (tf32 || !uses_tensor_cores(results[i].mathType)))
+      return results[i].algo;
   return fallback;
 }
 }  // namespace
@@ -52,7 +54,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
                                                 s.kernel_h, s.kernel_w));
   STREHL_CUDNN_CHECK(cudnnSetConvolution2dDescriptor(p.conv, s.padding, s.padding, s.stride, s.stride, 1, 1,
                                                      CUDNN_CROSS_CORRELATION, CUDNN_DATA_FLOAT));
-  STREHL_CUDNN_CHECK(cudnnSetConvolutionMathType(p.conv, CUDNN_FMA_MATH));
+  STREHL_CUDNN_CHECK(cudnnSetConvolutionMathType(p.conv, s.tf32 ? CUDNN_TENSOR_OP_MATH : CUDNN_FMA_MATH));
   int n, c, oh, ow;
   STREHL_CUDNN_CHECK(cudnnGetConvolution2dForwardOutputDim(p.conv, p.x.get(), p.w, &n, &c, &oh, &ow));
   Dims y = s.output();
@@ -64,21 +66,21 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   cudnnConvolutionFwdAlgoPerf_t forward[CUDNN_CONVOLUTION_FWD_ALGO_COUNT];
   STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
                                                             CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
-  p.forward_algo = pick(forward, found, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
+  p.forward_algo = pick(forward, found, s.tf32, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardWorkspaceSize(h, p.x.get(), p.w, p.conv, p.y.get(), p.forward_algo,
                                                              &p.forward_bytes));
 
   cudnnConvolutionBwdDataAlgoPerf_t data[CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT];
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                  CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
-  p.data_algo = pick(data, found, CUDNN_CONVOLUTION_BWD_DATA_ALGO_0);
+  p.data_algo = pick(data, found, s.tf32, CUDNN_CONVOLUTION_BWD_DATA_ALGO_0);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataWorkspaceSize(h, p.w, p.y.get(), p.conv, p.x.get(), p.data_algo,
                                                                   &p.data_bytes));
 
   cudnnConvolutionBwdFilterAlgoPerf_t filter[CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT];
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
       h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
-  p.filter_algo = pick(filter, found, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_0);
+  p.filter_algo = pick(filter, found, s.tf32, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_0);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterWorkspaceSize(h, p.x.get(), p.y.get(), p.conv, p.w,
                                                                     p.filter_algo, &p.filter_bytes));
 }

@@ -1,6 +1,7 @@
 // One convolution shape on cuDNN (legacy API): descriptors, and the forward / backward-data /
 // backward-filter algorithms chosen once per shape by cuDNN's heuristics and cached until the shape
-// changes. Strict fp32 (FMA math, no TF32) so that the GPU matches the CPU oracle to 1e-4.
+// changes. Strict fp32 (FMA math, no TF32) by default so that the GPU matches the CPU oracle to 1e-4;
+// ConvolutionShape::tf32 opts into TF32 tensor cores (10-bit mantissa products) for speed.
 // Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards.
 #pragma once
 #include <memory>
@@ -12,13 +13,14 @@ namespace strehl::nn {
 struct ConvolutionShape {
   Dims input;              // x of the convolution, NCHW
   int out_channels, kernel_h, kernel_w, stride, padding;
+  bool tf32 = false;      // allow TF32 tensor-core algorithms (else strict fp32 FMA)
   Dims output() const {
     return {input.n, out_channels, (input.h + 2 * padding - kernel_h) / stride + 1,
             (input.w + 2 * padding - kernel_w) / stride + 1};
   }
   bool operator==(const ConvolutionShape& o) const {
     return input == o.input && out_channels == o.out_channels && kernel_h == o.kernel_h &&
-           kernel_w == o.kernel_w && stride == o.stride && padding == o.padding;
+           kernel_w == o.kernel_w && stride == o.stride && padding == o.padding && tf32 == o.tf32;
   }
 };
 

@@ -22,6 +22,7 @@ struct UNetConfig {
   int out_channels = 1;
   int base_width = 64;  // the paper; tests use 4-8
   int levels = 6;       // 64 x 64 down to 1 x 1
+  bool tf32 = false;    // GPU convolutions on TF32 tensor cores (default strict fp32)
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };
 

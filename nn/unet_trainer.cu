@@ -64,6 +64,7 @@ UNetTrainingResult train_unet(const Context& ctx, UNet& net, ParameterSlab& slab
   PlateauSchedule schedule(config.learning_rate, config.plateau_factor, config.patience, config.early_stop);
   UNetTrainingResult result;
   int64_t step = 0;
+  const auto training_start = std::chrono::steady_clock::now();
   net.set_training(true);
   for (int epoch = 1; epoch <= config.max_epochs; ++epoch) {
     const auto start = std::chrono::steady_clock::now();
@@ -101,6 +102,11 @@ UNetTrainingResult train_unet(const Context& ctx, UNet& net, ParameterSlab& slab
     if (on_epoch) on_epoch(r);
     if (schedule.should_stop()) {
       result.stopped_early = true;
+      break;
+    }
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - training_start).count();
+    if (config.max_seconds > 0 && elapsed >= config.max_seconds && epoch < config.max_epochs) {
+      result.stopped_on_time = true;
       break;
     }
   }

@@ -21,6 +21,7 @@ struct UNetTrainingConfig {
   int patience = 5;
   int early_stop = 20;
   int max_epochs = 1000;
+  double max_seconds = 0;  // > 0: stop after the first epoch that ends past this wall time
   uint32_t seed = 1;  // weights and the batch order
 };
 
@@ -34,6 +35,7 @@ struct UNetTrainingResult {
   int epochs = 0, best_epoch = 0;
   double best_eval = 0;
   bool stopped_early = false;
+  bool stopped_on_time = false;  // max_seconds reached before early stopping
 };
 
 // Trains `net` (its slab allocated and initialised) on `data`; after each epoch calls on_epoch, and

@@ -3,7 +3,7 @@
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
 PACKAGES=(cmake ninja-build g++ pkg-config libeigen3-dev libyaml-cpp-dev libfftw3-dev libcfitsio-dev librandom123-dev
-          libcli11-dev libgtest-dev)
+          libcli11-dev libgtest-dev python3-matplotlib)
 if ! dpkg -s "${PACKAGES[@]}" >/dev/null 2>&1; then
   SUDO=$([ "$(id -u)" = 0 ] || echo sudo)
   $SUDO apt-get update -q

@@ -117,6 +117,16 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   EXPECT_EQ(std::count(best.begin(), best.end(), '\n'), 2);
   const std::string table = read_text(out + "/scan/scan.csv");
   EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3);
+  // Experiment 1 on the same shapes for both reconstructors: 8 levels x 2 shapes x 2 iterations each.
+  auto accuracy = run("eval-reconstruction " + small + " --unet " + out + " --shapes 2 --iterations 2 --out " + out + "/acc");
+  ASSERT_EQ(accuracy.first, 0) << accuracy.second;
+  const std::string trials = read_text(out + "/acc/trials.csv");
+  EXPECT_EQ(std::count(trials.begin(), trials.end(), '\n'), 1 + 2 * 8 * 2 * 2);
+  const std::string summary = read_text(out + "/acc/summary.csv");
+  EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 1 + 2 * 8);
+  EXPECT_NE(summary.find("\nunet,6,7,2.56,128,2,"), std::string::npos) << summary;
+  if (std::system("python3 -c 'import matplotlib' 2>/dev/null || /usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0)
+    EXPECT_TRUE(std::filesystem::exists(out + "/acc/reconstruction.png")) << accuracy.second;
   auto missing = run("run " + small + " --controller unet --frames 5 --out " + out + "/missing");
   EXPECT_NE(missing.first, 0);
   EXPECT_NE(missing.second.find("needs control.unet"), std::string::npos) << missing.second;

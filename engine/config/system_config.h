@@ -148,6 +148,7 @@ struct UNetConfigSection {
   int patience = 5;
   int early_stop = 20;          // epochs without improvement before stopping
   int max_epochs = 1000;
+  std::string math = "fp32";   // training convolutions: strict fp32, or tf32 tensor cores (GPU)
   template <class V> void visit(V& v) {
     v.field("base_width", base_width, "U-Net base width (channels of the first level)", v.range(1, 1024));
     v.field("levels", levels, "U-Net levels (the input is 2^levels px)", v.range(1, 10));
@@ -158,6 +159,7 @@ struct UNetConfigSection {
     v.field("patience", patience, "epochs without improvement before the learning rate drops", v.range(0, 100000));
     v.field("early_stop", early_stop, "epochs without improvement before training stops", v.range(1, 100000));
     v.field("max_epochs", max_epochs, "most epochs", v.range(1, 1000000));
+    v.field("math", math, "training math (GPU convolutions; the loop always runs fp32)", v.one_of({"fp32", "tf32"}));
   }
 };
 
