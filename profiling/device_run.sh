@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-loop] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -53,15 +53,18 @@ for step in $steps; do
       rm -rf "$OUT/cache" /tmp/strehl-ds
       unset STREHL_CACHE
       tar czf "$OUT/nn.tgz" -C "$OUT" nn && rm -rf "$OUT/nn" ;;
-    unet-loop)  # dataset + training + linear+U-Net closed loop on the paper system (profiling/unet_loop.sh)
-      STREHL_CACHE="$OUT/cache" bash profiling/unet_loop.sh .devbuild/strehl "$OUT/unet_loop" ${UNET_SAMPLES:-100000} \
-        ${UNET_EPOCHS:-10} "${UNET_MAGNITUDES:-9 0}"
+    unet-m9|unet-m0)  # experiments 1 and 2 for one magnitude (profiling/unet_experiments.sh)
+      m=${step#unet-m}
+      STREHL_CACHE="$OUT/cache" bash profiling/unet_experiments.sh .devbuild/strehl "$OUT/unet" $m ${UNET_SAMPLES:-200000} \
+        ${UNET_MINUTES:-5}
+      python3 profiling/unet_table.py profiling/results/baseline_linear_h100.csv "$OUT/unet" > "$OUT/unet/table.md" || true
       # What comes back must stay small: no checkpoints, PSFs or residual maps.
       rm -rf "$OUT/cache"
-      find "$OUT/unet_loop" \( -name "*.safetensors" -o -name "*.npy" -o -name "*.fits" \) -delete
-      tar czf "$OUT/unet_loop.tgz" -C "$OUT" unet_loop && rm -rf "$OUT/unet_loop" ;;
-    bench-nn)  # U-Net training step and batch-1 latency, with PyTorch's figures in the same call
+      find "$OUT/unet" \( -name "*.safetensors" -o -name "*.npy" -o -name "*.fits" \) -delete
+      tar czf "$OUT/unet-m$m.tgz" -C "$OUT" unet && rm -rf "$OUT/unet" ;;
+    bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
+      .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
