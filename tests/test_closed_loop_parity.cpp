@@ -19,11 +19,11 @@ using testing::small_config;
 std::vector<float> closed_loop(const Context& ctx, const SystemConfig& c, const Calibration& cal,
                                const std::vector<EnvSetting>& grid, int frames, bool graphs = true) {
   AoEnv env(ctx, c, conditions_of(grid));
-  env.set_use_graphs(graphs);
   env.hddm().select(cal.valid_actuators);
   Integrator integrator(ctx, c.control, cal.command, cal.basis, env.hddm().actuator_count(), env.envs());
   integrator.set_gains(gains_of(grid, &EnvSetting::gain_hddm), gains_of(grid, &EnvSetting::gain_tt));
   ClosedLoop loop(env, &integrator);
+  loop.set_use_graphs(graphs);  // the frame's graphs and the update's
   for (int f = 0; f < frames; ++f) loop.step();
   return env.science().long_exposure_strehl_host();
 }

@@ -2,18 +2,26 @@
 // order the integrator's delay needs. Delay >= 1: one AoEnv::step on the commands now on the mirrors,
 // then the update. Delay 0 (reference): sense through C_{t-1}, update to C_t, and expose the science
 // camera through C_t, so the correction of frame k's measurement already acts on frame k. With a
-// CorrectionSource (the U-Net) its correction of the same exposure joins the update.
+// CorrectionSource (the U-Net) its correction of the same exposure joins the update. On the GPU the
+// update (U-Net inference, reconstruction GEMMs, integration, modal filter, delay line) replays as
+// one CUDA graph, beside the environment's own frame graph.
 #pragma once
 #include "engine/ao_env.h"
 #include "engine/control/correction_source.h"
 #include "engine/control/integrator.h"
+#include "engine/core/cuda_graph.h"
 
 namespace strehl {
 
 class ClosedLoop {
  public:
   ClosedLoop(AoEnv& env, Integrator* integrator, CorrectionSource* nonlinear = nullptr)
-      : env_(env), integrator_(integrator), nonlinear_(nonlinear) {}
+      : env_(env), integrator_(integrator), nonlinear_(nonlinear), update_graph_(env.context()) {}
+
+  void set_use_graphs(bool enabled) {
+    env_.set_use_graphs(enabled);
+    update_graph_.set_enabled(enabled);
+  }
 
   void step() {
     if (!integrator_) {
@@ -32,12 +40,15 @@ class ClosedLoop {
 
  private:
   void update() {
-    const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
-    integrator_->update(env_.wfs().measurement(), c_nl);
+    update_graph_.run(env_.wfs().measurement(), env_.wfs().noisy_image(), [&] {
+      const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
+      integrator_->update(env_.wfs().measurement(), c_nl);
+    });
   }
   AoEnv& env_;
   Integrator* integrator_;
   CorrectionSource* nonlinear_;
+  CudaGraph update_graph_;
 };
 
 }  // namespace strehl

@@ -84,7 +84,6 @@ void Integrator::update(const float* measurement, const float* nonlinear) {
   else
     correction_.fill_zero();
   integrate_and_split(nonlinear);
-  ++updates_;
 }
 
 void Integrator::integrate_and_split(const float* nonlinear) {
@@ -103,30 +102,28 @@ void Integrator::integrate_and_split(const float* nonlinear) {
     command[i] += z;
   });
   batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
-  // C_t = clip(F C): stored as the integrator state and in the delay line slot of this update.
-  // Delay 0 uses the single slot as C_t itself.
+  // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
+  // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA
+  // graph). Applied at the next frame: slot 0, the command of delay - 1 updates ago (with delay 0 or
+  // 1 that is C_t).
   const int delay = std::max(config_.delay_frames, 1);
-  float* slot = ring_.data() + (updates_ % delay) * count;
+  float* line = ring_.data();
   const float* filtered = filtered_.data();
-  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
-    const int j = int(i % total);
-    float v = filtered[i];
-    if (j < n) v = v > clip ? clip : (v < -clip ? -clip : v);
-    command[i] = v;
-    slot[i] = v;
-  });
-  // Applied at the next frame: the command of delay - 1 updates ago (the oldest slot); with delay 0
-  // or 1 that is C_t.
-  const float* oldest = ring_.data() + ((updates_ + 1) % delay) * count;
   float* hddm = hddm_.data();
   float* tt = tt_.data();
   for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
     const int64_t e = i / total;
     const int j = int(i % total);
+    float v = filtered[i];
+    if (j < n) v = v > clip ? clip : (v < -clip ? -clip : v);
+    command[i] = v;
+    for (int k = 0; k + 1 < delay; ++k) line[k * count + i] = line[(k + 1) * count + i];
+    line[(delay - 1) * count + i] = v;
+    const float applied = line[i];
     if (j < n)
-      hddm[e * n + j] = oldest[i];
+      hddm[e * n + j] = applied;
     else
-      tt[e * 2 + (j - n)] = oldest[i];
+      tt[e * 2 + (j - n)] = applied;
   });
 }
 

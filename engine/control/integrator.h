@@ -42,14 +42,13 @@ class Integrator {
   const Context& ctx_;
   ControlConfig config_;
   int hddm_actuators_, envs_, measurements_;
-  int64_t updates_ = 0;
   bool linear_enabled_ = true;
   Buffer<float> nonlinear_gains_;       // envs
   Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
   Buffer<float> correction_, filtered_; // envs x (n+2)
   Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t
-  Buffer<float> ring_;                  // delay x envs x (n+2)
+  Buffer<float> ring_;                  // delay line: delay x envs x (n+2), slot 0 the oldest
   Buffer<float> hddm_, tt_;
 };
 

@@ -1,5 +1,8 @@
 #include "engine/core/cuda_graph.h"
 
+#include <cstdio>
+#include <exception>
+
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
 #endif
@@ -29,12 +32,26 @@ void CudaGraph::run(const void* key_a, const void* key_b, const std::function<vo
       return;
     }
     auto stream = static_cast<cudaStream_t>(ctx_.stream());
-    cudaGraph_t graph;
+    cudaGraph_t graph = nullptr;
+    cudaGraphExec_t exec = nullptr;
     STREHL_CUDA_CHECK(cudaStreamBeginCapture(stream, cudaStreamCaptureModeThreadLocal));
-    body();
-    STREHL_CUDA_CHECK(cudaStreamEndCapture(stream, &graph));
-    cudaGraphExec_t exec;
-    STREHL_CUDA_CHECK(cudaGraphInstantiate(&exec, graph, 0));
+    try {
+      body();
+      STREHL_CUDA_CHECK(cudaStreamEndCapture(stream, &graph));
+      STREHL_CUDA_CHECK(cudaGraphInstantiate(&exec, graph, 0));
+    } catch (const std::exception& e) {
+      // A library call that cannot be captured: end the capture, drop it, and run this body eagerly
+      // from now on (slower, same results) rather than fail the run.
+      cudaGraph_t partial = nullptr;
+      cudaStreamEndCapture(stream, &partial);
+      if (partial) cudaGraphDestroy(partial);
+      if (graph) cudaGraphDestroy(graph);
+      cudaGetLastError();
+      std::fprintf(stderr, "strehl: warning: CUDA graph capture failed (%s); running without a graph\n", e.what());
+      enabled_ = false;
+      body();
+      return;
+    }
     graph_ = graph;
     exec_ = exec;
     key_a_ = key_a;

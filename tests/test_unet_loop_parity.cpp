@@ -1,0 +1,64 @@
+// The linear + U-Net loop on the GPU (small system, a narrow randomly initialised U-Net): the update
+// replayed as a CUDA graph equals direct launches, and the GPU loop follows the CPU oracle. Skips
+// without a GPU.
+#include <filesystem>
+
+#include "engine/control/closed_loop.h"
+#include "engine/env_grid.h"
+#include "nn/checkpoint.h"
+#include "rl/unet_reconstructor.h"
+#include "tests/test_inputs.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+TrainedUNet narrow_random_unet() {
+  TrainedUNet t;
+  t.net.base_width = 4;
+  t.checkpoint = ::testing::TempDir() + "/strehl_loop_parity_unet.safetensors";
+  auto ctx = testing::cpu_context();
+  nn::ParameterSlab slab;
+  nn::UNet net(slab, t.net);
+  slab.allocate(*ctx);
+  slab.initialise(5);
+  nn::save_checkpoint(slab, t.checkpoint);
+  t.input_scale = 1.0;
+  t.input_max = 4.0;
+  t.label_scale = 2.0;  // volts per unit of output: a small, stable non-linear term
+  return t;
+}
+
+std::vector<float> unet_loop(const Context& ctx, const SystemConfig& c, const Calibration& cal, const TrainedUNet& t,
+                             int frames, bool graphs) {
+  auto grid = expand_grid(c, 2, {});
+  AoEnv env(ctx, c, conditions_of(grid));
+  env.hddm().select(cal.valid_actuators);
+  Integrator integrator(ctx, c.control, cal.command, cal.basis, env.hddm().actuator_count(), env.envs());
+  UNetReconstructor unet(ctx, cal, env.wfs(), t, env.envs());
+  ClosedLoop loop(env, &integrator, &unet);
+  loop.set_use_graphs(graphs);
+  for (int f = 0; f < frames; ++f) loop.step();
+  std::vector<float> out = env.science().long_exposure_strehl_host();
+  const auto commands = testing::download(ctx, integrator.hddm_commands(), size_t(env.envs()) * cal.valid_actuators.size());
+  out.insert(out.end(), commands.begin(), commands.end());
+  return out;
+}
+
+TEST(UNetLoopParity, GraphReplayEqualsDirectLaunchesAndFollowsCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c = testing::small_config();
+  Calibration cal = testing::calibrate(*cpu, c);
+  const TrainedUNet t = narrow_random_unet();
+  for (int delay : {0, 2}) {
+    c.control.delay_frames = delay;
+    const auto graph = unet_loop(*gpu, c, cal, t, 30, true), direct = unet_loop(*gpu, c, cal, t, 30, false);
+    EXPECT_EQ(graph, direct) << "delay " << delay;
+    const auto oracle = unet_loop(*cpu, c, cal, t, 30, false);
+    for (int e = 0; e < 2; ++e) EXPECT_NEAR(graph[e], oracle[e], 0.02 * oracle[e]) << "delay " << delay << ", env " << e;
+  }
+}
+
+}  // namespace
+}  // namespace strehl
