@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -62,6 +62,11 @@ for step in $steps; do
       rm -rf "$OUT/cache"
       find "$OUT/unet" \( -name "*.safetensors" -o -name "*.npy" -o -name "*.fits" \) -delete
       tar czf "$OUT/unet-m$m.tgz" -C "$OUT" unet && rm -rf "$OUT/unet" ;;
+    size-m9)  # experiment 3, the dataset-size study (profiling/unet_dataset_size.sh)
+      STREHL_CACHE="$OUT/cache" bash profiling/unet_dataset_size.sh .devbuild/strehl "$OUT/size" 9 \
+        "${SIZE_LIST:-10000 50000 100000 200000}" ${SIZE_MINUTES:-1.25}
+      rm -rf "$OUT/cache"
+      tar czf "$OUT/size-m9.tgz" -C "$OUT" size && rm -rf "$OUT/size" ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
