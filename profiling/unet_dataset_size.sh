@@ -22,8 +22,8 @@ for n in $SIZES; do
   "$BIN" train-unet $config --data "$data" --set unet.math=tf32 --max-minutes "$MINUTES" --out "$OUT/m$m-n$n-unet" 2>&1 \
     | quiet | tail -1 | tee "$OUT/m$m-n$n-train.log"
   rm -rf "$data"
-  # 5 seeds at one gain pair, the evaluation seeds of the other tables (loop.seed + 1000 + s).
-  "$BIN" scan-gain $config --controller unet+linear --set control.unet="$OUT/m$m-n$n-unet" --set loop.seed=1001 \
+  # 5 seeds at one gain pair, the evaluation seeds of the other tables (1234 + 1000 + s).
+  "$BIN" scan-gain $config --controller unet+linear --set control.unet="$OUT/m$m-n$n-unet" --set loop.seed=2234 \
     --vary r0=0.08,0.12,0.16 --nl-gains "$G_NL" --gains "$G_LIN" --seeds 5 --frames 1000 --out "$OUT/m$m-n$n-loop" 2>&1 \
     | quiet > "$OUT/m$m-n$n-loop.log"
   epochs=$(($(wc -l < "$OUT/m$m-n$n-unet/metrics.csv") - 1))
