@@ -26,6 +26,7 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major(cmat.cmat));
   filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
+  z_ = Buffer<float>::zeros(ctx, {envs, total});
   filtered_ = Buffer<float>::zeros(ctx, {envs, total});
   command_ = Buffer<float>::zeros(ctx, {envs, total});
   STREHL_REQUIRE(config.delay_frames >= 0 && config.delay_frames <= 3, "control.delay_frames = ", config.delay_frames,
@@ -77,30 +78,37 @@ void Integrator::set_nonlinear_gains(const std::vector<double>& gain_nl) {
 }
 
 void Integrator::update(const float* measurement, const float* nonlinear) {
-  const int total = hddm_actuators_ + 2;
+  reconstruct(measurement, nonlinear);
+  integrate();
+}
+
+void Integrator::reconstruct(const float* measurement, const float* nonlinear) {
+  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
   if (linear_enabled_)
     batched_gemm(total, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
   else
     correction_.fill_zero();
-  integrate_and_split(nonlinear);
+  const float* gains = gains_.data();
+  const float* gains_nl = nonlinear_gains_.data();
+  const float* correction = correction_.data();
+  float* z = z_.data();
+  for_each(ctx_, int64_t(envs_) * total, [=] STREHL_HD(int64_t i) {
+    const int64_t e = i / total;
+    const int j = int(i % total);
+    float v = gains[2 * e + (j < n ? 0 : 1)] * correction[i];
+    if (nonlinear) v += gains_nl[e] * nonlinear[i];
+    z[i] = v;
+  });
 }
 
-void Integrator::integrate_and_split(const float* nonlinear) {
+void Integrator::integrate(const float* residual) {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const int64_t count = int64_t(envs_) * total;
   const float clip = float(config_.clip_v);
-  const float* gains = gains_.data();
-  const float* gains_nl = nonlinear_gains_.data();
   float* command = command_.data();
-  const float* correction = correction_.data();
-  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
-    const int64_t e = i / total;
-    const int j = int(i % total);
-    float z = gains[2 * e + (j < n ? 0 : 1)] * correction[i];
-    if (nonlinear) z += gains_nl[e] * nonlinear[i];
-    command[i] += z;
-  });
+  const float* z = z_.data();
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) { command[i] += residual ? z[i] + residual[i] : z[i]; });
   batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
   // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
   // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA

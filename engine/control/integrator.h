@@ -22,6 +22,15 @@ class Integrator {
   // z = g (-cmat s) (+ g_nl c_nl when `nonlinear`, envs x (n + 2) volts, is given: the U-Net's
   // correction of SPEC.md section 4), C_t = clip(F(C_{t-1} + z)).
   void update(const float* measurement, const float* nonlinear = nullptr);
+  // The same in two halves, for a controller that acts on z before the integration (the SAC agent):
+  // reconstruct() computes z (kept in z()); integrate(residual) makes C_t = clip(F(C_{t-1} + z +
+  // residual)), residual (envs x (n + 2) volts, device) optional, and advances the delay line.
+  void reconstruct(const float* measurement, const float* nonlinear = nullptr);
+  void integrate(const float* residual = nullptr);
+  // z of the last reconstruct(): envs x (n + 2) volts, HDDM then TT (the gained reconstruction).
+  const float* z() const { return z_.data(); }
+  // C_t of the last integrate() (before the delay line): envs x (n + 2) volts.
+  const float* command() const { return command_.data(); }
   // Per-environment gain of the non-linear correction (default control.gain_nl).
   void set_nonlinear_gains(const std::vector<double>& gain_nl);
   // Off: the linear term is skipped (controller "unet": the U-Net alone).
@@ -34,8 +43,6 @@ class Integrator {
   const float* tt_commands() const { return tt_.data(); }
   int envs() const { return envs_; }
 
-  // Public only because CUDA device lambdas may not live in private member functions.
-  void integrate_and_split(const float* nonlinear);
 
  private:
   void batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const;
@@ -45,7 +52,7 @@ class Integrator {
   bool linear_enabled_ = true;
   Buffer<float> nonlinear_gains_;       // envs
   Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
-  Buffer<float> correction_, filtered_; // envs x (n+2)
+  Buffer<float> correction_, z_, filtered_; // envs x (n+2): -cmat s, the gained z, F C
   Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t
   Buffer<float> ring_;                  // delay line: delay x envs x (n+2), slot 0 the oldest
