@@ -53,5 +53,6 @@ void register_scan_gain(CLI::App& app);
 void register_dataset(CLI::App& app);
 void register_train_unet(CLI::App& app);
 void register_eval_reconstruction(CLI::App& app);
+void register_train_rl(CLI::App& app);
 
 }  // namespace strehl::cli

@@ -52,10 +52,7 @@ UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& cali
   net_->set_training(false);
   const int n = actuators_, total = n + 2, px = crops_.out_px;
   const Eigen::MatrixXd split = negative_split_matrix(calibration);
-  std::vector<float> host(size_t(total) * n);
-  for (int c = 0; c < n; ++c)
-    for (int r = 0; r < total; ++r) host[size_t(c) * total + r] = float(split(r, c));
-  split_ = Buffer<float>::from_host(ctx, {n, total}, host);
+  split_ = Buffer<float>::from_host(ctx, {n, total}, column_major_floats(split));
   input_ = Buffer<float>(ctx, {envs, 4, px, px});
   v_ = Buffer<float>(ctx, {envs, n});
   correction_ = Buffer<float>(ctx, {envs, total});

@@ -8,3 +8,5 @@ wfs:
 control:                 # the authors' gain for this case (SPEC.md section 2)
   gain_hddm: 0.99
   gain_tt: 0.99
+sac:
+  penalty_weight: 1.0e-4   # the paper: 1e-4 at M = 0 (1e-5 at M = 9)

@@ -163,6 +163,39 @@ struct UNetConfigSection {
   }
 };
 
+// The SAC predictive controller and its training schedule (SPEC.md section 5; the authors' README run).
+struct SacConfigSection {
+  int frames = 60000;
+  int explore_frames = 30000;   // sampled actions before this frame, the mean action from it
+  int update_frames = 60000;    // SAC updates run before this frame (the authors: the whole run)
+  int batch = 256;
+  int replay = 50000;           // transitions per agent
+  double gamma = 0.1, tau = 0.005;
+  double learning_rate = 3e-4;  // actor, critics and alpha
+  double initial_alpha = 0.2;
+  int hidden = 64;              // conv filters of the policy (3 layers) and of each critic (2 layers)
+  double freedom_v = 10.0;      // action scale: 10 V = 0.1 um on the HDDM, 0.005 arcsec on TT
+  double reward_scale = 10.0;
+  double penalty_weight = 1e-5; // neighbour penalty per volt^2 (the paper: 1e-5 at M = 9, 1e-4 at M = 0)
+  std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
+  template <class V> void visit(V& v) {
+    v.field("frames", frames, "training frames", v.range(1, 100000000));
+    v.field("explore_frames", explore_frames, "frames of sampled actions, then the mean action", v.range(0, 100000000));
+    v.field("update_frames", update_frames, "frames with SAC updates", v.range(0, 100000000));
+    v.field("batch", batch, "SAC batch", v.range(1, 65536));
+    v.field("replay", replay, "replay capacity per agent, transitions", v.range(1, 100000000));
+    v.field("gamma", gamma, "discount", v.range(0.0, 1.0));
+    v.field("tau", tau, "soft target update rate", v.range(0.0, 1.0));
+    v.field("learning_rate", learning_rate, "Adam learning rate of actor, critics and alpha", v.positive());
+    v.field("initial_alpha", initial_alpha, "initial entropy temperature", v.positive());
+    v.field("hidden", hidden, "conv filters per layer", v.range(1, 4096));
+    v.field("freedom_v", freedom_v, "action scale in volts", v.positive());
+    v.field("reward_scale", reward_scale, "reward scale", v.positive());
+    v.field("penalty_weight", penalty_weight, "neighbour penalty weight per volt^2", v.range(0.0, 1e6));
+    v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
+  }
+};
+
 struct LoopConfig {
   double frame_s = 1e-3;
   int frames = 5000;
@@ -190,6 +223,7 @@ struct SystemConfig {
   ScienceConfig science;
   ControlConfig control;
   UNetConfigSection unet;
+  SacConfigSection sac;
   LoopConfig loop;
   template <class V> void visit(V& v) {
     v.field("name", name, "system name", v.any());
@@ -201,6 +235,7 @@ struct SystemConfig {
     v.section("science", science);
     v.section("control", control);
     v.section("unet", unet);
+    v.section("sac", sac);
     v.section("loop", loop);
   }
 };

@@ -8,23 +8,14 @@
 
 namespace strehl {
 
-namespace {
-std::vector<float> column_major(const Eigen::MatrixXd& m) {
-  std::vector<float> out(size_t(m.rows()) * m.cols());
-  for (Eigen::Index c = 0; c < m.cols(); ++c)
-    for (Eigen::Index r = 0; r < m.rows(); ++r) out[size_t(c) * m.rows() + r] = float(m(r, c));
-  return out;
-}
-}  // namespace
-
 Integrator::Integrator(const Context& ctx, const ControlConfig& config, const CommandMatrix& cmat,
                        const ModalBasis& basis, int hddm_actuators, int envs)
     : ctx_(ctx), config_(config), hddm_actuators_(hddm_actuators), envs_(envs), measurements_(int(cmat.cmat.cols())) {
   const int total = hddm_actuators + 2;
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
   const Eigen::MatrixXd filter = modal_filter_matrix(cmat, basis);
-  cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major(cmat.cmat));
-  filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major(filter));
+  cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major_floats(cmat.cmat));
+  filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major_floats(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
   z_ = Buffer<float>::zeros(ctx, {envs, total});
   filtered_ = Buffer<float>::zeros(ctx, {envs, total});

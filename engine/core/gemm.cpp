@@ -73,4 +73,11 @@ void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans
   }
 }
 
+std::vector<float> column_major_floats(const Eigen::MatrixXd& m) {
+  std::vector<float> out(size_t(m.rows()) * m.cols());
+  for (Eigen::Index c = 0; c < m.cols(); ++c)
+    for (Eigen::Index r = 0; r < m.rows(); ++r) out[size_t(c) * m.rows() + r] = float(m(r, c));
+  return out;
+}
+
 }  // namespace strehl

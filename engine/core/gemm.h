@@ -1,7 +1,9 @@
 // Dense matrix products C = alpha op(A) op(B) + beta C in column-major storage (BLAS convention):
 // cuBLAS on the GPU (strict fp32), Eigen on the CPU.
 #pragma once
+#include <Eigen/Dense>
 #include <cstdint>
+#include <vector>
 
 #include "engine/core/context.h"
 
@@ -11,6 +13,9 @@ enum class Transpose { no, yes };
 
 void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const float* a,
           int lda, const float* b, int ldb, float beta, float* c, int ldc);
+
+// A double matrix as the float column-major array the products above take (lda = rows).
+std::vector<float> column_major_floats(const Eigen::MatrixXd& m);
 
 struct cfloat;
 // Batched complex products C_b = op(A_b) op(B_b) (op: transpose, never conjugate), column-major,

@@ -1,0 +1,33 @@
+// The SAC action path (SPEC.md section 5; paper_code.md section 5, filter_actions and
+// step_process_rl_action): the policy's map a (G x G, in [-1, 1], masked) read at the valid
+// actuators, filtered as the authors store it, a_f = F_hh a + tt2pzt(pzt2tt a) (the HDDM part
+// modal-filtered, the TT part carried by its HDDM-grid equivalent), and the command increment
+// da = freedom x [F_hh a_f ; pzt2tt a_f] volts (freedom 10 V: 0.1 um on the HDDM, 0.005 arcsec on TT),
+// which the integrator adds: C_t = C_{t-1} + z + da. Both maps are one GEMM for all agents.
+#pragma once
+#include "engine/calibration/calibration.h"
+#include "engine/calibration/grid_map.h"
+#include "engine/core/buffer.h"
+
+namespace strehl {
+
+class SacActionMap {
+ public:
+  SacActionMap(const Context& ctx, const Calibration& calibration, double freedom_v, int agents);
+
+  // policy_action: agents x G x G (device). Writes the filtered map a_f (agents x G x G) that the
+  // replay stores, and the command increment (agents x (n + 2) volts, HDDM then TT).
+  void apply(const float* policy_action, float* stored_action, float* increment_v);
+
+  int agents() const { return agents_; }
+  int actuators() const { return actuators_; }
+
+ private:
+  const Context& ctx_;
+  int agents_, actuators_;
+  GridMap grid_;
+  Buffer<float> filter_, increment_;  // n x n (a -> a_f) and (n + 2) x n (a -> da), column-major
+  Buffer<float> values_, filtered_;   // agents x n
+};
+
+}  // namespace strehl
