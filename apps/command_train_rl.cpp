@@ -32,13 +32,14 @@ struct TrainRlOptions {
 
 std::string agent_file(const std::string& dir, int a) { return dir + "/agent_" + std::to_string(a) + ".safetensors"; }
 
-void check_finite(const SacWindow& w, int64_t frame, const std::string& checkpoints) {
+void check_finite(const SacWindow& w, int64_t frame, const std::string& checkpoints, bool saved) {
   for (size_t a = 0; a < w.losses.size(); ++a) {
     const SacLosses& l = w.losses[a];
     for (float v : {l.critic, l.actor, l.alpha_loss, l.alpha})
       STREHL_REQUIRE(std::isfinite(v), "SAC agent ", a, ": a non-finite loss in the window ending at frame ", frame,
                      " (critic ", l.critic, ", actor ", l.actor, ", alpha loss ", l.alpha_loss, ", alpha ", l.alpha,
-                     "); training stopped, the last good checkpoints are in ", checkpoints);
+                     "); training stopped, ", saved ? "the last good checkpoints are in " + checkpoints
+                                                            : std::string("no checkpoint had been written yet"));
   }
 }
 
@@ -91,6 +92,7 @@ void run_train_rl(const TrainRlOptions& o) {
   Progress progress(spec.evaluate ? "evaluate-rl" : "train-rl", frames);
   progress.set_unit(E > 1 ? "frames (x" + std::to_string(E) + " envs)" : "frames");
   std::string extra;
+  bool saved = false;
   for (int64_t f = 1; f <= frames; ++f) {
     const bool exploring = training.exploring();
     training.step();
@@ -118,7 +120,8 @@ void run_train_rl(const TrainRlOptions& o) {
       std::cerr << "\nframe " << f << ": LE Strehl RL " << rl << (o.baseline ? " vs baseline " + csv_value(base) : "")
                 << " (mean of " << o.seeds << "), updates " << w.updates << ", update " << w.update_ms << " ms\n";
       if (!spec.evaluate) {
-        check_finite(w, f, checkpoints);
+        check_finite(w, f, checkpoints, saved);
+        saved = true;
         for (int a = 0; a < o.seeds; ++a) {
           const std::string path = agent_file(checkpoints, a);
           training.agent(a).save(path + ".tmp");  // a crash mid-write keeps the previous checkpoint
