@@ -1,5 +1,7 @@
 #include "nn/cudnn_convolution.h"
 
+#include <algorithm>
+
 #include "engine/core/error.h"
 #include "nn/cudnn_support.h"
 
@@ -45,7 +47,15 @@ CudnnConvolution::~CudnnConvolution() = default;
 
 void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   if (plan_ && plan_->shape == s) return;
-  if (!plan_) plan_ = std::make_unique<Plan>();
+  for (size_t i = 0; i < plans_.size(); ++i)
+    if (plans_[i]->shape == s) {
+      std::rotate(plans_.begin() + i, plans_.begin() + i + 1, plans_.end());  // most recent last
+      plan_ = plans_.back().get();
+      return;
+    }
+  if (plans_.size() == kCachedShapes) plans_.erase(plans_.begin());
+  plans_.push_back(std::make_unique<Plan>());
+  plan_ = plans_.back().get();
   Plan& p = *plan_;
   cudnnHandle_t h = cudnn(ctx);
   p.shape = s;

@@ -1,10 +1,11 @@
-// One convolution shape on cuDNN (legacy API): descriptors, and the forward / backward-data /
-// backward-filter algorithms chosen once per shape by cuDNN's heuristics and cached until the shape
-// changes. Strict fp32 (FMA math, no TF32) by default so that the GPU matches the CPU oracle to 1e-4;
+// A convolution on cuDNN (legacy API): descriptors, and the forward / backward-data / backward-filter
+// algorithms chosen once per shape by cuDNN's heuristics, cached for the last few shapes (a network
+// that acts at batch 1 and trains at batch 256 alternates between two). Strict fp32 (FMA math, no TF32) by default so that the GPU matches the CPU oracle to 1e-4;
 // ConvolutionShape::tf32 opts into TF32 tensor cores (10-bit mantissa products) for speed.
 // Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards.
 #pragma once
 #include <memory>
+#include <vector>
 
 #include "nn/tensor.h"
 
@@ -31,7 +32,7 @@ class CudnnConvolution {
   CudnnConvolution(const CudnnConvolution&) = delete;
   CudnnConvolution& operator=(const CudnnConvolution&) = delete;
 
-  // Rebuilds descriptors and algorithm choices only when the shape differs from the cached one.
+  // Makes the plan of this shape current, building it only for a shape not among the cached ones.
   void prepare(const Context& ctx, const ConvolutionShape& shape);
   // y = beta y + conv(x, w); weight is (out_channels, input.c, kh, kw).
   void forward(const Context& ctx, const float* x, const float* w, float* y, float beta) const;
@@ -42,7 +43,9 @@ class CudnnConvolution {
 
  private:
   struct Plan;
-  std::unique_ptr<Plan> plan_;
+  static constexpr size_t kCachedShapes = 4;
+  std::vector<std::unique_ptr<Plan>> plans_;  // most recently used last
+  Plan* plan_ = nullptr;                      // the current one
 };
 
 }  // namespace strehl::nn
