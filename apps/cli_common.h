@@ -46,6 +46,7 @@ void register_psf(CLI::App& app);
 void register_bench(CLI::App& app);
 void register_bench_loop(CLI::App* bench);
 void register_bench_nn(CLI::App* bench);
+void register_bench_sac(CLI::App* bench);
 // "1,8,64" -> {1, 8, 64}; a clear error for anything else.
 std::vector<int> parse_batch_sizes(const std::string& text);
 void register_calibrate(CLI::App& app);

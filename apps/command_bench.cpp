@@ -126,6 +126,7 @@ void register_bench(CLI::App& app) {
   sim->callback([o] { bench_sim(*o); });
   register_bench_loop(bench);
   register_bench_nn(bench);
+  register_bench_sac(bench);
 }
 
 }  // namespace strehl::cli

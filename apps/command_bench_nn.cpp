@@ -1,16 +1,20 @@
 // strehl bench nn: the U-Net's training step at batch 32 (forward, L1-relative loss, backward, Adam)
 // and its inference latency at batch 1 in eval mode with the paper's protocol (timed runs after a
-// warm-up; median, mean, std, p99), each run timed with CUDA events. The policy network joins the
-// latency figure with the SAC issue. A benchmark, never a test.
+// warm-up; median, mean, std, p99), each run timed with CUDA events; then the critical path's networks,
+// U-Net (4 x 64 x 64) + SAC policy (10 x 40 x 40, deterministic action) at batch 1, eager and
+// replayed as one CUDA graph. A benchmark, never a test.
 #include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <random>
 
+#include "apps/bench_stats.h"
 #include "apps/cli_common.h"
+#include "engine/core/cuda_graph.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/timer.h"
 #include "nn/loss.h"
+#include "nn/sac_policy.h"
 #include "nn/unet.h"
 
 namespace strehl::cli {
@@ -22,19 +26,6 @@ struct BenchNnOptions {
   int runs = 0, warmup = 0, train_steps = 0;
 };
 
-struct Summary {
-  double median = 0, mean = 0, std = 0, p99 = 0;
-};
-Summary summarise(std::vector<double> t) {
-  std::sort(t.begin(), t.end());
-  Summary s;
-  s.median = t[t.size() / 2];
-  s.p99 = t[std::min(t.size() - 1, size_t(std::ceil(0.99 * t.size())) - 1)];
-  for (double v : t) s.mean += v / t.size();
-  for (double v : t) s.std += (v - s.mean) * (v - s.mean) / t.size();
-  s.std = std::sqrt(s.std);
-  return s;
-}
 
 std::vector<float> uniform(size_t n, unsigned seed) {
   std::mt19937 rng(seed);
@@ -94,6 +85,35 @@ void bench_nn(const BenchNnOptions& o) {
     infer_us.push_back(1e3 * timer.stop_ms());
   }
   const Summary infer = summarise(infer_us);
+
+  // The critical path's networks at batch 1: U-Net then the policy's mean action, eager and as a graph.
+  nn::GaussianPolicyConfig policy_config;
+  policy_config.tf32 = config.tf32;
+  nn::ParameterSlab policy_slab;
+  nn::GaussianPolicy policy(policy_slab, policy_config);
+  policy_slab.allocate(ctx);
+  policy_slab.initialise(2);
+  const int G = policy_config.grid_px;
+  const auto policy_mask = Buffer<float>::from_host(ctx, {G, G}, std::vector<float>(size_t(G) * G, 1.f));
+  policy.set_mask(policy_mask.data());
+  auto state = Buffer<float>::from_host(ctx, {1, 10, G, G}, uniform(size_t(10) * G * G, 4));
+  auto critical_path = [&] {
+    net.forward(ctx, {one.data(), {1, 4, px, px}});
+    policy.deterministic_action(ctx, {state.data(), {1, 10, G, G}});
+  };
+  auto time_path = [&](bool graph) {
+    CudaGraph g(ctx);
+    g.set_enabled(graph);
+    for (int i = 0; i < warmup; ++i) g.run(nullptr, nullptr, critical_path);
+    std::vector<double> us;
+    for (int i = 0; i < runs; ++i) {
+      timer.start();
+      g.run(nullptr, nullptr, critical_path);
+      us.push_back(1e3 * timer.stop_ms());
+    }
+    return summarise(us);
+  };
+  const Summary path_eager = time_path(false), path_graph = gpu ? time_path(true) : path_eager;
   std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s convolutions, %s\n", config.base_width,
               config.levels, static_cast<long long>(slab.parameter_count()), s.config.unet.math.c_str(),
               describe_device(ctx.device()).c_str());
@@ -101,6 +121,10 @@ void bench_nn(const BenchNnOptions& o) {
               train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
   std::printf("  inference, batch 1, eval, no graph: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
               infer.median, infer.mean, infer.std, infer.p99, runs, warmup);
+  for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", path_eager}, {"CUDA graph", path_graph}})
+    if (gpu || label[0] == 'e')
+        std::printf("  U-Net + policy, batch 1, %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
+                  label, t.median, t.mean, t.std, t.p99, runs, warmup);
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
@@ -108,6 +132,10 @@ void bench_nn(const BenchNnOptions& o) {
              csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
     csv.row({"unet_inference_batch1", device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
              csv_value(infer.std), csv_value(infer.p99), "us", csv_value(runs)});
+    csv.row({"unet_policy_batch1_eager", device_name(ctx.device()), csv_value(path_eager.median), csv_value(path_eager.mean),
+             csv_value(path_eager.std), csv_value(path_eager.p99), "us", csv_value(runs)});
+    csv.row({"unet_policy_batch1_graph", device_name(ctx.device()), csv_value(path_graph.median), csv_value(path_graph.mean),
+             csv_value(path_graph.std), csv_value(path_graph.p99), "us", csv_value(runs)});
   }
 }
 
@@ -115,7 +143,7 @@ void bench_nn(const BenchNnOptions& o) {
 
 void register_bench_nn(CLI::App* bench) {
   auto o = std::make_shared<BenchNnOptions>();
-  auto* cmd = bench->add_subcommand("nn", "U-Net training step (batch 32) and batch-1 inference latency");
+  auto* cmd = bench->add_subcommand("nn", "U-Net training step (batch 32), batch-1 U-Net and U-Net + policy latency");
   add_common_options(cmd, o->common, false, "directory for bench_nn.csv");
   cmd->add_option("--runs", o->runs, "timed inference runs (default 9000 on GPU)")->check(CLI::PositiveNumber);
   cmd->add_option("--warmup", o->warmup, "untimed inference runs first (default 1000 on GPU)")->check(CLI::PositiveNumber);

@@ -1,0 +1,26 @@
+// The paper's timing protocol shared by the benchmarks: timed runs (CUDA events) summarised as
+// median, mean, standard deviation and 99th percentile.
+#pragma once
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace strehl::cli {
+
+struct Summary {
+  double median = 0, mean = 0, std = 0, p99 = 0;
+};
+
+inline Summary summarise(std::vector<double> t) {
+  Summary s;
+  if (t.empty()) return s;
+  std::sort(t.begin(), t.end());
+  s.median = t[t.size() / 2];
+  s.p99 = t[std::min(t.size() - 1, size_t(std::ceil(0.99 * t.size())) - 1)];
+  for (double v : t) s.mean += v / t.size();
+  for (double v : t) s.std += (v - s.mean) * (v - s.mean) / t.size();
+  s.std = std::sqrt(s.std);
+  return s;
+}
+
+}  // namespace strehl::cli
