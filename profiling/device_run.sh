@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -67,6 +67,23 @@ for step in $steps; do
         "${SIZE_LIST:-10000 50000 100000 200000}" ${SIZE_MINUTES:-1.25}
       rm -rf "$OUT/cache"
       tar czf "$OUT/size-m9.tgz" -C "$OUT" size && rm -rf "$OUT/size" ;;
+    sac)  # the SAC pieces on the GPU: parity cases, bench sac (fp32, TF32, 3 agents), PyTorch's SAC update, same card
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Sac*:*Replay*:*Reward*:UNetLoop*' 2>&1 | tail -4 | tee "$OUT/sac_tests.log"
+      mkdir -p "$OUT/sac"
+      export STREHL_CACHE="$OUT/cache"
+      .devbuild/strehl bench sac --out "$OUT/sac/fp32" 2>&1 | tee "$OUT/sac/bench_sac.log"
+      .devbuild/strehl bench sac --set sac.math=tf32 --out "$OUT/sac/tf32" 2>&1 | tee -a "$OUT/sac/bench_sac.log"
+      .devbuild/strehl bench sac --agents 3 --runs 100 2>&1 | tail -1 | tee -a "$OUT/sac/bench_sac.log"
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/sac/torch_sac.log"
+      rm -rf "$OUT/cache"
+      unset STREHL_CACHE
+      tar czf "$OUT/sac.tgz" -C "$OUT" sac && rm -rf "$OUT/sac" ;;
+    rl-smoke)  # a short train-rl on the paper system (linear z, 3 seeds + baselines): frame time, curves
+      STREHL_CACHE="$OUT/cache" .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear \
+        --seeds 3 --baseline --frames ${RL_FRAMES:-5000} --set sac.explore_frames=${RL_EXPLORE:-4000} --out "$OUT/rl" 2>&1 \
+        | grep -v ETA | tail -20
+      rm -rf "$OUT/cache" "$OUT/rl/agents"
+      tar czf "$OUT/rl-smoke.tgz" -C "$OUT" rl && rm -rf "$OUT/rl" ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
