@@ -16,7 +16,7 @@ TEST(Config, BuiltInDefaultIsThePaperFileM9R12) {
   EXPECT_EQ(config_to_yaml(builtin), config_to_yaml(file));
 }
 
-TEST(Config, SixPaperCasesDifferOnlyInMagnitudeR0AndTheAuthorsGains) {
+TEST(Config, SixPaperCasesDifferOnlyInMagnitudeR0AndTheAuthorsGainsAndPenalty) {
   for (int m : {0, 9})
     for (int r : {8, 12, 16}) {
       SystemConfig c = load_config(configs() + "paper/m" + std::to_string(m) + "_r" + std::to_string(r) + ".yaml");
@@ -31,6 +31,9 @@ TEST(Config, SixPaperCasesDifferOnlyInMagnitudeR0AndTheAuthorsGains) {
       c.atmosphere.r0_m = base.atmosphere.r0_m;
       c.control.gain_hddm = base.control.gain_hddm;
       c.control.gain_tt = base.control.gain_tt;
+      // The paper's neighbour-penalty weight: 1e-4 at M = 0, 1e-5 (the base) at M = 9.
+      EXPECT_EQ(c.sac.penalty_weight, m == 0 ? 1e-4 : 1e-5);
+      c.sac.penalty_weight = base.sac.penalty_weight;
       c.name = base.name;
       EXPECT_EQ(config_to_yaml(c), config_to_yaml(base));
     }
