@@ -8,13 +8,24 @@ void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float
   const int oh = g.out_h(), ow = g.out_w();
   const int64_t cols = g.columns();
   const ConvGeometry geo = g;
-  for_each(ctx, g.rows() * cols, [=] STREHL_HD(int64_t i) {
-    int64_t row = i / cols, col = i % cols;
-    int kx = int(row % geo.kw), ky = int(row / geo.kw % geo.kh), c = int(row / (geo.kw * geo.kh));
-    int x = int(col % ow), y = int(col / ow % oh), n = int(col / (int64_t(ow) * oh));
-    int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
-    bool inside = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
-    columns[i] = inside ? image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix] : 0.f;
+  // One work item per (row, image, output row): the index arithmetic is paid once per ow outputs
+  // (the CPU's cost was the divisions of a per-element loop), the inner loop walks x contiguously.
+  const int64_t lines = g.rows() * g.n * oh;
+  for_each(ctx, lines, [=] STREHL_HD(int64_t i) {
+    const int y = int(i % oh), n = int(i / oh % geo.n);
+    const int64_t row = i / (int64_t(oh) * geo.n);
+    const int kx = int(row % geo.kw), ky = int(row / geo.kw % geo.kh), c = int(row / (geo.kw * geo.kh));
+    const int iy = y * geo.stride - geo.padding + ky;
+    float* out = columns + row * cols + (int64_t(n) * oh + y) * ow;
+    if (iy < 0 || iy >= geo.h) {
+      for (int x = 0; x < ow; ++x) out[x] = 0.f;
+      return;
+    }
+    const float* in = image + ((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w;
+    for (int x = 0; x < ow; ++x) {
+      const int ix = x * geo.stride - geo.padding + kx;
+      out[x] = ix >= 0 && ix < geo.w ? in[ix] : 0.f;
+    }
   });
 }
 
