@@ -135,3 +135,38 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
 
 }  // namespace
 }  // namespace strehl
+
+namespace strehl {
+namespace {
+
+// The learning test of issue 5: on the small system the agent, trained 2000 frames with sampled
+// actions and then acting with its mean action (updates continuing), ends with a higher long-exposure
+// Strehl and a higher reward than the integrator alone on the same turbulence and noise. Measured
+// when written: 0.876 vs 0.849 (LE Strehl) and -0.068 vs -0.111 (reward) over frames 2500-3000.
+TEST(SacLearning, AgentBeatsTheIntegratorOnTheSmallSystem) {
+  auto ctx = testing::cpu_context();
+  const SystemConfig c = testing::small_config();
+  const Calibration cal = testing::calibrate(*ctx, c);
+  const std::vector<EnvCondition> conditions(2, EnvCondition{c.loop.seed, c.atmosphere.r0_m, c.wfs.magnitude});
+  AoEnv env(*ctx, c, conditions);
+  env.hddm().select(cal.valid_actuators);
+  SacTrainingSpec spec;
+  spec.agents = 1;
+  spec.baseline = true;
+  spec.schedule.batch = 32;
+  spec.schedule.replay = 3000;
+  spec.schedule.hidden = 16;
+  spec.schedule.explore_frames = 2000;
+  SacTraining training(env, cal, nullptr, spec);
+  for (int f = 0; f < 2500; ++f) training.step();
+  training.window();
+  env.science().reset_long_exposure();
+  for (int f = 0; f < 500; ++f) training.step();
+  const SacWindow w = training.window();
+  const std::vector<float> le = env.science().long_exposure_strehl_host();
+  EXPECT_GT(le[0], le[1] + 0.01) << "agent " << le[0] << " vs integrator " << le[1];
+  EXPECT_GT(w.reward[0][reward_total], w.reward[1][reward_total]);
+}
+
+}  // namespace
+}  // namespace strehl
