@@ -4,6 +4,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/core/nvtx_range.h"
 #include "kernels/counter.h"
 #include "kernels/launch.h"
 #include "kernels/reduce.h"
@@ -75,6 +76,7 @@ void SacAgent::act(nn::ConstTensor state, bool deterministic, float* action) {
 }
 
 void SacAgent::update(const SacBatch& batch) {
+  NvtxRange range("sac update");
   critic_step(batch);
   actor_step(batch);
   alpha_step();

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/core/nvtx_range.h"
 #include "engine/core/timer.h"
 #include "kernels/launch.h"
 
@@ -83,21 +84,35 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
 void SacTraining::step() {
   const int A = agents_count_, G = grid_px_, C = kSacStateChannels, B = spec_.schedule.batch;
   const int64_t plane = int64_t(G) * G;
-  env_.step(integrator_.hddm_commands(), integrator_.tt_commands());
-  const float* c_nl = unet_ ? unet_->correction(env_.wfs().noisy_image()) : nullptr;
-  integrator_.reconstruct(env_.wfs().measurement(), c_nl);
-  state_.build(integrator_.z(), states_.data());  // the agents' envs come first
-  const bool deterministic = spec_.evaluate || frame_ >= spec_.schedule.explore_frames;
-  for (int a = 0; a < A; ++a)
-    agents_[a]->act({states_.data() + a * C * plane, {1, C, G, G}}, deterministic, policy_action_.data() + a * plane);
-  action_map_.apply(policy_action_.data(), stored_action_.data(), increment_.data());
-  integrator_.integrate(increment_.data());
-  reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
-  state_.push(integrator_.command());
-  accumulate_window();
+  NvtxRange frame_range("sac frame");
+  {
+    NvtxRange r("env step");
+    env_.step(integrator_.hddm_commands(), integrator_.tt_commands());
+  }
+  {
+    NvtxRange r("reconstruct");
+    const float* c_nl = unet_ ? unet_->correction(env_.wfs().noisy_image()) : nullptr;
+    integrator_.reconstruct(env_.wfs().measurement(), c_nl);
+    state_.build(integrator_.z(), states_.data());  // the agents' envs come first
+  }
+  {
+    NvtxRange r("act");
+    const bool deterministic = spec_.evaluate || frame_ >= spec_.schedule.explore_frames;
+    for (int a = 0; a < A; ++a)
+      agents_[a]->act({states_.data() + a * C * plane, {1, C, G, G}}, deterministic, policy_action_.data() + a * plane);
+    action_map_.apply(policy_action_.data(), stored_action_.data(), increment_.data());
+    integrator_.integrate(increment_.data());
+  }
+  {
+    NvtxRange r("reward and store");
+    reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
+    state_.push(integrator_.command());
+    accumulate_window();
+    if (!spec_.evaluate) delayed_.step(ring_, states_.data(), stored_action_.data(), reward_map_.data());
+  }
   ++window_frames_;
   if (!spec_.evaluate) {
-    delayed_.step(ring_, states_.data(), stored_action_.data(), reward_map_.data());
+    NvtxRange r("sac updates");
     if (ring_.size() > B && frame_ < spec_.schedule.update_frames) {
       const bool timed = frame_ % 50 == 0;  // a few timed frames: timing synchronises
       DeviceTimer timer(env_.context());

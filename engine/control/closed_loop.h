@@ -10,6 +10,7 @@
 #include "engine/control/correction_source.h"
 #include "engine/control/integrator.h"
 #include "engine/core/cuda_graph.h"
+#include "engine/core/nvtx_range.h"
 
 namespace strehl {
 
@@ -24,6 +25,7 @@ class ClosedLoop {
   }
 
   void step() {
+    NvtxRange range("loop frame");
     if (!integrator_) {
       env_.step(nullptr, nullptr);
       return;
@@ -40,6 +42,7 @@ class ClosedLoop {
 
  private:
   void update() {
+    NvtxRange range("controller update");
     update_graph_.run(env_.wfs().measurement(), env_.wfs().noisy_image(), [&] {
       const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
       integrator_->update(env_.wfs().measurement(), c_nl);
