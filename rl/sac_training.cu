@@ -79,6 +79,7 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
   batch_rewards_ = Buffer<float>(ctx, {A, B, G, G});
   reward_sums_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});
   loss_sums_ = Buffer<float>::zeros(ctx, {A, kSacLossCount});
+  timer_ = std::make_unique<DeviceTimer>(ctx);
 }
 
 void SacTraining::step() {
@@ -115,8 +116,7 @@ void SacTraining::step() {
     NvtxRange r("sac updates");
     if (ring_.size() > B && frame_ < spec_.schedule.update_frames) {
       const bool timed = frame_ % 50 == 0;  // a few timed frames: timing synchronises
-      DeviceTimer timer(env_.context());
-      if (timed) timer.start();
+      if (timed) timer_->start();
       ring_.sample(B, uint64_t(frame_), batch_states_.data(), batch_actions_.data(), batch_rewards_.data(),
                    batch_next_.data());
       for (int a = 0; a < A; ++a) {
@@ -126,7 +126,7 @@ void SacTraining::step() {
         sac_add_into(env_.context(), agents_[a]->losses(), kSacLossCount, loss_sums_.data() + a * kSacLossCount);
       }
       if (timed) {
-        timed_ms_ += timer.stop_ms();
+        timed_ms_ += timer_->stop_ms();
         ++timed_;
       }
       ++window_updates_;

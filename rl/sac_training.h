@@ -20,6 +20,7 @@
 
 #include "engine/ao_env.h"
 #include "engine/control/integrator.h"
+#include "engine/core/timer.h"
 #include "rl/delayed_transition.h"
 #include "rl/replay_ring.h"
 #include "rl/sac_action.h"
@@ -85,6 +86,7 @@ class SacTraining {
   Buffer<float> states_, policy_action_, stored_action_, reward_map_, reward_means_, increment_;
   Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;
   Buffer<float> reward_sums_, loss_sums_;  // envs x 4, agents x kSacLossCount
+  std::unique_ptr<DeviceTimer> timer_;     // made once: the frame allocates nothing
 };
 
 }  // namespace strehl
