@@ -55,5 +55,6 @@ void register_dataset(CLI::App& app);
 void register_train_unet(CLI::App& app);
 void register_eval_reconstruction(CLI::App& app);
 void register_train_rl(CLI::App& app);
+void register_predictive_check(CLI::App& app);
 
 }  // namespace strehl::cli

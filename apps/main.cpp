@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   strehl::cli::register_train_unet(app);
   strehl::cli::register_eval_reconstruction(app);
   strehl::cli::register_train_rl(app);
+  strehl::cli::register_predictive_check(app);
   strehl::cli::register_bench(app);
   try {
     app.parse(argc, argv);

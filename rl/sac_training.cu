@@ -48,7 +48,7 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
       state_(grid_, spec.agents),
       reward_(grid_, env.envs(), SacRewardConfig{spec.schedule.reward_scale, spec.schedule.penalty_weight, 1600}),
       action_map_(env.context(), calibration, spec.schedule.freedom_v, spec.agents),
-      ring_(env.context(), agent_seeds(env, spec.agents), spec.schedule.replay, calibration.vdm.size),
+      ring_(env.context(), agent_seeds(env, spec.agents), spec.evaluate ? 1 : spec.schedule.replay, calibration.vdm.size),
       delayed_(env.context(), spec.agents, calibration.vdm.size) {
   const Context& ctx = env.context();
   const int A = spec.agents, E = env.envs(), G = grid_px_, n = int(calibration.valid_actuators.size());
