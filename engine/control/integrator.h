@@ -33,7 +33,8 @@ class Integrator {
   const float* command() const { return command_.data(); }
   // Per-environment gain of the non-linear correction (default control.gain_nl).
   void set_nonlinear_gains(const std::vector<double>& gain_nl);
-  // Off: the linear term is skipped (controller "unet": the U-Net alone).
+  // Off: the linear term is skipped (controller "unet": the U-Net alone). Set it before the first
+  // update: ClosedLoop replays its update as a CUDA graph, which keeps the choice made at capture.
   void set_linear_enabled(bool enabled) { linear_enabled_ = enabled; }
   // Per-environment gains (envs values each, used as given: no tt_gain_factor applied).
   void set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt);
@@ -42,7 +43,6 @@ class Integrator {
   const float* hddm_commands() const { return hddm_.data(); }
   const float* tt_commands() const { return tt_.data(); }
   int envs() const { return envs_; }
-
 
  private:
   void batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const;
