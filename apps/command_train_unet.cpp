@@ -75,8 +75,9 @@ void run_train_unet(const TrainUNetOptions& o) {
   progress.finish();
   nn::save_checkpoint(slab, o.common.out + "/unet_last.safetensors");
   const char* why = r.stopped_early ? " (early stop)" : r.stopped_on_time ? " (time budget)" : "";
-  std::cout << "train-unet: " << r.epochs << " epochs" << why << ", best eval loss " << r.best_eval << " at epoch " << r.best_epoch << "; wrote unet_best.safetensors, unet_last.safetensors, "
-            << "metrics.csv to " << o.common.out << "\n";
+  std::cout << "train-unet: " << r.epochs << " epochs" << why << ", best eval loss " << r.best_eval << " at epoch "
+            << r.best_epoch << "; wrote unet_best.safetensors, unet_last.safetensors, metrics.csv to " << o.common.out
+            << "\n";
 }
 
 }  // namespace
