@@ -8,6 +8,7 @@
 // distance per run) and predictive_check.png.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iostream>
 
 #include "apps/calibration_options.h"
@@ -77,6 +78,9 @@ Run run_controller(const Context& ctx, SystemConfig config, const CachedCalibrat
 void run_predictive_check(const PredictiveCheckOptions& o) {
   Session s = open_session(o.common);
   const Context& ctx = *s.context;
+  for (const char* file : {"/config.yaml", "/agents/agent_0.safetensors"})
+    STREHL_REQUIRE(o.agents.empty() || std::filesystem::exists(o.agents + file), "--agents ", o.agents, ": ", file + 1,
+                   " is missing (expected the output folder of strehl train-rl)");
   prepare_output_dir(o.common.out);
   AoEnv probe(ctx, s.config, 1);  // for the calibration's mirror geometry
   const CachedCalibration cal = calibrate_env(ctx, s.config, probe, o.calibration);
