@@ -6,9 +6,8 @@
 #include <algorithm>
 #include <cmath>
 #include <iostream>
-#include <random>
 
-#include "apps/bench_stats.h"
+#include "apps/bench_support.h"
 #include "apps/cli_common.h"
 #include "engine/core/cuda_graph.h"
 #include "engine/core/csv_writer.h"
@@ -26,14 +25,6 @@ struct BenchNnOptions {
   int runs = 0, warmup = 0, train_steps = 0;
 };
 
-
-std::vector<float> uniform(size_t n, unsigned seed) {
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> u(0.f, 1.f);
-  std::vector<float> v(n);
-  for (float& x : v) x = u(rng);
-  return v;
-}
 
 void bench_nn(const BenchNnOptions& o) {
   Session s = open_session(o.common);

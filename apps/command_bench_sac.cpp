@@ -5,9 +5,8 @@
 // A benchmark, never a test.
 #include <chrono>
 #include <iostream>
-#include <random>
 
-#include "apps/bench_stats.h"
+#include "apps/bench_support.h"
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
@@ -23,14 +22,6 @@ struct BenchSacOptions {
   CalibrationOptions calibration;
   int runs = 0, warmup = 0, frames = 0, agents = 1;
 };
-
-std::vector<float> uniform(size_t n, unsigned seed, float lo, float hi) {
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> u(lo, hi);
-  std::vector<float> v(n);
-  for (float& x : v) x = u(rng);
-  return v;
-}
 
 void bench_sac(const BenchSacOptions& o) {
   Session s = open_session(o.common);

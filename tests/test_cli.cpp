@@ -15,21 +15,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct Result {
-  int code;
-  std::string output;
-};
+using Result = testing::CliResult;
 
 Result strehl_cli(const std::string& args) {
   // Runs that calibrate keep their cache under the temp folder, not the user's home.
   const std::string cache = (std::filesystem::temp_directory_path() / "strehl_cli_cache").string();
-  std::string command = "STREHL_CACHE=" + cache + " " + std::string(STREHL_BINARY) + " " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
-  int status = pclose(pipe);
-  return {WEXITSTATUS(status), output};
+  return testing::run_strehl(args, "STREHL_CACHE=" + cache);
 }
 
 std::string small() { return std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml"; }
@@ -40,12 +31,7 @@ fs::path fresh_dir(const std::string& name) {
   return p;
 }
 
-std::string read_text(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+std::string read_text(const fs::path& p) { return testing::read_text(p.string()); }
 
 void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
 

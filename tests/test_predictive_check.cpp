@@ -2,7 +2,6 @@
 // long-exposure Strehl than the delay-2 one, the delay-2 commands are further from the delay-0
 // commands than the delay-1 ones (which equal them: both expose the WFS through C_{t-1}), and a
 // trained agent joins as a fourth run with every output written.
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -13,13 +12,7 @@
 namespace strehl {
 namespace {
 
-std::pair<int, std::string> run_strehl(const std::string& args) {
-  FILE* p = popen((std::string(STREHL_BINARY) + " " + args + " 2>&1").c_str(), "r");
-  std::string text;
-  char b[4096];
-  while (size_t n = fread(b, 1, sizeof b, p)) text.append(b, n);
-  return {WEXITSTATUS(pclose(p)), text};
-}
+using testing::run_strehl;
 
 std::map<std::string, std::pair<double, double>> read_summary(const std::string& path) {
   std::ifstream f(path);
@@ -45,9 +38,9 @@ TEST(PredictiveCheck, DelayOrdersStrehlAndDistanceAndAnAgentJoins) {
                             ::testing::TempDir() + "/strehl_predictive_cache ";
   auto train = run_strehl("train-rl " + small + "--set sac.batch=8 --set sac.replay=64 --set sac.hidden=4 --frames 20 --out " +
                           out + "/agent");
-  ASSERT_EQ(train.first, 0) << train.second;
+  ASSERT_EQ(train.code, 0) << train.output;
   auto check = run_strehl("predictive-check " + small + "--frames 200 --agents " + out + "/agent --out " + out + "/check");
-  ASSERT_EQ(check.first, 0) << check.second;
+  ASSERT_EQ(check.code, 0) << check.output;
   const auto rows = read_summary(out + "/check/summary.csv");
   ASSERT_EQ(rows.size(), 4u);
   EXPECT_GT(rows.at("integrator_delay0").first, rows.at("integrator_delay2").first);

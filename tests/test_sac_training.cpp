@@ -2,11 +2,8 @@
 // baseline environments bit for bit equal to the plain integrator loop on the same seed, a
 // vanishing action scale leaving the agents' environments on the baseline, and train-rl through the
 // command line (metrics, checkpoints, evaluation, a checkpoint of another width refused, a NaN stop).
-#include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <random>
-#include <sstream>
 
 #include "engine/control/closed_loop.h"
 #include "rl/sac_action.h"
@@ -97,40 +94,29 @@ TEST(SacTraining, BaselineEnvironmentsEqualThePlainIntegratorLoop) {
   for (int a = 0; a < 2; ++a) EXPECT_NEAR(still[a], still[2 + a], 1e-5) << "agent " << a;
 }
 
-std::pair<int, std::string> run_strehl(const std::string& args) {
-  FILE* p = popen((std::string(STREHL_BINARY) + " " + args + " 2>&1").c_str(), "r");
-  std::string text;
-  char b[4096];
-  while (size_t n = fread(b, 1, sizeof b, p)) text.append(b, n);
-  return {WEXITSTATUS(pclose(p)), text};
-}
-
 TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl";
   std::filesystem::remove_all(out);
   const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
                             ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
                             "--set loop.window_frames=20 ";
-  auto train = run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --baseline --frames 40 --out " + out + "/a");
-  ASSERT_EQ(train.first, 0) << train.second;
-  std::ifstream f(out + "/a/metrics.csv");
-  std::stringstream text;
-  text << f.rdbuf();
-  const std::string metrics = text.str();
+  auto train = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --baseline --frames 40 --out " + out + "/a");
+  ASSERT_EQ(train.code, 0) << train.output;
+  const std::string metrics = testing::read_text(out + "/a/metrics.csv");
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 1 + 2 * 4);  // 2 windows x (2 agents + 2 baselines)
   EXPECT_NE(metrics.find(",baseline,"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(out + "/a/agents/agent_1.safetensors"));
-  auto evaluate = run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --frames 20 --evaluate " + out + "/a --out " +
+  auto evaluate = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --frames 20 --evaluate " + out + "/a --out " +
                              out + "/b");
-  EXPECT_EQ(evaluate.first, 0) << evaluate.second;
-  auto wider = run_strehl("train-rl " + small + "--set sac.hidden=8 --seeds 1 --frames 20 --resume " + out + "/a --out " +
+  EXPECT_EQ(evaluate.code, 0) << evaluate.output;
+  auto wider = testing::run_strehl("train-rl " + small + "--set sac.hidden=8 --seeds 1 --frames 20 --resume " + out + "/a --out " +
                           out + "/c");
-  EXPECT_NE(wider.first, 0);
-  EXPECT_NE(wider.second.find("weight"), std::string::npos) << wider.second;
-  auto diverging = run_strehl("train-rl " + small + "--set sac.hidden=4 --set sac.learning_rate=1e30 --frames 60 --out " +
+  EXPECT_NE(wider.code, 0);
+  EXPECT_NE(wider.output.find("weight"), std::string::npos) << wider.output;
+  auto diverging = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --set sac.learning_rate=1e30 --frames 60 --out " +
                               out + "/d");
-  EXPECT_NE(diverging.first, 0);
-  EXPECT_NE(diverging.second.find("non-finite loss"), std::string::npos) << diverging.second;
+  EXPECT_NE(diverging.code, 0);
+  EXPECT_NE(diverging.output.find("non-finite loss"), std::string::npos) << diverging.output;
 }
 
 }  // namespace

@@ -72,64 +72,47 @@ TEST(nnDataset, LoadedAsTheNetworkSeesIt) {
   EXPECT_THROW(nn::load_unet_dataset(*ctx, dir), Error);
 }
 
-std::string read_text(const std::string& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   const std::string data = make_dataset("cli", 48);
   const std::string out = ::testing::TempDir() + "/strehl_unet_cli_out";
   std::filesystem::remove_all(out);
-  const std::string command = std::string(STREHL_BINARY) + " train-unet " + STREHL_SOURCE_DIR +
-                              "/configs/small.yaml --device cpu --set unet.base_width=4 --set unet.batch=8 --epochs 3 " +
-                              "--data " + data + " --out " + out + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  char buffer[4096];
-  while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
-  ASSERT_EQ(WEXITSTATUS(pclose(pipe)), 0) << output;
-  const std::string metrics = read_text(out + "/metrics.csv");
+  const auto train = testing::run_strehl("train-unet " + std::string(STREHL_SOURCE_DIR) +
+                                         "/configs/small.yaml --device cpu --set unet.base_width=4 --set unet.batch=8 "
+                                         "--epochs 3 --data " + data + " --out " + out);
+  ASSERT_EQ(train.code, 0) << train.output;
+  const std::string metrics = testing::read_text(out + "/metrics.csv");
   EXPECT_EQ(metrics.substr(0, metrics.find('\n')), "epoch,learning_rate,train_loss,eval_loss,best_eval,seconds,samples_per_s");
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 4);
-  EXPECT_NE(read_text(out + "/meta.json").find("\"label_scale\""), std::string::npos);
+  EXPECT_NE(testing::read_text(out + "/meta.json").find("\"label_scale\""), std::string::npos);
   // The trained network closes the loop beside the linear reconstructor, and in a 2-D gain scan.
-  auto run = [](const std::string& args) {
-    FILE* p = popen((std::string(STREHL_BINARY) + " " + args + " 2>&1").c_str(), "r");
-    std::string text;
-    char b[4096];
-    while (size_t n = fread(b, 1, sizeof b, p)) text.append(b, n);
-    return std::make_pair(WEXITSTATUS(pclose(p)), text);
-  };
+  auto run = [](const std::string& args) { return testing::run_strehl(args); };
   const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
                             ::testing::TempDir() + "/strehl_unet_cache";
   auto loop = run("run " + small + " --controller unet+linear --set control.unet=" + out + " --frames 20 --out " + out +
                   "/loop");
-  ASSERT_EQ(loop.first, 0) << loop.second;
-  EXPECT_NE(read_text(out + "/loop/metrics.csv").find(",0.5,"), std::string::npos);  // gain_nl column
+  ASSERT_EQ(loop.code, 0) << loop.output;
+  EXPECT_NE(testing::read_text(out + "/loop/metrics.csv").find(",0.5,"), std::string::npos);  // gain_nl column
   auto scan = run("scan-gain " + small + " --controller unet+linear --set control.unet=" + out +
                   " --nl-gains 0.2,0.5 --gains 0.4 --seeds 1 --frames 10 --out " + out + "/scan");
-  ASSERT_EQ(scan.first, 0) << scan.second;
-  const std::string best = read_text(out + "/scan/best.csv");
+  ASSERT_EQ(scan.code, 0) << scan.output;
+  const std::string best = testing::read_text(out + "/scan/best.csv");
   EXPECT_NE(best.find("best_gain_nl"), std::string::npos);
   EXPECT_EQ(std::count(best.begin(), best.end(), '\n'), 2);
-  const std::string table = read_text(out + "/scan/scan.csv");
+  const std::string table = testing::read_text(out + "/scan/scan.csv");
   EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 3);
   // Experiment 1 on the same shapes for both reconstructors: 8 levels x 2 shapes x 2 iterations each.
   auto accuracy = run("eval-reconstruction " + small + " --unet " + out + " --shapes 2 --iterations 2 --out " + out + "/acc");
-  ASSERT_EQ(accuracy.first, 0) << accuracy.second;
-  const std::string trials = read_text(out + "/acc/trials.csv");
+  ASSERT_EQ(accuracy.code, 0) << accuracy.output;
+  const std::string trials = testing::read_text(out + "/acc/trials.csv");
   EXPECT_EQ(std::count(trials.begin(), trials.end(), '\n'), 1 + 2 * 8 * 2 * 2);
-  const std::string summary = read_text(out + "/acc/summary.csv");
+  const std::string summary = testing::read_text(out + "/acc/summary.csv");
   EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 1 + 2 * 8);
   EXPECT_NE(summary.find("\nunet,6,7,2.56,128,2,"), std::string::npos) << summary;
   if (std::system("python3 -c 'import matplotlib' 2>/dev/null || /usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0)
-    EXPECT_TRUE(std::filesystem::exists(out + "/acc/reconstruction.png")) << accuracy.second;
+    EXPECT_TRUE(std::filesystem::exists(out + "/acc/reconstruction.png")) << accuracy.output;
   auto missing = run("run " + small + " --controller unet --frames 5 --out " + out + "/missing");
-  EXPECT_NE(missing.first, 0);
-  EXPECT_NE(missing.second.find("needs control.unet"), std::string::npos) << missing.second;
+  EXPECT_NE(missing.code, 0);
+  EXPECT_NE(missing.output.find("needs control.unet"), std::string::npos) << missing.output;
   // The best checkpoint loads into the same network and is refused by a wider one, by name.
   auto ctx = testing::cpu_context();
   nn::UNetConfig config;

@@ -1,8 +1,9 @@
-// The paper's timing protocol shared by the benchmarks: timed runs (CUDA events) summarised as
-// median, mean, standard deviation and 99th percentile.
+// What the benchmarks share: the paper's timing protocol (timed runs, CUDA events, summarised as
+// median, mean, standard deviation and 99th percentile) and reproducible random inputs.
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <random>
 #include <vector>
 
 namespace strehl::cli {
@@ -21,6 +22,15 @@ inline Summary summarise(std::vector<double> t) {
   for (double v : t) s.std += (v - s.mean) * (v - s.mean) / t.size();
   s.std = std::sqrt(s.std);
   return s;
+}
+
+// n values uniform in [lo, hi), the same for a seed on every machine.
+inline std::vector<float> uniform(size_t n, unsigned seed, float lo = 0.f, float hi = 1.f) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(lo, hi);
+  std::vector<float> v(n);
+  for (float& x : v) x = u(rng);
+  return v;
 }
 
 }  // namespace strehl::cli
