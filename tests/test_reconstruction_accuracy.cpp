@@ -20,7 +20,7 @@ TEST(ReconstructionAccuracy, PupilRmsRemovesPistonOverThePupilOnly) {
   for (size_t i = 0; i < opd.size(); ++i) opd[i] += 5.f;  // a piston, and junk outside the pupil below
   opd[0] = 1e6f;
   const auto d_opd = Buffer<float>::from_host(*ctx, {envs, P, P}, opd);
-  Buffer<float> scratch(*ctx, {envs, P, P});
+  Buffer<float> scratch(*ctx, {envs * (P * P + 2)});
   const std::vector<double> rms = pupil_rms(*ctx, d_opd.data(), pupil.mask(), envs, int64_t(P) * P, pupil.valid_count(),
                                             scratch.data());
   const std::vector<float>& mask = pupil.host_mask();

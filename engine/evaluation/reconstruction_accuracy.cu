@@ -37,9 +37,8 @@ std::vector<double> pupil_rms(const Context& ctx, const float* opd, const float*
                               int64_t valid_pixels, float* scratch) {
   // Two passes (the piston first, then the spread about it): one pass of sum and sum of squares in
   // float loses the RMS under a piston much larger than it.
-  Buffer<float> sums(ctx, {2, envs});
-  float* piston = sums.data();
-  float* spread = sums.data() + envs;
+  float* piston = scratch + int64_t(envs) * pixels;  // the two sums sit after the per-pixel terms
+  float* spread = piston + envs;
   for_each(ctx, int64_t(envs) * pixels, [=] STREHL_HD(int64_t i) { scratch[i] = opd[i] * mask[i % pixels]; });
   segmented_sum(ctx, scratch, envs, pixels, piston);
   const float inverse_count = 1.f / float(valid_pixels);
@@ -48,7 +47,8 @@ std::vector<double> pupil_rms(const Context& ctx, const float* opd, const float*
     scratch[i] = v * v;
   });
   segmented_sum(ctx, scratch, envs, pixels, spread);
-  const std::vector<float> host = sums.download();
+  std::vector<float> host(size_t(2) * envs);
+  ctx.copy_to_host(host.data(), piston, sizeof(float) * host.size());
   std::vector<double> rms(envs);
   for (int e = 0; e < envs; ++e) rms[e] = std::sqrt(double(host[envs + e]) / double(valid_pixels));
   return rms;
@@ -82,7 +82,7 @@ std::vector<ReconstructionTrial> measure_reconstruction_accuracy(const Context& 
   unit.delay_frames = 0;
 
   Buffer<float> shape_h(ctx, {B, n}), shape_tt(ctx, {B, 2}), total_h(ctx, {B, n}), total_tt(ctx, {B, 2});
-  Buffer<float> opd(ctx, {B, P, P}), scratch(ctx, {B, P, P});
+  Buffer<float> opd(ctx, {B, P, P}), scratch(ctx, {B * pixels + 2 * B});
   std::vector<ReconstructionTrial> result;
   result.reserve(size_t(trials));
   for (int64_t first = 0; first < trials; first += B) {

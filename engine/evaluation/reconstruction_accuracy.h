@@ -50,7 +50,7 @@ void draw_trial_shapes(const Context& ctx, int64_t first_trial, int envs, int hd
 // out = a + b elementwise (n values).
 void add_arrays(const Context& ctx, const float* a, const float* b, int64_t n, float* out);
 // Per environment: the pupil RMS of opd (envs x P x P) with the piston removed, in opd's units, on
-// the host; scratch holds envs x P x P floats.
+// the host; scratch holds envs x (P x P + 2) floats.
 std::vector<double> pupil_rms(const Context& ctx, const float* opd, const float* mask, int envs, int64_t pixels,
                               int64_t valid_pixels, float* scratch);
 
