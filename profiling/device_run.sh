@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -84,6 +84,12 @@ for step in $steps; do
         | grep -v ETA | tail -20
       rm -rf "$OUT/cache" "$OUT/rl/agents"
       tar czf "$OUT/rl-smoke.tgz" -C "$OUT" rl && rm -rf "$OUT/rl" ;;
+    rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh); the U-Net stays in .devstate for later calls
+      m=${step#rl-m}
+      UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
+        .devbuild/strehl .devstate/rl $m "${RL_R0:-12}" ${RL_FRAMES:-20000} ${RL_EXPLORE:-10000}
+      # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
+      tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"

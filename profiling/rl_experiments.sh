@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Experiment 4 of SPEC.md section 6 for one guide-star magnitude on the paper system: the U-Net trained
+# as in unet_experiments.sh (random-command dataset, TF32, a time budget), then for each r0 one
+# train-rl run of 3 agents beside their linear + U-Net integrators on the same turbulence seeds
+# (--baseline), at the best gains of results/unet_experiments_h100.md. A U-Net checkpoint already in
+# UNET_DIR (e.g. from an earlier call on the same warm machine) is reused.
+# Usage: bash profiling/rl_experiments.sh STREHL_BINARY OUT_DIR MAGNITUDE "R0_LIST" [FRAMES] [EXPLORE]
+#        e.g. rl_experiments.sh .devbuild/strehl out 9 "12" 20000 10000   (r0 0.12 m only)
+# Env: UNET_DIR (default /tmp/strehl-rl-unet-m$M), SAMPLES (100000), UNET_MINUTES (4), SEEDS (3).
+set -euo pipefail
+BIN=$1
+OUT=$2
+m=$3
+R0_LIST=$4
+FRAMES=${5:-60000}
+EXPLORE=${6:-$((FRAMES / 2))}
+UNET=${UNET_DIR:-/tmp/strehl-rl-unet-m$m}
+mkdir -p "$OUT"
+quiet() { grep -v -E "ETA|^run " || true; }
+if [ ! -f "$UNET/unet_best.safetensors" ]; then
+  DATA=/tmp/strehl-rl-data-m$m
+  "$BIN" dataset configs/paper/m${m}_r12.yaml --size "${SAMPLES:-100000}" --float16 --out "$DATA" 2>&1 | quiet \
+    | tee "$OUT/m$m-dataset.log"
+  "$BIN" train-unet configs/paper/m${m}_r12.yaml --data "$DATA" --set unet.math=tf32 \
+    --max-minutes "${UNET_MINUTES:-4}" --out "$UNET" 2>&1 | quiet | tee "$OUT/m$m-train.log"
+  rm -rf "$DATA"
+fi
+# Best (g_nl, g_lin) of linear + U-Net per case (results/unet_experiments_h100.md).
+gains() {
+  case $1 in
+    9_8) echo "0.5 0.4" ;; 9_12) echo "0.5 0.4" ;; 9_16) echo "0.3 0.4" ;;
+    0_8) echo "0.3 0.99" ;; 0_12) echo "0.3 0.8" ;; 0_16) echo "0.3 0.8" ;;
+  esac
+}
+for r in $R0_LIST; do
+  read -r g_nl g_lin <<< "$(gains ${m}_$r)"
+  "$BIN" train-rl configs/paper/m${m}_r$r.yaml --set control.controller=unet+linear --set control.unet="$UNET" \
+    --set control.gain_nl=$g_nl --set control.gain_hddm=$g_lin --set control.gain_tt=$g_lin \
+    --seeds "${SEEDS:-3}" --baseline --frames "$FRAMES" --set sac.explore_frames="$EXPLORE" \
+    --out "$OUT/m${m}_r$r" 2>&1 | quiet | tee "$OUT/m${m}_r$r.log"
+done
