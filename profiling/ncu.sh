@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Nsight Compute counters of the kernels inside one NVTX range of a named benchmark, in one command.
+# Usage: bash profiling/ncu.sh BENCH [RANGE] [OUT_DIR] [-- extra strehl bench arguments]
+#   BENCH: sim | loop | nn | sac; RANGE: an NVTX range (default per bench: "loop frame", "sac update").
+#   e.g. bash profiling/ncu.sh sac "sac update" runs/ncu -- --set sac.math=tf32
+# Writes OUT_DIR/BENCH.ncu-rep (open it in ncu-ui) and BENCH.csv (per kernel: duration, DRAM and SM
+# throughput, achieved occupancy). Few runs: ncu replays every kernel many times.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BENCH=${1:?usage: ncu.sh sim|loop|nn|sac [RANGE] [OUT_DIR] [-- args]}
+case $BENCH in
+  sim|loop) range="loop frame"; runs=(--frames 2 --warmup 2 --envs 1) ;;
+  nn) range="controller update"; runs=(--runs 2 --warmup 2 --train-steps 1) ;;
+  sac) range="sac update"; runs=(--runs 1 --warmup 1 --frames 1) ;;
+  *) echo "ncu.sh: unknown benchmark '$BENCH' (allowed: sim, loop, nn, sac)" >&2; exit 2 ;;
+esac
+shift
+if [ $# -gt 0 ] && [ "$1" != "--" ]; then range=$1; shift; fi
+OUT=runs/ncu
+if [ $# -gt 0 ] && [ "$1" != "--" ]; then OUT=$1; shift; fi
+[ "${1:-}" = "--" ] && shift
+BIN=${STREHL_BINARY:-$(ls -t build/strehl .devbuild/strehl build-*/strehl 2>/dev/null | head -1)}
+[ -x "$BIN" ] || { echo "ncu.sh: no strehl binary (set STREHL_BINARY)" >&2; exit 2; }
+command -v ncu >/dev/null || { echo "ncu.sh: Nsight Compute (ncu) not on the PATH" >&2; exit 2; }
+mkdir -p "$OUT"
+# --clock-control none: the card's own clocks, as the benchmarks run (ncu would lock them to base).
+ncu --nvtx --nvtx-include "$range/" --clock-control none --launch-count 200 \
+  --section SpeedOfLight --section Occupancy --force-overwrite -o "$OUT/$BENCH" \
+  "$BIN" bench "$BENCH" "${runs[@]}" "$@"
+ncu --import "$OUT/$BENCH.ncu-rep" --csv --page raw \
+  --metrics gpu__time_duration.sum,dram__throughput.avg.pct_of_peak_sustained_elapsed,sm__throughput.avg.pct_of_peak_sustained_elapsed,sm__warps_active.avg.pct_of_peak_sustained_active \
+  > "$OUT/$BENCH.csv"
+echo "ncu.sh: $OUT/$BENCH.ncu-rep and $OUT/$BENCH.csv ($(($(wc -l < "$OUT/$BENCH.csv") - 2)) kernels in range '$range')"
