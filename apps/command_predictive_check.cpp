@@ -64,6 +64,7 @@ Run run_controller(const Context& ctx, SystemConfig config, const CachedCalibrat
     spec.agents = 1;
     spec.evaluate = true;
     spec.schedule = load_config(agents + "/config.yaml").sac;  // the networks the agents were trained with
+    spec.schedule.change = SacChangeConfig{};  // an experiment-7 run's change of conditions is not this check's
     SacTraining training(env, cal.calibration, nullptr, spec);
     training.agent(0).load(agents + "/agents/agent_0.safetensors");
     for (int f = 0; f < frames; ++f) {

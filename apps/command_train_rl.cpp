@@ -6,7 +6,10 @@
 // mean SE Strehl, reward and its HDDM / TT / penalty parts, the losses, alpha and the update time;
 // checkpoints of every agent (agents/agent_<a>.safetensors) after every window. --resume DIR loads
 // the agents of an earlier run and trains on (the replay ring starts empty); --evaluate DIR runs
-// trained policies deterministically with no updates.
+// trained policies deterministically with no updates. sac.change.* (experiment 7) changes the wind
+// or r0 of every environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
+// A agents that start from scratch at the change (role "scratch", agents/scratch_<a>.safetensors);
+// a window always ends at the change, and the column `phase` says before / after (none: no change).
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -32,15 +35,21 @@ struct TrainRlOptions {
 
 std::string agent_file(const std::string& dir, int a) { return dir + "/agent_" + std::to_string(a) + ".safetensors"; }
 
-void check_finite(const SacWindow& w, int64_t frame, const std::string& checkpoints, bool saved) {
-  for (size_t a = 0; a < w.losses.size(); ++a) {
-    const SacLosses& l = w.losses[a];
+void check_finite(const std::vector<SacLosses>& losses, const char* who, int64_t frame, const std::string& checkpoints,
+                  bool saved) {
+  for (size_t a = 0; a < losses.size(); ++a) {
+    const SacLosses& l = losses[a];
     for (float v : {l.critic, l.actor, l.alpha_loss, l.alpha})
-      STREHL_REQUIRE(std::isfinite(v), "SAC agent ", a, ": a non-finite loss in the window ending at frame ", frame,
+      STREHL_REQUIRE(std::isfinite(v), who, a, ": a non-finite loss in the window ending at frame ", frame,
                      " (critic ", l.critic, ", actor ", l.actor, ", alpha loss ", l.alpha_loss, ", alpha ", l.alpha,
                      "); training stopped, ", saved ? "the last good checkpoints are in " + checkpoints
                                                             : std::string("no checkpoint had been written yet"));
   }
+}
+
+void save_atomically(SacAgent& agent, const std::string& path) {
+  agent.save(path + ".tmp");  // a crash mid-write keeps the previous checkpoint
+  std::filesystem::rename(path + ".tmp", path);
 }
 
 void run_train_rl(const TrainRlOptions& o) {
@@ -58,10 +67,11 @@ void run_train_rl(const TrainRlOptions& o) {
   spec.baseline = o.baseline;
   spec.evaluate = !o.evaluate.empty();
   spec.schedule = config.sac;
+  const SacChangeConfig& change = config.sac.change;
+  // Env layout [agents | baselines | scratch], every copy on the agents' seeds.
   std::vector<EnvCondition> conditions;
-  for (int copy = 0; copy < (o.baseline ? 2 : 1); ++copy)
-    for (int a = 0; a < o.seeds; ++a)
-      conditions.push_back({config.loop.seed + uint32_t(a), config.atmosphere.r0_m, config.wfs.magnitude});
+  for (int e = 0; e < spec.envs(); ++e)
+    conditions.push_back({config.loop.seed + uint32_t(e % o.seeds), config.atmosphere.r0_m, config.wfs.magnitude});
   AoEnv env(ctx, config, conditions);
   CachedCalibration cal = calibrate_env(ctx, config, env, o.calibration);
   const bool uses_unet = config.control.controller != "linear";
@@ -71,6 +81,8 @@ void run_train_rl(const TrainRlOptions& o) {
   SacTraining training(env, cal.calibration, uses_unet ? &trained : nullptr, spec);
   const std::string load_dir = !o.resume.empty() ? o.resume : o.evaluate;
   for (int a = 0; a < o.seeds && !load_dir.empty(); ++a) training.agent(a).load(agent_file(load_dir + "/agents", a));
+  const int64_t change_frame = training.change_frame();  // 0: no change
+  const bool scratch = training.scratch_agents() > 0;
 
   JsonObject meta;
   meta.set("calibration", cal.dir.empty() ? std::string("(not cached)") : cal.dir)
@@ -80,60 +92,86 @@ void run_train_rl(const TrainRlOptions& o) {
       .set("controller", config.control.controller)
       .set("valid_actuators", env.hddm().actuator_count())
       .set("grid_px", cal.calibration.vdm.size);
+  if (change_frame > 0) {
+    JsonObject c;
+    c.set("frame", (long long)change_frame).set("kind", change.kind);
+    if (change.kind == "wind_direction") c.set("wind_direction_offset_deg", change.wind_direction_offset_deg);
+    if (change.kind == "wind_speed") c.set("wind_speeds_mps", change.wind_speeds_mps);
+    if (change.kind == "r0") c.set("r0_m", change.r0_m);
+    c.set("replay", spec.evaluate ? "none (evaluation)" : "emptied at the change")
+        .set("reset_optimisers", change.reset_optimisers ? "true" : "false")
+        .set("explore_always", change.explore_always ? "true" : "false")
+        .set("scratch", scratch ? "the last A envs: the integrator alone, a fresh agent from the change on" : "none");
+    meta.set("change", c);
+  }
+  meta.set("env_layout", std::string("[agents") + (o.baseline ? " | baselines" : "") + (scratch ? " | scratch" : "") +
+                             "], " + std::to_string(o.seeds) + " each, env e on seed loop.seed + e % agents");
   write_run_files(o.common.out, s, meta);
   CsvWriter metrics(o.common.out + "/metrics.csv",
                     {"frame", "env", "role", "agent", "seed", "r0_m", "magnitude", "exploring", "sr_le", "sr_se_mean",
                      "reward", "reward_hddm", "reward_tt", "reward_penalty", "critic_loss", "actor_loss", "alpha_loss",
-                     "alpha", "updates", "update_ms"});
+                     "alpha", "updates", "update_ms", "phase"});
   const int64_t frames = config.sac.frames;
   const int window = std::min<int64_t>(config.loop.window_frames, frames), E = env.envs();
-  std::cerr << "strehl: " << o.seeds << " agent(s)" << (o.baseline ? " + baseline" : "") << ", " << frames
-            << " frames, writing to " << o.common.out << "\n";
+  std::cerr << "strehl: " << o.seeds << " agent(s)" << (o.baseline ? " + baseline" : "") << (scratch ? " + scratch" : "")
+            << ", " << frames << " frames";
+  if (change_frame > 0) std::cerr << ", " << change.kind << " change at frame " << change_frame;
+  std::cerr << ", writing to " << o.common.out << "\n";
   Progress progress(spec.evaluate ? "evaluate-rl" : "train-rl", frames);
   progress.set_unit(E > 1 ? "frames (x" + std::to_string(E) + " envs)" : "frames");
   std::string extra;
   bool saved = false;
   for (int64_t f = 1; f <= frames; ++f) {
-    const bool exploring = training.exploring();
+    const bool exploring = training.exploring(), scratch_exploring = training.scratch_exploring();
     training.step();
-    if (f % window == 0 || f == frames) {
+    // A window always ends at the change, so that no row mixes the two conditions.
+    if (f % window == 0 || f == frames || f == change_frame) {
       const SacWindow w = training.window();
       const std::vector<float> le = env.science().long_exposure_strehl_host();
       const std::vector<float> se = env.science().mean_short_exposure_strehl_host();
       env.science().reset_long_exposure();
-      double rl = 0, base = 0;
+      const bool after = change_frame > 0 && f > change_frame;
+      const std::string phase = change_frame == 0 ? "none" : (after ? "after" : "before");
+      double rl = 0, base = 0, from_scratch = 0;
       for (int e = 0; e < E; ++e) {
-        const bool agent_env = e < o.seeds;
         const int a = e % o.seeds;
-        const SacLosses l = agent_env ? w.losses[a] : SacLosses{0, 0, 0, 0, 0, 0};
-        metrics.row({csv_value((long long)f), csv_value(e), std::string(agent_env ? "rl" : "baseline"), csv_value(a),
-                     csv_value(conditions[e].seed), csv_value(conditions[e].r0_m), csv_value(conditions[e].magnitude),
-                     csv_value(exploring ? 1 : 0), csv_value(double(le[e])), csv_value(double(se[e])),
-                     csv_value(w.reward[e][reward_total]), csv_value(w.reward[e][reward_hddm]),
-                     csv_value(w.reward[e][reward_tt]), csv_value(w.reward[e][reward_penalty]),
-                     agent_env ? csv_value(double(l.critic)) : std::string(), agent_env ? csv_value(double(l.actor)) : std::string(),
-                     agent_env ? csv_value(double(l.alpha_loss)) : std::string(), agent_env ? csv_value(double(l.alpha)) : std::string(),
-                     csv_value((long long)w.updates), agent_env ? csv_value(w.update_ms) : std::string()});
-        (agent_env ? rl : base) += le[e] / o.seeds;
+        const bool agent_env = e < o.seeds, scratch_env = scratch && e >= spec.scratch_env(0);
+        const bool learning = agent_env || (scratch_env && after);  // losses and update time to show
+        const SacLosses l = agent_env ? w.losses[a] : (learning ? w.scratch_losses[a] : SacLosses{0, 0, 0, 0, 0, 0});
+        const std::string role = agent_env ? "rl" : (scratch_env ? "scratch" : "baseline");
+        auto loss = [&](float v) { return learning ? csv_value(double(v)) : std::string(); };
+        metrics.row({csv_value((long long)f), csv_value(e), role, csv_value(a), csv_value(conditions[e].seed),
+                     csv_value(env.atmosphere().env_r0_m(e)), csv_value(conditions[e].magnitude),
+                     csv_value((scratch_env ? scratch_exploring : exploring) ? 1 : 0), csv_value(double(le[e])),
+                     csv_value(double(se[e])), csv_value(w.reward[e][reward_total]), csv_value(w.reward[e][reward_hddm]),
+                     csv_value(w.reward[e][reward_tt]), csv_value(w.reward[e][reward_penalty]), loss(l.critic),
+                     loss(l.actor), loss(l.alpha_loss), loss(l.alpha),
+                     csv_value((long long)(scratch_env ? w.scratch_updates : w.updates)),
+                     learning ? csv_value(w.update_ms) : std::string(), phase});
+        (agent_env ? rl : (scratch_env ? from_scratch : base)) += le[e] / o.seeds;
       }
-      extra = "SR_LE RL " + csv_value(rl) + (o.baseline ? ", baseline " + csv_value(base) : "");
-      std::cerr << "\nframe " << f << ": LE Strehl RL " << rl << (o.baseline ? " vs baseline " + csv_value(base) : "")
-                << " (mean of " << o.seeds << "), updates " << w.updates << ", update " << w.update_ms << " ms\n";
+      const bool show_scratch = scratch && after;
+      extra = "SR_LE RL " + csv_value(rl) + (show_scratch ? ", scratch " + csv_value(from_scratch) : "") +
+              (o.baseline ? ", baseline " + csv_value(base) : "") + (change_frame > 0 ? " (" + phase + " change)" : "");
+      std::cerr << "\nframe " << f << ": LE Strehl RL " << rl << (show_scratch ? " vs scratch " + csv_value(from_scratch) : "")
+                << (o.baseline ? " vs baseline " + csv_value(base) : "") << " (mean of " << o.seeds << ")"
+                << (change_frame > 0 ? ", " + phase + " the " + change.kind + " change" : "") << ", updates " << w.updates
+                << (show_scratch ? " (scratch " + std::to_string(w.scratch_updates) + ")" : "") << ", update "
+                << w.update_ms << " ms\n";
       if (!spec.evaluate) {
-        check_finite(w, f, checkpoints, saved);
+        check_finite(w.losses, "SAC agent ", f, checkpoints, saved);
+        if (show_scratch) check_finite(w.scratch_losses, "SAC scratch agent ", f, checkpoints, saved);
         saved = true;
-        for (int a = 0; a < o.seeds; ++a) {
-          const std::string path = agent_file(checkpoints, a);
-          training.agent(a).save(path + ".tmp");  // a crash mid-write keeps the previous checkpoint
-          std::filesystem::rename(path + ".tmp", path);
-        }
+        for (int a = 0; a < o.seeds; ++a) save_atomically(training.agent(a), agent_file(checkpoints, a));
+        for (int a = 0; a < training.scratch_agents() && after; ++a)
+          save_atomically(training.scratch_agent(a), checkpoints + "/scratch_" + std::to_string(a) + ".safetensors");
       }
     }
     progress.update(f, extra);
   }
   progress.finish();
   std::cout << "train-rl: " << frames << " frames; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors")
-            << " to " << o.common.out << "\n";
+            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << " to " << o.common.out << "\n";
 }
 
 }  // namespace

@@ -139,6 +139,15 @@ void SacAgent::target_step() {
   soft_update(ctx_, critic_slab_.parameter_count(), config_.tau, critic_slab_.values(), target_slab_.values());
 }
 
+void SacAgent::reset_optimisers() {
+  for (nn::ParameterSlab* slab : {&policy_slab_, &critic_slab_, &alpha_slab_}) {
+    const std::size_t bytes = sizeof(float) * std::size_t(slab->parameter_count());
+    ctx_.fill_zero(slab->adam_m(), bytes);
+    ctx_.fill_zero(slab->adam_v(), bytes);
+  }
+  actor_steps_ = critic_steps_ = alpha_steps_ = 0;
+}
+
 SacLosses SacAgent::read_losses() const {
   float host[kSacLossCount];
   ctx_.copy_to_host(host, losses_.data(), sizeof(host));

@@ -82,10 +82,15 @@ class SacAgent {
   // shaped tensor (another grid or width) or another actuator mask.
   void load(const std::string& path);
 
+  // New optimisers, as torch would make them (changing conditions, sac.change.reset_optimisers): the
+  // three Adam optimisers' moments and step counts back to zero (so updates() restarts at 0). The
+  // networks, the target, log_alpha and the noise counter are kept.
+  void reset_optimisers();
+
   const SacConfig& config() const { return config_; }
   int grid_px() const { return grid_px_; }
   double target_entropy() const { return target_entropy_; }
-  int64_t updates() const { return critic_steps_; }
+  int64_t updates() const { return critic_steps_; }  // since construction, load() or reset_optimisers()
   uint64_t read_noise_step() const;
   nn::GaussianPolicy& policy() { return *policy_; }
   nn::TwinCritic& critic() { return *critic_; }

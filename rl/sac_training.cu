@@ -27,13 +27,27 @@ SacConfig agent_config(const SacConfigSection& s, uint32_t seed) {
   return c;
 }
 
-std::vector<uint32_t> agent_seeds(const AoEnv& env, int agents) {
+std::vector<uint32_t> env_seeds(const AoEnv& env, int first, int count) {
   std::vector<uint32_t> seeds;
-  for (int a = 0; a < agents; ++a) seeds.push_back(env.conditions()[a].seed);
+  for (int a = 0; a < count; ++a) seeds.push_back(env.conditions()[first + a].seed);
   return seeds;
 }
 
 }  // namespace
+
+SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const std::vector<uint32_t>& seeds,
+                                int64_t capacity, const SacConfigSection& schedule, int first, int64_t start)
+    : first_env(first),
+      start_frame(start),
+      state(grid, int(seeds.size())),
+      ring(ctx, seeds, capacity, grid.px()),
+      delayed(ctx, int(seeds.size()), grid.px()) {
+  const int A = int(seeds.size()), C = kSacStateChannels, G = grid.px();
+  for (int a = 0; a < A; ++a) agents.push_back(std::make_unique<SacAgent>(ctx, agent_config(schedule, seeds[a]), G, grid.mask()));
+  states = Buffer<float>::zeros(ctx, {A, C, G, G});
+  policy_action = Buffer<float>::zeros(ctx, {A, G, G});
+  stored_action = Buffer<float>::zeros(ctx, {A, G, G});
+}
 
 SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const TrainedUNet* unet,
                          const SacTrainingSpec& spec)
@@ -42,18 +56,24 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
       envs_(env.envs()),
       agents_count_(spec.agents),
       grid_px_(calibration.vdm.size),
+      command_size_(int(calibration.valid_actuators.size()) + 2),
       integrator_(env.context(), env.config().control, calibration.command, calibration.basis,
                   int(calibration.valid_actuators.size()), env.envs()),
       grid_(env.context(), calibration),
-      state_(grid_, spec.agents),
       reward_(grid_, env.envs(), SacRewardConfig{spec.schedule.reward_scale, spec.schedule.penalty_weight, 1600}),
-      action_map_(env.context(), calibration, spec.schedule.freedom_v, spec.agents),
-      ring_(env.context(), agent_seeds(env, spec.agents), spec.evaluate ? 1 : spec.schedule.replay, calibration.vdm.size),
-      delayed_(env.context(), spec.agents, calibration.vdm.size) {
+      action_map_(env.context(), calibration, spec.schedule.freedom_v, spec.agents) {
   const Context& ctx = env.context();
   const int A = spec.agents, E = env.envs(), G = grid_px_, n = int(calibration.valid_actuators.size());
-  STREHL_REQUIRE(A >= 1 && E == A * (spec.baseline ? 2 : 1), "SAC training: ", E, " environments for ", A,
-                 " agents", spec.baseline ? " and their baselines" : "", " (expected ", A * (spec.baseline ? 2 : 1), ")");
+  STREHL_REQUIRE(A >= 1 && E == spec.envs(), "SAC training: ", E, " environments for ", A, " agents",
+                 spec.baseline ? ", their baselines" : "", spec.scratch() ? ", the scratch agents" : "", " (expected ",
+                 spec.envs(), ")");
+  const SacChangeConfig& change = spec.schedule.change;
+  const std::string change_problem = change.problem(env.atmosphere().layers());
+  STREHL_REQUIRE(change_problem.empty(), "SAC training: ", change_problem);
+  STREHL_REQUIRE(!change.active() || change.frame < spec.schedule.frames, "SAC training: sac.change.frame = ",
+                 change.frame, " must be below the run's frames (sac.frames or --frames = ", spec.schedule.frames,
+                 "), or the conditions never change");
+  if (change.active()) change_frame_ = change.frame;
   STREHL_REQUIRE(env.config().control.delay_frames >= 1, "SAC training needs control.delay_frames >= 1 (got ",
                  env.config().control.delay_frames, ")");
   const std::string& controller = env.config().control.controller;
@@ -64,28 +84,66 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
     STREHL_REQUIRE(unet, "SAC training: control.controller '", controller, "' needs a trained U-Net (control.unet)");
     unet_ = std::make_unique<UNetReconstructor>(ctx, calibration, env.wfs(), *unet, E);
   }
-  for (int a = 0; a < A; ++a)
-    agents_.push_back(std::make_unique<SacAgent>(ctx, agent_config(spec.schedule, env.conditions()[a].seed), G, grid_.mask()));
+  const int64_t capacity = spec.evaluate ? 1 : spec.schedule.replay;
+  learners_ = std::make_unique<Learners>(ctx, grid_, env_seeds(env, 0, A), capacity, spec.schedule, 0, 0);
+  if (spec.scratch())
+    scratch_ = std::make_unique<Learners>(ctx, grid_, env_seeds(env, spec.scratch_env(0), A), capacity, spec.schedule,
+                                          spec.scratch_env(0), change_frame_);
   const int C = kSacStateChannels, B = spec.schedule.batch;
-  states_ = Buffer<float>::zeros(ctx, {A, C, G, G});
-  policy_action_ = Buffer<float>::zeros(ctx, {A, G, G});
-  stored_action_ = Buffer<float>::zeros(ctx, {A, G, G});
   reward_map_ = Buffer<float>::zeros(ctx, {E, G, G});
   reward_means_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});
-  increment_ = Buffer<float>::zeros(ctx, {E, n + 2});  // the baseline rows stay zero
+  increment_ = Buffer<float>::zeros(ctx, {E, n + 2});  // the baseline rows (and scratch rows before the change) stay zero
   batch_states_ = Buffer<float>(ctx, {A, B, C, G, G});
   batch_next_ = Buffer<float>(ctx, {A, B, C, G, G});
   batch_actions_ = Buffer<float>(ctx, {A, B, G, G});
   batch_rewards_ = Buffer<float>(ctx, {A, B, G, G});
   reward_sums_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});
-  loss_sums_ = Buffer<float>::zeros(ctx, {A, kSacLossCount});
+  loss_sums_ = Buffer<float>::zeros(ctx, {A * (scratch_ ? 2 : 1), kSacLossCount});
   timer_ = std::make_unique<DeviceTimer>(ctx);
+}
+
+bool SacTraining::sampling(const Learners& l) const {
+  if (spec_.evaluate || !acting(l)) return false;
+  return (change_frame_ > 0 && spec_.schedule.change.explore_always) || frame_ - l.start_frame < spec_.schedule.explore_frames;
+}
+
+bool SacTraining::updating(const Learners& l) const {
+  return !spec_.evaluate && acting(l) && l.ring.size() > spec_.schedule.batch &&
+         frame_ - l.start_frame < spec_.schedule.update_frames;
+}
+
+bool SacTraining::exploring() const { return sampling(*learners_); }
+bool SacTraining::scratch_exploring() const { return scratch_ && sampling(*scratch_); }
+
+void SacTraining::apply_change() {
+  const SacChangeConfig& change = spec_.schedule.change;
+  Atmosphere& atmosphere = env_.atmosphere();
+  if (change.kind == "r0") {
+    atmosphere.set_r0(change.r0_m);  // every environment, also one of another r0 before
+  } else {
+    std::vector<double> speeds, directions;
+    for (int l = 0; l < atmosphere.layers(); ++l) {
+      speeds.push_back(change.kind == "wind_speed" ? change.wind_speeds_mps[l] : atmosphere.wind_speed_mps(l));
+      directions.push_back(atmosphere.wind_direction_deg(l) +
+                           (change.kind == "wind_direction" ? change.wind_direction_offset_deg : 0.0));
+    }
+    atmosphere.set_wind(speeds, directions);
+  }
+  if (spec_.evaluate) return;
+  reset_replay();
+  if (change.reset_optimisers)
+    for (auto& agent : learners_->agents) agent->reset_optimisers();
 }
 
 void SacTraining::step() {
   const int A = agents_count_, G = grid_px_, C = kSacStateChannels, B = spec_.schedule.batch;
   const int64_t plane = int64_t(G) * G;
   NvtxRange frame_range("sac frame");
+  if (change_frame_ > 0 && frame_ == change_frame_) {
+    NvtxRange r("change conditions");
+    apply_change();
+  }
+  Learners* const sets[] = {learners_.get(), scratch_.get()};
   {
     NvtxRange r("env step");
     env_.step(integrator_.hddm_commands(), integrator_.tt_commands());
@@ -94,42 +152,56 @@ void SacTraining::step() {
     NvtxRange r("reconstruct");
     const float* c_nl = unet_ ? unet_->correction(env_.wfs().noisy_image()) : nullptr;
     integrator_.reconstruct(env_.wfs().measurement(), c_nl);
-    state_.build(integrator_.z(), states_.data());  // the agents' envs come first
+    for (Learners* l : sets)
+      if (l && acting(*l)) l->state.build(integrator_.z() + int64_t(l->first_env) * command_size_, l->states.data());
   }
   {
     NvtxRange r("act");
-    const bool deterministic = spec_.evaluate || frame_ >= spec_.schedule.explore_frames;
-    for (int a = 0; a < A; ++a)
-      agents_[a]->act({states_.data() + a * C * plane, {1, C, G, G}}, deterministic, policy_action_.data() + a * plane);
-    action_map_.apply(policy_action_.data(), stored_action_.data(), increment_.data());
+    for (Learners* l : sets) {
+      if (!l || !acting(*l)) continue;  // a scratch env before the change: the integrator alone
+      const bool deterministic = !sampling(*l);
+      for (int a = 0; a < A; ++a)
+        l->agents[a]->act({l->states.data() + a * C * plane, {1, C, G, G}}, deterministic, l->policy_action.data() + a * plane);
+      action_map_.apply(l->policy_action.data(), l->stored_action.data(),
+                        increment_.data() + int64_t(l->first_env) * command_size_);
+    }
     integrator_.integrate(increment_.data());
   }
   {
     NvtxRange r("reward and store");
     reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
-    state_.push(integrator_.command());
+    // The scratch envs' history runs from frame 0, so their first state after the change is whole.
+    for (Learners* l : sets)
+      if (l) l->state.push(integrator_.command() + int64_t(l->first_env) * command_size_);
     accumulate_window();
-    if (!spec_.evaluate) delayed_.step(ring_, states_.data(), stored_action_.data(), reward_map_.data());
+    for (Learners* l : sets)
+      if (l && acting(*l) && !spec_.evaluate)
+        l->delayed.step(l->ring, l->states.data(), l->stored_action.data(), reward_map_.data() + l->first_env * plane);
   }
   ++window_frames_;
   if (!spec_.evaluate) {
     NvtxRange r("sac updates");
-    if (ring_.size() > B && frame_ < spec_.schedule.update_frames) {
-      const bool timed = frame_ % 50 == 0;  // a few timed frames: timing synchronises
-      if (timed) timer_->start();
-      ring_.sample(B, uint64_t(frame_), batch_states_.data(), batch_actions_.data(), batch_rewards_.data(),
-                   batch_next_.data());
+    const bool timed = frame_ % 50 == 0;  // a few timed frames: timing synchronises
+    bool started = false;
+    for (int set = 0; set < 2; ++set) {
+      Learners* l = sets[set];
+      if (!l || !updating(*l)) continue;
+      if (timed && !started) timer_->start();
+      started = true;
+      l->ring.sample(B, uint64_t(frame_), batch_states_.data(), batch_actions_.data(), batch_rewards_.data(),
+                     batch_next_.data());
       for (int a = 0; a < A; ++a) {
-        agents_[a]->update({batch_states_.data() + int64_t(a) * B * C * plane, batch_actions_.data() + int64_t(a) * B * plane,
-                            batch_rewards_.data() + int64_t(a) * B * plane, batch_next_.data() + int64_t(a) * B * C * plane,
-                            B});
-        sac_add_into(env_.context(), agents_[a]->losses(), kSacLossCount, loss_sums_.data() + a * kSacLossCount);
+        l->agents[a]->update({batch_states_.data() + int64_t(a) * B * C * plane, batch_actions_.data() + int64_t(a) * B * plane,
+                              batch_rewards_.data() + int64_t(a) * B * plane, batch_next_.data() + int64_t(a) * B * C * plane,
+                              B});
+        sac_add_into(env_.context(), l->agents[a]->losses(), kSacLossCount,
+                     loss_sums_.data() + (set * A + a) * kSacLossCount);
       }
-      if (timed) {
-        timed_ms_ += timer_->stop_ms();
-        ++timed_;
-      }
-      ++window_updates_;
+      ++(set == 0 ? window_updates_ : window_scratch_updates_);
+    }
+    if (timed && started) {
+      timed_ms_ += timer_->stop_ms();
+      ++timed_;
     }
   }
   ++frame_;
@@ -143,29 +215,35 @@ SacWindow SacTraining::window() {
   SacWindow w;
   w.frames = window_frames_;
   w.updates = window_updates_;
+  w.scratch_updates = window_scratch_updates_;
   const std::vector<float> rewards = reward_sums_.download(), losses = loss_sums_.download();
   for (int e = 0; e < envs_; ++e) {
     std::array<double, kSacRewardTerms> r{};
     for (int t = 0; t < kSacRewardTerms; ++t) r[t] = rewards[e * kSacRewardTerms + t] / std::max<int64_t>(w.frames, 1);
     w.reward.push_back(r);
   }
-  for (int a = 0; a < agents_count_; ++a) {
-    const float* l = losses.data() + a * kSacLossCount;
-    const float k = float(std::max<int64_t>(w.updates, 1));
-    w.losses.push_back({l[sac_loss_critic] / k, l[sac_loss_q1] / k, l[sac_loss_q2] / k, l[sac_loss_actor] / k,
-                        l[sac_loss_alpha] / k, l[sac_alpha_value] / k});
-  }
+  for (int set = 0; set < (scratch_ ? 2 : 1); ++set)
+    for (int a = 0; a < agents_count_; ++a) {
+      const float* l = losses.data() + (set * agents_count_ + a) * kSacLossCount;
+      const float k = float(std::max<int64_t>(set == 0 ? w.updates : w.scratch_updates, 1));
+      (set == 0 ? w.losses : w.scratch_losses)
+          .push_back({l[sac_loss_critic] / k, l[sac_loss_q1] / k, l[sac_loss_q2] / k, l[sac_loss_actor] / k,
+                      l[sac_loss_alpha] / k, l[sac_alpha_value] / k});
+    }
   w.update_ms = timed_ ? timed_ms_ / timed_ : 0;
   reward_sums_.fill_zero();
   loss_sums_.fill_zero();
-  window_frames_ = window_updates_ = timed_ = 0;
+  window_frames_ = window_updates_ = window_scratch_updates_ = timed_ = 0;
   timed_ms_ = 0;
   return w;
 }
 
 void SacTraining::reset_replay() {
-  ring_.reset();
-  delayed_.reset();
+  for (Learners* l : {learners_.get(), scratch_.get()}) {
+    if (!l) continue;
+    l->ring.reset();
+    l->delayed.reset();
+  }
 }
 
 }  // namespace strehl

@@ -12,6 +12,16 @@
 //   7. once the ring holds more than a batch (and before update_frames), each agent updates once
 //      on a batch sampled from its own ring.
 // Nothing is read back to the host inside a frame; window() reads the per-window sums.
+//
+// Changing conditions (experiment 7, schedule.change): at the start of frame change.frame (after
+// change.frame frames in the old conditions) every environment gets the new wind or r0, and the
+// agents' replay rings (and, with reset_optimisers, their Adam moments) are emptied. With
+// change.scratch, A scratch agents (fresh networks, optimisers and ring; weights and noise from their
+// env seed, as the agents') run on A more environments of the agents' seeds: the plain integrator
+// until the change, then the agent's correction, exploring and updating on their own schedule
+// counted from the change. With change.explore_always every agent samples its actions all run long.
+// Environment layout, A agents: [agents 0..A-1 | baselines A..2A-1 (spec.baseline) | scratch (last A)].
+// Without a change configured, a run is bit for bit what it was before the change existed.
 #pragma once
 #include <array>
 #include <memory>
@@ -35,7 +45,14 @@ struct SacTrainingSpec {
   int agents = 1;
   bool baseline = false;    // A more environments: env A + a is agent a's baseline (same seed)
   bool evaluate = false;    // deterministic actions, no replay, no updates (a trained policy)
-  SacConfigSection schedule;  // frames, exploration, updates, batch, replay, SAC hyperparameters
+  SacConfigSection schedule;  // frames, exploration, updates, batch, replay, SAC hyperparameters, change
+
+  // Scratch agents: a change is configured with change.scratch and the agents train (evaluation
+  // applies the change to the environments but has no scratch agents).
+  bool scratch() const { return schedule.change.active() && schedule.change.scratch && !evaluate; }
+  int envs() const { return agents * (1 + (baseline ? 1 : 0) + (scratch() ? 1 : 0)); }
+  int baseline_env(int a) const { return agents + a; }
+  int scratch_env(int a) const { return envs() - agents + a; }
 };
 
 // Means over one logging window.
@@ -43,49 +60,78 @@ struct SacWindow {
   int64_t frames = 0, updates = 0;                // frames in the window, updates per agent
   std::vector<std::array<double, kSacRewardTerms>> reward;  // per environment: total, hddm, tt, penalty
   std::vector<SacLosses> losses;                  // per agent, mean over the window's updates
+  int64_t scratch_updates = 0;                    // updates per scratch agent
+  std::vector<SacLosses> scratch_losses;          // per scratch agent (none without scratch agents)
   double update_ms = 0;                           // one frame's updates (all agents), sampled
 };
 
 class SacTraining {
  public:
-  // env: agents (x2 with the baseline) environments, agent a on env a; its mirrors already select
+  // env: spec.envs() environments in the layout above, agent a on env a; its mirrors already select
   // the calibration's valid actuators. unet: the trained U-Net when control.controller uses it.
   SacTraining(AoEnv& env, const Calibration& calibration, const TrainedUNet* unet, const SacTrainingSpec& spec);
 
-  void step();  // one frame of every environment (and one update per agent when due)
+  // One frame of every environment (and one update per agent when due); the change of conditions
+  // first when this is frame change.frame.
+  void step();
   int64_t frame() const { return frame_; }
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();
-  bool exploring() const { return !spec_.evaluate && frame_ < spec_.schedule.explore_frames; }
+  // Whether the next step() samples the agents' (the scratch agents') actions.
+  bool exploring() const;
+  bool scratch_exploring() const;
+  // Whether the next step() runs in the changed conditions (false without a change).
+  bool changed() const { return change_frame_ > 0 && frame_ >= change_frame_; }
+  int64_t change_frame() const { return change_frame_; }  // 0: no change
 
-  SacAgent& agent(int a) { return *agents_[a]; }
-  int agents() const { return int(agents_.size()); }
+  SacAgent& agent(int a) { return *learners_->agents[a]; }
+  int agents() const { return int(learners_->agents.size()); }
+  SacAgent& scratch_agent(int a) { return *scratch_->agents[a]; }
+  int scratch_agents() const { return scratch_ ? int(scratch_->agents.size()) : 0; }
+  int64_t replay_size() const { return learners_->ring.size(); }  // transitions per agent
+  int64_t scratch_replay_size() const { return scratch_ ? scratch_->ring.size() : 0; }
   Integrator& integrator() { return integrator_; }
   const SacTrainingSpec& spec() const { return spec_; }
-  // Empties every agent's replay ring (changing conditions, experiment 7).
+  // Empties every agent's replay ring (the scratch agents' too) and forgets the held transitions.
   void reset_replay();
 
   // The window sums (public: CUDA device lambdas need functions with external linkage).
   void accumulate_window();
 
  private:
+  // A agents on A consecutive environments from first_env, each with its own networks and replay
+  // ring, acting and learning from start_frame on (their explore and update frames count from there).
+  struct Learners {
+    Learners(const Context& ctx, const SacGrid& grid, const std::vector<uint32_t>& seeds, int64_t capacity,
+             const SacConfigSection& schedule, int first_env, int64_t start_frame);
+    int first_env;
+    int64_t start_frame;
+    SacState state;
+    ReplayRing ring;
+    DelayedTransition delayed;
+    std::vector<std::unique_ptr<SacAgent>> agents;
+    Buffer<float> states, policy_action, stored_action;  // A x C x G x G, A x G x G, A x G x G
+  };
+  bool acting(const Learners& learners) const { return frame_ >= learners.start_frame; }
+  bool sampling(const Learners& learners) const;
+  bool updating(const Learners& learners) const;
+  void apply_change();
+
   AoEnv& env_;
   SacTrainingSpec spec_;
-  int envs_, agents_count_, grid_px_;
-  int64_t frame_ = 0, window_updates_ = 0, window_frames_ = 0, timed_ = 0;
+  int envs_, agents_count_, grid_px_, command_size_;  // command_size_: n + 2 volts per env
+  int64_t frame_ = 0, window_updates_ = 0, window_scratch_updates_ = 0, window_frames_ = 0, timed_ = 0;
+  int64_t change_frame_ = 0;
   double timed_ms_ = 0;
   Integrator integrator_;
   std::unique_ptr<UNetReconstructor> unet_;
   SacGrid grid_;
-  SacState state_;
   SacReward reward_;
   SacActionMap action_map_;
-  ReplayRing ring_;
-  DelayedTransition delayed_;
-  std::vector<std::unique_ptr<SacAgent>> agents_;
-  Buffer<float> states_, policy_action_, stored_action_, reward_map_, reward_means_, increment_;
-  Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;
-  Buffer<float> reward_sums_, loss_sums_;  // envs x 4, agents x kSacLossCount
+  std::unique_ptr<Learners> learners_, scratch_;  // scratch_: null without scratch agents
+  Buffer<float> reward_map_, reward_means_, increment_;
+  Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;  // shared by both sets, in turn
+  Buffer<float> reward_sums_, loss_sums_;  // envs x 4, (agents, then scratch agents) x kSacLossCount
   std::unique_ptr<DeviceTimer> timer_;     // made once: the frame allocates nothing
 };
 

@@ -324,6 +324,58 @@ TEST(AtmosphereScreens, SubPixelMotionIsBilinearAndContinuous) {
     }
 }
 
+// set_wind (experiment 7): a layer moving 1 px/frame towards +y, turned by +90 deg, moves its content
+// along +x from the next frame on (each screen the previous one shifted, bit for bit); doubled in
+// speed it moves 2 px a frame. A half-pixel layer slowed to a quarter keeps its sub-pixel position
+// (no jump): the offsets go on from where they were.
+TEST(AtmosphereScreens, SetWindTurnsAndSpeedsUpTheFlowWithoutAJump) {
+  auto ctx = testing::cpu_context();
+  const double pixel = 0.125, frame_s = 0.125;  // v [m/s] = shift [px/frame]
+  AtmosphereConfig cfg;
+  cfg.r0_m = 0.16;
+  cfg.layers = {{0.5, 0, 1, 0}, {0.5, 0, 0.5, 90}};
+  const int envs = 2, P = 16;
+  Atmosphere atmosphere(*ctx, cfg, envs, P, pixel, frame_s, 21);
+  const int n = atmosphere.screen_px();
+  auto moved_by = [&](const std::vector<float>& before, const std::vector<float>& after, int dx, int dy) {
+    int64_t differ = 0;
+    for (int e = 0; e < envs; ++e)
+      for (int y = std::max(dy, 0); y < n + std::min(dy, 0); ++y)
+        for (int x = std::max(dx, 0); x < n + std::min(dx, 0); ++x)
+          differ += after[(size_t(e) * n + y) * n + x] != before[(size_t(e) * n + y - dy) * n + x - dx];
+    return differ == 0 && after != before;
+  };
+  auto screen = [&](int l) { return download(*ctx, atmosphere.screen(l), size_t(envs) * n * n); };
+  std::vector<float> s0 = screen(0);
+  atmosphere.advance();
+  EXPECT_TRUE(moved_by(s0, screen(0), 0, 1)) << "towards 0 deg: +y";
+  EXPECT_EQ(atmosphere.offset_x_px(1), -0.5);
+
+  atmosphere.set_wind({1, 0.25}, {90, 90});  // layer 0 turned by +90 deg, layer 1 slowed
+  EXPECT_EQ(atmosphere.wind_direction_deg(0), 90.0);
+  EXPECT_EQ(atmosphere.wind_speed_mps(1), 0.25);
+  EXPECT_EQ(atmosphere.offset_x_px(1), -0.5) << "the sub-pixel position is kept";
+  s0 = screen(0);
+  const std::vector<float> s1 = screen(1);
+  atmosphere.advance();
+  EXPECT_TRUE(moved_by(s0, screen(0), 1, 0)) << "towards 90 deg: +x";
+  EXPECT_EQ(atmosphere.offset_x_px(1), -0.75);
+  EXPECT_EQ(screen(1), s1) << "no whole pixel yet at 0.25 px/frame from -0.5";
+  atmosphere.advance();
+  EXPECT_EQ(atmosphere.offset_x_px(1), 0.0);
+  EXPECT_TRUE(moved_by(s1, screen(1), 1, 0));
+
+  atmosphere.set_wind({2, 0.25}, {90, 90});
+  s0 = screen(0);
+  atmosphere.advance();
+  EXPECT_TRUE(moved_by(s0, screen(0), 2, 0)) << "twice the speed: 2 px a frame";
+  EXPECT_EQ(atmosphere.offset_x_px(0), 0.0);
+  EXPECT_EQ(atmosphere.offset_y_px(0), 0.0);
+
+  EXPECT_THROW(atmosphere.set_wind({1}, {0, 0}), Error);
+  EXPECT_THROW(atmosphere.set_wind({-1, 1}, {0, 0}), Error);
+}
+
 // Three paper layers with fractional motion along both axes: env e of a 3-env run is the 1-env run
 // with seed + e, bit-for-bit (counter-based noise, and on the CPU one product per env).
 TEST(AtmosphereScreens, EnvironmentUsesSeedPlusIndex) {

@@ -63,6 +63,51 @@ TEST(Config, SetOverridesNestedAndListFields) {
   EXPECT_THROW(load_config("", {"wfs.bogus=1"}), Error);
 }
 
+// sac.change (experiment 7): defaults, a list of numbers as YAML or as "30,30,40", and every bad
+// value refused with the key and what is allowed.
+TEST(Config, SacChangeParsesListsAndRefusesBadValues) {
+  const SystemConfig d = load_config("");
+  EXPECT_EQ(d.sac.change.frame, 0);
+  EXPECT_EQ(d.sac.change.kind, "none");
+  EXPECT_FALSE(d.sac.change.active());
+  EXPECT_EQ(d.sac.change.wind_speeds_mps, (std::vector<double>{30, 30, 40}));
+  const SystemConfig c = load_config(configs() + "small.yaml", {"sac.change.frame=40", "sac.change.kind=wind_speed",
+                                                                "sac.change.wind_speeds_mps=[20, 25.5, 40]"});
+  EXPECT_EQ(c.sac.change.frame, 40);
+  EXPECT_EQ(c.sac.change.wind_speeds_mps, (std::vector<double>{20, 25.5, 40}));
+  const SystemConfig comma = load_config("", {"sac.change.wind_speeds_mps=1,2.5, 3"});
+  EXPECT_EQ(comma.sac.change.wind_speeds_mps, (std::vector<double>{1, 2.5, 3}));
+  // The resolved YAML keeps the list.
+  const std::string path = ::testing::TempDir() + "/strehl_change.yaml";
+  save_config(c, path);
+  EXPECT_EQ(load_config(path).sac.change.wind_speeds_mps, c.sac.change.wind_speeds_mps);
+
+  auto refused = [](const std::vector<std::string>& overrides, const std::string& needle) {
+    try {
+      load_config("", overrides);
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(needle), std::string::npos) << what;
+      return;
+    }
+    ADD_FAILURE() << overrides.front() << " was accepted";
+  };
+  refused({"sac.change.kind=sideways"}, "sac.change.kind = 'sideways' is not allowed; choose one of: none, wind_direction");
+  refused({"sac.change.frame=-1"}, "sac.change.frame = -1 must be in");
+  refused({"sac.change.frame=40"}, "sac.change.frame = 40 needs sac.change.kind");
+  refused({"sac.change.kind=r0"}, "sac.change.kind = 'r0' needs sac.change.frame >= 1");
+  refused({"sac.change.frame=40", "sac.change.kind=wind_speed", "sac.change.wind_speeds_mps=30,40"},
+          "sac.change.wind_speeds_mps has 2 value(s) for 3 atmosphere.layers");
+  refused({"sac.change.wind_speeds_mps=30,fast,40"}, "sac.change.wind_speeds_mps = '30,fast,40' is not a list of numbers");
+  refused({"sac.change.wind_speeds_mps=30,,40"}, "sac.change.wind_speeds_mps");
+  refused({"sac.change.wind_speeds_mps=[30, -1, 40]"}, "sac.change.wind_speeds_mps.1 = -1 must be >= 0");
+  refused({"sac.change.r0_m=0"}, "sac.change.r0_m = 0 must be > 0");
+  refused({"sac.change.wind_direction_offset_deg=400"}, "sac.change.wind_direction_offset_deg = 400 must be in");
+  refused({"sac.change.scratch=maybe"}, "sac.change.scratch = 'maybe' is not a boolean");
+  refused({"sac.change.explore_always=2"}, "sac.change.explore_always");
+  refused({"sac.change.reset_optimizers=true"}, "unknown key 'sac.change.reset_optimizers'");
+}
+
 TEST(Config, ResolvedYamlRoundTrips) {
   SystemConfig c = load_config(configs() + "small.yaml", {"atmosphere.L0_m=25.5"});
   std::string yaml = config_to_yaml(c);

@@ -2,8 +2,12 @@
 // baseline environments bit for bit equal to the plain integrator loop on the same seed, a
 // vanishing action scale leaving the agents' environments on the baseline, and train-rl through the
 // command line (metrics, checkpoints, evaluation, a checkpoint of another width refused, a NaN stop).
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <map>
 #include <random>
+#include <sstream>
 
 #include "engine/control/closed_loop.h"
 #include "rl/sac_action.h"
@@ -117,6 +121,184 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
                               out + "/d");
   EXPECT_NE(diverging.code, 0);
   EXPECT_NE(diverging.output.find("non-finite loss"), std::string::npos) << diverging.output;
+}
+
+// Experiment 7 through the API (r0 0.12 -> 0.16 after 30 of 60 frames): one agent, its baseline and
+// one scratch agent. Before the change the scratch env runs the integrator alone, bit for bit its
+// baseline, with no updates and an empty ring; explore_always keeps the agent sampling past
+// explore_frames. At the change every env gets the new r0, the agent's ring empties (and, with
+// reset_optimisers, its Adam steps), and both agents then fill their rings and update alike.
+TEST(SacTrainingChange, ScratchAgentStartsAtTheChangeAndTheRingEmpties) {
+  auto ctx = testing::cpu_context();
+  const SystemConfig c = testing::small_config();
+  const Calibration cal = testing::calibrate(*ctx, c);
+  SacTrainingSpec spec;
+  spec.agents = 1;
+  spec.baseline = true;
+  spec.schedule = tiny_schedule();
+  spec.schedule.frames = 60;
+  spec.schedule.explore_frames = 10;
+  spec.schedule.change.frame = 30;
+  spec.schedule.change.kind = "r0";
+  spec.schedule.change.r0_m = 0.16;
+  spec.schedule.change.reset_optimisers = true;
+  ASSERT_EQ(spec.envs(), 3);
+  ASSERT_EQ(spec.scratch_env(0), 2);
+  AoEnv env(*ctx, c, std::vector<EnvCondition>(3, EnvCondition{c.loop.seed, c.atmosphere.r0_m, c.wfs.magnitude}));
+  env.hddm().select(cal.valid_actuators);
+  SacTraining training(env, cal, nullptr, spec);
+  ASSERT_EQ(training.scratch_agents(), 1);
+  const int half = 30, updates = half - 2 - spec.schedule.batch;  // pushes from 2 frames in, updates once > batch
+  for (int f = 0; f < half; ++f) {
+    EXPECT_TRUE(training.exploring()) << "frame " << f << ": explore_always";
+    EXPECT_FALSE(training.scratch_exploring()) << "frame " << f;
+    training.step();
+  }
+  const SacWindow before = training.window();
+  const std::vector<float> le_before = env.science().long_exposure_strehl_host();
+  env.science().reset_long_exposure();
+  EXPECT_EQ(le_before[2], le_before[1]) << "before the change the scratch env is its baseline";
+  EXPECT_EQ(before.reward[2], before.reward[1]);
+  EXPECT_EQ(before.updates, updates);
+  EXPECT_EQ(before.scratch_updates, 0);
+  EXPECT_EQ(training.scratch_agent(0).updates(), 0);
+  EXPECT_EQ(training.scratch_replay_size(), 0);
+  EXPECT_EQ(training.replay_size(), half - 2);
+  EXPECT_EQ(training.agent(0).updates(), updates);
+  EXPECT_EQ(env.atmosphere().env_r0_m(0), c.atmosphere.r0_m);
+  EXPECT_TRUE(training.changed());
+  training.step();  // frame 30: the new r0 first
+  for (int e = 0; e < 3; ++e) EXPECT_EQ(env.atmosphere().env_r0_m(e), 0.16) << "env " << e;
+  EXPECT_EQ(training.replay_size(), 0) << "emptied at the change, the next push two frames later";
+  EXPECT_EQ(training.agent(0).updates(), 0) << "reset_optimisers: new Adam steps";
+  for (nn::ParameterSlab* slab : {&training.agent(0).policy_slab(), &training.agent(0).critic_slab()}) {
+    std::vector<float> moments(size_t(2 * slab->parameter_count()));
+    ctx->copy_to_host(moments.data(), slab->adam_m(), moments.size() * sizeof(float));  // adam_m, then adam_v
+    EXPECT_EQ(*std::max_element(moments.begin(), moments.end()), 0.f);
+    EXPECT_EQ(*std::min_element(moments.begin(), moments.end()), 0.f);
+  }
+  EXPECT_TRUE(training.scratch_exploring());
+  for (int f = half + 1; f < 2 * half; ++f) training.step();
+  const SacWindow after = training.window();
+  const std::vector<float> le_after = env.science().long_exposure_strehl_host();
+  EXPECT_EQ(after.updates, updates);
+  EXPECT_EQ(after.scratch_updates, updates);
+  EXPECT_EQ(training.scratch_agent(0).updates(), updates);
+  EXPECT_EQ(training.replay_size(), half - 2);
+  EXPECT_EQ(training.scratch_replay_size(), half - 2);
+  ASSERT_EQ(after.scratch_losses.size(), 1u);
+  EXPECT_TRUE(std::isfinite(after.scratch_losses[0].critic));
+  EXPECT_NE(le_after[2], le_after[1]) << "the scratch agent acts after the change";
+  training.reset_replay();
+  EXPECT_EQ(training.replay_size(), 0);
+  EXPECT_EQ(training.scratch_replay_size(), 0);
+}
+
+struct MetricsRow {
+  std::map<std::string, std::string> value;
+  const std::string& operator[](const std::string& column) const { return value.at(column); }
+};
+
+std::vector<MetricsRow> read_metrics(const std::string& path) {
+  std::istringstream text(testing::read_text(path));
+  std::vector<std::string> header;
+  std::vector<MetricsRow> rows;
+  for (std::string line; std::getline(text, line);) {
+    std::vector<std::string> cells;
+    std::stringstream cell_stream(line);
+    for (std::string cell; std::getline(cell_stream, cell, ',');) cells.push_back(cell);
+    if (!line.empty() && line.back() == ',') cells.push_back("");
+    if (header.empty()) {
+      header = cells;
+      continue;
+    }
+    EXPECT_EQ(cells.size(), header.size()) << line;
+    MetricsRow row;
+    for (size_t i = 0; i < header.size() && i < cells.size(); ++i) row.value[header[i]] = cells[i];
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// train-rl with each kind of change at frame 40 of 80 (windows of 20): rows for rl, baseline and
+// scratch with the phase; the scratch rows are their baseline's before the change, with no updates,
+// and have updates after it; the r0 column shows the new r0; scratch checkpoints are written. Also
+// without --baseline, two seeds.
+TEST(SacTrainingChange, CommandLineRunsEveryKind) {
+  const std::string out = ::testing::TempDir() + "/strehl_train_rl_change";
+  std::filesystem::remove_all(out);
+  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
+                            ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
+                            "--set sac.hidden=4 --set loop.window_frames=20 --frames 80 --set sac.change.frame=40 ";
+  const std::vector<std::pair<std::string, std::string>> kinds = {
+      {"wind_direction", ""}, {"wind_speed", "--set sac.change.wind_speeds_mps=30,30,40 "},
+      {"r0", "--set sac.change.r0_m=0.16 "}, {"r0", "--set sac.change.r0_m=0.08 "}};
+  for (size_t k = 0; k < kinds.size(); ++k) {
+    const auto& [kind, extra] = kinds[k];
+    const std::string dir = out + "/" + std::to_string(k);
+    auto run = testing::run_strehl("train-rl " + small + "--set sac.change.kind=" + kind + " " + extra +
+                                   "--seeds 1 --baseline --out " + dir);
+    ASSERT_EQ(run.code, 0) << run.output;
+    EXPECT_NE(run.output.find("vs scratch"), std::string::npos) << run.output;
+    const std::vector<MetricsRow> rows = read_metrics(dir + "/metrics.csv");
+    ASSERT_EQ(rows.size(), 4u * 3u) << kind;  // 4 windows x (agent, baseline, scratch)
+    const double new_r0 = kind == "r0" ? std::stod(extra.substr(extra.find('=') + 1)) : 0.12;
+    std::map<std::string, std::string> baseline_le;  // frame -> the baseline's LE Strehl
+    for (const MetricsRow& r : rows)
+      if (r["role"] == "baseline") baseline_le[r["frame"]] = r["sr_le"];
+    int scratch_rows = 0;
+    for (const MetricsRow& r : rows) {
+      const bool after = std::stoi(r["frame"]) > 40;
+      EXPECT_EQ(r["phase"], after ? "after" : "before") << kind << " frame " << r["frame"];
+      EXPECT_DOUBLE_EQ(std::stod(r["r0_m"]), after ? new_r0 : 0.12) << kind << " frame " << r["frame"];
+      EXPECT_EQ(r["exploring"], r["role"] == "scratch" && !after ? "0" : "1") << r["role"] << " frame " << r["frame"];
+      if (r["role"] != "scratch") continue;
+      ++scratch_rows;
+      EXPECT_EQ(r["env"], "2");
+      if (after) {
+        EXPECT_GT(std::stoi(r["updates"]), 0) << kind << " frame " << r["frame"];
+        EXPECT_FALSE(r["critic_loss"].empty());
+      } else {
+        EXPECT_EQ(r["updates"], "0") << kind << " frame " << r["frame"];
+        EXPECT_TRUE(r["critic_loss"].empty());
+        EXPECT_EQ(r["sr_le"], baseline_le[r["frame"]]) << "before the change the scratch env is its baseline";
+      }
+    }
+    EXPECT_EQ(scratch_rows, 4);
+    EXPECT_TRUE(std::filesystem::exists(dir + "/agents/scratch_0.safetensors"));
+    const std::string meta = testing::read_text(dir + "/meta.json");
+    EXPECT_NE(meta.find("\"kind\": \"" + kind + "\""), std::string::npos) << meta;
+  }
+  auto two = testing::run_strehl("train-rl " + small + "--set sac.change.kind=wind_direction --seeds 2 --out " + out + "/two");
+  ASSERT_EQ(two.code, 0) << two.output;
+  const std::vector<MetricsRow> rows = read_metrics(out + "/two/metrics.csv");
+  ASSERT_EQ(rows.size(), 4u * 4u);  // 4 windows x (2 agents, 2 scratch)
+  for (const MetricsRow& r : rows) EXPECT_EQ(r["role"], std::stoi(r["env"]) < 2 ? "rl" : "scratch");
+  EXPECT_TRUE(std::filesystem::exists(out + "/two/agents/scratch_1.safetensors"));
+}
+
+// Bad sac.change values stop train-rl before it runs, naming the key.
+TEST(SacTrainingChange, CommandLineRefusesBadChangeValues) {
+  const std::string out = ::testing::TempDir() + "/strehl_train_rl_change_bad";
+  std::filesystem::remove_all(out);
+  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
+                            ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
+                            "--set sac.hidden=4 --frames 80 --out " + out + " ";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--set sac.change.frame=40 --set sac.change.kind=gust", "sac.change.kind = 'gust' is not allowed"},
+      {"--set sac.change.frame=40", "sac.change.frame = 40 needs sac.change.kind"},
+      {"--set sac.change.kind=wind_direction", "needs sac.change.frame >= 1"},
+      {"--set sac.change.frame=80 --set sac.change.kind=r0", "sac.change.frame = 80 must be below"},
+      {"--set sac.change.frame=40 --set sac.change.kind=wind_speed --set sac.change.wind_speeds_mps=30",
+       "sac.change.wind_speeds_mps has 1 value(s) for 3 atmosphere.layers"},
+      {"--set sac.change.wind_speeds_mps=30,x,40", "sac.change.wind_speeds_mps = '30,x,40' is not a list of numbers"},
+      {"--set sac.change.r0_m=-0.1", "sac.change.r0_m = -0.1 must be > 0"},
+      {"--set sac.change.reset_optimisers=yes_please", "sac.change.reset_optimisers"}};
+  for (const auto& [flags, message] : cases) {
+    auto run = testing::run_strehl("train-rl " + small + flags);
+    EXPECT_NE(run.code, 0) << flags;
+    EXPECT_NE(run.output.find(message), std::string::npos) << flags << "\n" << run.output;
+  }
 }
 
 }  // namespace

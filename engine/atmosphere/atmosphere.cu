@@ -102,7 +102,7 @@ Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs
 
 Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs, int pupil_px, double pixel_size_m,
                        double frame_s, const std::vector<uint32_t>& seeds)
-    : ctx_(ctx), envs_(envs), pupil_px_(pupil_px), pixel_size_m_(pixel_size_m), r0_m_(cfg.r0_m) {
+    : ctx_(ctx), envs_(envs), pupil_px_(pupil_px), pixel_size_m_(pixel_size_m), frame_s_(frame_s), r0_m_(cfg.r0_m) {
   STREHL_REQUIRE(envs >= 1, "atmosphere: envs = ", envs, " must be >= 1");
   STREHL_REQUIRE(int(seeds.size()) == envs, "atmosphere: ", seeds.size(), " seeds for ", envs, " environments");
   STREHL_REQUIRE(pupil_px >= 2, "atmosphere: pupil_px = ", pupil_px, " must be >= 2");
@@ -138,12 +138,7 @@ Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs
     Layer layer;
     layer.screen = Buffer<float>::zeros(ctx, {envs, n_, n_});
     layer.spare = Buffer<float>::zeros(ctx, {envs, n_, n_});
-    const double shift_px = layer_cfg.wind_speed_mps * frame_s / pixel_size_m;
-    const double direction = layer_cfg.wind_direction_deg * kPi / 180.0;
-    // COMPASS: dx = L sin(dir + pi), dy = L cos(dir + pi). Snap the 1e-16 residues of sin(pi) etc.
-    auto snap = [](double value) { return std::fabs(value) < 1e-12 ? 0.0 : value; };
-    layer.delta_x = snap(-shift_px * std::sin(direction));
-    layer.delta_y = snap(-shift_px * std::cos(direction));
+    set_deltas(layer, layer_cfg.wind_speed_mps, layer_cfg.wind_direction_deg);
     layers_.push_back(std::move(layer));
   }
   set_amplitudes();
@@ -161,6 +156,39 @@ Atmosphere::Atmosphere(const Context& ctx, const AtmosphereConfig& cfg, int envs
 }
 
 Atmosphere::~Atmosphere() = default;
+
+void Atmosphere::set_deltas(Layer& layer, double speed_mps, double direction_deg) const {
+  const double shift_px = speed_mps * frame_s_ / pixel_size_m_;
+  const double direction = direction_deg * kPi / 180.0;
+  // COMPASS: dx = L sin(dir + pi), dy = L cos(dir + pi). Snap the 1e-16 residues of sin(pi) etc.
+  auto snap = [](double value) { return std::fabs(value) < 1e-12 ? 0.0 : value; };
+  layer.delta_x = snap(-shift_px * std::sin(direction));
+  layer.delta_y = snap(-shift_px * std::cos(direction));
+  layer.speed_mps = speed_mps;
+  layer.direction_deg = direction_deg;
+}
+
+void Atmosphere::set_wind(const std::vector<double>& speeds_mps, const std::vector<double>& directions_deg) {
+  STREHL_REQUIRE(int(speeds_mps.size()) == layers() && int(directions_deg.size()) == layers(), "atmosphere: wind of ",
+                 speeds_mps.size(), " speeds and ", directions_deg.size(), " directions for ", layers(),
+                 " layers (one of each per layer)");
+  for (int l = 0; l < layers(); ++l)
+    STREHL_REQUIRE(std::isfinite(speeds_mps[l]) && speeds_mps[l] >= 0 && std::isfinite(directions_deg[l]),
+                   "atmosphere: layer ", l, " wind ", speeds_mps[l], " m/s towards ", directions_deg[l],
+                   " deg (the speed must be >= 0, both finite)");
+  // Only the deltas change: accum_x / accum_y carry the sub-pixel position over to the new motion.
+  for (int l = 0; l < layers(); ++l) set_deltas(layers_[l], speeds_mps[l], directions_deg[l]);
+}
+
+double Atmosphere::wind_speed_mps(int layer) const {
+  STREHL_REQUIRE(layer >= 0 && layer < layers(), "atmosphere: layer ", layer, " of ", layers());
+  return layers_[layer].speed_mps;
+}
+
+double Atmosphere::wind_direction_deg(int layer) const {
+  STREHL_REQUIRE(layer >= 0 && layer < layers(), "atmosphere: layer ", layer, " of ", layers());
+  return layers_[layer].direction_deg;
+}
 
 void Atmosphere::set_amplitudes() {
   const std::vector<double> r0 = layer_r0(r0_m_, fractions_);

@@ -49,6 +49,13 @@ class Atmosphere {
   // set_r0 afterwards moves every environment to the new value.
   void set_env_r0(const std::vector<double>& r0_m);
   double env_r0_m(int env) const { return env_r0_m_.at(env); }
+  // New wind, one speed (m/s, >= 0) and one direction (deg) per layer, for every environment
+  // (changing conditions, experiment 7). The per-frame deltas are recomputed as the constructor does;
+  // the screens, the sub-pixel accumulators and the extrusion counters are kept, so the flow goes on
+  // from where it is without a jump. Host bookkeeping only: no kernel, no sync.
+  void set_wind(const std::vector<double>& speeds_mps, const std::vector<double>& directions_deg);
+  double wind_speed_mps(int layer) const;
+  double wind_direction_deg(int layer) const;
 
   int screen_px() const { return n_; }
   int margin_px() const { return kMarginPx; }
@@ -67,6 +74,7 @@ class Atmosphere {
   struct Layer {
     Buffer<float> screen, spare;  // double buffer: the shift kernel reads one and writes the other
     double delta_x = 0, delta_y = 0;  // COMPASS extrusion deltas per frame, px (= minus the motion)
+    double speed_mps = 0, direction_deg = 0;  // the wind the deltas come from
     double accum_x = 0, accum_y = 0;
     double r0_m = 0;
     float amplitude_um = 0;  // r0_px^(-5/6) 0.5 / (2 pi): rad at 0.5 um (r0 = 1 px operator) to um
@@ -74,10 +82,11 @@ class Atmosphere {
   };
   void extrude(int layer, ExtrusionDirection direction);
   void set_amplitudes();
+  void set_deltas(Layer& layer, double speed_mps, double direction_deg) const;
 
   const Context& ctx_;
   int envs_, pupil_px_, n_;
-  double pixel_size_m_;
+  double pixel_size_m_, frame_s_;
   double r0_m_;
   std::vector<double> fractions_;
   std::vector<double> env_r0_m_;

@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 #include <functional>
@@ -9,7 +10,9 @@
 #include <limits>
 #include <set>
 #include <sstream>
+#include <string>
 #include <type_traits>
+#include <vector>
 
 #include "engine/core/error.h"
 
@@ -31,6 +34,8 @@ struct Check {
       std::string allowed;
       for (auto& c : choices) allowed += (allowed.empty() ? "" : ", ") + c;
       fail(where, ": ", key, " = '", value, "' is not allowed; choose one of: ", allowed);
+    } else if constexpr (std::is_same_v<T, std::vector<double>>) {
+      for (std::size_t i = 0; i < value.size(); ++i) apply(key + "." + std::to_string(i), value[i], where);
     } else if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>) {
       double v = static_cast<double>(value);
       if (!std::isfinite(v)) fail(where, ": ", key, " = ", value, " must be a finite number");
@@ -44,7 +49,8 @@ struct Check {
 
 template <class T>
 const char* type_name() {
-  if constexpr (std::is_same_v<T, bool>) return "boolean (true/false)";
+  if constexpr (std::is_same_v<T, std::vector<double>>) return "list of numbers ([30, 30, 40] or 30,30,40)";
+  else if constexpr (std::is_same_v<T, bool>) return "boolean (true/false)";
   else if constexpr (std::is_integral_v<T>) return "integer";
   else if constexpr (std::is_floating_point_v<T>) return "number";
   else return "string";
@@ -86,6 +92,11 @@ class YamlReader : public CheckFactory {
     YAML::Node n = node_[key];
     if (!n) return;
     std::string full = prefix_ + key;
+    if constexpr (std::is_same_v<T, std::vector<double>>) {
+      value = number_list(n, full);
+      check.apply(full, value, where_);
+      return;
+    }
     if (!n.IsScalar()) fail(where_, ": ", full, " must be a single ", type_name<T>());
     try {
       if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
@@ -129,6 +140,38 @@ class YamlReader : public CheckFactory {
     }
   }
 
+  // A YAML list of numbers, or one scalar of comma-separated numbers (handy with --set key=30,30,40).
+  std::vector<double> number_list(const YAML::Node& n, const std::string& full) const {
+    std::vector<std::string> items;
+    if (n.IsSequence()) {
+      for (std::size_t i = 0; i < n.size(); ++i) {
+        if (!n[i].IsScalar()) fail(where_, ": ", full, " must be a ", type_name<std::vector<double>>());
+        items.push_back(n[i].Scalar());
+      }
+    } else if (n.IsScalar()) {
+      std::stringstream s(n.Scalar());
+      for (std::string item; std::getline(s, item, ',');) items.push_back(item);
+      if (!n.Scalar().empty() && n.Scalar().back() == ',') items.push_back("");
+    } else {
+      fail(where_, ": ", full, " must be a ", type_name<std::vector<double>>());
+    }
+    std::vector<double> out;
+    for (const std::string& item : items) {
+      std::size_t used = 0;
+      double v = 0;
+      try {
+        v = std::stod(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      while (used < item.size() && std::isspace(static_cast<unsigned char>(item[used]))) ++used;
+      if (used == 0 || used != item.size())
+        fail(where_, ": ", full, " = '", n.IsScalar() ? n.Scalar() : item, "' is not a ", type_name<std::vector<double>>());
+      out.push_back(v);
+    }
+    return out;
+  }
+
   void finish() const {
     if (!node_ || !node_.IsMap()) return;
     for (auto it = node_.begin(); it != node_.end(); ++it) {
@@ -149,16 +192,23 @@ class YamlReader : public CheckFactory {
 class YamlWriter : public CheckFactory {
  public:
   explicit YamlWriter(YAML::Emitter& out) : out_(out) {}
+  static std::string number_text(double value) {
+    std::ostringstream s;
+    s.precision(12);
+    s << value;
+    std::string text = s.str();
+    if (text.find_first_of(".en") == std::string::npos) text += ".0";  // keep it a float for readers
+    return text;
+  }
   template <class T>
   void field(const char* key, const T& value, const char* /*doc*/, const Check&) {
     out_ << YAML::Key << key << YAML::Value;
-    if constexpr (std::is_floating_point_v<T>) {
-      std::ostringstream s;
-      s.precision(12);
-      s << value;
-      std::string text = s.str();
-      if (text.find_first_of(".en") == std::string::npos) text += ".0";  // keep it a float for readers
-      out_ << text;
+    if constexpr (std::is_same_v<T, std::vector<double>>) {
+      out_ << YAML::Flow << YAML::BeginSeq;
+      for (double item : value) out_ << number_text(item);
+      out_ << YAML::EndSeq;
+    } else if constexpr (std::is_floating_point_v<T>) {
+      out_ << number_text(value);
     } else {
       out_ << value;
     }
@@ -287,6 +337,8 @@ SystemConfig load_config(const std::string& path, const std::vector<std::string>
   double total = 0;
   for (auto& l : config.atmosphere.layers) total += l.fraction;
   if (!(total > 0)) fail(where, ": atmosphere.layers fractions must sum to a positive number");
+  const std::string change = config.sac.change.problem(int(config.atmosphere.layers.size()));
+  if (!change.empty()) fail(where, ": ", change);
   return config;
 }
 

@@ -163,6 +163,45 @@ struct UNetConfigSection {
   }
 };
 
+// Changing conditions during SAC training (SPEC.md section 6, experiment 7): at `frame` every
+// environment (agents, baselines, scratch) gets the new wind or r0; the agents' replay rings are
+// emptied (and their Adam moments, if reset_optimisers), and, with `scratch`, A fresh agents start
+// learning on A more environments of the same seeds that ran the integrator alone until then.
+struct SacChangeConfig {
+  int frame = 0;                        // frames before the change (0: no change; the paper: 30000)
+  std::string kind = "none";            // none | wind_direction | wind_speed | r0
+  double wind_direction_offset_deg = 90.0;             // wind_direction: added to every layer's direction
+  std::vector<double> wind_speeds_mps = {30, 30, 40};  // wind_speed: the new speed of each layer
+  double r0_m = 0.16;                   // r0: the new total r0 at 500 nm
+  bool reset_optimisers = false;        // also zero the agents' Adam moments and steps at the change
+  bool scratch = true;                  // add A agents trained from scratch from the frame after the change
+  bool explore_always = true;           // with a change: sampled actions all run long (explore_frames unused)
+  template <class V> void visit(V& v) {
+    v.field("frame", frame, "frames before the conditions change (0: no change)", v.range(0, 100000000));
+    v.field("kind", kind, "what changes", v.one_of({"none", "wind_direction", "wind_speed", "r0"}));
+    v.field("wind_direction_offset_deg", wind_direction_offset_deg, "wind_direction: degrees added to every layer",
+            v.range(-360.0, 360.0));
+    v.field("wind_speeds_mps", wind_speeds_mps, "wind_speed: new speed of each layer in m/s", v.at_least(0.0));
+    v.field("r0_m", r0_m, "r0: new total r0 at 500 nm in metres", v.positive());
+    v.field("reset_optimisers", reset_optimisers, "also reset the agents' Adam moments at the change", v.any());
+    v.field("scratch", scratch, "add agents trained from scratch after the change", v.any());
+    v.field("explore_always", explore_always, "with a change: sampled actions for the whole run", v.any());
+  }
+  bool active() const { return kind != "none"; }
+  // What is wrong across the fields (empty: nothing), for a system of `layers` turbulent layers.
+  std::string problem(int layers) const {
+    if (active() && frame < 1)
+      return "sac.change.kind = '" + kind + "' needs sac.change.frame >= 1 (the frame of the change, e.g. 30000)";
+    if (!active() && frame != 0)
+      return "sac.change.frame = " + std::to_string(frame) +
+             " needs sac.change.kind: one of wind_direction, wind_speed, r0 (or frame 0 for no change)";
+    if (kind == "wind_speed" && int(wind_speeds_mps.size()) != layers)
+      return "sac.change.wind_speeds_mps has " + std::to_string(wind_speeds_mps.size()) + " value(s) for " +
+             std::to_string(layers) + " atmosphere.layers: give one speed in m/s per layer, e.g. [30, 30, 40]";
+    return {};
+  }
+};
+
 // The SAC predictive controller and its training schedule (SPEC.md section 5; the authors' README run).
 struct SacConfigSection {
   int frames = 60000;
@@ -178,6 +217,7 @@ struct SacConfigSection {
   double reward_scale = 10.0;
   double penalty_weight = 1e-5; // neighbour penalty per volt^2 (the paper: 1e-5 at M = 9, 1e-4 at M = 0)
   std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
+  SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
     v.field("explore_frames", explore_frames, "frames of sampled actions, then the mean action", v.range(0, 100000000));
@@ -193,6 +233,7 @@ struct SacConfigSection {
     v.field("reward_scale", reward_scale, "reward scale", v.positive());
     v.field("penalty_weight", penalty_weight, "neighbour penalty weight per volt^2", v.range(0.0, 1e6));
     v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
+    v.section("change", change);
   }
 };
 
