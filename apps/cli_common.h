@@ -47,6 +47,7 @@ void register_bench(CLI::App& app);
 void register_bench_loop(CLI::App* bench);
 void register_bench_nn(CLI::App* bench);
 void register_bench_sac(CLI::App* bench);
+void register_bench_conv(CLI::App* bench);
 // "1,8,64" -> {1, 8, 64}; a clear error for anything else.
 std::vector<int> parse_batch_sizes(const std::string& text);
 void register_calibrate(CLI::App& app);
@@ -56,5 +57,6 @@ void register_train_unet(CLI::App& app);
 void register_eval_reconstruction(CLI::App& app);
 void register_train_rl(CLI::App& app);
 void register_predictive_check(CLI::App& app);
+void register_reproduce(CLI::App& app);
 
 }  // namespace strehl::cli

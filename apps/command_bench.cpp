@@ -127,6 +127,7 @@ void register_bench(CLI::App& app) {
   register_bench_loop(bench);
   register_bench_nn(bench);
   register_bench_sac(bench);
+  register_bench_conv(bench);
 }
 
 }  // namespace strehl::cli

@@ -61,6 +61,27 @@ void bench_sac(const BenchSacOptions& o) {
   std::printf("  SAC update, batch %d: median %.3f ms, mean %.3f, std %.3f, p99 %.3f ms (%d runs after %d)\n", B,
               update.median, update.mean, update.std, update.p99, runs, warmup);
 
+  // Where the update's time goes: each of its four steps timed on its own (same order, so the state
+  // each step sees is the one it sees inside update()).
+  const char* phase_names[4] = {"critic step", "actor step", "alpha step", "target step"};
+  std::vector<double> phase_ms[4];
+  for (int i = 0; i < std::min(runs, 200); ++i) {
+    timer.start();
+    agent.critic_step(batch);
+    phase_ms[0].push_back(timer.stop_ms());
+    timer.start();
+    agent.actor_step(batch);
+    phase_ms[1].push_back(timer.stop_ms());
+    timer.start();
+    agent.alpha_step();
+    phase_ms[2].push_back(timer.stop_ms());
+    timer.start();
+    agent.target_step();
+    phase_ms[3].push_back(timer.stop_ms());
+  }
+  std::printf("  its steps (median ms):");
+  for (int k = 0; k < 4; ++k) std::printf(" %s %.3f%s", phase_names[k], summarise(phase_ms[k]).median, k < 3 ? "," : "\n");
+
   // One training frame of the real loop with `agents` agents (the replay ring kept small: its size
   // does not change a frame's work).
   SystemConfig config_small_ring = s.config;
@@ -90,6 +111,12 @@ void bench_sac(const BenchSacOptions& o) {
     CsvWriter csv(o.common.out + "/bench_sac.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
     csv.row({"sac_update_batch" + std::to_string(B) + "_" + sc.math, device_name(ctx.device()), csv_value(update.median),
              csv_value(update.mean), csv_value(update.std), csv_value(update.p99), "ms", csv_value(runs)});
+    for (int k = 0; k < 4; ++k) {
+      const Summary p = summarise(phase_ms[k]);
+      csv.row({"sac_" + std::string(phase_names[k]).replace(std::string(phase_names[k]).find(' '), 1, "_") + "_" + sc.math,
+               device_name(ctx.device()), csv_value(p.median), csv_value(p.mean), csv_value(p.std), csv_value(p.p99), "ms",
+               csv_value(int(phase_ms[k].size()))});
+    }
     csv.row({"sac_training_frame_agents" + std::to_string(o.agents), device_name(ctx.device()), csv_value(frame_ms),
              csv_value(frame_ms), "", "", "ms", csv_value(frames)});
   }

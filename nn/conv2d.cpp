@@ -53,18 +53,20 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   return y;
 }
 
-ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad) {
+ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad,
+                             ParamGrad param_grad) {
   check_input(x.dims);
   STREHL_REQUIRE(dy.dims == output_dims(x.dims), "conv '", slab_.tensor(weight_).name, "': output gradient ",
                  dy.dims.str(), " does not match the output ", output_dims(x.dims).str());
   const float* w = slab_.value(weight_);
   float* dw = slab_.grad(weight_);
-  if (bias_ >= 0) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
+  const bool params = param_grad == ParamGrad::accumulate;
+  if (bias_ >= 0 && params) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
   Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
   if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
-    cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
+    if (params) cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
     if (dx.data) cudnn_.backward_data(ctx, w, dy.data, dx.data, 0.f);
     return dx;
   }
@@ -74,11 +76,13 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
   const int out = config_.out_channels;
   float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + out) * cols));
   float* dy_cnhw = columns + rows * cols;
-  im2col(ctx, g, x.data, columns);
   nchw_to_cnhw(ctx, dy.dims.n, out, dy.dims.plane(), dy.data, dy_cnhw);
-  // dw (out x rows) += dy (out x cols) * columns^T
-  gemm(ctx, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols), dy_cnhw, int(cols),
-       1.f, dw, int(rows));
+  if (params) {
+    im2col(ctx, g, x.data, columns);
+    // dw (out x rows) += dy (out x cols) * columns^T
+    gemm(ctx, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols), dy_cnhw, int(cols),
+         1.f, dw, int(rows));
+  }
   if (!dx.data) return dx;
   // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
   gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols), w, int(rows), 0.f,

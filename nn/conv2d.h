@@ -27,8 +27,9 @@ class Conv2d {
   Dims output_dims(Dims input) const;
   // The output lives in this layer until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);
-  // x: the input of the last forward. Accumulates dw (and db); returns dx unless skipped.
-  ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
+  // x: the input of the last forward. Accumulates dw (and db) unless skipped; returns dx unless skipped.
+  ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute,
+                       ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
 
  private:

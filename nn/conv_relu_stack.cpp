@@ -26,14 +26,14 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   return x;
 }
 
-ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad) {
+ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
   STREHL_REQUIRE(stages_.back().conv_out.data && dy.dims == stages_.back().conv_out.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
                  stages_.back().conv_out.dims.str());
   for (int i = int(stages_.size()) - 1; i >= 0; --i) {
     Stage& s = stages_[i];
     dy = s.relu->backward(ctx, s.conv_out, dy);
-    dy = s.conv->backward(ctx, s.input, dy, i > 0 ? InputGrad::compute : input_grad);
+    dy = s.conv->backward(ctx, s.input, dy, i > 0 ? InputGrad::compute : input_grad, param_grad);
   }
   return dy;
 }

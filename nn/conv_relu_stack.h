@@ -20,7 +20,8 @@ class ConvReluStack {
   // The last stage's ReLU output, valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);
   // dy: the gradient of the last forward's output. Returns dx unless skipped.
-  ConstTensor backward(const Context& ctx, ConstTensor dy, InputGrad input_grad);
+  ConstTensor backward(const Context& ctx, ConstTensor dy, InputGrad input_grad,
+                       ParamGrad param_grad = ParamGrad::accumulate);
   int width() const { return width_; }
 
  private:

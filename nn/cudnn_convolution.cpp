@@ -59,8 +59,9 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   Plan& p = *plan_;
   cudnnHandle_t h = cudnn(ctx);
   p.shape = s;
-  p.x.set(s.input);
-  STREHL_CUDNN_CHECK(cudnnSetFilter4dDescriptor(p.w, CUDNN_DATA_FLOAT, CUDNN_TENSOR_NCHW, s.out_channels, s.input.c,
+  p.x.set(s.input, s.nhwc);
+  STREHL_CUDNN_CHECK(cudnnSetFilter4dDescriptor(p.w, CUDNN_DATA_FLOAT, s.nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW,
+                                                s.out_channels, s.input.c,
                                                 s.kernel_h, s.kernel_w));
   STREHL_CUDNN_CHECK(cudnnSetConvolution2dDescriptor(p.conv, s.padding, s.padding, s.stride, s.stride, 1, 1,
                                                      CUDNN_CROSS_CORRELATION, CUDNN_DATA_FLOAT));
@@ -70,26 +71,38 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   Dims y = s.output();
   STREHL_REQUIRE(n == y.n && c == y.c && oh == y.h && ow == y.w, "internal: cuDNN output shape (", n, " x ", c,
                  " x ", oh, " x ", ow, ") differs from ", y.str());
-  p.y.set(y);
+  p.y.set(y, s.nhwc);
 
   int found = 0;
   cudnnConvolutionFwdAlgoPerf_t forward[CUDNN_CONVOLUTION_FWD_ALGO_COUNT];
-  STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
+  if (s.measured)  // times each algorithm on buffers cuDNN allocates itself (once per shape)
+    STREHL_CUDNN_CHECK(cudnnFindConvolutionForwardAlgorithm(h, p.x.get(), p.w, p.conv, p.y.get(),
                                                             CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
+  else
+    STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
+                                                              CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
   p.forward_algo = pick(forward, found, s.tf32, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardWorkspaceSize(h, p.x.get(), p.w, p.conv, p.y.get(), p.forward_algo,
                                                              &p.forward_bytes));
 
   cudnnConvolutionBwdDataAlgoPerf_t data[CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT];
-  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
+  if (s.measured)
+    STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardDataAlgorithm(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                  CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
+  else
+    STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
+                                                                   CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
   p.data_algo = pick(data, found, s.tf32, CUDNN_CONVOLUTION_BWD_DATA_ALGO_0);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataWorkspaceSize(h, p.w, p.y.get(), p.conv, p.x.get(), p.data_algo,
                                                                   &p.data_bytes));
 
   cudnnConvolutionBwdFilterAlgoPerf_t filter[CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT];
-  STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
-      h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
+  if (s.measured)
+    STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardFilterAlgorithm(
+        h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
+  else
+    STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
+        h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
   p.filter_algo = pick(filter, found, s.tf32, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_0);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterWorkspaceSize(h, p.x.get(), p.y.get(), p.conv, p.w,
                                                                     p.filter_algo, &p.filter_bytes));
@@ -121,6 +134,15 @@ void CudnnConvolution::backward_filter(const Context& ctx, const float* x, const
                                                     p.filter_algo, work, p.filter_bytes, &beta, p.w, dw));
 }
 
+std::string CudnnConvolution::describe() const {
+  if (!plan_) return "(no plan)";
+  const Plan& p = *plan_;
+  return "fwd algo " + std::to_string(int(p.forward_algo)) + " (" + std::to_string(p.forward_bytes >> 10) +
+         " KiB), bwd-data algo " + std::to_string(int(p.data_algo)) + " (" + std::to_string(p.data_bytes >> 10) +
+         " KiB), bwd-filter algo " + std::to_string(int(p.filter_algo)) + " (" + std::to_string(p.filter_bytes >> 10) +
+         " KiB)";
+}
+
 #else  // built without cuDNN: the layers call these only on a GPU context, which then reports why not.
 
 struct CudnnConvolution::Plan {};
@@ -136,6 +158,7 @@ void CudnnConvolution::backward_data(const Context& ctx, const float*, const flo
 void CudnnConvolution::backward_filter(const Context& ctx, const float*, const float*, float*, float) const {
   ctx.cudnn_handle();
 }
+std::string CudnnConvolution::describe() const { return "(built without cuDNN)"; }
 
 #endif
 

@@ -1,10 +1,12 @@
 // A convolution on cuDNN (legacy API): descriptors, and the forward / backward-data / backward-filter
-// algorithms chosen once per shape by cuDNN's heuristics, cached for the last few shapes (a network
+// algorithms chosen once per shape by cuDNN's heuristics (or, with `measured`, by timing every
+// algorithm once: cudnnFind*), cached for the last few shapes (a network
 // that acts at batch 1 and trains at batch 256 alternates between two). Strict fp32 (FMA math, no TF32) by default so that the GPU matches the CPU oracle to 1e-4;
 // ConvolutionShape::tf32 opts into TF32 tensor cores (10-bit mantissa products) for speed.
 // Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards.
 #pragma once
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "nn/tensor.h"
@@ -15,13 +17,16 @@ struct ConvolutionShape {
   Dims input;              // x of the convolution, NCHW
   int out_channels, kernel_h, kernel_w, stride, padding;
   bool tf32 = false;      // allow TF32 tensor-core algorithms (else strict fp32 FMA)
+  bool nhwc = false;      // x, y and w stored channels-last (NHWC, KRSC); the layers use NCHW
+  bool measured = false;  // choose the algorithms by timing them (cudnnFind*) instead of heuristics
   Dims output() const {
     return {input.n, out_channels, (input.h + 2 * padding - kernel_h) / stride + 1,
             (input.w + 2 * padding - kernel_w) / stride + 1};
   }
   bool operator==(const ConvolutionShape& o) const {
     return input == o.input && out_channels == o.out_channels && kernel_h == o.kernel_h &&
-           kernel_w == o.kernel_w && stride == o.stride && padding == o.padding && tf32 == o.tf32;
+           kernel_w == o.kernel_w && stride == o.stride && padding == o.padding && tf32 == o.tf32 &&
+           nhwc == o.nhwc && measured == o.measured;
   }
 };
 
@@ -40,6 +45,8 @@ class CudnnConvolution {
   void backward_data(const Context& ctx, const float* w, const float* dy, float* dx, float beta) const;
   // dw = beta dw + correlation of x with dy
   void backward_filter(const Context& ctx, const float* x, const float* dy, float* dw, float beta) const;
+  // The current plan's algorithms and workspace bytes (forward, backward-data, backward-filter), for benchmarks.
+  std::string describe() const;
 
  private:
   struct Plan;

@@ -16,8 +16,9 @@ class TensorDescriptor {
   ~TensorDescriptor() { cudnnDestroyTensorDescriptor(handle_); }
   TensorDescriptor(const TensorDescriptor&) = delete;
   TensorDescriptor& operator=(const TensorDescriptor&) = delete;
-  void set(Dims d) {
-    STREHL_CUDNN_CHECK(cudnnSetTensor4dDescriptor(handle_, CUDNN_TENSOR_NCHW, CUDNN_DATA_FLOAT, d.n, d.c, d.h, d.w));
+  void set(Dims d, bool nhwc = false) {
+    STREHL_CUDNN_CHECK(cudnnSetTensor4dDescriptor(handle_, nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW,
+                                                  CUDNN_DATA_FLOAT, d.n, d.c, d.h, d.w));
   }
   cudnnTensorDescriptor_t get() const { return handle_; }
 

@@ -44,7 +44,8 @@ TwinCritic::Values TwinCritic::forward(const Context& ctx, ConstTensor state, Co
   return {q[0], q[1]};
 }
 
-ConstTensor TwinCritic::backward(const Context& ctx, ConstTensor q1_grad, ConstTensor q2_grad, InputGrad action_grad) {
+ConstTensor TwinCritic::backward(const Context& ctx, ConstTensor q1_grad, ConstTensor q2_grad, InputGrad action_grad,
+                                 ParamGrad param_grad) {
   const Dims q = stacks_[0].q.dims();
   STREHL_REQUIRE(input_.data && q1_grad.dims == q && q2_grad.dims == q, "critic backward: gradients ",
                  q1_grad.dims.str(), " and ", q2_grad.dims.str(), " do not match the last forward's Q ", q.str());
@@ -54,8 +55,8 @@ ConstTensor TwinCritic::backward(const Context& ctx, ConstTensor q1_grad, ConstT
     Stack& st = stacks_[k];
     Tensor g = st.out_grad.resize(ctx, q);
     multiply_by_mask(ctx, q.count(), q.plane(), grads[k].data, mask(), g.data);
-    ConstTensor d = st.out->backward(ctx, st.trunk_out, g);
-    input_grads[k] = st.trunk->backward(ctx, d, action_grad);
+    ConstTensor d = st.out->backward(ctx, st.trunk_out, g, InputGrad::compute, param_grad);
+    input_grads[k] = st.trunk->backward(ctx, d, action_grad, param_grad);
   }
   if (action_grad == InputGrad::skip) return {};
   Tensor da = action_grad_.resize(ctx, q);

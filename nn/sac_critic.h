@@ -35,9 +35,9 @@ class TwinCritic {
   // state: n x C x G x G; action: n x 1 x G x G.
   Values forward(const Context& ctx, ConstTensor state, ConstTensor action);
   // Gradients of the loss with respect to the last forward's Q1 and Q2. Accumulates the parameter
-  // gradients; returns d loss / d action (n x 1 x G x G) when asked, else an empty tensor.
+  // gradients unless skipped; returns d loss / d action (n x 1 x G x G) when asked, else an empty tensor.
   ConstTensor backward(const Context& ctx, ConstTensor q1_grad, ConstTensor q2_grad,
-                       InputGrad action_grad = InputGrad::skip);
+                       InputGrad action_grad = InputGrad::skip, ParamGrad param_grad = ParamGrad::accumulate);
   const TwinCriticConfig& config() const { return config_; }
 
  private:

@@ -93,7 +93,6 @@ void SacAgent::critic_step(const SacBatch& batch) {
   nn::Tensor y = td_target_.resize(ctx_, md);
   sac_td_target(ctx_, md.count(), float(config_.gamma), batch.rewards, next_q.q1.data, next_q.q2.data,
                 next.log_prob.data, log_alpha(), y.data);
-  // Also clears the critic gradients the last actor step left (never applied).
   critic_slab_.zero_grad();
   nn::TwinCritic::Values q = critic_->forward(ctx_, {batch.states, sd}, {batch.actions, md});
   nn::Tensor g1 = q1_grad_.resize(ctx_, md), g2 = q2_grad_.resize(ctx_, md);
@@ -121,7 +120,8 @@ void SacAgent::actor_step(const SacBatch& batch) {
   segmented_sum(ctx_, a.log_prob.data, B, md.plane(), sums.data);
   log_prob_batch_ = B;
   policy_slab_.zero_grad();
-  nn::ConstTensor action_grad = critic_->backward(ctx_, g1, g2, nn::InputGrad::compute);
+  // Through the critics to the action only: their weights are not the actor's to change.
+  nn::ConstTensor action_grad = critic_->backward(ctx_, g1, g2, nn::InputGrad::compute, nn::ParamGrad::skip);
   policy_->backward(ctx_, action_grad, log_prob_grad);
   policy_slab_.adam_step(actor_adam_, ++actor_steps_);
 }

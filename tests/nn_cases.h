@@ -125,4 +125,33 @@ inline std::vector<float> case_input(const LayerCase& c, uint32_t seed = 3) {
   return c.away_from_zero ? values_away_from_zero(c.input.count(), seed) : random_values(c.input.count(), seed);
 }
 
+// Conv2d::backward with ParamGrad::skip on `ctx`: the same input gradient as with the parameter
+// gradients, which stay untouched (the SAC actor step back-propagates through the critics this way).
+inline void expect_conv_skips_parameter_gradients(const Context& ctx) {
+  ParameterSlab slab;
+  Conv2d conv(slab, "conv", {3, 4, 3, 1, 1, true, Initialiser::normal(0.f, 1.f), Initialiser::constant(0.1f)});
+  slab.allocate(ctx);
+  slab.initialise(5);
+  const Dims xd{2, 3, 6, 6}, yd{2, 4, 6, 6};
+  auto x = Buffer<float>::from_host(ctx, {xd.count()}, random_values(xd.count(), 8));
+  auto dy = Buffer<float>::from_host(ctx, {yd.count()}, random_values(yd.count(), 9));
+  auto host = [&](const float* p, int64_t n) {
+    std::vector<float> h(static_cast<size_t>(n));
+    ctx.copy_to_host(h.data(), p, h.size() * sizeof(float));
+    return h;
+  };
+  conv.forward(ctx, {x.data(), xd});
+  slab.zero_grad();
+  const std::vector<float> with = host(conv.backward(ctx, {x.data(), xd}, {dy.data(), yd}).data, xd.count());
+  const std::vector<float> grads = host(slab.grads(), slab.parameter_count());
+  slab.zero_grad();
+  const std::vector<float> without =
+      host(conv.backward(ctx, {x.data(), xd}, {dy.data(), yd}, InputGrad::compute, ParamGrad::skip).data, xd.count());
+  EXPECT_EQ(with, without) << "the input gradient must not depend on skipping the parameter gradients";
+  for (float g : host(slab.grads(), slab.parameter_count())) ASSERT_EQ(g, 0.f) << "a skipped parameter gradient was written";
+  double norm = 0;
+  for (float g : grads) norm += double(g) * g;
+  EXPECT_GT(norm, 0.0) << "the accumulated gradients were all zero: the check above proves nothing";
+}
+
 }  // namespace strehl::nn::testing

@@ -42,6 +42,10 @@ TEST(nnLayers, ConvMatchesDirectSum) {
     }
 }
 
+TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
+  testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
+}
+
 TEST(nnLayers, TransposedConvIsTheAdjointOfConv) {
   // <conv(x), y> = <x, conv^T(y)> with the same weight tensor (PyTorch's definition of ConvTranspose2d).
   auto ctx = strehl::testing::cpu_context();

@@ -31,6 +31,11 @@ TEST(nnParity, EveryLayerForwardAndBackward) {
   }
 }
 
+TEST(nnParity, ConvBackwardCanSkipTheParameterGradientsOnTheGpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  testing::expect_conv_skips_parameter_gradients(*gpu);
+}
+
 TEST(nnParity, UNetTrainingAndEvalPasses) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
