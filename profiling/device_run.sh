@@ -74,6 +74,7 @@ for step in $steps; do
       .devbuild/strehl bench sac --out "$OUT/sac/fp32" 2>&1 | tee "$OUT/sac/bench_sac.log"
       .devbuild/strehl bench sac --set sac.math=tf32 --out "$OUT/sac/tf32" 2>&1 | tee -a "$OUT/sac/bench_sac.log"
       .devbuild/strehl bench sac --agents 3 --runs 100 2>&1 | tail -1 | tee -a "$OUT/sac/bench_sac.log"
+      .devbuild/strehl bench conv --out "$OUT/sac/conv" 2>&1 | tee "$OUT/sac/bench_conv.log"
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/sac/torch_sac.log"
       rm -rf "$OUT/cache"
       unset STREHL_CACHE
