@@ -97,6 +97,14 @@ target_link_libraries(strehl PRIVATE strehl_engine)
 target_compile_options(strehl PRIVATE ${STREHL_WARNINGS})
 # Where draw_plot() finds profiling/plots/ when $STREHL_SOURCE_DIR is not set.
 target_compile_definitions(strehl PRIVATE STREHL_SOURCE_DIR_DEFAULT="${CMAKE_SOURCE_DIR}")
+# What the benchmarks print as "build" (experiment 8 asks for the build flags beside the figures).
+set(STREHL_BUILD_DESCRIPTION "${CMAKE_BUILD_TYPE}, ${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}")
+if(CMAKE_CUDA_COMPILER)
+  string(APPEND STREHL_BUILD_DESCRIPTION ", nvcc ${CMAKE_CUDA_COMPILER_VERSION}, CUDA archs ${CMAKE_CUDA_ARCHITECTURES}")
+else()
+  string(APPEND STREHL_BUILD_DESCRIPTION ", CPU only")
+endif()
+target_compile_definitions(strehl PRIVATE STREHL_BUILD_DESCRIPTION="${STREHL_BUILD_DESCRIPTION}")
 
 if(STREHL_TESTS)
   enable_testing()

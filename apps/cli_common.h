@@ -48,6 +48,7 @@ void register_bench_loop(CLI::App* bench);
 void register_bench_nn(CLI::App* bench);
 void register_bench_sac(CLI::App* bench);
 void register_bench_conv(CLI::App* bench);
+void register_bench_critical_path(CLI::App* bench);
 // "1,8,64" -> {1, 8, 64}; a clear error for anything else.
 std::vector<int> parse_batch_sizes(const std::string& text);
 void register_calibrate(CLI::App& app);

@@ -128,6 +128,7 @@ void register_bench(CLI::App& app) {
   register_bench_nn(bench);
   register_bench_sac(bench);
   register_bench_conv(bench);
+  register_bench_critical_path(bench);
 }
 
 }  // namespace strehl::cli

@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   strehl::cli::register_train_rl(app);
   strehl::cli::register_predictive_check(app);
   strehl::cli::register_bench(app);
+  strehl::cli::register_reproduce(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

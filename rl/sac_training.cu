@@ -136,18 +136,25 @@ void SacTraining::apply_change() {
 }
 
 void SacTraining::step() {
-  const int A = agents_count_, G = grid_px_, C = kSacStateChannels, B = spec_.schedule.batch;
-  const int64_t plane = int64_t(G) * G;
   NvtxRange frame_range("sac frame");
+  step_environment();
+  control();
+  learn();
+}
+
+void SacTraining::step_environment() {
   if (change_frame_ > 0 && frame_ == change_frame_) {
     NvtxRange r("change conditions");
     apply_change();
   }
+  NvtxRange r("env step");
+  env_.step(integrator_.hddm_commands(), integrator_.tt_commands());
+}
+
+void SacTraining::control() {
+  const int A = agents_count_, G = grid_px_, C = kSacStateChannels;
+  const int64_t plane = int64_t(G) * G;
   Learners* const sets[] = {learners_.get(), scratch_.get()};
-  {
-    NvtxRange r("env step");
-    env_.step(integrator_.hddm_commands(), integrator_.tt_commands());
-  }
   {
     NvtxRange r("reconstruct");
     const float* c_nl = unet_ ? unet_->correction(env_.wfs().noisy_image()) : nullptr;
@@ -167,6 +174,12 @@ void SacTraining::step() {
     }
     integrator_.integrate(increment_.data());
   }
+}
+
+void SacTraining::learn() {
+  const int A = agents_count_, G = grid_px_, C = kSacStateChannels, B = spec_.schedule.batch;
+  const int64_t plane = int64_t(G) * G;
+  Learners* const sets[] = {learners_.get(), scratch_.get()};
   {
     NvtxRange r("reward and store");
     reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());

@@ -72,8 +72,16 @@ class SacTraining {
   SacTraining(AoEnv& env, const Calibration& calibration, const TrainedUNet* unet, const SacTrainingSpec& spec);
 
   // One frame of every environment (and one update per agent when due); the change of conditions
-  // first when this is frame change.frame.
+  // first when this is frame change.frame. step() = step_environment(); control(); learn().
   void step();
+  // The three parts of a frame, public so that a benchmark can time control() alone: the critical
+  // path of a real loop (camera image in, command out: U-Net and linear reconstruction, state,
+  // policy, action map, integration, delay line). It enqueues device work only (no host sync, no
+  // host state change), so it can be captured as a CUDA graph. learn() is the rest: reward,
+  // command history, replay store, updates, and the frame count.
+  void step_environment();
+  void control();
+  void learn();
   int64_t frame() const { return frame_; }
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();

@@ -48,7 +48,10 @@ UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& cali
       label_scale_(float(trained.label_scale)) {
   net_ = std::make_unique<nn::UNet>(slab_, trained.net);
   slab_.allocate(ctx);
-  nn::load_checkpoint(slab_, trained.checkpoint);
+  if (trained.checkpoint.empty())
+    slab_.initialise(1);  // a benchmark's untrained network: the same work as a trained one
+  else
+    nn::load_checkpoint(slab_, trained.checkpoint);
   net_->set_training(false);
   const int n = actuators_, total = n + 2, px = crops_.out_px;
   const Eigen::MatrixXd split = negative_split_matrix(calibration);

@@ -16,7 +16,7 @@ namespace strehl {
 
 // What a train-unet folder holds besides the weights: the network shape and the normalisation.
 struct TrainedUNet {
-  std::string checkpoint;     // unet_best.safetensors
+  std::string checkpoint;     // unet_best.safetensors; empty: initialised weights (seed 1), for benchmarks only
   nn::UNetConfig net;
   double input_scale = 0, input_max = 0, label_scale = 0;
 };

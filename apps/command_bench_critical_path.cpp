@@ -1,0 +1,102 @@
+// strehl bench critical-path (experiment 8): the real loop's latency from camera image to command on
+// the paper system, one environment: U-Net (4 x 64 x 64 crops of the WFS camera) and linear
+// reconstruction, z, the SAC state, the policy's mean action, the action map, integration and the
+// delay line (SacTraining::control()), with the paper's protocol: 9000 timed runs after 1000 warm-up,
+// each after the frame's env step has finished (so launch latency counts), median, mean, std, p99;
+// eager, and replayed as one CUDA graph. The networks are untrained (initialised weights): the work
+// is the same as a trained one's. Also the build and the card. A benchmark, never a test.
+#include <cstdio>
+
+#include "apps/bench_support.h"
+#include "apps/calibration_options.h"
+#include "apps/cli_common.h"
+#include "engine/core/csv_writer.h"
+#include "engine/core/cuda_graph.h"
+#include "engine/core/timer.h"
+#include "rl/sac_training.h"
+
+namespace strehl::cli {
+
+namespace {
+
+#ifdef STREHL_BUILD_DESCRIPTION
+constexpr const char* kBuildDescription = STREHL_BUILD_DESCRIPTION;
+#else
+constexpr const char* kBuildDescription = "(unknown build)";
+#endif
+
+struct BenchCriticalPathOptions {
+  CommonOptions common;
+  CalibrationOptions calibration;
+  int runs = 0, warmup = 0;
+};
+
+void bench_critical_path(const BenchCriticalPathOptions& o) {
+  Session s = open_session(o.common);
+  const Context& ctx = *s.context;
+  const bool gpu = ctx.on_gpu();
+  const int runs = o.runs > 0 ? o.runs : (gpu ? 9000 : 20), warmup = o.warmup > 0 ? o.warmup : (gpu ? 1000 : 2);
+  SystemConfig& config = s.config;
+  config.control.controller = "unet+linear";
+  AoEnv env(ctx, config, {{config.loop.seed, config.atmosphere.r0_m, config.wfs.magnitude}});
+  CachedCalibration cal = calibrate_env(ctx, config, env, o.calibration);
+  TrainedUNet unet;  // untrained: no checkpoint
+  unet.net.base_width = config.unet.base_width;
+  unet.net.levels = config.unet.levels;
+  unet.net.tf32 = config.unet.math == "tf32";
+  unet.input_scale = unet.input_max = unet.label_scale = 1.0;
+  SacTrainingSpec spec;
+  spec.agents = 1;
+  spec.evaluate = true;  // the mean action, no replay, no updates
+  spec.schedule = config.sac;
+  SacTraining loop(env, cal.calibration, &unet, spec);
+  DeviceTimer timer(ctx);
+  auto time_control = [&](bool graph) {
+    CudaGraph g(ctx);
+    g.set_enabled(graph && gpu);
+    std::vector<double> us;
+    for (int i = 0; i < warmup + runs; ++i) {
+      loop.step_environment();
+      ctx.synchronize();  // the camera image is ready: the latency starts here
+      timer.start();
+      g.run(nullptr, nullptr, [&] { loop.control(); });
+      const double t = timer.stop_ms();
+      if (i >= warmup) us.push_back(1e3 * t);
+      loop.learn();
+    }
+    return summarise(us);
+  };
+  const Summary eager = time_control(false);
+  const Summary graph = gpu ? time_control(true) : eager;
+  std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s; linear; SAC policy width %d, "
+              "%s), 1 env, %s\n", config.unet.base_width, config.unet.levels, config.unet.math.c_str(), config.sac.hidden,
+              config.sac.math.c_str(), describe_device(ctx.device()).c_str());
+  std::printf("  build: %s\n", kBuildDescription);
+  for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})
+    if (gpu || label[0] == 'e')
+      std::printf("  %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n", label, t.median, t.mean,
+                  t.std, t.p99, runs, warmup);
+  if (!o.common.out.empty()) {
+    prepare_output_dir(o.common.out);
+    CsvWriter csv(o.common.out + "/bench_critical_path.csv",
+                  {"figure", "device", "median", "mean", "std", "p99", "unit", "count", "build"});
+    for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"graph", graph}})
+      if (gpu || label[0] == 'e')  // the CPU has no graphs
+        csv.row({std::string("critical_path_") + label, device_name(ctx.device()), csv_value(t.median), csv_value(t.mean),
+                 csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription});
+  }
+}
+
+}  // namespace
+
+void register_bench_critical_path(CLI::App* bench) {
+  auto o = std::make_shared<BenchCriticalPathOptions>();
+  auto* cmd = bench->add_subcommand("critical-path", "camera image -> command latency of U-Net + linear + policy + integrator");
+  add_common_options(cmd, o->common, false, "directory for bench_critical_path.csv");
+  add_calibration_options(cmd, o->calibration);
+  cmd->add_option("--runs", o->runs, "timed frames (default 9000 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--warmup", o->warmup, "untimed frames first (default 1000 on GPU)")->check(CLI::PositiveNumber);
+  cmd->callback([o] { bench_critical_path(*o); });
+}
+
+}  // namespace strehl::cli
