@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [ncu] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [ncu] [critical-path] [reproduce-quick] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -99,6 +99,16 @@ for step in $steps; do
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
       bash profiling/ncu.sh loop "loop frame" "$OUT/ncu_loop" 2>&1 | tail -2
       find "$OUT" -name "*.ncu-rep" -delete ;;
+    critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator), fp32 and TF32
+      for m in fp32 tf32; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set unet.math=$m --set sac.math=$m \
+          --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
+      done ;;
+    reproduce-quick)  # strehl reproduce --quick, resumable: call again on the warm machine to go on where it stopped
+      STREHL_CACHE="$PWD/.devstate/cache" timeout ${REPRODUCE_SECONDS:-560} .devbuild/strehl reproduce --quick \
+        --out .devstate/reproduce 2>&1 | grep -v ETA | tail -30
+      tar czf "$OUT/reproduce.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" --exclude="shard*" \
+        -C .devstate reproduce ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
     run)
