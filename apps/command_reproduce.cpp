@@ -46,18 +46,6 @@ double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-std::string duration_text(double seconds) {
-  char buf[32];
-  const long s = std::lround(std::max(0.0, seconds));
-  if (s < 60)
-    std::snprintf(buf, sizeof buf, "%lds", s);
-  else if (s < 3600)
-    std::snprintf(buf, sizeof buf, "%ldm%02lds", s / 60, s % 60);
-  else
-    std::snprintf(buf, sizeof buf, "%ldh%02ldm", s / 3600, (s / 60) % 60);
-  return buf;
-}
-
 std::string command_line(const Step& s) {
   std::string line = "strehl";
   for (const std::string& a : s.args) line += " " + a;

@@ -3,6 +3,8 @@
 // top are guessed H100 timings that only drive the ETA and `reproduce --dry-run`.
 #include "apps/reproduce_plan.h"
 
+#include <cmath>
+
 #include <algorithm>
 #include <cstdio>
 #include <sstream>
@@ -514,6 +516,18 @@ std::vector<Step> build_plan(const PlanValues& v, const PlanSetting& s) {
     b.add(plan, sac);
   }
   return plan;
+}
+
+std::string duration_text(double seconds) {
+  char buf[32];
+  const long s = std::lround(std::max(0.0, seconds));
+  if (s < 60)
+    std::snprintf(buf, sizeof buf, "%lds", s);
+  else if (s < 3600)
+    std::snprintf(buf, sizeof buf, "%ldm%02lds", s / 60, s % 60);
+  else
+    std::snprintf(buf, sizeof buf, "%ldh%02ldm", s / 3600, (s / 60) % 60);
+  return buf;
 }
 
 }  // namespace strehl::cli

@@ -79,4 +79,7 @@ struct ChangeCase {
 };
 const std::vector<ChangeCase>& change_cases();
 
+// 42s, 3m07s, 2h05m: how the plan, the progress line and the report write a duration.
+std::string duration_text(double seconds);
+
 }  // namespace strehl::cli

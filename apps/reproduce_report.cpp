@@ -102,17 +102,6 @@ std::string shell_word(const std::string& w) {
   for (char c : w) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
   return q + "'";
 }
-std::string duration_text(double seconds) {
-  char buf[32];
-  const long s = std::lround(seconds);
-  if (s < 60)
-    std::snprintf(buf, sizeof buf, "%lds", s);
-  else if (s < 3600)
-    std::snprintf(buf, sizeof buf, "%ldm%02lds", s / 60, s % 60);
-  else
-    std::snprintf(buf, sizeof buf, "%ldh%02ldm", s / 3600, (s / 60) % 60);
-  return buf;
-}
 std::string r0_text(double r0) {
   char buf[16];
   std::snprintf(buf, sizeof buf, "%.2f", r0);
