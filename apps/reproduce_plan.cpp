@@ -3,9 +3,8 @@
 // top are guessed H100 timings that only drive the ETA and `reproduce --dry-run`.
 #include "apps/reproduce_plan.h"
 
-#include <cmath>
-
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <sstream>
 
