@@ -1,6 +1,8 @@
 #include "nn/cudnn_convolution.h"
 
 #include <algorithm>
+#include <cstdlib>
+#include <string>
 
 #include "engine/core/error.h"
 #include "nn/cudnn_support.h"
@@ -10,6 +12,16 @@ namespace strehl::nn {
 #ifdef STREHL_WITH_CUDNN
 
 namespace {
+// STREHL_CUDNN_FIND=1: every convolution chooses its algorithms by timing them (like PyTorch's
+// cudnn.benchmark), to compare with the heuristics on a whole network without a rebuild.
+bool measured_by_environment() {
+  static const bool on = [] {
+    const char* v = std::getenv("STREHL_CUDNN_FIND");
+    return v && std::string(v) == "1";
+  }();
+  return on;
+}
+
 bool uses_tensor_cores(cudnnMathType_t m) { return m == CUDNN_TENSOR_OP_MATH || m == CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION; }
 
 // The fastest heuristic choice allowed by the math mode (strict fp32: no tensor cores), else the
@@ -73,9 +85,10 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
                  " x ", oh, " x ", ow, ") differs from ", y.str());
   p.y.set(y, s.nhwc);
 
+  const bool measured = s.measured || measured_by_environment();
   int found = 0;
   cudnnConvolutionFwdAlgoPerf_t forward[CUDNN_CONVOLUTION_FWD_ALGO_COUNT];
-  if (s.measured)  // times each algorithm on buffers cuDNN allocates itself (once per shape)
+  if (measured)  // times each algorithm on buffers cuDNN allocates itself (once per shape)
     STREHL_CUDNN_CHECK(cudnnFindConvolutionForwardAlgorithm(h, p.x.get(), p.w, p.conv, p.y.get(),
                                                             CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
   else
@@ -86,7 +99,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
                                                              &p.forward_bytes));
 
   cudnnConvolutionBwdDataAlgoPerf_t data[CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT];
-  if (s.measured)
+  if (measured)
     STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardDataAlgorithm(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                  CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
   else
@@ -97,7 +110,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
                                                                   &p.data_bytes));
 
   cudnnConvolutionBwdFilterAlgoPerf_t filter[CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT];
-  if (s.measured)
+  if (measured)
     STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardFilterAlgorithm(
         h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
   else

@@ -75,6 +75,10 @@ for step in $steps; do
       .devbuild/strehl bench sac --set sac.math=tf32 --out "$OUT/sac/tf32" 2>&1 | tee -a "$OUT/sac/bench_sac.log"
       .devbuild/strehl bench sac --agents 3 --runs 100 2>&1 | tail -1 | tee -a "$OUT/sac/bench_sac.log"
       .devbuild/strehl bench conv --out "$OUT/sac/conv" 2>&1 | tee "$OUT/sac/bench_conv.log"
+      for m in fp32 tf32; do  # every convolution with measured (cudnnFind) algorithms
+        STREHL_CUDNN_FIND=1 .devbuild/strehl bench sac --set sac.math=$m --runs 200 --frames 20 --out "$OUT/sac/find_$m" 2>&1 \
+          | grep -E "SAC update|steps" | tee -a "$OUT/sac/bench_sac.log"
+      done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/sac/torch_sac.log"
       rm -rf "$OUT/cache"
       unset STREHL_CACHE
