@@ -100,7 +100,8 @@ target_compile_definitions(strehl PRIVATE STREHL_SOURCE_DIR_DEFAULT="${CMAKE_SOU
 # What the benchmarks print as "build" (experiment 8 asks for the build flags beside the figures).
 set(STREHL_BUILD_DESCRIPTION "${CMAKE_BUILD_TYPE}, ${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}")
 if(CMAKE_CUDA_COMPILER)
-  string(APPEND STREHL_BUILD_DESCRIPTION ", nvcc ${CMAKE_CUDA_COMPILER_VERSION}, CUDA archs ${CMAKE_CUDA_ARCHITECTURES}")
+  string(REPLACE ";" " " strehl_archs "${CMAKE_CUDA_ARCHITECTURES}")  # a ';' would split the definition
+  string(APPEND STREHL_BUILD_DESCRIPTION ", nvcc ${CMAKE_CUDA_COMPILER_VERSION}, CUDA archs ${strehl_archs}")
 else()
   string(APPEND STREHL_BUILD_DESCRIPTION ", CPU only")
 endif()
