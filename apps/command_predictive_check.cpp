@@ -2,6 +2,8 @@
 // section 6. On identical turbulence and noise (one environment, loop.seed) it runs the integrator with
 // delay 0 (the non-physical reference: the correction of a frame acts on that frame), delay 1 and delay
 // 2, and with --agents the trained SAC policy of a train-rl folder (agent 0, mean action, delay 2).
+// Every run reconstructs z as control.controller says (linear, unet or unet+linear with control.unet),
+// which must be the controller the agent was trained on.
 // Each run's command history is projected on the Btt modes; the per-mode mean L1 distance to the
 // delay-0 run says how close a controller comes to having no delay. Writes modes.csv (per mode),
 // timeseries.csv (modes 4 and 100 and tip over the last 50 frames), summary.csv (LE Strehl and mean
@@ -10,6 +12,7 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <memory>
 
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
@@ -37,8 +40,8 @@ struct Run {
 };
 
 // The commands of `frames` frames of one controller, projected on the Btt modes.
-Run run_controller(const Context& ctx, SystemConfig config, const CachedCalibration& cal, const std::string& name,
-                   int delay, int frames, const std::string& agents) {
+Run run_controller(const Context& ctx, SystemConfig config, const CachedCalibration& cal, const TrainedUNet* unet,
+                   const std::string& name, int delay, int frames, const std::string& agents) {
   config.control.delay_frames = delay;
   AoEnv env(ctx, config, 1);
   env.hddm().select(cal.calibration.valid_actuators);
@@ -52,20 +55,25 @@ Run run_controller(const Context& ctx, SystemConfig config, const CachedCalibrat
   };
   if (agents.empty()) {
     Integrator integrator(ctx, config.control, cal.calibration.command, cal.calibration.basis, total - 2, 1);
-    ClosedLoop loop(env, &integrator);
+    integrator.set_linear_enabled(config.control.controller != "unet");
+    std::unique_ptr<UNetReconstructor> reconstructor;
+    if (unet) reconstructor = std::make_unique<UNetReconstructor>(ctx, cal.calibration, env.wfs(), *unet, 1);
+    ClosedLoop loop(env, &integrator, reconstructor.get());
     for (int f = 0; f < frames; ++f) {
       loop.step();
       record(integrator.command());
     }
   } else {
-    STREHL_REQUIRE(config.control.controller == "linear", "predictive-check --agents runs the agent on the linear z "
-                   "(control.controller is '", config.control.controller, "')");
+    const SystemConfig trained = load_config(agents + "/config.yaml");
+    STREHL_REQUIRE(trained.control.controller == config.control.controller, "predictive-check --agents ", agents,
+                   ": the agent was trained on control.controller '", trained.control.controller, "', this check runs '",
+                   config.control.controller, "' (--set control.controller=", trained.control.controller, ")");
     SacTrainingSpec spec;
     spec.agents = 1;
     spec.evaluate = true;
-    spec.schedule = load_config(agents + "/config.yaml").sac;  // the networks the agents were trained with
+    spec.schedule = trained.sac;  // the networks the agents were trained with
     spec.schedule.change = SacChangeConfig{};  // an experiment-7 run's change of conditions is not this check's
-    SacTraining training(env, cal.calibration, nullptr, spec);
+    SacTraining training(env, cal.calibration, unet, spec);
     training.agent(0).load(agents + "/agents/agent_0.safetensors");
     for (int f = 0; f < frames; ++f) {
       training.step();
@@ -85,12 +93,20 @@ void run_predictive_check(const PredictiveCheckOptions& o) {
   prepare_output_dir(o.common.out);
   AoEnv probe(ctx, s.config, 1);  // for the calibration's mirror geometry
   const CachedCalibration cal = calibrate_env(ctx, s.config, probe, o.calibration);
+  const std::string& controller = s.config.control.controller;
+  STREHL_REQUIRE(controller == "linear" || controller == "unet" || controller == "unet+linear",
+                 "predictive-check: control.controller '", controller, "' must be linear, unet or unet+linear");
+  const bool uses_unet = controller != "linear";
+  STREHL_REQUIRE(!uses_unet || !s.config.control.unet.empty(), "predictive-check: control.controller '", controller,
+                 "' needs control.unet: the folder of a strehl train-unet run (--set control.unet=DIR)");
+  const TrainedUNet trained = uses_unet ? read_trained_unet(s.config.control.unet) : TrainedUNet{};
+  const TrainedUNet* unet = uses_unet ? &trained : nullptr;
   std::vector<Run> runs;
   for (int delay : {0, 1, 2})
-    runs.push_back(run_controller(ctx, s.config, cal, "integrator_delay" + std::to_string(delay), delay, o.frames, ""));
-  if (!o.agents.empty()) runs.push_back(run_controller(ctx, s.config, cal, "rl_delay2", 2, o.frames, o.agents));
+    runs.push_back(run_controller(ctx, s.config, cal, unet, "integrator_delay" + std::to_string(delay), delay, o.frames, ""));
+  if (!o.agents.empty()) runs.push_back(run_controller(ctx, s.config, cal, unet, "rl_delay2", 2, o.frames, o.agents));
   JsonObject meta;
-  meta.set("frames", o.frames).set("agents", o.agents.empty() ? std::string("(none)") : o.agents);
+  meta.set("frames", o.frames).set("agents", o.agents.empty() ? std::string("(none)") : o.agents).set("controller", controller);
   write_run_files(o.common.out, s, meta);
 
   const Run& reference = runs[0];

@@ -74,8 +74,8 @@ const std::vector<PlanParameter> kParameters = {
    "experiment 4: training frames (sampled actions for the first half)"},
   {"exp4.seeds",               "3",                      "3",                      "1",
    "experiment 4: agents (seeds), each beside its integrator"},
-  {"exp5.case",                "m0_r16",                 "m0_r16",                 "m0_r16",
-   "experiment 5: case of the predictive check (agent on the linear integrator)"},
+  {"exp5.case",                "m0_r16",                 "m0_r16",                 "m9_r12",
+   "experiment 5: case of the predictive check (linear + U-Net when the plan trains its U-Net, else linear)"},
   {"exp5.train_frames",        "60000",                  "2000",                   "20",
    "experiment 5: training frames of the agent checked"},
   {"exp5.frames",              "2000",                   "2000",                   "100",
@@ -175,6 +175,7 @@ class PlanBuilder {
 };
 
 void append(std::vector<std::string>& a, std::initializer_list<std::string> more) { a.insert(a.end(), more); }
+void append(std::vector<std::string>& a, const std::vector<std::string>& more) { a.insert(a.end(), more.begin(), more.end()); }
 void append_set(std::vector<std::string>& a, const std::string& key, const std::string& value) {
   a.insert(a.end(), {"--set", key + "=" + value});
 }
@@ -432,12 +433,27 @@ std::vector<Step> build_plan(const PlanValues& v, const PlanSetting& s) {
     b.add(plan, st);
   }
 
-  // Experiment 5: an agent on the linear integrator of the case, then the per-mode check.
+  // Experiment 5: an agent on the linear + U-Net integrator of the case (the paper's) when the plan
+  // trains that magnitude's U-Net, else on the linear integrator (quick: M = 9's U-Net only), then
+  // the per-mode check on the same z.
   {
     const PaperCase c = parse_case(v.text("exp5.case"));
     const long long train = v.integer("exp5.train_frames");
-    Step agent{"exp5-agent", 5, "train-rl " + case_text(c) + " on the linear integrator, 1 seed"};
+    const bool with_unet = contains(unet_magnitudes, c.magnitude);
+    Step agent{"exp5-agent", 5,
+               "train-rl " + case_text(c) + " on the " + (with_unet ? "linear + U-Net" : "linear") + " integrator, 1 seed"};
     agent.args = b.command("train-rl", c);
+    std::vector<std::string> z;  // the reconstruction both steps use
+    if (with_unet) {
+      const CaseGains g = best_gains(c);
+      append_set(z, "control.controller", "unet+linear");
+      append_set(z, "control.unet", b.out("unet-m" + std::to_string(c.magnitude)));
+      append_set(z, "control.gain_nl", number_text(g.nl));
+      append_set(z, "control.gain_hddm", number_text(g.lin));
+      append_set(z, "control.gain_tt", number_text(g.lin));
+      agent.needs = {"unet-m" + std::to_string(c.magnitude)};
+    }
+    append(agent.args, z);
     if (sac_math != "fp32") append_set(agent.args, "sac.math", sac_math);
     append(agent.args, {"--seeds", "1", "--frames", std::to_string(train)});
     append_set(agent.args, "sac.explore_frames", std::to_string(train / 2));
@@ -445,8 +461,10 @@ std::vector<Step> build_plan(const PlanValues& v, const PlanSetting& s) {
     b.add(plan, agent);
     Step check{"exp5-check", 5, "predictive-check " + case_text(c)};
     check.args = b.command("predictive-check", c);
+    append(check.args, z);
     append(check.args, {"--frames", v.text("exp5.frames"), "--agents", b.out(agent.name)});
-    check.needs = {agent.name};
+    check.needs = agent.needs;
+    check.needs.push_back(agent.name);
     check.estimate_s = kStartS + 4 * v.integer("exp5.frames") * 1e-3;
     b.add(plan, check);
   }
