@@ -90,7 +90,6 @@ std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const
       else s.gain_tt = x;
       if (!is_gain(key)) case_index = case_index * int(variations[v].values.size()) + int(index[v]);
     }
-    s.gain_tt *= config.control.tt_gain_factor;
     s.case_index = case_index;
     for (int k = 0; k < seeds; ++k) {
       s.seed_index = k;

@@ -24,7 +24,7 @@ std::vector<double> parse_values(const std::string& text, const std::string& wha
 
 struct EnvSetting {
   EnvCondition condition;
-  double gain_hddm = 0, gain_tt = 0;  // the integrator's gains (TT already times control.tt_gain_factor)
+  double gain_hddm = 0, gain_tt = 0;  // the integrator's gains (control.tt_gain_factor applies on top, in the integration)
   double gain_nl = 0;                 // of the U-Net correction
   int seed_index = 0;
   int case_index = 0;  // which combination of the non-gain variations (r0, magnitude)

@@ -126,7 +126,9 @@ TEST(ClosedLoop, VariedBatchEqualsSingleRuns) {
   }
 }
 
-TEST(ClosedLoop, TtGainFactorScalesOnlyTheTtGain) {
+// The authors' experiment 6 (paper_code.md, "TT gain /10"): the TT entries of z, linear and U-Net parts,
+// are scaled in the integration only; z itself, which the SAC state and reward read, keeps the full gain.
+TEST(ClosedLoop, TtGainFactorScalesTheTtIntegrationOnly) {
   SystemConfig c = testing::small_config();
   c.control.gain_hddm = 0.6;
   c.control.gain_tt = 0.5;
@@ -134,9 +136,9 @@ TEST(ClosedLoop, TtGainFactorScalesOnlyTheTtGain) {
   auto grid = expand_grid(c, 2, {parse_variation("gain=0.8,0.4")});
   ASSERT_EQ(grid.size(), 4u);
   EXPECT_DOUBLE_EQ(grid[0].gain_hddm, 0.8);
-  EXPECT_DOUBLE_EQ(grid[0].gain_tt, 0.08);
-  EXPECT_DOUBLE_EQ(grid[3].gain_tt, 0.04);
-  // The integrator's default gains take the factor too: the TT command of one update is 0.1 x.
+  EXPECT_DOUBLE_EQ(grid[0].gain_tt, 0.8);  // the gains as given; the factor acts in the integrator
+  EXPECT_DOUBLE_EQ(grid[3].gain_tt, 0.4);
+  // One update: the TT command is 0.1 x, z is not; the U-Net's TT part is scaled the same way.
   auto ctx = testing::cpu_context();
   Calibration cal = testing::calibrate(*ctx, c);
   const int m = int(cal.imat.matrix.rows());
@@ -144,17 +146,29 @@ TEST(ClosedLoop, TtGainFactorScalesOnlyTheTtGain) {
   std::vector<float> signal(m);
   for (int i = 0; i < m; ++i) signal[i] = float(tilt_signal(i));
   auto d_signal = Buffer<float>::from_host(*ctx, {1, m}, signal);
-  std::vector<float> tt[2];
+  const int n = int(cal.valid_actuators.size());
+  std::vector<float> nonlinear(n + 2, 0.f);
+  nonlinear[n] = 2.f;  // a U-Net correction of 2 V on the first TT axis
+  auto d_nonlinear = Buffer<float>::from_host(*ctx, {1, n + 2}, nonlinear);
+  std::vector<float> tt[2], z[2], tt_nl[2];
   for (int k = 0; k < 2; ++k) {
     c.control.tt_gain_factor = k == 0 ? 1.0 : 0.1;
     c.control.delay_frames = 1;
-    Integrator integrator(*ctx, c.control, cal.command, cal.basis, int(cal.valid_actuators.size()), 1);
+    Integrator integrator(*ctx, c.control, cal.command, cal.basis, n, 1);
     integrator.update(d_signal.data());
     tt[k] = testing::download(*ctx, integrator.tt_commands(), 2);
+    z[k] = testing::download(*ctx, integrator.z(), n + 2);
+    Integrator with_unet(*ctx, c.control, cal.command, cal.basis, n, 1);
+    with_unet.set_linear_enabled(false);
+    with_unet.update(d_signal.data(), d_nonlinear.data());
+    tt_nl[k] = testing::download(*ctx, with_unet.tt_commands(), 2);
   }
   EXPECT_NEAR(tt[0][0], -0.5, 0.01);  // -g x (one volt of the first TT axis)
   EXPECT_NEAR(tt[1][0], 0.1f * tt[0][0], 1e-6);
   EXPECT_NEAR(tt[1][1], 0.1f * tt[0][1], 1e-6);
+  EXPECT_EQ(z[1], z[0]) << "z must keep the full TT gain (the SAC state and reward read it)";
+  EXPECT_NEAR(tt_nl[0][0], c.control.gain_nl * 2.0, 0.05);  // g_nl x 2 V, through the modal filter
+  EXPECT_NEAR(tt_nl[1][0], 0.1f * tt_nl[0][0], 1e-6);
 }
 
 TEST(ClosedLoop, BatchEqualsSingleRunsBitwiseOnCpu) {

@@ -117,7 +117,7 @@ struct ControlConfig {
   std::string controller = "linear";  // none | linear | unet | unet+linear (integrator on z, SPEC.md section 4)
   double gain_hddm = 0.9;  // the authors' gains at M = 9, r0 = 0.12 (the built-in system)
   double gain_tt = 0.9;
-  double tt_gain_factor = 1.0;  // multiplies gain_tt (experiment 6: 0.1)
+  double tt_gain_factor = 1.0;  // scales the TT entries of z in the integration (experiment 6: 0.1)
   double gain_nl = 0.5;         // g_nl of the U-Net correction (the authors' 0.5 with linear, 0.7 alone)
   std::string unet = "";        // train-unet output folder (unet_best.safetensors, meta.json)
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)

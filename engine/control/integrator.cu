@@ -23,7 +23,7 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   STREHL_REQUIRE(config.delay_frames >= 0 && config.delay_frames <= 3, "control.delay_frames = ", config.delay_frames,
                  " must be in [0, 3]");
   ring_ = Buffer<float>::zeros(ctx, {std::max(config.delay_frames, 1), envs, total});
-  set_gains(std::vector<double>(envs, config.gain_hddm), std::vector<double>(envs, config.gain_tt * config.tt_gain_factor));
+  set_gains(std::vector<double>(envs, config.gain_hddm), std::vector<double>(envs, config.gain_tt));
   set_nonlinear_gains(std::vector<double>(envs, config.gain_nl));
   hddm_ = Buffer<float>::zeros(ctx, {envs, hddm_actuators});
   tt_ = Buffer<float>::zeros(ctx, {envs, 2});
@@ -96,10 +96,16 @@ void Integrator::reconstruct(const float* measurement, const float* nonlinear) {
 void Integrator::integrate(const float* residual) {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const int64_t count = int64_t(envs_) * total;
-  const float clip = float(config_.clip_v);
+  const float clip = float(config_.clip_v), tt_factor = float(config_.tt_gain_factor);
   float* command = command_.data();
   const float* z = z_.data();
-  for_each(ctx_, count, [=] STREHL_HD(int64_t i) { command[i] += residual ? z[i] + residual[i] : z[i]; });
+  // The TT gain factor (experiment 6) scales the TT entries of z, linear and U-Net parts alike, here in
+  // the integration only, as the authors' correction mode does: z() keeps the full TT error, so the
+  // SAC state and reward still see it.
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+    const float zi = int(i % total) < n ? z[i] : tt_factor * z[i];
+    command[i] += residual ? zi + residual[i] : zi;
+  });
   batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
   // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
   // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA

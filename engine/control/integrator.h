@@ -1,6 +1,7 @@
 // The linear integrator of the paper's baseline: c_t = -cmat s_t, C_t = clip(F(C_{t-1} + g c_t)) with
 // F the modal filter (Btt_f P_f: removes HDDM piston, tip/tilt and the filtered modes) and separate HDDM
-// and TT gains (per environment; the TT gain times control.tt_gain_factor), then a delay line so that
+// and TT gains (per environment), the TT entries of z times control.tt_gain_factor in the integration
+// (experiment 6; z() itself keeps the full TT gain), then a delay line so that
 // the command computed from the exposure of frame k is on the mirrors at frame k + delay_frames.
 // Delay 0 (the non-physical reference of experiment 5) hands C_t out at once: ClosedLoop then applies
 // it to the science exposure of the same frame. Batched over environments; the products are GEMMs.
@@ -36,7 +37,7 @@ class Integrator {
   // Off: the linear term is skipped (controller "unet": the U-Net alone). Set it before the first
   // update: ClosedLoop replays its update as a CUDA graph, which keeps the choice made at capture.
   void set_linear_enabled(bool enabled) { linear_enabled_ = enabled; }
-  // Per-environment gains (envs values each, used as given: no tt_gain_factor applied).
+  // Per-environment gains (envs values each; control.tt_gain_factor still applies in the integration).
   void set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt);
   int delay_frames() const { return config_.delay_frames; }
   // Commands to apply at the next frame: envs x hddm_actuators and envs x 2 volts, on the device.
