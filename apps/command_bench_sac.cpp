@@ -64,6 +64,7 @@ void bench_sac(const BenchSacOptions& o) {
   // Where the update's time goes: each of its four steps timed on its own (same order, so the state
   // each step sees is the one it sees inside update()).
   const char* phase_names[4] = {"critic step", "actor step", "alpha step", "target step"};
+  const char* phase_figures[4] = {"sac_critic_step", "sac_actor_step", "sac_alpha_step", "sac_target_step"};
   std::vector<double> phase_ms[4];
   for (int i = 0; i < std::min(runs, 200); ++i) {
     timer.start();
@@ -113,7 +114,7 @@ void bench_sac(const BenchSacOptions& o) {
              csv_value(update.mean), csv_value(update.std), csv_value(update.p99), "ms", csv_value(runs)});
     for (int k = 0; k < 4; ++k) {
       const Summary p = summarise(phase_ms[k]);
-      csv.row({"sac_" + std::string(phase_names[k]).replace(std::string(phase_names[k]).find(' '), 1, "_") + "_" + sc.math,
+      csv.row({std::string(phase_figures[k]) + "_" + sc.math,
                device_name(ctx.device()), csv_value(p.median), csv_value(p.mean), csv_value(p.std), csv_value(p.p99), "ms",
                csv_value(int(phase_ms[k].size()))});
     }
