@@ -68,7 +68,7 @@ for step in $steps; do
       rm -rf "$OUT/cache"
       tar czf "$OUT/size-m9.tgz" -C "$OUT" size && rm -rf "$OUT/size" ;;
     sac)  # the SAC pieces on the GPU: parity cases, bench sac (fp32, TF32, 3 agents), PyTorch's SAC update, same card
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Sac*:*Replay*:*Reward*:UNetLoop*' 2>&1 | tail -4 | tee "$OUT/sac_tests.log"
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tail -4 | tee "$OUT/sac_tests.log"
       mkdir -p "$OUT/sac"
       export STREHL_CACHE="$OUT/cache"
       .devbuild/strehl bench sac --out "$OUT/sac/fp32" 2>&1 | tee "$OUT/sac/bench_sac.log"
