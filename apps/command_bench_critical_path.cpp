@@ -4,7 +4,8 @@
 // delay line (SacTraining::control()), with the paper's protocol: 9000 timed runs after 1000 warm-up,
 // each after the frame's env step has finished (so launch latency counts), median, mean, std, p99;
 // eager, and replayed as one CUDA graph. The networks are untrained (initialised weights): the work
-// is the same as a trained one's. Also the build and the card. A benchmark, never a test.
+// is the same as a trained one's. Math: control.unet_math and sac.math (fp32 or tf32). Also the build
+// and the card. A benchmark, never a test.
 #include <cstdio>
 
 #include "apps/bench_support.h"
@@ -43,7 +44,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   TrainedUNet unet;  // untrained: no checkpoint
   unet.net.base_width = config.unet.base_width;
   unet.net.levels = config.unet.levels;
-  unet.net.tf32 = config.unet.math == "tf32";
+  unet.net.tf32 = config.control.unet_math == "tf32";
   unet.input_scale = unet.input_max = unet.label_scale = 1.0;
   SacTrainingSpec spec;
   spec.agents = 1;
@@ -69,7 +70,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   const Summary eager = time_control(false);
   const Summary graph = gpu ? time_control(true) : eager;
   std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s; linear; SAC policy width %d, "
-              "%s), 1 env, %s\n", config.unet.base_width, config.unet.levels, config.unet.math.c_str(), config.sac.hidden,
+              "%s), 1 env, %s\n", config.unet.base_width, config.unet.levels, config.control.unet_math.c_str(), config.sac.hidden,
               config.sac.math.c_str(), describe_device(ctx.device()).c_str());
   std::printf("  build: %s\n", kBuildDescription);
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})

@@ -517,7 +517,7 @@ std::vector<Step> build_plan(const PlanValues& v, const PlanSetting& s) {
     b.add(plan, nn);
     Step path{"exp8-path", 8, "bench critical-path (camera image -> command: U-Net, linear, policy, integrator)"};
     path.args = b.command("bench critical-path", c);
-    if (v.text("unet.math") != "fp32") append_set(path.args, "unet.math", v.text("unet.math"));
+    if (sac_math != "fp32") append_set(path.args, "sac.math", sac_math);  // the loop's U-Net stays fp32
     append_if(path.args, "--runs", v.integer("exp8.nn_runs"));
     append_if(path.args, "--warmup", v.integer("exp8.nn_warmup"));
     path.estimate_s = kStartS + 2 * (v.integer("exp8.nn_runs") + v.integer("exp8.nn_warmup")) * (kInferenceS + 1e-3);

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [ncu] [critical-path] [reproduce-quick] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -105,7 +105,7 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete ;;
     critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator), fp32 and TF32
       for m in fp32 tf32; do
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set unet.math=$m --set sac.math=$m \
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m \
           --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
       done ;;
     reproduce-quick)  # strehl reproduce --quick, resumable: call again on the warm machine to go on where it stopped
@@ -113,6 +113,14 @@ for step in $steps; do
         --out .devstate/reproduce 2>&1 | grep -v ETA | tail -30
       tar czf "$OUT/reproduce.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" --exclude="shard*" \
         -C .devstate reproduce ;;
+    unet-math)  # issue 4: closed-loop cost of TF32 U-Net inference, same seeds, on a U-Net already in .devstate
+      U=$(ls -d .devstate/reproduce/unet-m9 .devstate/unet-m9 2>/dev/null | head -1)
+      [ -n "$U" ] || { echo "unet-math: no trained U-Net in .devstate (run reproduce-quick or rl-m9 first)"; continue; }
+      for m in fp32 tf32; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
+          --set control.unet="$U" --set control.gain_nl=0.5 --set control.gain_hddm=0.4 --set control.gain_tt=0.4 \
+          --set control.unet_math=$m --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"
+      done ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
     run)

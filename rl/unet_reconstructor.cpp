@@ -11,8 +11,9 @@
 
 namespace strehl {
 
-TrainedUNet read_trained_unet(const std::string& dir) {
+TrainedUNet read_trained_unet(const std::string& dir, bool tf32) {
   TrainedUNet t;
+  t.net.tf32 = tf32;
   t.checkpoint = dir + "/unet_best.safetensors";
   for (const char* file : {"/config.yaml", "/meta.json", "/unet_best.safetensors"})
     if (!std::filesystem::exists(dir + file))

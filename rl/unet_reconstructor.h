@@ -20,8 +20,9 @@ struct TrainedUNet {
   nn::UNetConfig net;
   double input_scale = 0, input_max = 0, label_scale = 0;
 };
-// Reads DIR/config.yaml (unet section) and DIR/meta.json; throws naming what is missing.
-TrainedUNet read_trained_unet(const std::string& dir);
+// Reads DIR/config.yaml (unet section) and DIR/meta.json; throws naming what is missing. tf32: run the
+// network's GPU convolutions in TF32 (control.unet_math; the training's own math does not carry over).
+TrainedUNet read_trained_unet(const std::string& dir, bool tf32 = false);
 
 // -split as a matrix ((n + 2) x n): -[F_hh ; pzt2tt], F_hh the HDDM block of the modal filter (the
 // filter is block-diagonal, so [v; 0] keeps no TT part through it) and pzt2tt the TT equivalent of v.

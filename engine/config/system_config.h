@@ -120,6 +120,7 @@ struct ControlConfig {
   double tt_gain_factor = 1.0;  // scales the TT entries of z in the integration (experiment 6: 0.1)
   double gain_nl = 0.5;         // g_nl of the U-Net correction (the authors' 0.5 with linear, 0.7 alone)
   std::string unet = "";        // train-unet output folder (unet_best.safetensors, meta.json)
+  std::string unet_math = "fp32";  // the U-Net's convolutions in the loop (GPU): fp32, or tf32 (reduced precision)
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
@@ -131,6 +132,7 @@ struct ControlConfig {
     v.field("tt_gain_factor", tt_gain_factor, "factor on the TT gain", v.range(0.0, 10.0));
     v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
+    v.field("unet_math", unet_math, "U-Net inference math in the loop (GPU convolutions)", v.one_of({"fp32", "tf32"}));
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
