@@ -14,6 +14,8 @@
 #include <set>
 #include <sstream>
 
+#include <yaml-cpp/yaml.h>
+
 #include "apps/plot_script.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/error.h"
@@ -927,12 +929,10 @@ void experiment_8(Report& r) {
 
 std::string device_of_run(const ReportInput& in) {
   for (const Step& s : *in.plan) {
-    std::ifstream f(in.dir + "/" + s.name + "/meta.json");
-    std::string line;
-    while (std::getline(f, line)) {
-      const size_t k = line.find("\"device\": \"");
-      if (k != std::string::npos) return line.substr(k + 11, line.rfind('"') - k - 11);
-    }
+    const std::string meta = in.dir + "/" + s.name + "/meta.json";
+    if (!fs::exists(meta)) continue;
+    const YAML::Node node = YAML::LoadFile(meta);  // JSON is YAML: the same reader as read_trained_unet's
+    if (node["device"]) return node["device"].as<std::string>();
   }
   return "(unknown: no finished step wrote meta.json)";
 }

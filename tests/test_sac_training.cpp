@@ -301,12 +301,6 @@ TEST(SacTrainingChange, CommandLineRefusesBadChangeValues) {
   }
 }
 
-}  // namespace
-}  // namespace strehl
-
-namespace strehl {
-namespace {
-
 // The learning test of issue 5: on the small system the agent, trained 2000 frames with sampled
 // actions and then acting with its mean action (updates continuing), ends with a higher long-exposure
 // Strehl and a higher reward than the integrator alone on the same turbulence and noise. Measured
