@@ -1,27 +1,75 @@
 #include "nn/channel_bias.h"
 
 #include "kernels/launch.h"
-#include "nn/cudnn_support.h"
+#if defined(__CUDACC__)
+#include <cub/block/block_reduce.cuh>
+#endif
 
 namespace strehl::nn {
 
-void add_channel_bias(const Context& ctx, Tensor y, const float* bias) {
+// Four consecutive elements per thread when the plane allows (one channel index per four elements,
+// 32-bit index arithmetic): the 64-bit division per element made these passes compute-bound.
+template <bool Relu>
+STREHL_HD inline float biased(float v, float b) {
+  return Relu ? (v + b > 0.f ? v + b : 0.f) : v + b;
+}
+
+template <bool Relu>
+void bias_pass(const Context& ctx, Tensor y, const float* bias) {
   float* out = y.data;
   const int channels = y.dims.c;
-  const int64_t plane = y.dims.plane();
-  for_each(ctx, y.dims.count(), [=] STREHL_HD(int64_t i) { out[i] += bias[i / plane % channels]; });
+  const int64_t plane = y.dims.plane(), count = y.dims.count();
+  const bool has_bias = bias != nullptr;
+  if (plane % 4 == 0 && count < (int64_t(1) << 31)) {
+    const int quads_per_plane = int(plane / 4);
+    for_each(ctx, count / 4, [=] STREHL_HD(int64_t q) {
+      const int j = int(q);
+      const float b = has_bias ? bias[(j / quads_per_plane) % channels] : 0.f;
+      float* p = out + int64_t(j) * 4;
+      for (int k = 0; k < 4; ++k) p[k] = biased<Relu>(p[k], b);
+    });
+    return;
+  }
+  for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased<Relu>(out[i], has_bias ? bias[i / plane % channels] : 0.f); });
 }
+
+void add_channel_bias(const Context& ctx, Tensor y, const float* bias) { bias_pass<false>(ctx, y, bias); }
+
+void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias) { bias_pass<true>(ctx, y, bias); }
+
+#if defined(__CUDACC__)
+namespace {
+constexpr int kSumThreads = 1024;
+// Block c sums channel c over the batch: each thread a strided share of every plane (four
+// independent accumulators keep loads in flight), then one block reduction.
+__global__ void channel_sums_kernel(const float* dy, int n, int channels, int64_t plane, float* db) {
+  const int c = blockIdx.x;
+  float acc[4] = {0.f, 0.f, 0.f, 0.f};
+  for (int b = 0; b < n; ++b) {
+    const float* p = dy + (int64_t(b) * channels + c) * plane;
+    int64_t i = threadIdx.x;
+    for (; i + 3 * kSumThreads < plane; i += 4 * kSumThreads)
+      for (int k = 0; k < 4; ++k) acc[k] += p[i + k * kSumThreads];
+    for (; i < plane; i += kSumThreads) acc[0] += p[i];
+  }
+  using Reduce = cub::BlockReduce<float, kSumThreads>;
+  __shared__ typename Reduce::TempStorage temp;
+  const float total = Reduce(temp).Sum((acc[0] + acc[1]) + (acc[2] + acc[3]));
+  if (threadIdx.x == 0) db[c] += total;
+}
+}  // namespace
+#endif
 
 void accumulate_channel_sums(const Context& ctx, ConstTensor dy, float* db) {
   const Dims d = dy.dims;
+  if (d.count() == 0) return;
   if (ctx.on_gpu()) {
-#ifdef STREHL_WITH_CUDNN
-    TensorDescriptor dy_desc(d), db_desc(Dims{1, d.c, 1, 1});
-    const float one = 1.f;
-    STREHL_CUDNN_CHECK(
-        cudnnConvolutionBackwardBias(cudnn(ctx), &one, dy_desc.get(), dy.data, &one, db_desc.get(), db));
+#if defined(__CUDACC__)
+    channel_sums_kernel<<<d.c, kSumThreads, 0, static_cast<cudaStream_t>(ctx.stream())>>>(dy.data, d.n, d.c,
+                                                                                          d.plane(), db);
+    STREHL_LAUNCH_CHECK();
 #else
-    ctx.cudnn_handle();  // throws: built without cuDNN
+    fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif
     return;
   }

@@ -2,6 +2,7 @@
 
 #include "engine/core/gemm.h"
 #include "nn/channel_bias.h"
+#include "nn/elementwise.h"
 #include "nn/im2col.h"
 
 namespace strehl::nn {
@@ -25,7 +26,8 @@ void Conv2d::check_input(Dims x) const {
 }
 
 ConvolutionShape Conv2d::shape(Dims x) const {
-  return {x, config_.out_channels, config_.kernel, config_.kernel, config_.stride, config_.padding, config_.tf32};
+  return {x, config_.out_channels, config_.kernel, config_.kernel, config_.stride, config_.padding, config_.tf32,
+          false, config_.measured};
 }
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }
@@ -34,7 +36,10 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const float* w = slab_.value(weight_);
-  if (ctx.on_gpu()) {
+  if (uses_taps(ctx)) {
+    const TapGeometry g = tap_geometry(x.dims);
+    tap_conv_forward(ctx, g, x.data, w, nullptr, taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
+  } else if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
     cudnn_.forward(ctx, x.data, w, y.data, 0.f);
   } else {
@@ -49,7 +54,11 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
          int(rows), 0.f, result, int(cols));
     cnhw_to_nchw(ctx, y.dims.n, y.dims.c, y.dims.plane(), result, y.data);
   }
-  if (bias_ >= 0) add_channel_bias(ctx, y, slab_.value(bias_));
+  const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
+  if (config_.relu)
+    add_channel_bias_relu(ctx, y, bias);
+  else if (bias)
+    add_channel_bias(ctx, y, bias);
   return y;
 }
 
@@ -58,12 +67,26 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
   check_input(x.dims);
   STREHL_REQUIRE(dy.dims == output_dims(x.dims), "conv '", slab_.tensor(weight_).name, "': output gradient ",
                  dy.dims.str(), " does not match the output ", output_dims(x.dims).str());
+  if (config_.relu) {  // through the fused ReLU first, masked by the last forward's output
+    STREHL_REQUIRE(output_.dims() == dy.dims, "conv '", slab_.tensor(weight_).name,
+                   "': backward without a forward of the same shape ", dy.dims.str());
+    Tensor dz = relu_grad_.resize(ctx, dy.dims);
+    relu_gradient_from_output(ctx, output_.view(), dy, dz);
+    dy = dz;
+  }
   const float* w = slab_.value(weight_);
   float* dw = slab_.grad(weight_);
   const bool params = param_grad == ParamGrad::accumulate;
   if (bias_ >= 0 && params) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
   Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
+  if (uses_taps(ctx)) {
+    const TapGeometry g = tap_geometry(x.dims);
+    float* shifted = taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data;
+    float* partials = tap_partials_.resize(ctx, {g.n, g.kernel * g.kernel, 1, g.channels}).data;
+    tap_conv_backward(ctx, g, x.data, w, dy.data, shifted, partials, params ? dw : nullptr, dx.data);
+    return dx;
+  }
   if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
     if (params) cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);

@@ -1,12 +1,17 @@
 // 2-D convolution (PyTorch nn.Conv2d, NCHW, cross-correlation, square kernel, symmetric padding).
 // y[n,o] = sum_c w[o,c] * x[n,c] + b[o].  Gradients: dx = conv^T(dy, w); dw[o,c] += x[n,c] (*) dy[n,o];
 // db[o] += sum dy[n,o]. GPU: cuDNN. CPU: im2col of the whole batch, one GEMM, a permute to NCHW.
+// GPU layers to one output channel at stride 1 (the SAC heads) run as a batched GEMM and a tap sum
+// instead (tap_convolution.h): cuDNN is slow on that shape.
+// With `relu`, the layer is y = max(conv + b, 0) with bias and ReLU in one pass (the SAC trunks),
+// and backward takes the gradient of that output (the mask comes from the saved output).
 #pragma once
 #include <string>
 
 #include "nn/cudnn_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
+#include "nn/tap_convolution.h"
 #include "nn/tensor.h"
 
 namespace strehl::nn {
@@ -17,6 +22,8 @@ struct Conv2dConfig {
   Initialiser weight_init = Initialiser::xavier_uniform();
   Initialiser bias_init = Initialiser::zeros();
   bool tf32 = false;  // GPU only: TF32 tensor cores (the CPU path is always fp32)
+  bool relu = false;  // fused ReLU epilogue
+  bool measured = false;  // GPU only: cuDNN algorithms chosen by timing them (cudnnFind), not heuristics
 };
 
 class Conv2d {
@@ -35,10 +42,12 @@ class Conv2d {
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
+  bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }
+  TapGeometry tap_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding}; }
   ParameterSlab& slab_;
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
-  TensorStorage output_, input_grad_;
+  TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
   CudnnConvolution cudnn_;
 };
 

@@ -3,16 +3,15 @@
 namespace strehl::nn {
 
 ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count,
-                             bool tf32)
+                             bool tf32, bool measured)
     : width_(width) {
   STREHL_REQUIRE(count >= 1 && width >= 1 && in_channels >= 1, "conv stack '", prefix, "': ", count, " stages of width ",
                  width, " on ", in_channels, " channels; all must be >= 1");
   for (int i = 0; i < count; ++i) {
     Stage s;
     Conv2dConfig c{i == 0 ? in_channels : width, width, 3, 1, 1, true, Initialiser::xavier_uniform(),
-                   Initialiser::zeros(), tf32};
+                   Initialiser::zeros(), tf32, true, measured};
     s.conv = std::make_unique<Conv2d>(slab, prefix + "." + std::to_string(i), c);
-    s.relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::relu());
     stages_.push_back(std::move(s));
   }
 }
@@ -20,19 +19,17 @@ ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, int
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   for (Stage& s : stages_) {
     s.input = x;
-    s.conv_out = s.conv->forward(ctx, x);
-    x = s.relu->forward(ctx, s.conv_out);
+    x = s.output = s.conv->forward(ctx, x);
   }
   return x;
 }
 
 ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
-  STREHL_REQUIRE(stages_.back().conv_out.data && dy.dims == stages_.back().conv_out.dims,
+  STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
-                 stages_.back().conv_out.dims.str());
+                 stages_.back().output.dims.str());
   for (int i = int(stages_.size()) - 1; i >= 0; --i) {
     Stage& s = stages_[i];
-    dy = s.relu->backward(ctx, s.conv_out, dy);
     dy = s.conv->backward(ctx, s.input, dy, i > 0 ? InputGrad::compute : input_grad, param_grad);
   }
   return dy;

@@ -58,6 +58,15 @@ ConstTensor ElementwiseActivation::backward(const Context& ctx, ConstTensor x, C
 
 namespace strehl::nn {
 
+void relu_gradient_from_output(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dx) {
+  STREHL_REQUIRE(y.dims == dy.dims && y.dims == dx.dims, "ReLU backward: shapes ", y.dims.str(), ", ", dy.dims.str(),
+                 " and ", dx.dims.str(), " differ");
+  const float* py = y.data;
+  const float* pg = dy.data;
+  float* po = dx.data;
+  for_each(ctx, y.dims.count(), [=] STREHL_HD(int64_t i) { po[i] = py[i] > 0.f ? pg[i] : 0.f; });
+}
+
 void add_tensors(const Context& ctx, ConstTensor a, ConstTensor b, Tensor out) {
   STREHL_REQUIRE(a.dims == b.dims && a.dims == out.dims, "add: shapes ", a.dims.str(), ", ", b.dims.str(), " and ",
                  out.dims.str(), " differ");

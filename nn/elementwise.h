@@ -30,6 +30,8 @@ class ElementwiseActivation {
 
 namespace strehl::nn {
 
+// dx = dy [y > 0] from a ReLU's output y (the same mask as from its input), for fused epilogues.
+void relu_gradient_from_output(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dx);
 // out = a + b (two gradients meeting at one tensor); out may alias a or b.
 void add_tensors(const Context& ctx, ConstTensor a, ConstTensor b, Tensor out);
 

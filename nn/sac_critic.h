@@ -19,6 +19,7 @@ struct TwinCriticConfig {
   int layers = 2;  // conv + ReLU stages before the output conv (the authors' num_layers_critic)
   int grid_px = 40;
   bool tf32 = false;
+  bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
 };
 
 class TwinCritic {

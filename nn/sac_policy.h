@@ -14,6 +14,7 @@
 #include <memory>
 
 #include "nn/conv_relu_stack.h"
+#include "nn/elementwise.h"
 
 namespace strehl::nn {
 
@@ -26,6 +27,7 @@ struct GaussianPolicyConfig {
   float tanh_epsilon = 1e-5f;
   Initialiser head_weight_init = Initialiser::zeros();  // the paper; tests pass a random init
   bool tf32 = false;
+  bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
 };
 
 struct PolicyNoise {

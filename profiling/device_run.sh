@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -103,6 +103,16 @@ for step in $steps; do
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
       bash profiling/ncu.sh loop "loop frame" "$OUT/ncu_loop" 2>&1 | tail -2
       find "$OUT" -name "*.ncu-rep" -delete ;;
+    sac-quick)  # the SAC update's speed after a change: GPU parity cases, bench sac (measured / heuristic algorithms), PyTorch
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity*:*Sac*Parity*:*Sac*Gpu*:*Critic*Gpu*:*Policy*Gpu*' 2>&1 | tail -4
+      export STREHL_CACHE="$OUT/cache"
+      for m in fp32 tf32; do
+        .devbuild/strehl bench sac --set sac.math=$m --runs 300 --warmup 30 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -v calibration
+      done
+      .devbuild/strehl bench sac --set sac.conv_algorithms=heuristic --runs 200 --warmup 20 --frames 10 2>&1 | grep "SAC update"
+      .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
+      rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
     critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator), fp32 and TF32
       for m in fp32 tf32; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m \

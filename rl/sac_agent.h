@@ -38,6 +38,7 @@ struct SacConfig {
   double initial_alpha = 0.2;
   double entropy_factor = 1.0;
   bool tf32 = false;  // GPU convolutions on TF32 tensor cores
+  bool measured_algorithms = false;  // GPU convolutions' cuDNN algorithms chosen by timing them
   uint32_t seed = 1;  // weights: policy 2 seed, critic 2 seed + 1 (slab initialiser); noise: seed
 };
 

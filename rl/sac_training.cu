@@ -23,6 +23,7 @@ SacConfig agent_config(const SacConfigSection& s, uint32_t seed) {
   c.actor_lr = c.critic_lr = c.alpha_lr = s.learning_rate;
   c.initial_alpha = s.initial_alpha;
   c.tf32 = s.math == "tf32";
+  c.measured_algorithms = s.conv_algorithms == "measured";
   c.seed = seed;
   return c;
 }

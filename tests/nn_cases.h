@@ -93,6 +93,12 @@ inline std::vector<LayerCase> layer_cases() {
       {"conv3x3_stride1_pad1_bias", conv({3, 4, 3, 1, 1, true}), {2, 3, 6, 5}},
       {"conv4x4_stride2_pad1", conv({2, 3, 4, 2, 1, false}), {2, 2, 8, 8}},
       {"conv2x2_stride3_pad0_bias", conv({3, 2, 2, 3, 0, true}), {3, 3, 7, 8}},
+      // one output channel at stride 1: the GPU's batched-GEMM tap formulation (the SAC heads)
+      {"conv3x3_to_one_channel_bias", conv({5, 1, 3, 1, 1, true}), {3, 5, 6, 7}},
+      {"conv2x2_to_one_channel_pad0", conv({3, 1, 2, 1, 0, false}), {2, 3, 5, 4}},
+      // the SAC trunks' fused bias + ReLU (4 x 4 planes: the four-wide pass)
+      {"conv3x3_bias_relu_fused", conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true}),
+       {2, 3, 4, 4}, false, 1e-3f},
       {"deconv4x4_stride2_pad1_bias", transposed({3, 2, 4, 2, 1, true}), {2, 3, 4, 4}},
       {"deconv3x3_stride1_pad0", transposed({2, 3, 3, 1, 0, false}), {2, 2, 3, 4}},
       {"deconv4x4_stride2_pad1_to_1x1", transposed({4, 3, 4, 2, 1, false}), {3, 4, 1, 1}},

@@ -42,6 +42,38 @@ TEST(nnLayers, ConvMatchesDirectSum) {
     }
 }
 
+// The GPU's one-output-channel formulation (tap_convolution.h), run on the CPU, against Conv2d's
+// im2col path: forward, input gradient and weight gradient, with and without padding.
+TEST(nnLayers, TapConvolutionMatchesTheConvolution) {
+  auto ctx = strehl::testing::cpu_context();
+  for (int padding : {1, 0}) {
+    const TapGeometry g{3, 5, 6, 7, 3, padding};
+    ParameterSlab slab;
+    Conv2d conv(slab, "conv", {g.channels, 1, 3, 1, padding, true, Initialiser::normal(0.f, 1.f),
+                               Initialiser::constant(0.3f)});
+    slab.allocate(*ctx);
+    slab.initialise(4);
+    const Dims xd{g.n, g.channels, g.h, g.w};
+    auto x = testing::random_values(xd.count(), 6);
+    ConstTensor y = conv.forward(*ctx, {x.data(), xd});
+    auto dy = testing::random_values(y.dims.count(), 7);
+    slab.zero_grad();
+    ConstTensor dx = conv.backward(*ctx, {x.data(), xd}, {dy.data(), y.dims});
+    const float* w = slab.value(slab.find("conv.weight"));
+    const float* dw = slab.grad(slab.find("conv.weight"));
+    ASSERT_EQ(y.dims, (Dims{g.n, 1, g.out_h(), g.out_w()}));
+
+    std::vector<float> taps(g.taps_count()), partials(g.partials_count()), ty(y.dims.count()), tdx(xd.count());
+    std::vector<float> tdw(g.channels * 9, 0.f);
+    const float bias = 0.3f;
+    tap_conv_forward(*ctx, g, x.data(), w, &bias, taps.data(), ty.data());
+    tap_conv_backward(*ctx, g, x.data(), w, dy.data(), taps.data(), partials.data(), tdw.data(), tdx.data());
+    for (int64_t i = 0; i < y.dims.count(); ++i) ASSERT_NEAR(ty[i], y.data[i], 1e-5) << "padding " << padding << ", y " << i;
+    for (int64_t i = 0; i < xd.count(); ++i) ASSERT_NEAR(tdx[i], dx.data[i], 1e-5) << "padding " << padding << ", dx " << i;
+    for (int i = 0; i < g.channels * 9; ++i) ASSERT_NEAR(tdw[i], dw[i], 1e-4) << "padding " << padding << ", dw " << i;
+  }
+}
+
 TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
   testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
 }

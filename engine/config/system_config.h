@@ -219,6 +219,8 @@ struct SacConfigSection {
   double reward_scale = 10.0;
   double penalty_weight = 1e-5; // neighbour penalty per volt^2 (the paper: 1e-5 at M = 9, 1e-4 at M = 0)
   std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
+  // cuDNN algorithm choice: measured (timed once per shape, as PyTorch's cudnn.benchmark) or heuristic
+  std::string conv_algorithms = "measured";
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -235,6 +237,8 @@ struct SacConfigSection {
     v.field("reward_scale", reward_scale, "reward scale", v.positive());
     v.field("penalty_weight", penalty_weight, "neighbour penalty weight per volt^2", v.range(0.0, 1e6));
     v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
+    v.field("conv_algorithms", conv_algorithms, "cuDNN algorithms of the SAC networks: timed once per shape, or heuristic",
+            v.one_of({"measured", "heuristic"}));
     v.section("change", change);
   }
 };

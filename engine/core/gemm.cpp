@@ -41,6 +41,24 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
   else C.noalias() += alpha * (A * B);
 }
 
+void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+                  const float* a, int lda, int64_t stride_a, const float* b, int ldb, int64_t stride_b, float beta,
+                  float* c, int ldc, int64_t stride_c, int batch) {
+  if (m == 0 || n == 0 || batch == 0) return;
+  if (ctx.on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
+    STREHL_CUBLAS_CHECK(cublasSgemmStridedBatched(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a),
+                                                  op(trans_b), m, n, k, &alpha, a, lda, stride_a, b, ldb, stride_b,
+                                                  &beta, c, ldc, stride_c, batch));
+#endif
+    return;
+  }
+  for (int i = 0; i < batch; ++i)
+    gemm(ctx, trans_a, trans_b, m, n, k, alpha, a + i * stride_a, lda, b + i * stride_b, ldb, beta, c + i * stride_c,
+         ldc);
+}
+
 void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k,
                           const cfloat* a, int lda, int64_t stride_a, const cfloat* b, int ldb, int64_t stride_b,
                           cfloat* c, int ldc, int64_t stride_c, int batch) {
