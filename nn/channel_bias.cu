@@ -1,5 +1,6 @@
 #include "nn/channel_bias.h"
 
+#include "engine/core/gemm.h"
 #include "kernels/launch.h"
 #if defined(__CUDACC__)
 #include <cub/block/block_reduce.cuh>
@@ -15,11 +16,21 @@ STREHL_HD inline float biased(float v, float b) {
 }
 
 template <bool Relu>
-void bias_pass(const Context& ctx, Tensor y, const float* bias) {
+void bias_pass(const Context& ctx, Tensor y, const float* bias, bool channels_last) {
   float* out = y.data;
   const int channels = y.dims.c;
   const int64_t plane = y.dims.plane(), count = y.dims.count();
   const bool has_bias = bias != nullptr;
+  if (channels_last && count < (int64_t(1) << 31)) {
+    for_each(ctx, count, [=] STREHL_HD(int64_t i) {
+      out[i] = biased<Relu>(out[i], has_bias ? bias[int(i) % channels] : 0.f);
+    });
+    return;
+  }
+  if (channels_last) {
+    for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased<Relu>(out[i], has_bias ? bias[i % channels] : 0.f); });
+    return;
+  }
   if (plane % 4 == 0 && count < (int64_t(1) << 31)) {
     const int quads_per_plane = int(plane / 4);
     for_each(ctx, count / 4, [=] STREHL_HD(int64_t q) {
@@ -33,9 +44,18 @@ void bias_pass(const Context& ctx, Tensor y, const float* bias) {
   for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased<Relu>(out[i], has_bias ? bias[i / plane % channels] : 0.f); });
 }
 
-void add_channel_bias(const Context& ctx, Tensor y, const float* bias) { bias_pass<false>(ctx, y, bias); }
+void add_channel_bias(const Context& ctx, Tensor y, const float* bias, bool channels_last) {
+  bias_pass<false>(ctx, y, bias, channels_last);
+}
 
-void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias) { bias_pass<true>(ctx, y, bias); }
+void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool channels_last) {
+  bias_pass<true>(ctx, y, bias, channels_last);
+}
+
+void accumulate_channel_sums_channels_last(const Context& ctx, ConstTensor dy, const float* ones, float* db) {
+  const int rows = int(dy.dims.count() / dy.dims.c);
+  gemm(ctx, Transpose::no, Transpose::no, dy.dims.c, 1, rows, 1.f, dy.data, dy.dims.c, ones, rows, 1.f, db, dy.dims.c);
+}
 
 #if defined(__CUDACC__)
 namespace {

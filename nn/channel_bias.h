@@ -5,12 +5,15 @@
 
 namespace strehl::nn {
 
-// y[n, c, h, w] += bias[c]
-void add_channel_bias(const Context& ctx, Tensor y, const float* bias);
+// y[n, c, h, w] += bias[c]; channels_last: y stored NHWC.
+void add_channel_bias(const Context& ctx, Tensor y, const float* bias, bool channels_last = false);
 // y[n, c, h, w] = max(y[n, c, h, w] + bias[c], 0) in one pass; bias may be null (ReLU only).
-void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias);
+void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool channels_last = false);
 // db[c] += sum over (n, h, w) of dy[n, c, h, w]. GPU: one block per channel, float partial sums in
 // a fixed order (deterministic); CPU: double accumulation.
 void accumulate_channel_sums(const Context& ctx, ConstTensor dy, float* db);
+// The same for dy stored NHWC: db += dy (c x n h w, column-major) * ones, one GEMM (cuBLAS / Eigen);
+// ones: n h w floats equal to 1.
+void accumulate_channel_sums_channels_last(const Context& ctx, ConstTensor dy, const float* ones, float* db);
 
 }  // namespace strehl::nn

@@ -2,6 +2,7 @@
 
 #include "engine/core/gemm.h"
 #include "nn/channel_bias.h"
+#include "nn/channels_last.h"
 #include "nn/elementwise.h"
 #include "nn/im2col.h"
 
@@ -27,38 +28,78 @@ void Conv2d::check_input(Dims x) const {
 
 ConvolutionShape Conv2d::shape(Dims x) const {
   return {x, config_.out_channels, config_.kernel, config_.kernel, config_.stride, config_.padding, config_.tf32,
-          false, config_.measured};
+          config_.channels_last, config_.measured};
 }
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }
 
+void Conv2d::cpu_forward(const Context& ctx, ConstTensor x, float* y) {
+  const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
+                       config_.padding};
+  const int64_t rows = g.rows(), cols = g.columns();
+  const Dims yd = output_dims(x.dims);
+  float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + config_.out_channels) * cols));
+  float* result = columns + rows * cols;  // (out, n, oh, ow)
+  im2col(ctx, g, x.data, columns);
+  // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
+  gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
+       slab_.value(weight_), int(rows), 0.f, result, int(cols));
+  cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
+}
+
+void Conv2d::cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx) {
+  const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
+                       config_.padding};
+  const int64_t rows = g.rows(), cols = g.columns();
+  const int out = config_.out_channels;
+  float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + out) * cols));
+  float* dy_cnhw = columns + rows * cols;
+  nchw_to_cnhw(ctx, dy.dims.n, out, dy.dims.plane(), dy.data, dy_cnhw);
+  if (dw) {
+    im2col(ctx, g, x.data, columns);
+    // dw (out x rows) += dy (out x cols) * columns^T
+    gemm(ctx, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols), dy_cnhw, int(cols),
+         1.f, dw, int(rows));
+  }
+  if (!dx) return;
+  // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
+  gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols), slab_.value(weight_),
+       int(rows), 0.f, columns, int(cols));
+  col2im(ctx, g, columns, dx);
+}
+
+const float* Conv2d::cudnn_weight(const Context& ctx) {
+  if (!config_.channels_last) return slab_.value(weight_);
+  const Conv2dConfig& c = config_;
+  Tensor krsc = weight_krsc_.resize(ctx, {c.out_channels, c.kernel, c.kernel, c.in_channels});
+  kcrs_to_krsc(ctx, c.out_channels, c.in_channels, c.kernel, c.kernel, slab_.value(weight_), krsc.data);
+  return krsc.data;
+}
+
 ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
-  const float* w = slab_.value(weight_);
+  const bool last = config_.channels_last;
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
-    tap_conv_forward(ctx, g, x.data, w, nullptr, taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
+    tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
+                     taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
   } else if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
-    cudnn_.forward(ctx, x.data, w, y.data, 0.f);
+    cudnn_.forward(ctx, x.data, cudnn_weight(ctx), y.data, 0.f);
+  } else if (last) {  // the CPU computes in NCHW between two layout copies
+    Tensor xc = cpu_input_.resize(ctx, x.dims), yc = cpu_output_.resize(ctx, y.dims);
+    nhwc_to_nchw(ctx, x.dims, x.data, xc.data);
+    cpu_forward(ctx, xc, yc.data);
+    nchw_to_nhwc(ctx, y.dims, yc.data, y.data);
   } else {
-    const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
-                         config_.padding};
-    const int64_t rows = g.rows(), cols = g.columns();
-    float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + config_.out_channels) * cols));
-    float* result = columns + rows * cols;  // (out, n, oh, ow)
-    im2col(ctx, g, x.data, columns);
-    // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
-    gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols), w,
-         int(rows), 0.f, result, int(cols));
-    cnhw_to_nchw(ctx, y.dims.n, y.dims.c, y.dims.plane(), result, y.data);
+    cpu_forward(ctx, x, y.data);
   }
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
   if (config_.relu)
-    add_channel_bias_relu(ctx, y, bias);
+    add_channel_bias_relu(ctx, y, bias, last);
   else if (bias)
-    add_channel_bias(ctx, y, bias);
+    add_channel_bias(ctx, y, bias, last);
   return y;
 }
 
@@ -74,43 +115,52 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
     relu_gradient_from_output(ctx, output_.view(), dy, dz);
     dy = dz;
   }
-  const float* w = slab_.value(weight_);
-  float* dw = slab_.grad(weight_);
+  const bool last = config_.channels_last;
   const bool params = param_grad == ParamGrad::accumulate;
-  if (bias_ >= 0 && params) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
+  float* dw = params ? slab_.grad(weight_) : nullptr;
+  if (bias_ >= 0 && params) {
+    if (last && dy.dims.c > 1) {
+      const int64_t rows = dy.dims.count() / dy.dims.c;
+      if (ones_.dims().count() != rows) fill_ones(ctx, ones_.resize(ctx, {1, 1, 1, int(rows)}));
+      accumulate_channel_sums_channels_last(ctx, dy, ones_.view().data, slab_.grad(bias_));
+    } else {
+      accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
+    }
+  }
   Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     float* shifted = taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data;
     float* partials = tap_partials_.resize(ctx, {g.n, g.kernel * g.kernel, 1, g.channels}).data;
-    tap_conv_backward(ctx, g, x.data, w, dy.data, shifted, partials, params ? dw : nullptr, dx.data);
+    tap_conv_backward(ctx, g, x.data, slab_.value(weight_), dy.data, shifted, partials, dw, dx.data);
     return dx;
   }
   if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
-    if (params) cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
-    if (dx.data) cudnn_.backward_data(ctx, w, dy.data, dx.data, 0.f);
+    if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
+      const Conv2dConfig& c = config_;
+      Tensor g = weight_grad_krsc_.resize(ctx, {c.out_channels, c.kernel, c.kernel, c.in_channels});
+      cudnn_.backward_filter(ctx, x.data, dy.data, g.data, 0.f);
+      add_krsc_to_kcrs(ctx, c.out_channels, c.in_channels, c.kernel, c.kernel, g.data, dw);
+    } else if (dw) {
+      cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
+    }
+    // The KRSC copy of the last forward is still current: the weights do not change in between.
+    if (dx.data) cudnn_.backward_data(ctx, last ? weight_krsc_.view().data : slab_.value(weight_), dy.data, dx.data, 0.f);
     return dx;
   }
-  const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
-                       config_.padding};
-  const int64_t rows = g.rows(), cols = g.columns();
-  const int out = config_.out_channels;
-  float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + out) * cols));
-  float* dy_cnhw = columns + rows * cols;
-  nchw_to_cnhw(ctx, dy.dims.n, out, dy.dims.plane(), dy.data, dy_cnhw);
-  if (params) {
-    im2col(ctx, g, x.data, columns);
-    // dw (out x rows) += dy (out x cols) * columns^T
-    gemm(ctx, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols), dy_cnhw, int(cols),
-         1.f, dw, int(rows));
+  if (!last) {
+    cpu_backward(ctx, x, dy, dw, dx.data);
+    return dx;
   }
-  if (!dx.data) return dx;
-  // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
-  gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols), w, int(rows), 0.f,
-       columns, int(cols));
-  col2im(ctx, g, columns, dx.data);
+  Tensor xc = cpu_input_.resize(ctx, x.dims), dyc = cpu_output_.resize(ctx, dy.dims);
+  nhwc_to_nchw(ctx, x.dims, x.data, xc.data);
+  nhwc_to_nchw(ctx, dy.dims, dy.data, dyc.data);
+  Tensor dxc{};
+  if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
+  cpu_backward(ctx, xc, dyc, dw, dxc.data);
+  if (dx.data) nchw_to_nhwc(ctx, x.dims, dxc.data, dx.data);
   return dx;
 }
 

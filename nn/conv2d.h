@@ -24,6 +24,10 @@ struct Conv2dConfig {
   bool tf32 = false;  // GPU only: TF32 tensor cores (the CPU path is always fp32)
   bool relu = false;  // fused ReLU epilogue
   bool measured = false;  // GPU only: cuDNN algorithms chosen by timing them (cudnnFind), not heuristics
+  // Input, output and their gradients stored NHWC (channels_last.h); the weights stay KCRS. On the
+  // GPU cuDNN's NHWC kernels (TF32 tensor cores' layout) run on a KRSC copy of the weights; the CPU
+  // computes in NCHW between layout copies.
+  bool channels_last = false;
 };
 
 class Conv2d {
@@ -42,12 +46,19 @@ class Conv2d {
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
+  void cpu_forward(const Context& ctx, ConstTensor x, float* y);                        // NCHW
+  void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
+  const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }
-  TapGeometry tap_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding}; }
+  TapGeometry tap_geometry(Dims x) const {
+    return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last};
+  }
   ParameterSlab& slab_;
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
+  TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
+  TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last (CPU): NCHW copies
   CudnnConvolution cudnn_;
 };
 

@@ -1,22 +1,29 @@
 #include "nn/conv_relu_stack.h"
 
+#include "nn/channels_last.h"
+
 namespace strehl::nn {
 
 ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count,
-                             bool tf32, bool measured)
-    : width_(width) {
+                             bool tf32, bool measured, bool channels_last)
+    : width_(width), channels_last_(channels_last) {
   STREHL_REQUIRE(count >= 1 && width >= 1 && in_channels >= 1, "conv stack '", prefix, "': ", count, " stages of width ",
                  width, " on ", in_channels, " channels; all must be >= 1");
   for (int i = 0; i < count; ++i) {
     Stage s;
     Conv2dConfig c{i == 0 ? in_channels : width, width, 3, 1, 1, true, Initialiser::xavier_uniform(),
-                   Initialiser::zeros(), tf32, true, measured};
+                   Initialiser::zeros(), tf32, true, measured, channels_last};
     s.conv = std::make_unique<Conv2d>(slab, prefix + "." + std::to_string(i), c);
     stages_.push_back(std::move(s));
   }
 }
 
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
+  if (channels_last_) {
+    Tensor t = input_nhwc_.resize(ctx, x.dims);
+    nchw_to_nhwc(ctx, x.dims, x.data, t.data);
+    x = t;
+  }
   for (Stage& s : stages_) {
     s.input = x;
     x = s.output = s.conv->forward(ctx, x);
@@ -31,6 +38,11 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
   for (int i = int(stages_.size()) - 1; i >= 0; --i) {
     Stage& s = stages_[i];
     dy = s.conv->backward(ctx, s.input, dy, i > 0 ? InputGrad::compute : input_grad, param_grad);
+  }
+  if (channels_last_ && dy.data) {
+    Tensor t = input_grad_nchw_.resize(ctx, dy.dims);
+    nhwc_to_nchw(ctx, dy.dims, dy.data, t.data);
+    dy = t;
   }
   return dy;
 }

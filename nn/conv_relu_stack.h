@@ -15,9 +15,11 @@ namespace strehl::nn {
 class ConvReluStack {
  public:
   // `count` stages: in_channels -> width, then width -> width. Xavier-uniform weights, zero biases.
-  // tf32 and measured: as Conv2dConfig's.
+  // tf32, measured: as Conv2dConfig's. channels_last: the stages run NHWC (Conv2dConfig); the
+  // stack takes an NCHW input (copied to NHWC) and returns an NHWC output, and its input gradient
+  // comes back NCHW.
   ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count, bool tf32,
-                bool measured = false);
+                bool measured = false, bool channels_last = false);
 
   // The last stage's ReLU output, valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);
@@ -32,7 +34,9 @@ class ConvReluStack {
     ConstTensor input, output;  // of the last forward (output: after the ReLU)
   };
   int width_;
+  bool channels_last_;
   std::vector<Stage> stages_;
+  TensorStorage input_nhwc_, input_grad_nchw_;
 };
 
 }  // namespace strehl::nn

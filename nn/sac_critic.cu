@@ -11,10 +11,11 @@ TwinCritic::TwinCritic(ParameterSlab& slab, const TwinCriticConfig& config) : sl
   for (int k = 0; k < 2; ++k) {
     Stack& s = stacks_[k];
     s.trunk = std::make_unique<ConvReluStack>(slab, names[k], config.state_channels + 1, config.hidden,
-                                              config.layers, config.tf32, config.measured);
+                                              config.layers, config.tf32, config.measured, config.channels_last);
     s.out = std::make_unique<Conv2d>(slab, std::string(names[k]) + "." + std::to_string(config.layers),
                                      Conv2dConfig{config.hidden, 1, 3, 1, 1, true, Initialiser::xavier_uniform(),
-                                                  Initialiser::zeros(), config.tf32, false, config.measured});
+                                                  Initialiser::zeros(), config.tf32, false, config.measured,
+                                                  config.channels_last});
   }
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }

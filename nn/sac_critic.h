@@ -20,6 +20,7 @@ struct TwinCriticConfig {
   int grid_px = 40;
   bool tf32 = false;
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
+  bool channels_last = false;  // trunks and heads on NHWC activations (Conv2dConfig::channels_last)
 };
 
 class TwinCritic {

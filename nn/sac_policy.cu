@@ -20,18 +20,18 @@ GaussianPolicy::GaussianPolicy(ParameterSlab& slab, const GaussianPolicyConfig& 
     : slab_(slab),
       config_(config),
       trunk_(slab, "pi_list", config.state_channels, config.hidden, config.layers, config.tf32,
-             config.measured) {
+             config.measured, config.channels_last) {
   STREHL_REQUIRE(config.grid_px >= 1, "policy: grid of ", config.grid_px, " px must be >= 1");
   STREHL_REQUIRE(config.log_std_min < config.log_std_max, "policy: log_std clamp [", config.log_std_min, ", ",
                  config.log_std_max, "] is empty");
   const int h = config.hidden;
   mean_head_ = std::make_unique<Conv2d>(
       slab, "mean_out", Conv2dConfig{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::zeros(), config.tf32, false,
-                                   config.measured});
+                                   config.measured, config.channels_last});
   log_std_head_ = std::make_unique<Conv2d>(
       slab, "log_std_out",
       Conv2dConfig{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::constant(-1.f), config.tf32, false,
-                   config.measured});
+                   config.measured, config.channels_last});
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }
 

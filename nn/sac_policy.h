@@ -28,6 +28,7 @@ struct GaussianPolicyConfig {
   Initialiser head_weight_init = Initialiser::zeros();  // the paper; tests pass a random init
   bool tf32 = false;
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
+  bool channels_last = false;  // trunk and heads on NHWC activations (Conv2dConfig::channels_last)
 };
 
 struct PolicyNoise {

@@ -110,6 +110,10 @@ for step in $steps; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 300 --warmup 30 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -v calibration
       done
       .devbuild/strehl bench sac --set sac.conv_algorithms=heuristic --runs 200 --warmup 20 --frames 10 2>&1 | grep "SAC update"
+      for m in tf32 fp32; do  # channels-last activations (sac.layout: nhwc)
+        .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=$m --runs 300 --warmup 30 --frames 20 --out "$OUT/sac_nhwc_$m" \
+          2>&1 | grep -E "SAC update|steps|frame"
+      done
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;

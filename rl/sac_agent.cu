@@ -25,9 +25,10 @@ SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, con
   policy.grid_px = grid_px;
   policy.tf32 = config.tf32;
   policy.measured = config.measured_algorithms;
+  policy.channels_last = config.channels_last;
   policy_ = std::make_unique<nn::GaussianPolicy>(policy_slab_, policy);
   const nn::TwinCriticConfig critic{config.state_channels, config.critic_hidden, config.critic_layers, grid_px,
-                                    config.tf32, config.measured_algorithms};
+                                    config.tf32, config.measured_algorithms, config.channels_last};
   critic_ = std::make_unique<nn::TwinCritic>(critic_slab_, critic);
   target_ = std::make_unique<nn::TwinCritic>(target_slab_, critic);
   log_alpha_ = alpha_slab_.add_parameter("log_alpha", Shape{},

@@ -39,6 +39,7 @@ struct SacConfig {
   double entropy_factor = 1.0;
   bool tf32 = false;  // GPU convolutions on TF32 tensor cores
   bool measured_algorithms = false;  // GPU convolutions' cuDNN algorithms chosen by timing them
+  bool channels_last = false;        // the networks' activations NHWC (cuDNN's tensor-core layout)
   uint32_t seed = 1;  // weights: policy 2 seed, critic 2 seed + 1 (slab initialiser); noise: seed
 };
 

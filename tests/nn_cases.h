@@ -96,6 +96,16 @@ inline std::vector<LayerCase> layer_cases() {
       // one output channel at stride 1: the GPU's batched-GEMM tap formulation (the SAC heads)
       {"conv3x3_to_one_channel_bias", conv({5, 1, 3, 1, 1, true}), {3, 5, 6, 7}},
       {"conv2x2_to_one_channel_pad0", conv({3, 1, 2, 1, 0, false}), {2, 3, 5, 4}},
+      // channels-last (NHWC) activations: cuDNN's NHWC kernels on the GPU, NCHW between copies on the CPU
+      {"conv3x3_bias_relu_channels_last",
+       conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true, false, true}),
+       {2, 3, 4, 4}, false, 1e-3f},
+      {"conv4x4_stride2_channels_last",
+       conv({2, 3, 4, 2, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, false, false, true}),
+       {2, 2, 8, 8}},
+      {"conv3x3_to_one_channel_channels_last",
+       conv({5, 1, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, false, false, true}),
+       {3, 5, 6, 7}},
       // the SAC trunks' fused bias + ReLU (4 x 4 planes: the four-wide pass)
       {"conv3x3_bias_relu_fused", conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true}),
        {2, 3, 4, 4}, false, 1e-3f},

@@ -501,46 +501,69 @@ TEST(SacUpdate, CheckpointRoundTripsAndRefusesAnotherGridWidthOrMask) {
   std::remove(path.c_str());
 }
 
+// Two updates and both kinds of action of a tiny agent: losses, actions and every slab.
+struct AgentRun {
+  std::vector<float> losses, actions;
+  std::vector<std::vector<double>> slabs;
+};
+AgentRun run_two_updates(const Context& ctx, const SacConfig& config, const HostBatch& host) {
+  TestAgent t(ctx, config);
+  const DeviceBatch batch(ctx, host);
+  AgentRun r;
+  for (int k = 0; k < 2; ++k) {
+    t.agent.update(batch.view());
+    const SacLosses l = t.agent.read_losses();
+    r.losses.insert(r.losses.end(), {l.critic, l.q1, l.q2, l.actor, l.alpha_loss, l.alpha});
+  }
+  Buffer<float> action(ctx, {int64_t(host.size) * kPlane});
+  const nn::Dims s{host.size, kSacChannels, kSacGrid, kSacGrid};
+  for (bool deterministic : {false, true}) {
+    t.agent.act({batch.states.data(), s}, deterministic, action.data());
+    auto a = action.download();
+    r.actions.insert(r.actions.end(), a.begin(), a.end());
+  }
+  for (auto slab : {&SacAgent::policy_slab, &SacAgent::critic_slab, &SacAgent::target_slab, &SacAgent::alpha_slab})
+    r.slabs.push_back(flatten(weights_of((t.agent.*slab)())));
+  return r;
+}
+
+void expect_same_runs(const AgentRun& a, const AgentRun& b, const std::string& what) {
+  using testing::relative_l2;
+  for (size_t i = 0; i < b.losses.size(); ++i)
+    EXPECT_NEAR(a.losses[i], b.losses[i], 1e-4 * std::max(1e-2f, std::fabs(b.losses[i]))) << what << ": loss " << i;
+  EXPECT_LT(relative_l2(a.actions, b.actions), nn::testing::kLayerParity) << what;
+  const char* names[] = {"policy", "critic", "target", "log_alpha"};
+  for (int k = 0; k < 4; ++k) {
+    std::vector<float> g(a.slabs[k].begin(), a.slabs[k].end()), c(b.slabs[k].begin(), b.slabs[k].end());
+    EXPECT_LT(relative_l2(g, c), nn::testing::kLayerParity) << what << ": " << names[k];
+  }
+}
+
+// The channels-last networks (sac.layout: nhwc) compute the same update as the NCHW ones.
+TEST(SacUpdate, ChannelsLastMatchesNchw) {
+  auto cpu = testing::cpu_context();
+  SacConfig last = tiny_config();
+  last.channels_last = true;
+  const HostBatch host = random_batch(4, 50);
+  expect_same_runs(run_two_updates(*cpu, last, host), run_two_updates(*cpu, tiny_config(), host), "channels-last");
+}
+
 // ---- GPU against CPU ----
 
 TEST(SacParity, TwoUpdatesAndActions) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
-  using testing::relative_l2;
-  const SacConfig config = tiny_config();
   const HostBatch host = random_batch(4, 50);
-  auto run = [&](const Context& ctx) {
-    TestAgent t(ctx, config);
-    const DeviceBatch batch(ctx, host);
-    std::vector<float> losses;
-    for (int k = 0; k < 2; ++k) {
-      t.agent.update(batch.view());
-      const SacLosses l = t.agent.read_losses();
-      losses.insert(losses.end(), {l.critic, l.q1, l.q2, l.actor, l.alpha_loss, l.alpha});
+  const AgentRun reference = run_two_updates(*cpu, tiny_config(), host);
+  // The GPU in each formulation: NCHW or NHWC, heuristic or measured cuDNN algorithms.
+  for (bool last : {false, true})
+    for (bool measured : {false, true}) {
+      SacConfig config = tiny_config();
+      config.channels_last = last;
+      config.measured_algorithms = measured;
+      expect_same_runs(run_two_updates(*gpu, config, host), reference,
+                       std::string(last ? "nhwc" : "nchw") + (measured ? ", measured" : ", heuristic"));
     }
-    Buffer<float> action(ctx, {int64_t(host.size) * kPlane});
-    const nn::Dims s{host.size, kSacChannels, kSacGrid, kSacGrid};
-    std::vector<float> actions;
-    for (bool deterministic : {false, true}) {
-      t.agent.act({batch.states.data(), s}, deterministic, action.data());
-      auto a = action.download();
-      actions.insert(actions.end(), a.begin(), a.end());
-    }
-    std::vector<std::vector<double>> slabs;
-    for (auto slab : {&SacAgent::policy_slab, &SacAgent::critic_slab, &SacAgent::target_slab, &SacAgent::alpha_slab})
-      slabs.push_back(flatten(weights_of((t.agent.*slab)())));
-    return std::tuple{losses, actions, slabs};
-  };
-  const auto [gpu_losses, gpu_actions, gpu_slabs] = run(*gpu);
-  const auto [cpu_losses, cpu_actions, cpu_slabs] = run(*cpu);
-  for (size_t i = 0; i < cpu_losses.size(); ++i)
-    EXPECT_NEAR(gpu_losses[i], cpu_losses[i], 1e-4 * std::max(1e-2f, std::fabs(cpu_losses[i]))) << "loss " << i;
-  EXPECT_LT(relative_l2(gpu_actions, cpu_actions), nn::testing::kLayerParity);
-  const char* names[] = {"policy", "critic", "target", "log_alpha"};
-  for (int k = 0; k < 4; ++k) {
-    std::vector<float> g(gpu_slabs[k].begin(), gpu_slabs[k].end()), c(cpu_slabs[k].begin(), cpu_slabs[k].end());
-    EXPECT_LT(relative_l2(g, c), nn::testing::kLayerParity) << names[k];
-  }
 }
 
 }  // namespace

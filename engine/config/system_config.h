@@ -221,6 +221,8 @@ struct SacConfigSection {
   std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
   // cuDNN algorithm choice: measured (timed once per shape, as PyTorch's cudnn.benchmark) or heuristic
   std::string conv_algorithms = "measured";
+  // activations' memory layout: nchw, or nhwc (channels-last, the layout of cuDNN's TF32 tensor-core kernels)
+  std::string layout = "nchw";
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -239,6 +241,7 @@ struct SacConfigSection {
     v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
     v.field("conv_algorithms", conv_algorithms, "cuDNN algorithms of the SAC networks: timed once per shape, or heuristic",
             v.one_of({"measured", "heuristic"}));
+    v.field("layout", layout, "SAC networks' activation layout: nchw, or nhwc (channels-last)", v.one_of({"nchw", "nhwc"}));
     v.section("change", change);
   }
 };
