@@ -8,8 +8,6 @@
 
 namespace strehl::nn {
 
-// Four consecutive elements per thread when the plane allows (one channel index per four elements,
-// 32-bit index arithmetic): the 64-bit division per element made these passes compute-bound.
 template <bool Relu>
 STREHL_HD inline float biased(float v, float b) {
   return Relu ? (v + b > 0.f ? v + b : 0.f) : v + b;
@@ -21,6 +19,8 @@ void bias_pass(const Context& ctx, Tensor y, const float* bias, bool channels_la
   const int channels = y.dims.c;
   const int64_t plane = y.dims.plane(), count = y.dims.count();
   const bool has_bias = bias != nullptr;
+  // 32-bit index arithmetic where the count allows, and in NCHW four consecutive elements (one
+  // channel) per thread: a 64-bit division per element made these passes compute-bound.
   if (channels_last && count < (int64_t(1) << 31)) {
     for_each(ctx, count, [=] STREHL_HD(int64_t i) {
       out[i] = biased<Relu>(out[i], has_bias ? bias[int(i) % channels] : 0.f);
