@@ -43,8 +43,10 @@ void bench_conv(const BenchConvOptions& o) {
     const char* name;
     int in, out;
   };
-  const Layer layers[] = {{"policy.0 10->64", 10, 64}, {"critic.0 11->64", 11, 64}, {"hidden 64->64", 64, 64},
-                          {"head 64->1", 64, 1}};
+  // The first layers also with their inputs zero-padded to 12 and 16 channels: whether NHWC
+  // tensor-core kernels want a channel count that is a multiple of 4 or 8.
+  const Layer layers[] = {{"policy.0 10->64", 10, 64}, {"critic.0 11->64", 11, 64}, {"first 12->64", 12, 64},
+                          {"first 16->64", 16, 64}, {"hidden 64->64", 64, 64}, {"head 64->1", 64, 1}};
   std::printf("bench conv: batch %d, %d x %d, 3 x 3, %d runs each, %s\n", B, G, G, o.runs,
               describe_device(ctx.device()).c_str());
   std::unique_ptr<CsvWriter> csv;
