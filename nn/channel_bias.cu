@@ -21,17 +21,15 @@ void bias_pass(const Context& ctx, Tensor y, const float* bias, bool channels_la
   const bool has_bias = bias != nullptr;
   // 32-bit index arithmetic where the count allows, and in NCHW four consecutive elements (one
   // channel) per thread: a 64-bit division per element made these passes compute-bound.
-  if (channels_last && count < (int64_t(1) << 31)) {
+  const bool narrow = count < (int64_t(1) << 31);
+  if (channels_last) {
     for_each(ctx, count, [=] STREHL_HD(int64_t i) {
-      out[i] = biased<Relu>(out[i], has_bias ? bias[int(i) % channels] : 0.f);
+      const int64_t c = narrow ? int(i) % channels : i % channels;
+      out[i] = biased<Relu>(out[i], has_bias ? bias[c] : 0.f);
     });
     return;
   }
-  if (channels_last) {
-    for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased<Relu>(out[i], has_bias ? bias[i % channels] : 0.f); });
-    return;
-  }
-  if (plane % 4 == 0 && count < (int64_t(1) << 31)) {
+  if (plane % 4 == 0 && narrow) {
     const int quads_per_plane = int(plane / 4);
     for_each(ctx, count / 4, [=] STREHL_HD(int64_t q) {
       const int j = int(q);

@@ -132,7 +132,8 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     float* shifted = taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data;
-    float* partials = tap_partials_.resize(ctx, {g.n, g.kernel * g.kernel, 1, g.channels}).data;
+    // NHWC accumulates dw in one GEMM; NCHW sums per-sample partials
+    float* partials = last ? nullptr : tap_partials_.resize(ctx, {g.n, g.kernel * g.kernel, 1, g.channels}).data;
     tap_conv_backward(ctx, g, x.data, slab_.value(weight_), dy.data, shifted, partials, dw, dx.data);
     return dx;
   }

@@ -61,10 +61,8 @@ namespace strehl::nn {
 void relu_gradient_from_output(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dx) {
   STREHL_REQUIRE(y.dims == dy.dims && y.dims == dx.dims, "ReLU backward: shapes ", y.dims.str(), ", ", dy.dims.str(),
                  " and ", dx.dims.str(), " differ");
-  const float* py = y.data;
-  const float* pg = dy.data;
-  float* po = dx.data;
-  for_each(ctx, y.dims.count(), [=] STREHL_HD(int64_t i) { po[i] = py[i] > 0.f ? pg[i] : 0.f; });
+  // relu(x) > 0 exactly where x > 0, so ReLU's own backward takes the output in place of the input.
+  activation_backward(ctx, ActivationKind::relu, 0.f, y.dims.count(), y.data, y.data, dy.data, dx.data);
 }
 
 void add_tensors(const Context& ctx, ConstTensor a, ConstTensor b, Tensor out) {

@@ -29,7 +29,8 @@ struct TapGeometry {
 void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, const float* w, const float* bias,
                       float* taps, float* y);
 // dw (accumulated) and dx (overwritten) may each be null; shifted: taps_count() floats, partials:
-// partials_count() floats of scratch (the per-sample weight gradients, summed in a fixed order).
+// partials_count() floats of scratch (the per-sample weight gradients, summed in a fixed order;
+// unused, may be null, when channels_last).
 void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x, const float* w, const float* dy,
                        float* shifted, float* partials, float* dw, float* dx);
 
