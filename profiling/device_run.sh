@@ -115,6 +115,7 @@ for step in $steps; do
           2>&1 | grep -E "SAC update|steps|frame"
       done
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
+      .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
     critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator), fp32 and TF32
