@@ -32,7 +32,7 @@ void ConvTranspose2d::check_input(Dims x) const {
 
 ConvolutionShape ConvTranspose2d::adjoint_shape(Dims x) const {
   return {output_dims(x), config_.in_channels, config_.kernel, config_.kernel, config_.stride, config_.padding,
-          config_.tf32};
+          config_.tf32, false, config_.measured};
 }
 
 ConvGeometry ConvTranspose2d::adjoint_geometry(Dims x) const {

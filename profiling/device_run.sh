@@ -122,7 +122,10 @@ for step in $steps; do
       for m in fp32 tf32; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m \
           --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
-      done ;;
+      done
+      # Every cuDNN convolution (U-Net included) with measured algorithms: is cuDNN's batch-1 guess the cost?
+      STREHL_CUDNN_FIND=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 3000 --warmup 300 \
+        --out "$OUT/critical_path_fp32_find" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log" ;;
     reproduce-quick)  # strehl reproduce --quick, resumable: call again on the warm machine to go on where it stopped
       STREHL_CACHE="$PWD/.devstate/cache" timeout ${REPRODUCE_SECONDS:-560} .devbuild/strehl reproduce --quick \
         --out .devstate/reproduce 2>&1 | grep -v ETA | tail -30
