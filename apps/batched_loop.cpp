@@ -51,7 +51,7 @@ LoopOutcome run_batched_loop(Session& session, const LoopSpec& spec, JsonObject 
     if (uses_unet) {
       STREHL_REQUIRE(!config.control.unet.empty(), "controller '", spec.controller,
                      "' needs control.unet: the folder of a strehl train-unet run (--set control.unet=DIR)");
-      unet = std::make_unique<UNetReconstructor>(ctx, cal.calibration, env.wfs(), read_trained_unet(config.control.unet, config.control.unet_math == "tf32"),
+      unet = std::make_unique<UNetReconstructor>(ctx, cal.calibration, env.wfs(), read_trained_unet(config.control.unet, config.control),
                                                  envs);
       meta.set("unet", config.control.unet);
     }

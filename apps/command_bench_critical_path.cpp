@@ -44,7 +44,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   TrainedUNet unet;  // untrained: no checkpoint
   unet.net.base_width = config.unet.base_width;
   unet.net.levels = config.unet.levels;
-  unet.net.tf32 = config.control.unet_math == "tf32";
+  set_loop_inference(unet.net, config.control);
   unet.input_scale = unet.input_max = unet.label_scale = 1.0;
   SacTrainingSpec spec;
   spec.agents = 1;
@@ -69,9 +69,10 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   };
   const Summary eager = time_control(false);
   const Summary graph = gpu ? time_control(true) : eager;
-  std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s; linear; SAC policy width %d, "
-              "%s), 1 env, %s\n", config.unet.base_width, config.unet.levels, config.control.unet_math.c_str(), config.sac.hidden,
-              config.sac.math.c_str(), describe_device(ctx.device()).c_str());
+  std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s, %s convolutions; linear; "
+              "SAC policy width %d, %s), 1 env, %s\n", config.unet.base_width, config.unet.levels,
+              config.control.unet_math.c_str(), config.control.unet_conv.c_str(), config.sac.hidden, config.sac.math.c_str(),
+              describe_device(ctx.device()).c_str());
   std::printf("  build: %s\n", kBuildDescription);
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})
     if (gpu || label[0] == 'e')

@@ -2,7 +2,9 @@
 // and its inference latency at batch 1 in eval mode with the paper's protocol (timed runs after a
 // warm-up; median, mean, std, p99), each run timed with CUDA events; then the critical path's networks,
 // U-Net (4 x 64 x 64) + SAC policy (10 x 40 x 40, deterministic action) at batch 1, eager and
-// replayed as one CUDA graph. A benchmark, never a test.
+// replayed as one CUDA graph. The training step runs in unet.math; the batch-1 runs as the loop's
+// U-Net does (control.unet_math, control.unet_conv), on a copy of the same initial weights.
+// A benchmark, never a test.
 #include <algorithm>
 #include <cmath>
 #include <iostream>
@@ -15,6 +17,7 @@
 #include "nn/loss.h"
 #include "nn/sac_policy.h"
 #include "nn/unet.h"
+#include "rl/unet_reconstructor.h"
 
 namespace strehl::cli {
 
@@ -66,20 +69,26 @@ void bench_nn(const BenchNnOptions& o) {
   }
   const Summary train = summarise(train_ms);
 
-  net.set_training(false);
+  nn::UNetConfig loop_config = config;
+  set_loop_inference(loop_config, s.config.control);
+  nn::ParameterSlab loop_slab;
+  nn::UNet loop_net(loop_slab, loop_config);
+  loop_slab.allocate(ctx);
+  loop_slab.initialise(1);
+  loop_net.set_training(false);
   auto one = Buffer<float>::from_host(ctx, {1, 4, px, px}, uniform(size_t(4) * px * px, 3));
-  for (int i = 0; i < warmup; ++i) net.forward(ctx, {one.data(), {1, 4, px, px}});
+  for (int i = 0; i < warmup; ++i) loop_net.forward(ctx, {one.data(), {1, 4, px, px}});
   std::vector<double> infer_us;
   for (int i = 0; i < runs; ++i) {
     timer.start();
-    net.forward(ctx, {one.data(), {1, 4, px, px}});
+    loop_net.forward(ctx, {one.data(), {1, 4, px, px}});
     infer_us.push_back(1e3 * timer.stop_ms());
   }
   const Summary infer = summarise(infer_us);
 
   // The critical path's networks at batch 1: U-Net then the policy's mean action, eager and as a graph.
   nn::GaussianPolicyConfig policy_config;
-  policy_config.tf32 = config.tf32;
+  policy_config.tf32 = loop_config.tf32;
   nn::ParameterSlab policy_slab;
   nn::GaussianPolicy policy(policy_slab, policy_config);
   policy_slab.allocate(ctx);
@@ -89,7 +98,7 @@ void bench_nn(const BenchNnOptions& o) {
   policy.set_mask(policy_mask.data());
   auto state = Buffer<float>::from_host(ctx, {1, 10, G, G}, uniform(size_t(10) * G * G, 4));
   auto critical_path = [&] {
-    net.forward(ctx, {one.data(), {1, 4, px, px}});
+    loop_net.forward(ctx, {one.data(), {1, 4, px, px}});
     policy.deterministic_action(ctx, {state.data(), {1, 10, G, G}});
   };
   auto time_path = [&](bool graph) {
@@ -110,6 +119,8 @@ void bench_nn(const BenchNnOptions& o) {
               describe_device(ctx.device()).c_str());
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
               train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
+  std::printf("  batch 1 as in the loop: %s convolutions, %s\n", s.config.control.unet_math.c_str(),
+              s.config.control.unet_conv.c_str());
   std::printf("  inference, batch 1, eval, no graph: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
               infer.median, infer.mean, infer.std, infer.p99, runs, warmup);
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", path_eager}, {"CUDA graph", path_graph}})
@@ -121,11 +132,12 @@ void bench_nn(const BenchNnOptions& o) {
     CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
     csv.row({"unet_train_step_batch" + std::to_string(B) + "_" + s.config.unet.math, device_name(ctx.device()), csv_value(train.median),
              csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
-    csv.row({"unet_inference_batch1", device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
+    const std::string loop = "_" + s.config.control.unet_math + "_" + s.config.control.unet_conv;
+    csv.row({"unet_inference_batch1" + loop, device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
              csv_value(infer.std), csv_value(infer.p99), "us", csv_value(runs)});
-    csv.row({"unet_policy_batch1_eager", device_name(ctx.device()), csv_value(path_eager.median), csv_value(path_eager.mean),
+    csv.row({"unet_policy_batch1_eager" + loop, device_name(ctx.device()), csv_value(path_eager.median), csv_value(path_eager.mean),
              csv_value(path_eager.std), csv_value(path_eager.p99), "us", csv_value(runs)});
-    csv.row({"unet_policy_batch1_graph", device_name(ctx.device()), csv_value(path_graph.median), csv_value(path_graph.mean),
+    csv.row({"unet_policy_batch1_graph" + loop, device_name(ctx.device()), csv_value(path_graph.median), csv_value(path_graph.mean),
              csv_value(path_graph.std), csv_value(path_graph.p99), "us", csv_value(runs)});
   }
 }

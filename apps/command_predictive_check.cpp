@@ -99,7 +99,7 @@ void run_predictive_check(const PredictiveCheckOptions& o) {
   const bool uses_unet = controller != "linear";
   STREHL_REQUIRE(!uses_unet || !s.config.control.unet.empty(), "predictive-check: control.controller '", controller,
                  "' needs control.unet: the folder of a strehl train-unet run (--set control.unet=DIR)");
-  const TrainedUNet trained = uses_unet ? read_trained_unet(s.config.control.unet, s.config.control.unet_math == "tf32") : TrainedUNet{};
+  const TrainedUNet trained = uses_unet ? read_trained_unet(s.config.control.unet, s.config.control) : TrainedUNet{};
   const TrainedUNet* unet = uses_unet ? &trained : nullptr;
   std::vector<Run> runs;
   for (int delay : {0, 1, 2})

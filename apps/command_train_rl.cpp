@@ -77,7 +77,7 @@ void run_train_rl(const TrainRlOptions& o) {
   const bool uses_unet = config.control.controller != "linear";
   STREHL_REQUIRE(!uses_unet || !config.control.unet.empty(), "control.controller '", config.control.controller,
                  "' needs control.unet: the folder of a strehl train-unet run (--set control.unet=DIR)");
-  const TrainedUNet trained = uses_unet ? read_trained_unet(config.control.unet, config.control.unet_math == "tf32") : TrainedUNet{};
+  const TrainedUNet trained = uses_unet ? read_trained_unet(config.control.unet, config.control) : TrainedUNet{};
   SacTraining training(env, cal.calibration, uses_unet ? &trained : nullptr, spec);
   const std::string load_dir = !o.resume.empty() ? o.resume : o.evaluate;
   for (int a = 0; a < o.seeds && !load_dir.empty(); ++a) training.agent(a).load(agent_file(load_dir + "/agents", a));

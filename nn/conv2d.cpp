@@ -33,18 +33,19 @@ ConvolutionShape Conv2d::shape(Dims x) const {
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }
 
-void Conv2d::cpu_forward(const Context& ctx, ConstTensor x, float* y) {
+void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y) {
   const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
   const Dims yd = output_dims(x.dims);
   float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + config_.out_channels) * cols));
-  float* result = columns + rows * cols;  // (out, n, oh, ow)
+  // (out, n, oh, ow); at batch 1 that is already NCHW, so the product lands in y.
+  float* result = yd.n == 1 ? y : columns + rows * cols;
   im2col(ctx, g, x.data, columns);
   // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
   gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
        slab_.value(weight_), int(rows), 0.f, result, int(cols));
-  cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
+  if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }
 
 void Conv2d::cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx) {
@@ -84,16 +85,16 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
-  } else if (ctx.on_gpu()) {
+  } else if (ctx.on_gpu() && (!config_.gemm || last)) {  // `gemm` is NCHW only
     cudnn_.prepare(ctx, shape(x.dims));
     cudnn_.forward(ctx, x.data, cudnn_weight(ctx), y.data, 0.f);
   } else if (last) {  // the CPU computes in NCHW between two layout copies
     Tensor xc = cpu_input_.resize(ctx, x.dims), yc = cpu_output_.resize(ctx, y.dims);
     nhwc_to_nchw(ctx, x.dims, x.data, xc.data);
-    cpu_forward(ctx, xc, yc.data);
+    gemm_forward(ctx, xc, yc.data);
     nchw_to_nhwc(ctx, y.dims, yc.data, y.data);
   } else {
-    cpu_forward(ctx, x, y.data);
+    gemm_forward(ctx, x, y.data);
   }
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
   if (config_.relu)

@@ -1,6 +1,6 @@
 // 2-D convolution (PyTorch nn.Conv2d, NCHW, cross-correlation, square kernel, symmetric padding).
 // y[n,o] = sum_c w[o,c] * x[n,c] + b[o].  Gradients: dx = conv^T(dy, w); dw[o,c] += x[n,c] (*) dy[n,o];
-// db[o] += sum dy[n,o]. GPU: cuDNN. CPU: im2col of the whole batch, one GEMM, a permute to NCHW.
+// db[o] += sum dy[n,o]. GPU: cuDNN. CPU (and GPU forward with `gemm`): im2col of the whole batch, one GEMM, a permute to NCHW.
 // GPU layers to one output channel at stride 1 (the SAC heads) run as a batched GEMM and a tap sum
 // instead (tap_convolution.h): cuDNN is slow on that shape.
 // With `relu`, the layer is y = max(conv + b, 0) with bias and ReLU in one pass (the SAC trunks),
@@ -28,6 +28,9 @@ struct Conv2dConfig {
   // GPU cuDNN's NHWC kernels (TF32 tensor cores' layout) run on a KRSC copy of the weights; the CPU
   // computes in NCHW between layout copies.
   bool channels_last = false;
+  // GPU, NCHW: forward as im2col + one cuBLAS GEMM (the CPU's formulation, strict fp32) instead of cuDNN. At
+  // batch 1 a layer is then a weight-streaming matrix product (the U-Net in the loop). Backward stays cuDNN.
+  bool gemm = false;
 };
 
 class Conv2d {
@@ -46,7 +49,7 @@ class Conv2d {
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
-  void cpu_forward(const Context& ctx, ConstTensor x, float* y);                        // NCHW
+  void gemm_forward(const Context& ctx, ConstTensor x, float* y);  // NCHW, im2col + GEMM, CPU or GPU
   void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }

@@ -44,7 +44,7 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const float* w = slab_.value(weight_);
-  if (ctx.on_gpu()) {
+  if (ctx.on_gpu() && !config_.gemm) {
     cudnn_.prepare(ctx, adjoint_shape(x.dims));
     cudnn_.backward_data(ctx, w, x.data, y.data, 0.f);
   } else {
@@ -52,8 +52,11 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
     const int64_t rows = g.rows(), cols = g.columns();  // rows = out k k, cols = n h w of x
     const int in = config_.in_channels;
     float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + in) * cols));
-    float* x_cnhw = columns + rows * cols;
-    nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, x_cnhw);
+    const float* x_cnhw = x.data;  // at batch 1 NCHW is CNHW
+    if (x.dims.n > 1) {
+      nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, columns + rows * cols);
+      x_cnhw = columns + rows * cols;
+    }
     // columns (rows x cols) = w^T (rows x in) * x (in x cols)
     gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), w, int(rows), 0.f,
          columns, int(cols));

@@ -15,7 +15,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
     Down& d = down_[i];
     const int in = i == 0 ? config.in_channels : config.width(i - 1);
     if (i > 0) d.leaky_relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::leaky_relu(0.2f));
-    d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init(), Initialiser::zeros(), config.tf32});
+    d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm});
     if (i > 0 && i < levels - 1) d.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", config.width(i), batch_norm_init());
   }
   for (int i = 0; i < levels; ++i) {
@@ -27,7 +27,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
     if (!innermost) u.concat = std::make_unique<ChannelConcat>();
     u.relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::relu());
     u.conv = std::make_unique<ConvTranspose2d>(slab, name + ".conv",
-                                               Conv2dConfig{in, out, 4, 2, 1, outermost, conv_init(), Initialiser::zeros(), config.tf32});
+                                               Conv2dConfig{in, out, 4, 2, 1, outermost, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm});
     if (outermost) u.tanh = std::make_unique<ElementwiseActivation>(ElementwiseActivation::tanh());
     else u.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", out, batch_norm_init());
   }

@@ -23,6 +23,8 @@ struct UNetConfig {
   int base_width = 64;  // the paper; tests use 4-8
   int levels = 6;       // 64 x 64 down to 1 x 1
   bool tf32 = false;    // GPU convolutions on TF32 tensor cores (default strict fp32)
+  bool measured = false;  // GPU: cuDNN algorithms by timing (Conv2dConfig::measured)
+  bool gemm = false;      // GPU forward as im2col + cuBLAS GEMM (Conv2dConfig::gemm): batch-1 inference
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };
 

@@ -98,6 +98,9 @@ for step in $steps; do
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
+      for f in measured gemm; do  # the loop's batch-1 U-Net in every formulation (control.unet_conv)
+        .devbuild/strehl bench nn --set control.unet_conv=$f --train-steps 3 --runs 3000 --warmup 300 2>&1 | tail -4 | tee -a "$OUT/bench_nn.log"
+      done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" ;;
     ncu)  # Nsight Compute counters of one SAC update (fp32 and TF32) and of the loop frame
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
@@ -123,9 +126,10 @@ for step in $steps; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m \
           --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
       done
-      # Every cuDNN convolution (U-Net included) with measured algorithms: is cuDNN's batch-1 guess the cost?
-      STREHL_CUDNN_FIND=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 3000 --warmup 300 \
-        --out "$OUT/critical_path_fp32_find" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log" ;;
+      for f in measured gemm; do  # the U-Net's other formulations (control.unet_conv)
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$f --runs 3000 \
+          --warmup 300 --out "$OUT/critical_path_fp32_$f" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
+      done ;;
     reproduce-quick)  # strehl reproduce --quick, resumable: call again on the warm machine to go on where it stopped
       STREHL_CACHE="$PWD/.devstate/cache" timeout ${REPRODUCE_SECONDS:-560} .devbuild/strehl reproduce --quick \
         --out .devstate/reproduce 2>&1 | grep -v ETA | tail -30

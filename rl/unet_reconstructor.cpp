@@ -11,9 +11,15 @@
 
 namespace strehl {
 
-TrainedUNet read_trained_unet(const std::string& dir, bool tf32) {
+void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
+  net.tf32 = loop.unet_math == "tf32";
+  net.measured = loop.unet_conv == "measured";
+  net.gemm = loop.unet_conv == "gemm";
+}
+
+TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop) {
   TrainedUNet t;
-  t.net.tf32 = tf32;
+  set_loop_inference(t.net, loop);
   t.checkpoint = dir + "/unet_best.safetensors";
   for (const char* file : {"/config.yaml", "/meta.json", "/unet_best.safetensors"})
     if (!std::filesystem::exists(dir + file))

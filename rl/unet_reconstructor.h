@@ -8,6 +8,7 @@
 
 #include "engine/calibration/calibration.h"
 #include "engine/calibration/grid_map.h"
+#include "engine/config/system_config.h"
 #include "engine/control/correction_source.h"
 #include "engine/optics/pupil_crops.h"
 #include "nn/unet.h"
@@ -20,9 +21,12 @@ struct TrainedUNet {
   nn::UNetConfig net;
   double input_scale = 0, input_max = 0, label_scale = 0;
 };
-// Reads DIR/config.yaml (unet section) and DIR/meta.json; throws naming what is missing. tf32: run the
-// network's GPU convolutions in TF32 (control.unet_math; the training's own math does not carry over).
-TrainedUNet read_trained_unet(const std::string& dir, bool tf32 = false);
+// Reads DIR/config.yaml (unet section) and DIR/meta.json; throws naming what is missing. The network's
+// GPU convolutions run as `loop` says (control.unet_math, control.unet_conv; the training's own math
+// does not carry over).
+TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop = {});
+// control.unet_math and control.unet_conv onto a network's configuration.
+void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop);
 
 // -split as a matrix ((n + 2) x n): -[F_hh ; pzt2tt], F_hh the HDDM block of the modal filter (the
 // filter is block-diagonal, so [v; 0] keeps no TT part through it) and pzt2tt the TT equivalent of v.

@@ -84,6 +84,10 @@ inline std::vector<LayerCase> layer_cases() {
       return std::make_unique<Adapted<ConvTranspose2d>>(s, "deconv", cfg);
     };
   };
+  auto with_gemm = [](Conv2dConfig c) {
+    c.gemm = true;
+    return c;
+  };
   auto activation = [](ActivationKind kind, float slope = 0.f) {
     return [kind, slope](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> {
       return std::make_unique<Adapted<ElementwiseActivation>>(kind, slope);
@@ -110,6 +114,11 @@ inline std::vector<LayerCase> layer_cases() {
       {"conv3x3_bias_relu_fused", conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true}),
        {2, 3, 4, 4}, false, 1e-3f},
       {"deconv4x4_stride2_pad1_bias", transposed({3, 2, 4, 2, 1, true}), {2, 3, 4, 4}},
+      // im2col + cuBLAS GEMM forwards on the GPU (Conv2dConfig::gemm; the loop's batch-1 U-Net), batch 1 and more
+      {"conv4x4_stride2_gemm_batch1", conv(with_gemm({3, 4, 4, 2, 1, false})), {1, 3, 8, 8}},
+      {"conv3x3_bias_gemm", conv(with_gemm({3, 2, 3, 1, 1, true})), {2, 3, 5, 6}},
+      {"deconv4x4_stride2_gemm_batch1", transposed(with_gemm({4, 3, 4, 2, 1, true})), {1, 4, 2, 2}},
+      {"deconv4x4_stride2_gemm", transposed(with_gemm({3, 2, 4, 2, 1, false})), {3, 3, 4, 4}},
       {"deconv3x3_stride1_pad0", transposed({2, 3, 3, 1, 0, false}), {2, 2, 3, 4}},
       {"deconv4x4_stride2_pad1_to_1x1", transposed({4, 3, 4, 2, 1, false}), {3, 4, 1, 1}},
       {"batch_norm_train",

@@ -121,6 +121,9 @@ struct ControlConfig {
   double gain_nl = 0.5;         // g_nl of the U-Net correction (the authors' 0.5 with linear, 0.7 alone)
   std::string unet = "";        // train-unet output folder (unet_best.safetensors, meta.json)
   std::string unet_math = "fp32";  // the U-Net's convolutions in the loop (GPU): fp32, or tf32 (reduced precision)
+  // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
+  // measured ones (timed once per shape), or im2col + cuBLAS GEMM (strict fp32; unet_math is ignored).
+  std::string unet_conv = "heuristic";
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
@@ -133,6 +136,7 @@ struct ControlConfig {
     v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("unet_math", unet_math, "U-Net inference math in the loop (GPU convolutions)", v.one_of({"fp32", "tf32"}));
+    v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop", v.one_of({"heuristic", "measured", "gemm"}));
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
