@@ -41,7 +41,7 @@ void bench_sac(const BenchSacOptions& o) {
   config.tau = sc.tau;
   config.tf32 = sc.math == "tf32";
   config.measured_algorithms = sc.conv_algorithms == "measured";
-  config.channels_last = sc.layout == "nhwc";
+  config.channels_last = sc.channels_last();
   SacAgent agent(ctx, config, G, d_mask.data());
   const size_t state = size_t(B) * C * G * G, map = size_t(B) * G * G;
   const auto states = Buffer<float>::from_host(ctx, {B, C, G, G}, uniform(state, 1, -1, 1));

@@ -24,12 +24,14 @@ bool measured_by_environment() {
 
 bool uses_tensor_cores(cudnnMathType_t m) { return m == CUDNN_TENSOR_OP_MATH || m == CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION; }
 
-// The fastest heuristic choice allowed by the math mode (strict fp32: no tensor cores), else the
-// always-supported algorithm 0.
+// The fastest choice (heuristic or measured) that is deterministic (no atomics: a run, a graph replay
+// and a rerun give the same bits) and allowed by the math mode (strict fp32: no tensor cores), else
+// the fallback, a deterministic algorithm every shape supports.
 template <class Perf, class Algo>
 Algo pick(const Perf* results, int count, bool tf32, Algo fallback) {
   for (int i = 0; i < count; ++i)
-    if (results[i].status == CUDNN_STATUS_SUCCESS && (tf32 || !uses_tensor_cores(results[i].mathType)))
+    if (results[i].status == CUDNN_STATUS_SUCCESS && results[i].determinism == CUDNN_DETERMINISTIC &&
+        (tf32 || !uses_tensor_cores(results[i].mathType)))
       return results[i].algo;
   return fallback;
 }
@@ -105,7 +107,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                    CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
-  p.data_algo = pick(data, found, s.tf32, CUDNN_CONVOLUTION_BWD_DATA_ALGO_0);
+  p.data_algo = pick(data, found, s.tf32, CUDNN_CONVOLUTION_BWD_DATA_ALGO_1);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataWorkspaceSize(h, p.w, p.y.get(), p.conv, p.x.get(), p.data_algo,
                                                                   &p.data_bytes));
 
@@ -116,7 +118,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
         h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
-  p.filter_algo = pick(filter, found, s.tf32, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_0);
+  p.filter_algo = pick(filter, found, s.tf32, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_1);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterWorkspaceSize(h, p.x.get(), p.y.get(), p.conv, p.w,
                                                                     p.filter_algo, &p.filter_bytes));
 }

@@ -3,7 +3,9 @@
 // algorithm once: cudnnFind*), cached for the last few shapes (a network
 // that acts at batch 1 and trains at batch 256 alternates between two). Strict fp32 (FMA math, no TF32) by default so that the GPU matches the CPU oracle to 1e-4;
 // ConvolutionShape::tf32 opts into TF32 tensor cores (10-bit mantissa products) for speed.
-// Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards.
+// Conv2d uses it directly; ConvTranspose2d uses the same convolution read backwards. Only
+// deterministic algorithms are chosen (the same bits on every run and graph replay; cuDNN's backward
+// algorithms 0 use atomics).
 #pragma once
 #include <memory>
 #include <string>

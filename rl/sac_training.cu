@@ -24,7 +24,7 @@ SacConfig agent_config(const SacConfigSection& s, uint32_t seed) {
   c.initial_alpha = s.initial_alpha;
   c.tf32 = s.math == "tf32";
   c.measured_algorithms = s.conv_algorithms == "measured";
-  c.channels_last = s.layout == "nhwc";
+  c.channels_last = s.channels_last();
   c.seed = seed;
   return c;
 }

@@ -57,6 +57,25 @@ TEST(nnParity, UNetTrainingAndEvalPasses) {
   }
 }
 
+// Every cuDNN algorithm chosen is deterministic: two training passes of the same U-Net on the same
+// data give the same bits (outputs, every gradient, running statistics).
+TEST(nnParity, GpuTrainingPassIsBitwiseRepeatable) {
+  STREHL_GPU_OR_SKIP(gpu);
+  UNetConfig config;
+  config.base_width = 8;
+  const Dims input{8, 4, 64, 64};
+  testing::LayerFactory factory = [config](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+    return std::make_unique<testing::UNetUnderTest>(slab, config);
+  };
+  auto x = testing::random_values(input.count(), 7, 0.f, 1.f);
+  auto dy = testing::random_values(input.count() / 4, 8);
+  auto first = testing::run_layer(*gpu, factory, input, x, dy), second = testing::run_layer(*gpu, factory, input, x, dy);
+  EXPECT_EQ(first.output, second.output);
+  EXPECT_EQ(first.input_grad, second.input_grad);
+  EXPECT_EQ(first.parameter_grads, second.parameter_grads);
+  EXPECT_EQ(first.states, second.states);
+}
+
 std::vector<float> loss_and_gradient(const Context& ctx, bool relative, const std::vector<float>& p,
                                      const std::vector<float>& y, const std::vector<float>& mask, Dims d) {
   auto bp = Buffer<float>::from_host(ctx, {d.count()}, p), by = Buffer<float>::from_host(ctx, {d.count()}, y);

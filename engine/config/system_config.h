@@ -123,7 +123,8 @@ struct ControlConfig {
   std::string unet_math = "fp32";  // the U-Net's convolutions in the loop (GPU): fp32, or tf32 (reduced precision)
   // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
   // measured ones (timed once per shape), or im2col + cuBLAS GEMM (strict fp32; unet_math is ignored).
-  std::string unet_conv = "heuristic";
+  // gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
+  std::string unet_conv = "gemm";
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
@@ -225,8 +226,11 @@ struct SacConfigSection {
   std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
   // cuDNN algorithm choice: measured (timed once per shape, as PyTorch's cudnn.benchmark) or heuristic
   std::string conv_algorithms = "measured";
-  // activations' memory layout: nchw, or nhwc (channels-last, the layout of cuDNN's TF32 tensor-core kernels)
-  std::string layout = "nchw";
+  // activations' memory layout: nchw, nhwc (channels-last, the layout of cuDNN's TF32 tensor-core kernels),
+  // or auto: nhwc with tf32, nchw with fp32 (measured on an H100: NHWC is 1.29x faster in TF32 and
+  // 1.51x slower in fp32, profiling/results/sac_speed.md)
+  std::string layout = "auto";
+  bool channels_last() const { return layout == "nhwc" || (layout == "auto" && math == "tf32"); }
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -245,7 +249,8 @@ struct SacConfigSection {
     v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
     v.field("conv_algorithms", conv_algorithms, "cuDNN algorithms of the SAC networks: timed once per shape, or heuristic",
             v.one_of({"measured", "heuristic"}));
-    v.field("layout", layout, "SAC networks' activation layout: nchw, or nhwc (channels-last)", v.one_of({"nchw", "nhwc"}));
+    v.field("layout", layout, "SAC networks' activation layout: auto, nchw, or nhwc (channels-last)",
+            v.one_of({"auto", "nchw", "nhwc"}));
     v.section("change", change);
   }
 };
