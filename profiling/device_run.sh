@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -106,6 +106,21 @@ for step in $steps; do
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
       bash profiling/ncu.sh loop "loop frame" "$OUT/ncu_loop" 2>&1 | tail -2
       find "$OUT" -name "*.ncu-rep" -delete ;;
+    verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for m in fp32 tf32; do
+        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "SAC update|frame"
+      done
+      .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 50 --warmup 5 --frames 20 2>&1 | tail -1
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
+      for m in fp32 tf32; do
+        .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m --runs 3000 --warmup 300 \
+          --out "$OUT/critical_path_$m" 2>&1 | grep -E "eager|graph" | tee -a "$OUT/critical_path.log"
+      done
+      .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear --set sac.math=tf32 --seeds 3 --baseline \
+        --frames ${RL_FRAMES:-1000} --set loop.window_frames=250 --set sac.explore_frames=500 --out "$OUT/rl" 2>&1 | grep -v ETA | tail -8
+      rm -rf "$OUT/rl/agents" ;;
     sac-quick)  # the SAC update's speed after a change: GPU parity cases, bench sac (measured / heuristic algorithms), PyTorch
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity*:*Sac*Parity*:*Sac*Gpu*:*Critic*Gpu*:*Policy*Gpu*' 2>&1 | tail -4
       export STREHL_CACHE="$OUT/cache"
