@@ -13,6 +13,7 @@
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
+#include "engine/core/nvtx_range.h"
 #include "engine/core/timer.h"
 #include "rl/sac_training.h"
 
@@ -60,7 +61,10 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
       loop.step_environment();
       ctx.synchronize();  // the camera image is ready: the latency starts here
       timer.start();
-      g.run(nullptr, nullptr, [&] { loop.control(); });
+      {
+        NvtxRange r("critical path");  // profiling/ncu.sh critical-path
+        g.run(nullptr, nullptr, [&] { loop.control(); });
+      }
       const double t = timer.stop_ms();
       if (i >= warmup) us.push_back(1e3 * t);
       loop.learn();

@@ -105,6 +105,7 @@ for step in $steps; do
     ncu)  # Nsight Compute counters of one SAC update (fp32 and TF32) and of the loop frame
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
       bash profiling/ncu.sh loop "loop frame" "$OUT/ncu_loop" 2>&1 | tail -2
+      STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_critical_path" 2>&1 | tail -2
       find "$OUT" -name "*.ncu-rep" -delete ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12

@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
 # Nsight Compute counters of the kernels inside one NVTX range of a named benchmark, in one command.
 # Usage: bash profiling/ncu.sh BENCH [RANGE] [OUT_DIR] [-- extra strehl bench arguments]
-#   BENCH: sim | loop | nn | sac; RANGE: an NVTX range (default per bench: "loop frame", "sac update").
+#   BENCH: sim | loop | nn | sac | critical-path; RANGE: an NVTX range (default per bench: "loop frame", "sac update").
 #   e.g. bash profiling/ncu.sh sac "sac update" runs/ncu -- --set sac.math=tf32
 # Writes OUT_DIR/BENCH.ncu-rep (open it in ncu-ui) and BENCH.csv (per kernel: duration, DRAM and SM
 # throughput, achieved occupancy). Few runs: ncu replays every kernel many times.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-BENCH=${1:?usage: ncu.sh sim|loop|nn|sac [RANGE] [OUT_DIR] [-- args]}
+BENCH=${1:?usage: ncu.sh sim|loop|nn|sac|critical-path [RANGE] [OUT_DIR] [-- args]}
 case $BENCH in
   sim|loop) range="loop frame"; runs=(--frames 2 --warmup 2 --envs 1) ;;
   nn) range="controller update"; runs=(--runs 2 --warmup 2 --train-steps 1) ;;
   sac) range="sac update"; runs=(--runs 1 --warmup 1 --frames 1) ;;
-  *) echo "ncu.sh: unknown benchmark '$BENCH' (allowed: sim, loop, nn, sac)" >&2; exit 2 ;;
+  critical-path) range="critical path"; runs=(--runs 1 --warmup 1) ;;  # eager, then the graph's kernels
+  *) echo "ncu.sh: unknown benchmark '$BENCH' (allowed: sim, loop, nn, sac, critical-path)" >&2; exit 2 ;;
 esac
 shift
 if [ $# -gt 0 ] && [ "$1" != "--" ]; then range=$1; shift; fi
