@@ -16,6 +16,12 @@ Conv2d::Conv2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig&
                  ", out ", c.out_channels, ", kernel ", c.kernel, ", stride ", c.stride, ", padding ", c.padding, ")");
   weight_ = slab.add_parameter(name + ".weight", {c.out_channels, c.in_channels, c.kernel, c.kernel}, c.weight_init);
   if (c.bias) bias_ = slab.add_parameter(name + ".bias", {c.out_channels}, c.bias_init);
+  STREHL_REQUIRE(!c.bf16 || (c.gemm && !c.channels_last), "conv '", name,
+                 "': bf16 forwards need the GEMM formulation (gemm) on NCHW activations");
+}
+
+void Conv2d::prepare_bf16(const Context& ctx) {
+  copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
 }
 
 void Conv2d::check_input(Dims x) const {
@@ -38,13 +44,24 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y) {
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
   const Dims yd = output_dims(x.dims);
-  float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + config_.out_channels) * cols));
-  // (out, n, oh, ow); at batch 1 that is already NCHW, so the product lands in y.
-  float* result = yd.n == 1 ? y : columns + rows * cols;
-  im2col(ctx, g, x.data, columns);
+  // The columns (rows x cols, float or bf16), then the product (out, n, oh, ow); at batch 1 that is
+  // already NCHW, so the product lands in y.
+  const int64_t column_bytes = (config_.bf16 ? sizeof(bfloat16_bits) : sizeof(float)) * rows * cols;
+  char* work = static_cast<char*>(ctx.scratch(column_bytes + sizeof(float) * config_.out_channels * cols));
+  float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
   // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
-  gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
-       slab_.value(weight_), int(rows), 0.f, result, int(cols));
+  if (config_.bf16) {
+    STREHL_REQUIRE(!weight_bf16_.empty(), "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_bf16()");
+    auto* columns = reinterpret_cast<bfloat16_bits*>(work);
+    im2col(ctx, g, x.data, columns);
+    gemm_bf16(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
+              weight_bf16_.data(), int(rows), 0.f, result, int(cols));
+  } else {
+    auto* columns = reinterpret_cast<float*>(work);
+    im2col(ctx, g, x.data, columns);
+    gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
+         slab_.value(weight_), int(rows), 0.f, result, int(cols));
+  }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }
 

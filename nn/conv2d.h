@@ -8,6 +8,7 @@
 #pragma once
 #include <string>
 
+#include "kernels/bfloat16.h"
 #include "nn/cudnn_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
@@ -31,6 +32,9 @@ struct Conv2dConfig {
   // GPU, NCHW: forward as im2col + one cuBLAS GEMM (the CPU's formulation, strict fp32) instead of cuDNN. At
   // batch 1 a layer is then a weight-streaming matrix product (the U-Net in the loop). Backward stays cuDNN.
   bool gemm = false;
+  // With gemm (and on the CPU): forward on bfloat16 weights and inputs, fp32 accumulation and output
+  // (the reduced-precision U-Net in the loop, control.unet_math: bf16). Needs prepare_bf16().
+  bool bf16 = false;
 };
 
 class Conv2d {
@@ -45,6 +49,8 @@ class Conv2d {
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute,
                        ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
+  // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
+  void prepare_bf16(const Context& ctx);
 
  private:
   void check_input(Dims x) const;
@@ -62,6 +68,7 @@ class Conv2d {
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last (CPU): NCHW copies
+  Buffer<bfloat16_bits> weight_bf16_;                            // bf16
   CudnnConvolution cudnn_;
 };
 

@@ -15,6 +15,7 @@ ConvTranspose2d::ConvTranspose2d(ParameterSlab& slab, const std::string& name, c
                  c.padding, ")");
   weight_ = slab.add_parameter(name + ".weight", {c.in_channels, c.out_channels, c.kernel, c.kernel}, c.weight_init);
   if (c.bias) bias_ = slab.add_parameter(name + ".bias", {c.out_channels}, c.bias_init);
+  STREHL_REQUIRE(!c.bf16 || c.gemm, "transposed conv '", name, "': bf16 forwards need the GEMM formulation (gemm)");
 }
 
 Dims ConvTranspose2d::output_dims(Dims x) const {
@@ -40,6 +41,10 @@ ConvGeometry ConvTranspose2d::adjoint_geometry(Dims x) const {
   return {y.n, y.c, y.h, y.w, config_.kernel, config_.kernel, config_.stride, config_.padding};
 }
 
+void ConvTranspose2d::prepare_bf16(const Context& ctx) {
+  copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
+}
+
 ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
@@ -51,15 +56,26 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
     const ConvGeometry g = adjoint_geometry(x.dims);
     const int64_t rows = g.rows(), cols = g.columns();  // rows = out k k, cols = n h w of x
     const int in = config_.in_channels;
-    float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * (rows + in) * cols));
+    // Scratch: the columns, x as CNHW, and with bf16 x rounded to bfloat16.
+    const int64_t floats = (rows + in) * cols, halves = config_.bf16 ? in * cols : 0;
+    float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * floats + sizeof(bfloat16_bits) * halves));
     const float* x_cnhw = x.data;  // at batch 1 NCHW is CNHW
     if (x.dims.n > 1) {
       nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, columns + rows * cols);
       x_cnhw = columns + rows * cols;
     }
     // columns (rows x cols) = w^T (rows x in) * x (in x cols)
-    gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), w, int(rows), 0.f,
-         columns, int(cols));
+    if (config_.bf16) {
+      STREHL_REQUIRE(!weight_bf16_.empty(), "transposed conv '", slab_.tensor(weight_).name,
+                     "': bf16 forward before prepare_bf16()");
+      auto* x_bf16 = reinterpret_cast<bfloat16_bits*>(columns + floats);
+      convert_to_bfloat16(ctx, in * cols, x_cnhw, x_bf16);
+      gemm_bf16(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_bf16, int(cols),
+                weight_bf16_.data(), int(rows), 0.f, columns, int(cols));
+    } else {
+      gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), w, int(rows), 0.f,
+           columns, int(cols));
+    }
     col2im(ctx, g, columns, y.data);
   }
   if (bias_ >= 0) add_channel_bias(ctx, y, slab_.value(bias_));

@@ -19,6 +19,8 @@ class ConvTranspose2d {
   ConstTensor forward(const Context& ctx, ConstTensor x);
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
   const Conv2dConfig& config() const { return config_; }
+  // bf16 layers (Conv2dConfig::bf16): copies the weights to bfloat16; again after every change to them.
+  void prepare_bf16(const Context& ctx);
 
  private:
   void check_input(Dims x) const;
@@ -29,6 +31,7 @@ class ConvTranspose2d {
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_;
+  Buffer<bfloat16_bits> weight_bf16_;  // bf16
   CudnnConvolution cudnn_;
 };
 

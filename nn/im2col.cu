@@ -4,7 +4,11 @@
 
 namespace strehl::nn {
 
-void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns) {
+STREHL_HD inline void store_as(float& out, float v) { out = v; }
+STREHL_HD inline void store_as(bfloat16_bits& out, float v) { out = to_bfloat16(v); }
+
+template <class T>
+void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, T* columns) {
   const int oh = g.out_h(), ow = g.out_w();
   const int64_t cols = g.columns();
   const ConvGeometry geo = g;
@@ -16,17 +20,25 @@ void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float
     const int64_t row = i / (int64_t(oh) * geo.n);
     const int kx = int(row % geo.kw), ky = int(row / geo.kw % geo.kh), c = int(row / (geo.kw * geo.kh));
     const int iy = y * geo.stride - geo.padding + ky;
-    float* out = columns + row * cols + (int64_t(n) * oh + y) * ow;
+    T* out = columns + row * cols + (int64_t(n) * oh + y) * ow;
     if (iy < 0 || iy >= geo.h) {
-      for (int x = 0; x < ow; ++x) out[x] = 0.f;
+      for (int x = 0; x < ow; ++x) store_as(out[x], 0.f);
       return;
     }
     const float* in = image + ((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w;
     for (int x = 0; x < ow; ++x) {
       const int ix = x * geo.stride - geo.padding + kx;
-      out[x] = ix >= 0 && ix < geo.w ? in[ix] : 0.f;
+      store_as(out[x], ix >= 0 && ix < geo.w ? in[ix] : 0.f);
     }
   });
+}
+
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns) {
+  im2col_into(ctx, g, image, columns);
+}
+
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns) {
+  im2col_into(ctx, g, image, columns);
 }
 
 void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image) {

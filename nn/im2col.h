@@ -5,6 +5,7 @@
 #include <cstdint>
 
 #include "engine/core/context.h"
+#include "kernels/bfloat16.h"
 
 namespace strehl::nn {
 
@@ -19,6 +20,8 @@ struct ConvGeometry {
 };
 
 void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns);
+// The same with the columns rounded to bfloat16 (the bf16 GEMM's input).
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns);
 // image = sum of the columns scattered back (written as a gather: no atomics, overwrites image).
 void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image);
 // (n, c, plane) <-> (c, n, plane)

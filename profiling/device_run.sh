@@ -115,8 +115,8 @@ for step in $steps; do
       done
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 50 --warmup 5 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
-      for m in fp32 tf32; do
-        .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m --runs 3000 --warmup 300 \
+      for m in fp32 bf16; do  # the U-Net on the GEMM formulation (the default), policy in fp32
+        .devbuild/strehl bench critical-path --set control.unet_math=$m --runs 3000 --warmup 300 \
           --out "$OUT/critical_path_$m" 2>&1 | grep -E "eager|graph" | tee -a "$OUT/critical_path.log"
       done
       .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear --set sac.math=tf32 --seeds 3 --baseline \
@@ -137,27 +137,30 @@ for step in $steps; do
       .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
-    critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator), fp32 and TF32
-      for m in fp32 tf32; do
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --set sac.math=$m \
+    critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator): fp32 and bf16 on
+                    # the GEMM formulation (the default), then cuDNN's formulations in fp32 and TF32
+      for m in fp32 bf16; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m \
           --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
       done
-      for f in measured gemm; do  # the U-Net's other formulations (control.unet_conv)
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$f --runs 3000 \
-          --warmup 300 --out "$OUT/critical_path_fp32_$f" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
+      for m in fp32 tf32; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=heuristic \
+          --set control.unet_math=$m --set sac.math=$m --runs 3000 --warmup 300 --out "$OUT/critical_path_cudnn_$m" 2>&1 \
+          | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
       done ;;
     reproduce-quick)  # strehl reproduce --quick, resumable: call again on the warm machine to go on where it stopped
       STREHL_CACHE="$PWD/.devstate/cache" timeout ${REPRODUCE_SECONDS:-560} .devbuild/strehl reproduce --quick \
         --out .devstate/reproduce 2>&1 | grep -v ETA | tail -30
       tar czf "$OUT/reproduce.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" --exclude="shard*" \
         -C .devstate reproduce ;;
-    unet-math)  # issue 4: closed-loop cost of TF32 U-Net inference, same seeds, on a U-Net already in .devstate
+    unet-math)  # issue 4: closed-loop cost of bf16 and TF32 U-Net inference, same seeds, on a U-Net already in .devstate
       U=$(ls -d .devstate/reproduce/unet-m9 .devstate/unet-m9 2>/dev/null | head -1)
       [ -n "$U" ] || { echo "unet-math: no trained U-Net in .devstate (run reproduce-quick or rl-m9 first)"; continue; }
-      for m in fp32 tf32; do
+      for m in fp32 bf16 tf32; do
+        f=gemm; [ $m = tf32 ] && f=heuristic  # TF32 is cuDNN's
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
           --set control.unet="$U" --set control.gain_nl=0.5 --set control.gain_hddm=0.4 --set control.gain_tt=0.4 \
-          --set control.unet_math=$m --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"
+          --set control.unet_math=$m --set control.unet_conv=$f --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"
       done ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;

@@ -2,6 +2,7 @@
 // initialisers, the losses and Adam (relative L2 under 1e-4 in fp32). Skipped without a GPU.
 #include "nn/loss.h"
 #include "tests/nn_cases.h"
+#include "tests/test_inputs.h"
 
 namespace strehl::nn {
 namespace {
@@ -74,6 +75,32 @@ TEST(nnParity, GpuTrainingPassIsBitwiseRepeatable) {
   EXPECT_EQ(first.input_grad, second.input_grad);
   EXPECT_EQ(first.parameter_grads, second.parameter_grads);
   EXPECT_EQ(first.states, second.states);
+}
+
+// The bf16 GEMM forwards (control.unet_math: bf16) on the GPU against the CPU's: both are fp32 sums of
+// the same bf16 products, so they agree to fp32 rounding. The U-Net in eval mode, batch 1 and 3.
+TEST(nnParity, Bf16UNetEvalFollowsTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  UNetConfig config;
+  config.base_width = 8;
+  config.gemm = config.bf16 = true;
+  auto eval = [&](const Context& ctx, Dims input, const std::vector<float>& x) {
+    ParameterSlab slab;
+    UNet net(slab, config);
+    slab.allocate(ctx);
+    slab.initialise(9);
+    net.set_training(false);
+    net.prepare_bf16(ctx);
+    auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
+    ConstTensor y = net.forward(ctx, {bx.data(), input});
+    return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));
+  };
+  for (int n : {1, 3}) {
+    const Dims input{n, 4, 64, 64};
+    auto x = testing::random_values(input.count(), 10 + n, 0.f, 1.f);
+    EXPECT_LT(relative_l2(eval(*gpu, input, x), eval(*cpu, input, x)), kLayerParity) << "batch " << n;
+  }
 }
 
 std::vector<float> loss_and_gradient(const Context& ctx, bool relative, const std::vector<float>& p,

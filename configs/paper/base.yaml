@@ -47,7 +47,8 @@ control:
   gain_hddm: 0.9         # the authors' best gain at M = 9, r0 = 0.12 (each m*_r*.yaml sets its own)
   gain_tt: 0.9
   tt_gain_factor: 1.0    # experiment 6: 0.1
-  unet_math: fp32        # the U-Net's GPU convolutions in the loop; tf32: reduced precision (its cost: strehl run both)
+  unet_math: fp32        # the U-Net's convolutions in the loop; bf16 / tf32: reduced precision (its cost: strehl run both)
+  unet_conv: gemm        # ... as im2col + cuBLAS GEMM (batch-1 weight streaming); heuristic / measured: cuDNN
   delay_frames: 2        # WFS exposure of frame k on the mirrors at frame k + 2
   clip_v: 1000.0
   filtered_modes: 100

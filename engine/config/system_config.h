@@ -120,9 +120,12 @@ struct ControlConfig {
   double tt_gain_factor = 1.0;  // scales the TT entries of z in the integration (experiment 6: 0.1)
   double gain_nl = 0.5;         // g_nl of the U-Net correction (the authors' 0.5 with linear, 0.7 alone)
   std::string unet = "";        // train-unet output folder (unet_best.safetensors, meta.json)
-  std::string unet_math = "fp32";  // the U-Net's convolutions in the loop (GPU): fp32, or tf32 (reduced precision)
+  // The U-Net's convolutions in the loop: fp32; tf32 (GPU, cuDNN formulations); or bf16 (bfloat16
+  // weights and inputs with fp32 sums, GEMM formulation, CPU and GPU alike). tf32 and bf16 are the
+  // reduced-precision modes: run them beside fp32 on the same seeds for their Strehl cost.
+  std::string unet_math = "fp32";
   // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
-  // measured ones (timed once per shape), or im2col + cuBLAS GEMM (strict fp32; unet_math is ignored).
+  // measured ones (timed once per shape), or im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only).
   // gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
   std::string unet_conv = "gemm";
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
@@ -136,7 +139,7 @@ struct ControlConfig {
     v.field("tt_gain_factor", tt_gain_factor, "factor on the TT gain", v.range(0.0, 10.0));
     v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
-    v.field("unet_math", unet_math, "U-Net inference math in the loop (GPU convolutions)", v.one_of({"fp32", "tf32"}));
+    v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
     v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop", v.one_of({"heuristic", "measured", "gemm"}));
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());

@@ -4,6 +4,7 @@
 #include <complex>
 
 #include "engine/core/buffer.h"
+#include "kernels/bfloat16.h"
 
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
@@ -39,6 +40,31 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
   else if (trans_a == Transpose::yes) C.noalias() += alpha * (A.transpose() * B);
   else if (trans_b == Transpose::yes) C.noalias() += alpha * (A * B.transpose());
   else C.noalias() += alpha * (A * B);
+}
+
+void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+               const uint16_t* a, int lda, const uint16_t* b, int ldb, float beta, float* c, int ldc) {
+  if (m == 0 || n == 0) return;
+  if (ctx.on_gpu()) {
+#ifdef STREHL_WITH_CUDA
+    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
+    STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
+                                     &alpha, a, CUDA_R_16BF, lda, b, CUDA_R_16BF, ldb, &beta, c, CUDA_R_32F, ldc,
+                                     CUBLAS_COMPUTE_32F, CUBLAS_GEMM_DEFAULT));
+#endif
+    return;
+  }
+  auto widen = [](const uint16_t* x, int64_t count) {
+    std::vector<float> out(static_cast<size_t>(count));
+    for (int64_t i = 0; i < count; ++i) out[size_t(i)] = from_bfloat16(x[i]);
+    return out;
+  };
+  // The extent BLAS reads: ld x (cols - 1) + rows.
+  const int a_rows = trans_a == Transpose::yes ? k : m, a_cols = trans_a == Transpose::yes ? m : k;
+  const int b_rows = trans_b == Transpose::yes ? n : k, b_cols = trans_b == Transpose::yes ? k : n;
+  const std::vector<float> wa = widen(a, int64_t(lda) * (a_cols - 1) + a_rows),
+                           wb = widen(b, int64_t(ldb) * (b_cols - 1) + b_rows);
+  gemm(ctx, trans_a, trans_b, m, n, k, alpha, wa.data(), lda, wb.data(), ldb, beta, c, ldc);
 }
 
 void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,

@@ -14,6 +14,12 @@ enum class Transpose { no, yes };
 void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const float* a,
           int lda, const float* b, int ldb, float beta, float* c, int ldc);
 
+// The same with A and B in bfloat16 (kernels/bfloat16.h) and C in fp32, products accumulated in fp32:
+// cuBLAS GemmEx on the GPU; on the CPU A and B widened to float and then Eigen (a product of two
+// bfloat16 values is exact in fp32, so both compute the same sums, in different orders).
+void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+               const uint16_t* a, int lda, const uint16_t* b, int ldb, float beta, float* c, int ldc);
+
 // Batched real products C_b = alpha op(A_b) op(B_b) + beta C_b, column-major, matrix b at base +
 // b * stride (a stride of 0 shares one matrix). cuBLAS SgemmStridedBatched (strict fp32) on the GPU,
 // Eigen per matrix on the CPU.
