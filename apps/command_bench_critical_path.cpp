@@ -7,6 +7,7 @@
 // is the same as a trained one's. Math: control.unet_math and sac.math (fp32 or tf32). Also the build
 // and the card. A benchmark, never a test.
 #include <cstdio>
+#include <optional>
 
 #include "apps/bench_support.h"
 #include "apps/calibration_options.h"
@@ -62,7 +63,9 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
       ctx.synchronize();  // the camera image is ready: the latency starts here
       timer.start();
       {
-        NvtxRange r("critical path");  // profiling/ncu.sh critical-path
+        // profiling/ncu.sh critical-path: the timed runs only (the first warm-up runs time cuDNN's algorithms)
+        std::optional<NvtxRange> r;
+        if (i >= warmup) r.emplace("critical path");
         g.run(nullptr, nullptr, [&] { loop.control(); });
       }
       const double t = timer.stop_ms();

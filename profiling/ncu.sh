@@ -12,7 +12,7 @@ case $BENCH in
   sim|loop) range="loop frame"; runs=(--frames 2 --warmup 2 --envs 1) ;;
   nn) range="controller update"; runs=(--runs 2 --warmup 2 --train-steps 1) ;;
   sac) range="sac update"; runs=(--runs 1 --warmup 1 --frames 1) ;;
-  critical-path) range="critical path"; runs=(--runs 1 --warmup 1) ;;  # eager, then the graph's kernels
+  critical-path) range="critical path"; runs=(--runs 1 --warmup 3) ;;  # eager, then the graph's kernels
   *) echo "ncu.sh: unknown benchmark '$BENCH' (allowed: sim, loop, nn, sac, critical-path)" >&2; exit 2 ;;
 esac
 shift
