@@ -119,10 +119,10 @@ constexpr double kLinearEnvFrameS = 90e-6;      // 87 us per env-frame at B = 64
 constexpr double kUNetEnvFrameS = 165e-6;       // 135 envs x 1000 frames in 21.8 s (unet_experiments_h100.md)
 constexpr double kRlFrameS = 2e-3;              // guess: env + U-Net + policy of a few envs, per frame (the
                                                 // frame is 0.5 ms more than its update: results/sac_h200.md)
-constexpr double kSacUpdateTf32S = 15.9e-3;     // one SAC update at batch 256, TF32, H200 (results/sac_speed.md);
-constexpr double kSacUpdateFp32S = 22.7e-3;     // strict fp32: the agents' updates run one after the other
+constexpr double kSacUpdateTf32S = 13.6e-3;     // one SAC update at batch 256, TF32 NHWC, H100 (results/sac_speed.md);
+constexpr double kSacUpdateFp32S = 26.1e-3;     // strict fp32: the agents' updates run one after the other
 constexpr double kTrialIterationS = 3e-3;       // guess: one reconstruction trial-iteration (batched)
-constexpr double kInferenceS = 1.5e-3;          // U-Net batch-1 inference (results/bench_nn_h200.md)
+constexpr double kInferenceS = 0.4e-3;          // U-Net batch-1 inference, GEMM formulation (results/critical_path_h100.md)
 
 std::string number_text(double v) {
   char buf[32];

@@ -5,6 +5,7 @@
 #include "nn/channels_last.h"
 #include "nn/elementwise.h"
 #include "nn/im2col.h"
+#include "nn/streamed_gemm.h"
 
 namespace strehl::nn {
 
@@ -16,12 +17,12 @@ Conv2d::Conv2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig&
                  ", out ", c.out_channels, ", kernel ", c.kernel, ", stride ", c.stride, ", padding ", c.padding, ")");
   weight_ = slab.add_parameter(name + ".weight", {c.out_channels, c.in_channels, c.kernel, c.kernel}, c.weight_init);
   if (c.bias) bias_ = slab.add_parameter(name + ".bias", {c.out_channels}, c.bias_init);
-  STREHL_REQUIRE(!c.bf16 || (c.gemm && !c.channels_last), "conv '", name,
-                 "': bf16 forwards need the GEMM formulation (gemm) on NCHW activations");
+  STREHL_REQUIRE(!(c.bf16 || c.streamed) || (c.gemm && !c.channels_last), "conv '", name,
+                 "': bf16 and streamed forwards need the GEMM formulation (gemm) on NCHW activations");
 }
 
-void Conv2d::prepare_bf16(const Context& ctx) {
-  copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
+void Conv2d::prepare_inference(const Context& ctx) {
+  if (config_.bf16) copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
 }
 
 void Conv2d::check_input(Dims x) const {
@@ -50,17 +51,20 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y) {
   char* work = static_cast<char*>(ctx.scratch(column_bytes + sizeof(float) * config_.out_channels * cols));
   float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
   // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
+  const int out = config_.out_channels;
   if (config_.bf16) {
-    STREHL_REQUIRE(!weight_bf16_.empty(), "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_bf16()");
+    STREHL_REQUIRE(!weight_bf16_.empty(), "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
     auto* columns = reinterpret_cast<bfloat16_bits*>(work);
     im2col(ctx, g, x.data, columns);
-    gemm_bf16(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
-              weight_bf16_.data(), int(rows), 0.f, result, int(cols));
+    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), weight_bf16_.data(), columns, result)))
+      gemm_bf16(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols),
+                weight_bf16_.data(), int(rows), 0.f, result, int(cols));
   } else {
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns);
-    gemm(ctx, Transpose::no, Transpose::no, int(cols), config_.out_channels, int(rows), 1.f, columns, int(cols),
-         slab_.value(weight_), int(rows), 0.f, result, int(cols));
+    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), slab_.value(weight_), columns, result)))
+      gemm(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols), slab_.value(weight_),
+           int(rows), 0.f, result, int(cols));
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }

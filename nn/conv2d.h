@@ -33,8 +33,11 @@ struct Conv2dConfig {
   // batch 1 a layer is then a weight-streaming matrix product (the U-Net in the loop). Backward stays cuDNN.
   bool gemm = false;
   // With gemm (and on the CPU): forward on bfloat16 weights and inputs, fp32 accumulation and output
-  // (the reduced-precision U-Net in the loop, control.unet_math: bf16). Needs prepare_bf16().
+  // (the reduced-precision U-Net in the loop, control.unet_math: bf16). Needs prepare_inference().
   bool bf16 = false;
+  // With gemm on the GPU: products of at most 16 columns (deep layers at batch 1) by the weight-
+  // streaming kernel (streamed_gemm.h) instead of cuBLAS. Transposed convolutions need prepare_inference().
+  bool streamed = false;
 };
 
 class Conv2d {
@@ -50,7 +53,7 @@ class Conv2d {
                        ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
   // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
-  void prepare_bf16(const Context& ctx);
+  void prepare_inference(const Context& ctx);
 
  private:
   void check_input(Dims x) const;

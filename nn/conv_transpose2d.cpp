@@ -3,6 +3,7 @@
 #include "engine/core/gemm.h"
 #include "nn/channel_bias.h"
 #include "nn/im2col.h"
+#include "nn/streamed_gemm.h"
 
 namespace strehl::nn {
 
@@ -15,7 +16,8 @@ ConvTranspose2d::ConvTranspose2d(ParameterSlab& slab, const std::string& name, c
                  c.padding, ")");
   weight_ = slab.add_parameter(name + ".weight", {c.in_channels, c.out_channels, c.kernel, c.kernel}, c.weight_init);
   if (c.bias) bias_ = slab.add_parameter(name + ".bias", {c.out_channels}, c.bias_init);
-  STREHL_REQUIRE(!c.bf16 || c.gemm, "transposed conv '", name, "': bf16 forwards need the GEMM formulation (gemm)");
+  STREHL_REQUIRE(!(c.bf16 || c.streamed) || c.gemm, "transposed conv '", name,
+                 "': bf16 and streamed forwards need the GEMM formulation (gemm)");
 }
 
 Dims ConvTranspose2d::output_dims(Dims x) const {
@@ -41,8 +43,16 @@ ConvGeometry ConvTranspose2d::adjoint_geometry(Dims x) const {
   return {y.n, y.c, y.h, y.w, config_.kernel, config_.kernel, config_.stride, config_.padding};
 }
 
-void ConvTranspose2d::prepare_bf16(const Context& ctx) {
-  copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
+void ConvTranspose2d::prepare_inference(const Context& ctx) {
+  const int64_t count = slab_.tensor(weight_).shape.count();
+  const float* source = slab_.value(weight_);
+  if (config_.streamed) {  // (in) x (out k k) -> (out k k) x (in): the streamed product's rows
+    if (weight_rows_.empty()) weight_rows_ = Buffer<float>(ctx, {count});
+    transpose_matrix(ctx, config_.in_channels, count / config_.in_channels, source, weight_rows_.data());
+    source = weight_rows_.data();
+  }
+  if (config_.bf16) copy_to_bfloat16(ctx, count, source, weight_bf16_);
+  prepared_ = true;
 }
 
 ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
@@ -64,17 +74,23 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
       nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, columns + rows * cols);
       x_cnhw = columns + rows * cols;
     }
-    // columns (rows x cols) = w^T (rows x in) * x (in x cols)
+    // columns (rows x cols) = w^T (rows x in) * x (in x cols). Streamed layers hold w^T itself (rows
+    // x in, prepare_inference()), which the fallback GEMM reads untransposed.
+    const bool streamed = config_.streamed;
+    STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
+                   "': bf16 or streamed forward before prepare_inference()");
+    const Transpose wt = streamed ? Transpose::no : Transpose::yes;
+    const int ldw = streamed ? in : int(rows);
     if (config_.bf16) {
-      STREHL_REQUIRE(!weight_bf16_.empty(), "transposed conv '", slab_.tensor(weight_).name,
-                     "': bf16 forward before prepare_bf16()");
       auto* x_bf16 = reinterpret_cast<bfloat16_bits*>(columns + floats);
       convert_to_bfloat16(ctx, in * cols, x_cnhw, x_bf16);
-      gemm_bf16(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_bf16, int(cols),
-                weight_bf16_.data(), int(rows), 0.f, columns, int(cols));
+      if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns)))
+        gemm_bf16(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(), ldw, 0.f,
+                  columns, int(cols));
     } else {
-      gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), w, int(rows), 0.f,
-           columns, int(cols));
+      const float* wf = streamed ? weight_rows_.data() : w;
+      if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, wf, x_cnhw, columns)))
+        gemm(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), wf, ldw, 0.f, columns, int(cols));
     }
     col2im(ctx, g, columns, y.data);
   }

@@ -19,8 +19,9 @@ class ConvTranspose2d {
   ConstTensor forward(const Context& ctx, ConstTensor x);
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
   const Conv2dConfig& config() const { return config_; }
-  // bf16 layers (Conv2dConfig::bf16): copies the weights to bfloat16; again after every change to them.
-  void prepare_bf16(const Context& ctx);
+  // bf16 and streamed layers (Conv2dConfig): the weights as those forwards read them (bfloat16; laid out
+  // as (out k k) x in); again after every change to the weights.
+  void prepare_inference(const Context& ctx);
 
  private:
   void check_input(Dims x) const;
@@ -31,7 +32,9 @@ class ConvTranspose2d {
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_;
-  Buffer<bfloat16_bits> weight_bf16_;  // bf16
+  Buffer<bfloat16_bits> weight_bf16_;  // bf16 (laid out as weight_rows_ when streamed)
+  Buffer<float> weight_rows_;          // streamed: (out k k) x in
+  bool prepared_ = false;
   CudnnConvolution cudnn_;
 };
 

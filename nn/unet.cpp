@@ -15,7 +15,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
     Down& d = down_[i];
     const int in = i == 0 ? config.in_channels : config.width(i - 1);
     if (i > 0) d.leaky_relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::leaky_relu(0.2f));
-    d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm, config.bf16});
+    d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm, config.bf16, config.streamed});
     if (i > 0 && i < levels - 1) d.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", config.width(i), batch_norm_init());
   }
   for (int i = 0; i < levels; ++i) {
@@ -27,7 +27,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
     if (!innermost) u.concat = std::make_unique<ChannelConcat>();
     u.relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::relu());
     u.conv = std::make_unique<ConvTranspose2d>(slab, name + ".conv",
-                                               Conv2dConfig{in, out, 4, 2, 1, outermost, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm, config.bf16});
+                                               Conv2dConfig{in, out, 4, 2, 1, outermost, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm, config.bf16, config.streamed});
     if (outermost) u.tanh = std::make_unique<ElementwiseActivation>(ElementwiseActivation::tanh());
     else u.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", out, batch_norm_init());
   }
@@ -40,10 +40,10 @@ void UNet::set_training(bool training) {
     if (u.bn) u.bn->set_training(training);
 }
 
-void UNet::prepare_bf16(const Context& ctx) {
-  if (!config_.bf16) return;
-  for (Down& d : down_) d.conv->prepare_bf16(ctx);
-  for (Up& u : up_) u.conv->prepare_bf16(ctx);
+void UNet::prepare_inference(const Context& ctx) {
+  if (!config_.bf16 && !config_.streamed) return;
+  for (Down& d : down_) d.conv->prepare_inference(ctx);
+  for (Up& u : up_) u.conv->prepare_inference(ctx);
 }
 
 ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {

@@ -26,6 +26,7 @@ struct UNetConfig {
   bool measured = false;  // GPU: cuDNN algorithms by timing (Conv2dConfig::measured)
   bool gemm = false;      // GPU forward as im2col + cuBLAS GEMM (Conv2dConfig::gemm): batch-1 inference
   bool bf16 = false;      // with gemm: bfloat16 weights and GEMM inputs, fp32 sums (Conv2dConfig::bf16)
+  bool streamed = false;  // with gemm: <= 16-column products by the weight-streaming kernel (Conv2dConfig::streamed)
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };
 
@@ -38,8 +39,8 @@ class UNet {
   static Initialiser batch_norm_init() { return Initialiser::normal(1.f, 0.02f); }
 
   void set_training(bool training);
-  // bf16 networks: the layers' bfloat16 weight copies; call after loading or changing the weights.
-  void prepare_bf16(const Context& ctx);
+  // bf16 and streamed networks: the layers' weight copies; call after loading or changing the weights.
+  void prepare_inference(const Context& ctx);
   // x: (n, in_channels, h, w) with h and w multiples of 2^levels. Output (n, out_channels, h, w) in
   // [-1, 1], valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);

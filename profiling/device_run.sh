@@ -98,7 +98,7 @@ for step in $steps; do
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
-      for f in measured gemm; do  # the loop's batch-1 U-Net in every formulation (control.unet_conv)
+      for f in heuristic streamed; do  # the loop's batch-1 U-Net in the other formulations (control.unet_conv)
         .devbuild/strehl bench nn --set control.unet_conv=$f --train-steps 3 --runs 3000 --warmup 300 2>&1 | tail -4 | tee -a "$OUT/bench_nn.log"
       done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" ;;
@@ -115,10 +115,10 @@ for step in $steps; do
       done
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 50 --warmup 5 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
-      for m in fp32 bf16; do  # the U-Net on the GEMM formulation (the default), policy in fp32
-        .devbuild/strehl bench critical-path --set control.unet_math=$m --runs 3000 --warmup 300 \
-          --out "$OUT/critical_path_$m" 2>&1 | grep -E "eager|graph" | tee -a "$OUT/critical_path.log"
-      done
+      for f in gemm streamed; do for m in fp32 bf16; do  # the U-Net's GEMM formulations, policy in fp32
+        .devbuild/strehl bench critical-path --set control.unet_conv=$f --set control.unet_math=$m --runs 3000 --warmup 300 \
+          --out "$OUT/critical_path_${f}_$m" 2>&1 | grep -E "bench|eager|graph" | tee -a "$OUT/critical_path.log"
+      done; done
       .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear --set sac.math=tf32 --seeds 3 --baseline \
         --frames ${RL_FRAMES:-1000} --set loop.window_frames=250 --set sac.explore_frames=500 --out "$OUT/rl" 2>&1 | grep -v ETA | tail -8
       rm -rf "$OUT/rl/agents" ;;
@@ -139,10 +139,11 @@ for step in $steps; do
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
     critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator): fp32 and bf16 on
                     # the GEMM formulation (the default), then cuDNN's formulations in fp32 and TF32
-      for m in fp32 bf16; do
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m \
-          --out "$OUT/critical_path_$m" 2>&1 | grep -v "^strehl: calibration" | tee -a "$OUT/critical_path.log"
-      done
+      for f in gemm streamed; do for m in fp32 bf16; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$f \
+          --set control.unet_math=$m --out "$OUT/critical_path_${f}_$m" 2>&1 | grep -v "^strehl: calibration" \
+          | tee -a "$OUT/critical_path.log"
+      done; done
       for m in fp32 tf32; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=heuristic \
           --set control.unet_math=$m --set sac.math=$m --runs 3000 --warmup 300 --out "$OUT/critical_path_cudnn_$m" 2>&1 \
@@ -157,7 +158,7 @@ for step in $steps; do
       U=$(ls -d .devstate/reproduce/unet-m9 .devstate/unet-m9 2>/dev/null | head -1)
       [ -n "$U" ] || { echo "unet-math: no trained U-Net in .devstate (run reproduce-quick or rl-m9 first)"; continue; }
       for m in fp32 bf16 tf32; do
-        f=gemm; [ $m = tf32 ] && f=heuristic  # TF32 is cuDNN's
+        f=streamed; [ $m = tf32 ] && f=heuristic  # TF32 is cuDNN's
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
           --set control.unet="$U" --set control.gain_nl=0.5 --set control.gain_hddm=0.4 --set control.gain_tt=0.4 \
           --set control.unet_math=$m --set control.unet_conv=$f --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"

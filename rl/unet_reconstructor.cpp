@@ -12,12 +12,14 @@
 namespace strehl {
 
 void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
-  if (loop.unet_math == "bf16" && loop.unet_conv != "gemm")
-    fail("control.unet_math: bf16 runs on the GEMM formulation only (control.unet_conv: gemm), not '", loop.unet_conv, "'");
+  net.gemm = loop.unet_conv == "gemm" || loop.unet_conv == "streamed";
+  if (loop.unet_math == "bf16" && !net.gemm)
+    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: gemm or streamed), not '",
+         loop.unet_conv, "'");
   net.tf32 = loop.unet_math == "tf32";
   net.bf16 = loop.unet_math == "bf16";
   net.measured = loop.unet_conv == "measured";
-  net.gemm = loop.unet_conv == "gemm";
+  net.streamed = loop.unet_conv == "streamed";
 }
 
 TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop) {
@@ -63,7 +65,7 @@ UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& cali
   else
     nn::load_checkpoint(slab_, trained.checkpoint);
   net_->set_training(false);
-  net_->prepare_bf16(ctx);
+  net_->prepare_inference(ctx);
   const int n = actuators_, total = n + 2, px = crops_.out_px;
   const Eigen::MatrixXd split = negative_split_matrix(calibration);
   split_ = Buffer<float>::from_host(ctx, {n, total}, column_major_floats(split));

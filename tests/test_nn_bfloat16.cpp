@@ -47,7 +47,7 @@ std::vector<float> forward(const Conv2dConfig& base, bool bf16, bool round_weigh
     const auto r = rounded(std::vector<float>(values, values + n));
     std::copy(r.begin(), r.end(), values);
   }
-  if (bf16) layer.prepare_bf16(*ctx);
+  if (bf16) layer.prepare_inference(*ctx);
   ConstTensor y = layer.forward(*ctx, {x.data(), xd});
   return std::vector<float>(y.data, y.data + y.dims.count());
 }
@@ -84,10 +84,10 @@ TEST(nnBfloat16, MisuseIsRefusedNamingTheProblem) {
   slab.allocate(*ctx);
   auto x = testing::random_values(4 * 16, 1);
   try {
-    conv.forward(*ctx, {x.data(), {1, 4, 4, 4}});  // before prepare_bf16()
+    conv.forward(*ctx, {x.data(), {1, 4, 4, 4}});  // before prepare_inference()
     FAIL() << "a bf16 forward without bf16 weights ran";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("prepare_bf16"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("prepare_inference"), std::string::npos) << e.what();
   }
   ControlConfig loop;
   loop.unet_math = "bf16";

@@ -91,7 +91,7 @@ TEST(nnParity, Bf16UNetEvalFollowsTheCpu) {
     slab.allocate(ctx);
     slab.initialise(9);
     net.set_training(false);
-    net.prepare_bf16(ctx);
+    net.prepare_inference(ctx);
     auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
     ConstTensor y = net.forward(ctx, {bx.data(), input});
     return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));

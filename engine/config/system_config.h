@@ -125,7 +125,8 @@ struct ControlConfig {
   // reduced-precision modes: run them beside fp32 on the same seeds for their Strehl cost.
   std::string unet_math = "fp32";
   // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
-  // measured ones (timed once per shape), or im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only).
+  // measured ones (timed once per shape), im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only), or
+  // streamed: gemm with the deep layers' products by our weight-streaming kernel (nn/streamed_gemm.h).
   // gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
   std::string unet_conv = "gemm";
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
@@ -140,7 +141,8 @@ struct ControlConfig {
     v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
-    v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop", v.one_of({"heuristic", "measured", "gemm"}));
+    v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop",
+            v.one_of({"heuristic", "measured", "gemm", "streamed"}));
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));

@@ -1,0 +1,93 @@
+// The streamed formulation (control.unet_conv: streamed): the transposed convolutions' prepared
+// (out k k) x in weight layout gives the same forward as the plain GEMM one on the CPU (fp32 and
+// bf16), and on the GPU the weight-streaming kernel equals cuBLAS for every column count it takes
+// and the streamed U-Net follows the CPU (GPU cases skip without a GPU).
+#include "engine/core/gemm.h"
+#include "nn/streamed_gemm.h"
+#include "tests/nn_cases.h"
+#include "tests/test_inputs.h"
+
+namespace strehl::nn {
+namespace {
+
+using strehl::testing::relative_l2;
+
+std::vector<float> transposed_forward(const Context& ctx, bool streamed, bool bf16, Dims xd, const std::vector<float>& x) {
+  Conv2dConfig config{6, 4, 4, 2, 1, true};
+  config.gemm = true;
+  config.streamed = streamed;
+  config.bf16 = bf16;
+  ParameterSlab slab;
+  ConvTranspose2d layer(slab, "deconv", config);
+  slab.allocate(ctx);
+  slab.initialise(5);
+  layer.prepare_inference(ctx);
+  auto bx = Buffer<float>::from_host(ctx, {xd.count()}, x);
+  ConstTensor y = layer.forward(ctx, {bx.data(), xd});
+  return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));
+}
+
+TEST(nnStreamed, TransposedConvRowsLayoutMatchesTheGemmForward) {
+  auto cpu = strehl::testing::cpu_context();
+  for (bool bf16 : {false, true})
+    for (int n : {1, 2}) {
+      const Dims xd{n, 6, 2, 2};
+      const auto x = testing::random_values(xd.count(), 3 + n);
+      EXPECT_LT(relative_l2(transposed_forward(*cpu, true, bf16, xd, x), transposed_forward(*cpu, false, bf16, xd, x)), 1e-6)
+          << (bf16 ? "bf16" : "fp32") << ", batch " << n;
+    }
+  Conv2dConfig c{4, 4, 3};
+  c.streamed = true;  // without gemm
+  ParameterSlab slab;
+  EXPECT_THROW(Conv2d(slab, "a", c), Error);
+  EXPECT_THROW(ConvTranspose2d(slab, "b", c), Error);
+}
+
+TEST(nnStreamedGpu, KernelEqualsCublasForEveryColumnCount) {
+  STREHL_GPU_OR_SKIP(gpu);
+  for (int n : {1, 2, 3, 4, 5, 8, 11, 16}) {
+    const int m = 37, k = 1028;  // a partial last block of rows; k-quads beyond one block's stride
+    const auto w = testing::random_values(int64_t(m) * k, 1), x = testing::random_values(int64_t(k) * n, 2);
+    auto bw = Buffer<float>::from_host(*gpu, {int64_t(m) * k}, w), bx = Buffer<float>::from_host(*gpu, {int64_t(k) * n}, x);
+    Buffer<float> streamed(*gpu, {int64_t(m) * n}), reference(*gpu, {int64_t(m) * n});
+    ASSERT_TRUE(streamed_gemm(*gpu, m, n, k, bw.data(), bx.data(), streamed.data())) << "n " << n;
+    gemm(*gpu, Transpose::no, Transpose::no, n, m, k, 1.f, bx.data(), n, bw.data(), k, 0.f, reference.data(), n);
+    EXPECT_LT(relative_l2(streamed.download(), reference.download()), 1e-5) << "fp32, n " << n;
+    Buffer<bfloat16_bits> hw(*gpu, {int64_t(m) * k}), hx(*gpu, {int64_t(k) * n});
+    convert_to_bfloat16(*gpu, int64_t(m) * k, bw.data(), hw.data());
+    convert_to_bfloat16(*gpu, int64_t(k) * n, bx.data(), hx.data());
+    ASSERT_TRUE(streamed_gemm(*gpu, m, n, k, hw.data(), hx.data(), streamed.data()));
+    gemm_bf16(*gpu, Transpose::no, Transpose::no, n, m, k, 1.f, hx.data(), n, hw.data(), k, 0.f, reference.data(), n);
+    EXPECT_LT(relative_l2(streamed.download(), reference.download()), 1e-5) << "bf16, n " << n;
+  }
+  Buffer<float> any(*gpu, {64 * 17});
+  EXPECT_FALSE(streamed_gemm(*gpu, 4, 17, 16, any.data(), any.data(), any.data())) << "more than 16 columns";
+  EXPECT_FALSE(streamed_gemm(*gpu, 4, 2, 18, any.data(), any.data(), any.data())) << "k not a multiple of 4";
+}
+
+TEST(nnStreamedGpu, UNetEvalFollowsTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  for (bool bf16 : {false, true}) {
+    UNetConfig config;
+    config.base_width = 8;
+    config.gemm = config.streamed = true;
+    config.bf16 = bf16;
+    auto eval = [&](const Context& ctx, const std::vector<float>& x) {
+      ParameterSlab slab;
+      UNet net(slab, config);
+      slab.allocate(ctx);
+      slab.initialise(9);
+      net.set_training(false);
+      net.prepare_inference(ctx);
+      auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x);
+      ConstTensor y = net.forward(ctx, {bx.data(), {1, 4, 64, 64}});
+      return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));
+    };
+    const auto x = testing::random_values(4 * 64 * 64, 12, 0.f, 1.f);
+    EXPECT_LT(relative_l2(eval(*gpu, x), eval(*cpu, x)), testing::kLayerParity) << (bf16 ? "bf16" : "fp32");
+  }
+}
+
+}  // namespace
+}  // namespace strehl::nn
