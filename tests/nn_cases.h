@@ -61,6 +61,22 @@ struct UNetUnderTest : LayerUnderTest {
   UNet net;
 };
 
+// The U-Net's eval-mode output on ctx for x (input), weights of seed 9, prepared for inference (the
+// bf16 and streamed formulations' weight copies).
+inline std::vector<float> unet_eval_output(const Context& ctx, const UNetConfig& config, Dims input, const std::vector<float>& x) {
+  ParameterSlab slab;
+  UNet net(slab, config);
+  slab.allocate(ctx);
+  slab.initialise(9);
+  net.set_training(false);
+  net.prepare_inference(ctx);
+  auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
+  ConstTensor y = net.forward(ctx, {bx.data(), input});
+  std::vector<float> out(size_t(y.dims.count()));
+  ctx.copy_to_host(out.data(), y.data, out.size() * sizeof(float));
+  return out;
+}
+
 struct LayerCase {
   std::string name;
   LayerFactory factory;

@@ -2,7 +2,6 @@
 // initialisers, the losses and Adam (relative L2 under 1e-4 in fp32). Skipped without a GPU.
 #include "nn/loss.h"
 #include "tests/nn_cases.h"
-#include "tests/test_inputs.h"
 
 namespace strehl::nn {
 namespace {
@@ -85,21 +84,12 @@ TEST(nnParity, Bf16UNetEvalFollowsTheCpu) {
   UNetConfig config;
   config.base_width = 8;
   config.gemm = config.bf16 = true;
-  auto eval = [&](const Context& ctx, Dims input, const std::vector<float>& x) {
-    ParameterSlab slab;
-    UNet net(slab, config);
-    slab.allocate(ctx);
-    slab.initialise(9);
-    net.set_training(false);
-    net.prepare_inference(ctx);
-    auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
-    ConstTensor y = net.forward(ctx, {bx.data(), input});
-    return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));
-  };
   for (int n : {1, 3}) {
     const Dims input{n, 4, 64, 64};
     auto x = testing::random_values(input.count(), 10 + n, 0.f, 1.f);
-    EXPECT_LT(relative_l2(eval(*gpu, input, x), eval(*cpu, input, x)), kLayerParity) << "batch " << n;
+    EXPECT_LT(relative_l2(testing::unet_eval_output(*gpu, config, input, x), testing::unet_eval_output(*cpu, config, input, x)),
+              kLayerParity)
+        << "batch " << n;
   }
 }
 

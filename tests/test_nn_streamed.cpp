@@ -73,19 +73,11 @@ TEST(nnStreamedGpu, UNetEvalFollowsTheCpu) {
     config.base_width = 8;
     config.gemm = config.streamed = true;
     config.bf16 = bf16;
-    auto eval = [&](const Context& ctx, const std::vector<float>& x) {
-      ParameterSlab slab;
-      UNet net(slab, config);
-      slab.allocate(ctx);
-      slab.initialise(9);
-      net.set_training(false);
-      net.prepare_inference(ctx);
-      auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x);
-      ConstTensor y = net.forward(ctx, {bx.data(), {1, 4, 64, 64}});
-      return strehl::testing::download(ctx, y.data, size_t(y.dims.count()));
-    };
-    const auto x = testing::random_values(4 * 64 * 64, 12, 0.f, 1.f);
-    EXPECT_LT(relative_l2(eval(*gpu, x), eval(*cpu, x)), testing::kLayerParity) << (bf16 ? "bf16" : "fp32");
+    const Dims input{1, 4, 64, 64};
+    const auto x = testing::random_values(input.count(), 12, 0.f, 1.f);
+    EXPECT_LT(relative_l2(testing::unet_eval_output(*gpu, config, input, x), testing::unet_eval_output(*cpu, config, input, x)),
+              testing::kLayerParity)
+        << (bf16 ? "bf16" : "fp32");
   }
 }
 
