@@ -158,7 +158,7 @@ for step in $steps; do
       U=$(ls -d .devstate/reproduce/unet-m9 .devstate/unet-m9 2>/dev/null | head -1)
       [ -n "$U" ] || { echo "unet-math: no trained U-Net in .devstate (run reproduce-quick or rl-m9 first)"; continue; }
       for m in fp32 bf16 tf32; do
-        f=streamed; [ $m = tf32 ] && f=heuristic  # TF32 is cuDNN's
+        f=gemm; [ $m = tf32 ] && f=heuristic  # TF32 is cuDNN's
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
           --set control.unet="$U" --set control.gain_nl=0.5 --set control.gain_hddm=0.4 --set control.gain_tt=0.4 \
           --set control.unet_math=$m --set control.unet_conv=$f --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"
