@@ -45,6 +45,10 @@ STREHL_BF16_HD inline float from_bfloat16(bfloat16_bits b) {
 #endif
 }
 
+// v into a float or a bfloat16 slot: kernels that write either (im2col, the fused U-Net's concat).
+STREHL_BF16_HD inline void store_as(float& out, float v) { out = v; }
+STREHL_BF16_HD inline void store_as(bfloat16_bits& out, float v) { out = to_bfloat16(v); }
+
 // out[i] = to_bfloat16(in[i]) for n values (device or host, as ctx).
 void convert_to_bfloat16(const Context& ctx, int64_t n, const float* in, bfloat16_bits* out);
 // The same into `copy`, allocated on first use (a layer's bf16 weights).

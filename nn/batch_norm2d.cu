@@ -123,6 +123,15 @@ void BatchNorm2d::check(Dims x) const {
                  "' in training needs more than one value per channel, got ", x.str());
 }
 
+ChannelTransform BatchNorm2d::eval_transform() const {
+  STREHL_REQUIRE(!training_, "batch norm '", slab_.tensor(weight_).name, "': an eval transform in training mode");
+  ChannelTransform t;
+  t.mean = slab_.value(running_mean_), t.var = slab_.value(running_var_);
+  t.gamma = slab_.value(weight_), t.beta = slab_.value(bias_);
+  t.eps = float(kEpsilon);
+  return t;
+}
+
 ConstTensor BatchNorm2d::forward(const Context& ctx, ConstTensor x) {
   check(x.dims);
   Tensor y = output_.resize(ctx, x.dims);

@@ -7,6 +7,7 @@
 #pragma once
 #include <string>
 
+#include "nn/channel_transform.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
 #include "nn/tensor.h"
@@ -23,6 +24,9 @@ class BatchNorm2d {
   bool training() const { return training_; }
   ConstTensor forward(const Context& ctx, ConstTensor x);
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
+
+  // The eval forward as a transform for a kernel that touches the values anyway (the same arithmetic).
+  ChannelTransform eval_transform() const;
 
   static constexpr double kEpsilon = 1e-5;
   static constexpr double kMomentum = 0.1;

@@ -17,7 +17,28 @@ void copy_channels(const Context& ctx, Dims part, int whole_c, int first, const 
   });
 }
 
+template <class T>
+void concat_transformed_into(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
+                             const float* b, int cb, const ChannelTransform& tb, T* out) {
+  const ChannelTransform fa = ta, fb = tb;
+  for_each(ctx, int64_t(ca + cb) * n * plane, [=] STREHL_HD(int64_t i) {
+    const int64_t p = i % plane, sample = i / plane % n;
+    const int ch = int(i / (plane * n));
+    store_as(out[i], ch < ca ? fa(ch, a[(sample * ca + ch) * plane + p])
+                             : fb(ch - ca, b[(sample * cb + ch - ca) * plane + p]));
+  });
+}
+
 }  // namespace
+
+void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
+                             const float* b, int cb, const ChannelTransform& tb, float* out) {
+  concat_transformed_into(ctx, n, plane, a, ca, ta, b, cb, tb, out);
+}
+void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
+                             const float* b, int cb, const ChannelTransform& tb, bfloat16_bits* out) {
+  concat_transformed_into(ctx, n, plane, a, ca, ta, b, cb, tb, out);
+}
 
 ConstTensor ChannelConcat::forward(const Context& ctx, ConstTensor a, ConstTensor b) {
   STREHL_REQUIRE(a.dims.n == b.dims.n && a.dims.h == b.dims.h && a.dims.w == b.dims.w,

@@ -3,6 +3,8 @@
 #pragma once
 #include <utility>
 
+#include "kernels/bfloat16.h"
+#include "nn/channel_transform.h"
 #include "nn/tensor.h"
 
 namespace strehl::nn {
@@ -17,5 +19,13 @@ class ChannelConcat {
   Dims a_, b_;
   TensorStorage output_, grad_a_, grad_b_;
 };
+
+// A transposed convolution's input in the U-Net's fused inference forward: the channels of a (n x ca
+// x plane, NCHW, each value through ta), then those of b (n x cb x plane through tb; b null when cb
+// is 0), written CNHW (the GEMM's operand; NCHW at batch 1) as floats or rounded to bfloat16.
+void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
+                             const float* b, int cb, const ChannelTransform& tb, float* out);
+void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
+                             const float* b, int cb, const ChannelTransform& tb, bfloat16_bits* out);
 
 }  // namespace strehl::nn

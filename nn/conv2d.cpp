@@ -40,29 +40,33 @@ ConvolutionShape Conv2d::shape(Dims x) const {
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }
 
-void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y) {
+void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input) {
   const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
   const Dims yd = output_dims(x.dims);
   // The columns (rows x cols, float or bf16), then the product (out, n, oh, ow); at batch 1 that is
   // already NCHW, so the product lands in y.
-  const int64_t column_bytes = (config_.bf16 ? sizeof(bfloat16_bits) : sizeof(float)) * rows * cols;
-  char* work = static_cast<char*>(ctx.scratch(column_bytes + sizeof(float) * config_.out_channels * cols));
-  float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
-  // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
+  // Scratch: the columns, the CNHW product when batch > 1, the streamed product's partial sums.
   const int out = config_.out_channels;
+  const size_t column_bytes = aligned_bytes((config_.bf16 ? sizeof(bfloat16_bits) : sizeof(float)) * rows * cols);
+  const size_t result_bytes = aligned_bytes(sizeof(float) * out * cols);
+  const size_t partial_bytes = config_.streamed ? streamed_gemm_workspace_bytes(ctx, out, int(cols), int(rows)) : 0;
+  char* work = static_cast<char*>(ctx.scratch(column_bytes + result_bytes + partial_bytes));
+  float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
+  void* partials = work + column_bytes + result_bytes;
+  // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
   if (config_.bf16) {
     STREHL_REQUIRE(!weight_bf16_.empty(), "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
     auto* columns = reinterpret_cast<bfloat16_bits*>(work);
-    im2col(ctx, g, x.data, columns);
-    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), weight_bf16_.data(), columns, result)))
+    im2col(ctx, g, x.data, columns, input);
+    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials)))
       gemm_bf16(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols),
                 weight_bf16_.data(), int(rows), 0.f, result, int(cols));
   } else {
     auto* columns = reinterpret_cast<float*>(work);
-    im2col(ctx, g, x.data, columns);
-    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), slab_.value(weight_), columns, result)))
+    im2col(ctx, g, x.data, columns, input);
+    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), slab_.value(weight_), columns, result, partials)))
       gemm(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols), slab_.value(weight_),
            int(rows), 0.f, result, int(cols));
   }
@@ -122,6 +126,15 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     add_channel_bias_relu(ctx, y, bias, last);
   else if (bias)
     add_channel_bias(ctx, y, bias, last);
+  return y;
+}
+
+ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input) {
+  STREHL_REQUIRE(config_.gemm && !config_.channels_last && !config_.relu && bias_ < 0 && !uses_taps(ctx), "conv '",
+                 slab_.tensor(weight_).name, "': the fused inference forward is for NCHW GEMM layers without bias or ReLU");
+  check_input(x.dims);
+  Tensor y = output_.resize(ctx, output_dims(x.dims));
+  gemm_forward(ctx, x, y.data, input);
   return y;
 }
 

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "kernels/bfloat16.h"
+#include "nn/channel_transform.h"
 #include "nn/cudnn_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
@@ -52,13 +53,17 @@ class Conv2d {
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute,
                        ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
+  // forward() of input(x) (channel_transform.h), with the transform applied inside im2col: the U-Net's
+  // fused inference forward. GEMM layers only (gemm, NCHW, no bias or ReLU).
+  ConstTensor forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input);
   // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
   void prepare_inference(const Context& ctx);
 
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
-  void gemm_forward(const Context& ctx, ConstTensor x, float* y);  // NCHW, im2col + GEMM, CPU or GPU
+  // NCHW, im2col (of input(x)) + GEMM, CPU or GPU
+  void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {});
   void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }

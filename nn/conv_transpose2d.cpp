@@ -55,46 +55,83 @@ void ConvTranspose2d::prepare_inference(const Context& ctx) {
   prepared_ = true;
 }
 
+// columns (rows x cols) = w^T (rows x in) * x (in x cols), x CNHW as floats or (bf16 layers) as
+// bfloat16. Streamed layers hold w^T itself (rows x in, prepare_inference()), which the fallback GEMM
+// reads untransposed. `work`: at least gemm_work_bytes() past the columns' floats.
+void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16,
+                                   float* columns, void* work) {
+  const ConvGeometry g = adjoint_geometry(x);
+  const int64_t rows = g.rows(), cols = g.columns();
+  const int in = config_.in_channels;
+  const bool streamed = config_.streamed;
+  STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
+                 "': bf16 or streamed forward before prepare_inference()");
+  const Transpose wt = streamed ? Transpose::no : Transpose::yes;
+  const int ldw = streamed ? in : int(rows);
+  if (config_.bf16) {
+    if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work)))
+      gemm_bf16(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(), ldw, 0.f,
+                columns, int(cols));
+  } else {
+    const float* wf = streamed ? weight_rows_.data() : slab_.value(weight_);
+    if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, wf, x_cnhw, columns, work)))
+      gemm(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), wf, ldw, 0.f, columns, int(cols));
+  }
+}
+
+size_t ConvTranspose2d::gemm_work_bytes(const Context& ctx, Dims x) const {
+  const ConvGeometry g = adjoint_geometry(x);
+  return config_.streamed ? streamed_gemm_workspace_bytes(ctx, int(g.rows()), int(g.columns()), config_.in_channels) : 0;
+}
+
 ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
-  const float* w = slab_.value(weight_);
   if (ctx.on_gpu() && !config_.gemm) {
     cudnn_.prepare(ctx, adjoint_shape(x.dims));
-    cudnn_.backward_data(ctx, w, x.data, y.data, 0.f);
+    cudnn_.backward_data(ctx, slab_.value(weight_), x.data, y.data, 0.f);
   } else {
     const ConvGeometry g = adjoint_geometry(x.dims);
     const int64_t rows = g.rows(), cols = g.columns();  // rows = out k k, cols = n h w of x
     const int in = config_.in_channels;
-    // Scratch: the columns, x as CNHW, and with bf16 x rounded to bfloat16.
+    // Scratch: the columns, x as CNHW, with bf16 x rounded to bfloat16, the GEMM's workspace.
     const int64_t floats = (rows + in) * cols, halves = config_.bf16 ? in * cols : 0;
-    float* columns = static_cast<float*>(ctx.scratch(sizeof(float) * floats + sizeof(bfloat16_bits) * halves));
+    const size_t head_bytes = aligned_bytes(sizeof(float) * floats + sizeof(bfloat16_bits) * halves);
+    char* work = static_cast<char*>(ctx.scratch(head_bytes + gemm_work_bytes(ctx, x.dims)));
+    float* columns = reinterpret_cast<float*>(work);
     const float* x_cnhw = x.data;  // at batch 1 NCHW is CNHW
     if (x.dims.n > 1) {
       nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, columns + rows * cols);
       x_cnhw = columns + rows * cols;
     }
-    // columns (rows x cols) = w^T (rows x in) * x (in x cols). Streamed layers hold w^T itself (rows
-    // x in, prepare_inference()), which the fallback GEMM reads untransposed.
-    const bool streamed = config_.streamed;
-    STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
-                   "': bf16 or streamed forward before prepare_inference()");
-    const Transpose wt = streamed ? Transpose::no : Transpose::yes;
-    const int ldw = streamed ? in : int(rows);
+    bfloat16_bits* x_bf16 = nullptr;
     if (config_.bf16) {
-      auto* x_bf16 = reinterpret_cast<bfloat16_bits*>(columns + floats);
+      x_bf16 = reinterpret_cast<bfloat16_bits*>(columns + floats);
       convert_to_bfloat16(ctx, in * cols, x_cnhw, x_bf16);
-      if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns)))
-        gemm_bf16(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(), ldw, 0.f,
-                  columns, int(cols));
-    } else {
-      const float* wf = streamed ? weight_rows_.data() : w;
-      if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, wf, x_cnhw, columns)))
-        gemm(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), wf, ldw, 0.f, columns, int(cols));
     }
+    gemm_columns(ctx, x.dims, x_cnhw, x_bf16, columns, work + head_bytes);
     col2im(ctx, g, columns, y.data);
   }
   if (bias_ >= 0) add_channel_bias(ctx, y, slab_.value(bias_));
+  return y;
+}
+
+ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const float* x_cnhw,
+                                               const bfloat16_bits* x_bf16, ChannelTransform output) {
+  STREHL_REQUIRE(config_.gemm, "transposed conv '", slab_.tensor(weight_).name,
+                 "': the fused inference forward is for GEMM layers (gemm)");
+  STREHL_REQUIRE(config_.bf16 ? x_bf16 != nullptr : x_cnhw != nullptr, "transposed conv '", slab_.tensor(weight_).name,
+                 "': the fused inference forward takes its input ", config_.bf16 ? "in bfloat16" : "as floats");
+  STREHL_REQUIRE(!output.bias, "transposed conv '", slab_.tensor(weight_).name, "': the layer adds its own bias");
+  check_input(x);
+  Tensor y = output_.resize(ctx, output_dims(x));
+  const ConvGeometry g = adjoint_geometry(x);
+  const size_t column_bytes = aligned_bytes(sizeof(float) * g.rows() * g.columns());
+  char* work = static_cast<char*>(ctx.scratch(column_bytes + gemm_work_bytes(ctx, x)));
+  float* columns = reinterpret_cast<float*>(work);
+  gemm_columns(ctx, x, x_cnhw, x_bf16, columns, work + column_bytes);
+  if (bias_ >= 0) output.bias = slab_.value(bias_);
+  col2im(ctx, g, columns, y.data, output);
   return y;
 }
 

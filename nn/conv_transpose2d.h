@@ -19,6 +19,11 @@ class ConvTranspose2d {
   ConstTensor forward(const Context& ctx, ConstTensor x);
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
   const Conv2dConfig& config() const { return config_; }
+  // forward() as output(conv^T(x) + b) (channel_transform.h) with the transform inside col2im, on an
+  // input already laid out CNHW (NCHW at batch 1) as the GEMM reads it: floats, or bfloat16 for bf16
+  // layers (the other pointer null). The U-Net's fused inference forward; GEMM layers only.
+  ConstTensor forward_inference(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16,
+                                ChannelTransform output);
   // bf16 and streamed layers (Conv2dConfig): the weights as those forwards read them (bfloat16; laid out
   // as (out k k) x in); again after every change to the weights.
   void prepare_inference(const Context& ctx);
@@ -28,6 +33,9 @@ class ConvTranspose2d {
   // The convolution this layer is the adjoint of: from our output (big) to our input (small).
   ConvolutionShape adjoint_shape(Dims x) const;
   ConvGeometry adjoint_geometry(Dims x) const;
+  void gemm_columns(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16, float* columns,
+                    void* work);
+  size_t gemm_work_bytes(const Context& ctx, Dims x) const;  // the streamed product's workspace
   ParameterSlab& slab_;
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;

@@ -4,14 +4,12 @@
 
 namespace strehl::nn {
 
-STREHL_HD inline void store_as(float& out, float v) { out = v; }
-STREHL_HD inline void store_as(bfloat16_bits& out, float v) { out = to_bfloat16(v); }
-
 template <class T>
-void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, T* columns) {
+void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, T* columns, const ChannelTransform& input) {
   const int oh = g.out_h(), ow = g.out_w();
   const int64_t cols = g.columns();
   const ConvGeometry geo = g;
+  const ChannelTransform f = input;
   // One work item per (row, image, output row): the index arithmetic is paid once per ow outputs
   // (the CPU's cost was the divisions of a per-element loop), the inner loop walks x contiguously.
   const int64_t lines = g.rows() * g.n * oh;
@@ -28,23 +26,27 @@ void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, 
     const float* in = image + ((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w;
     for (int x = 0; x < ow; ++x) {
       const int ix = x * geo.stride - geo.padding + kx;
-      store_as(out[x], ix >= 0 && ix < geo.w ? in[ix] : 0.f);
+      store_as(out[x], ix >= 0 && ix < geo.w ? f(c, in[ix]) : 0.f);
     }
   });
 }
 
-void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns) {
-  im2col_into(ctx, g, image, columns);
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns,
+            const ChannelTransform& input) {
+  im2col_into(ctx, g, image, columns, input);
 }
 
-void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns) {
-  im2col_into(ctx, g, image, columns);
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns,
+            const ChannelTransform& input) {
+  im2col_into(ctx, g, image, columns, input);
 }
 
-void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image) {
+void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image,
+            const ChannelTransform& output) {
   const int oh = g.out_h(), ow = g.out_w();
   const int64_t cols = g.columns();
   const ConvGeometry geo = g;
+  const ChannelTransform f = output;
   for_each(ctx, int64_t(g.n) * g.c * g.h * g.w, [=] STREHL_HD(int64_t i) {
     int ix = int(i % geo.w), iy = int(i / geo.w % geo.h), c = int(i / (int64_t(geo.w) * geo.h) % geo.c);
     int n = int(i / (int64_t(geo.w) * geo.h * geo.c));
@@ -63,7 +65,7 @@ void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, flo
         sum += columns[row * cols + (int64_t(n) * oh + y) * ow + x];
       }
     }
-    image[i] = sum;
+    image[i] = f(c, sum);
   });
 }
 

@@ -6,6 +6,7 @@
 
 #include "engine/core/context.h"
 #include "kernels/bfloat16.h"
+#include "nn/channel_transform.h"
 
 namespace strehl::nn {
 
@@ -19,11 +20,16 @@ struct ConvGeometry {
   int64_t columns() const { return int64_t(n) * out_h() * out_w(); }
 };
 
-void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns);
+// `input` is applied to each image value read (padding stays zero).
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, float* columns,
+            const ChannelTransform& input = {});
 // The same with the columns rounded to bfloat16 (the bf16 GEMM's input).
-void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns);
-// image = sum of the columns scattered back (written as a gather: no atomics, overwrites image).
-void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image);
+void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloat16_bits* columns,
+            const ChannelTransform& input = {});
+// image = `output` of the sum of the columns scattered back (written as a gather: no atomics,
+// overwrites image).
+void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image,
+            const ChannelTransform& output = {});
 // (n, c, plane) <-> (c, n, plane)
 void nchw_to_cnhw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out);
 void cnhw_to_nchw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out);

@@ -3,11 +3,45 @@
 #include "kernels/launch.h"
 
 namespace strehl::nn {
-
 #if defined(__CUDACC__)
 namespace {
 
-constexpr int kThreads = 256, kWarps = kThreads / 32, kRowsPerBlock = 4;
+constexpr int kThreads = 256, kWarps = kThreads / 32, kRowsPerWarp = 4, kRowsPerBlock = kWarps * kRowsPerWarp;
+constexpr int kWarpSpan = 128;                      // k values one warp covers per step (32 lanes x 4)
+constexpr int kSharedBytes = 48 * 1024;             // x chunk in shared memory, without the opt-in
+constexpr int kBlocksPerSm = 4;                     // blocks the split aims at, per SM
+
+bool shape_supported(int m, int n, int k) { return m >= 1 && n >= 1 && n <= 16 && k >= 4 && k % 4 == 0; }
+
+// K split into `splits` chunks of `chunk` values (a multiple of the warp span; the last one shorter),
+// enough blocks to fill the card, each chunk of x within the shared memory.
+struct Split {
+  int chunk = 0, splits = 1;
+};
+
+Split plan_split(int sm_count, int m, int n, int k) {
+  const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
+  const int spans = (k + kWarpSpan - 1) / kWarpSpan;
+  const int max_spans = (kSharedBytes / (4 * n) - 4) / kWarpSpan;  // chunk + 4 padding floats per column
+  int want = (kBlocksPerSm * sm_count + row_blocks - 1) / row_blocks;
+  want = want < 1 ? 1 : want > spans ? spans : want;
+  int per_chunk = (spans + want - 1) / want;
+  if (per_chunk > max_spans) per_chunk = max_spans;
+  Split s;
+  s.chunk = per_chunk * kWarpSpan;
+  s.splits = (k + s.chunk - 1) / s.chunk;
+  return s;
+}
+
+int sm_count() {
+  static const int count = [] {
+    int device = 0, value = 0;
+    STREHL_CUDA_CHECK(cudaGetDevice(&device));
+    STREHL_CUDA_CHECK(cudaDeviceGetAttribute(&value, cudaDevAttrMultiProcessorCount, device));
+    return value;
+  }();
+  return count;
+}
 
 __device__ inline void load4(const float* p, float v[4]) {
   const float4 q = __ldg(reinterpret_cast<const float4*>(p));
@@ -21,81 +55,133 @@ __device__ inline void load4(const bfloat16_bits* p, float v[4]) {
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 
-// Block b: rows 4b .. 4b + 3 of w. Thread t takes k-quads t, t + 256, ...; its N x 4 products per
-// quad reuse four x rows (L2-resident: k x n is at most 512 KB). Warp shuffles, then the eight warps'
-// partials summed in warp order.
-template <class T, int N>
-__global__ void streamed_gemm_kernel(int m, int n, int k, const T* __restrict__ w, const T* __restrict__ x,
-                                     float* __restrict__ y) {
-  const int row0 = blockIdx.x * kRowsPerBlock;
-  float acc[kRowsPerBlock][N];
+// Sums each of a lane's V values over the warp by halving exchanges (a reduce-scatter: 62 shuffles
+// for V = 64 instead of 320), over lane bits 16, 8, ... With V >= 32 lane l ends with the sums of
+// values l V / 32 .. (l + 1) V / 32 - 1 in v[0 ..); with fewer the last steps are plain butterflies,
+// and the lanes that agree in their top log2(V) bits hold the same sum.
+template <int Count, int Offset, int V>
+__device__ inline void warp_reduce_scatter(float (&v)[V], int lane) {
+  if constexpr (Offset > 0) {
+    if constexpr (Count > 1) {
+      constexpr int half = Count / 2;
+      const bool upper = lane & Offset;
 #pragma unroll
-  for (int r = 0; r < kRowsPerBlock; ++r)
-#pragma unroll
-    for (int p = 0; p < N; ++p) acc[r][p] = 0.f;
-  for (int kk = threadIdx.x * 4; kk < k; kk += kThreads * 4) {
-    float xv[4][N];
-#pragma unroll
-    for (int j = 0; j < 4; ++j)
-#pragma unroll
-      for (int p = 0; p < N; ++p) xv[j][p] = p < n ? load1(x + int64_t(kk + j) * n + p) : 0.f;
-#pragma unroll
-    for (int r = 0; r < kRowsPerBlock; ++r) {
-      if (row0 + r >= m) break;
-      float wv[4];
-      load4(w + int64_t(row0 + r) * k + kk, wv);
-#pragma unroll
-      for (int j = 0; j < 4; ++j)
-#pragma unroll
-        for (int p = 0; p < N; ++p) acc[r][p] = fmaf(wv[j], xv[j][p], acc[r][p]);
+      for (int i = 0; i < half; ++i) {
+        const float send = upper ? v[i] : v[i + half], keep = upper ? v[i + half] : v[i];
+        v[i] = keep + __shfl_xor_sync(0xffffffffu, send, Offset);
+      }
+      warp_reduce_scatter<half, Offset / 2>(v, lane);
+    } else {
+      v[0] += __shfl_xor_sync(0xffffffffu, v[0], Offset);
+      warp_reduce_scatter<1, Offset / 2>(v, lane);
     }
-  }
-  __shared__ float partial[kWarps][kRowsPerBlock * N];
-  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
-#pragma unroll
-  for (int r = 0; r < kRowsPerBlock; ++r)
-#pragma unroll
-    for (int p = 0; p < N; ++p) {
-      float v = acc[r][p];
-      for (int offset = 16; offset > 0; offset /= 2) v += __shfl_down_sync(0xffffffffu, v, offset);
-      if (lane == 0) partial[warp][r * N + p] = v;
-    }
-  __syncthreads();
-  for (int i = threadIdx.x; i < kRowsPerBlock * N; i += kThreads) {
-    const int r = i / N, p = i % N;
-    if (row0 + r >= m || p >= n) continue;
-    float sum = 0.f;
-    for (int v = 0; v < kWarps; ++v) sum += partial[v][i];
-    y[int64_t(row0 + r) * n + p] = sum;
   }
 }
 
-template <class T>
-bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, float* y) {
-  const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0 && k % 4 == 0;
-  if (!ctx.on_gpu() || n < 1 || n > 16 || !aligned || m < 1) return false;
-  const dim3 grid((m + kRowsPerBlock - 1) / kRowsPerBlock);
-  auto stream = static_cast<cudaStream_t>(ctx.stream());
-  if (n == 1) streamed_gemm_kernel<T, 1><<<grid, kThreads, 0, stream>>>(m, n, k, w, x, y);
-  else if (n == 2) streamed_gemm_kernel<T, 2><<<grid, kThreads, 0, stream>>>(m, n, k, w, x, y);
-  else if (n <= 4) streamed_gemm_kernel<T, 4><<<grid, kThreads, 0, stream>>>(m, n, k, w, x, y);
-  else if (n <= 8) streamed_gemm_kernel<T, 8><<<grid, kThreads, 0, stream>>>(m, n, k, w, x, y);
-  else streamed_gemm_kernel<T, 16><<<grid, kThreads, 0, stream>>>(m, n, k, w, x, y);
+// Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
+// transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
+// column as one conflict-free 16-byte load. The block writes its partial sums to out + by * m * n.
+template <class T, int N>
+__global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
+                                                                  const T* __restrict__ w, const T* __restrict__ x,
+                                                                  float* __restrict__ out) {
+  extern __shared__ float4 shared_x4[];
+  float* xs = reinterpret_cast<float*>(shared_x4);
+  const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
+  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = load1(x + int64_t(k0) * n + i);
+  __syncthreads();
+
+  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  const int row0 = blockIdx.x * kRowsPerBlock + warp * kRowsPerWarp;
+  float acc[kRowsPerWarp * N];
+#pragma unroll
+  for (int i = 0; i < kRowsPerWarp * N; ++i) acc[i] = 0.f;
+  for (int kl = lane * 4; kl < len; kl += kWarpSpan) {
+    float wv[kRowsPerWarp][4];
+#pragma unroll
+    for (int r = 0; r < kRowsPerWarp; ++r) {
+      if (row0 + r < m) load4(w + int64_t(row0 + r) * k + k0 + kl, wv[r]);
+      else wv[r][0] = wv[r][1] = wv[r][2] = wv[r][3] = 0.f;
+    }
+#pragma unroll
+    for (int p = 0; p < N; ++p) {
+      if (p >= n) break;
+      const float4 xv = *reinterpret_cast<const float4*>(xs + p * ld + kl);
+#pragma unroll
+      for (int r = 0; r < kRowsPerWarp; ++r) {
+        float& a = acc[r * N + p];
+        a = fmaf(wv[r][0], xv.x, a);
+        a = fmaf(wv[r][1], xv.y, a);
+        a = fmaf(wv[r][2], xv.z, a);
+        a = fmaf(wv[r][3], xv.w, a);
+      }
+    }
+  }
+  constexpr int V = kRowsPerWarp * N, held = V >= 32 ? V / 32 : 1, replicas = V >= 32 ? 1 : 32 / V;
+  warp_reduce_scatter<V, 16>(acc, lane);
+  if (lane % replicas != 0) return;
+  const int first = (lane / replicas) * held;  // the lane's values: first .. first + held - 1
+  float* block_out = out + int64_t(blockIdx.y) * m * n;
+#pragma unroll
+  for (int j = 0; j < held; ++j) {
+    const int r = (first + j) / N, p = (first + j) % N;
+    if (row0 + r < m && p < n) block_out[int64_t(row0 + r) * n + p] = acc[j];
+  }
+}
+
+template <class T, int N>
+void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x, float* out) {
+  const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
+  streamed_gemm_kernel<T, N><<<grid, kThreads, shared, static_cast<cudaStream_t>(ctx.stream())>>>(m, n, k, chunk, w, x, out);
   STREHL_LAUNCH_CHECK();
+}
+
+template <class T>
+bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, float* y, void* workspace) {
+  const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
+  if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
+  const Split s = plan_split(sm_count(), m, n, k);
+  float* out = s.splits > 1 ? static_cast<float*>(workspace) : y;
+  STREHL_REQUIRE(out != nullptr, "streamed_gemm: no workspace for a product split ", s.splits, " ways");
+  const dim3 grid((m + kRowsPerBlock - 1) / kRowsPerBlock, s.splits);
+  if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, out);
+  else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, out);
+  else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, out);
+  else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, out);
+  else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, out);
+  if (s.splits > 1) {  // the chunks' partial sums in chunk order
+    const int64_t size = int64_t(m) * n;
+    const int splits = s.splits;
+    const float* partial = out;
+    for_each(ctx, size, [=] STREHL_HD(int64_t i) {
+      float sum = 0.f;
+      for (int c = 0; c < splits; ++c) sum += partial[c * size + i];
+      y[i] = sum;
+    });
+  }
   return true;
 }
 
 }  // namespace
 
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y) {
-  return launch(ctx, m, n, k, w, x, y);
+std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int k) {
+  if (!ctx.on_gpu() || !shape_supported(m, n, k)) return 0;
+  const Split s = plan_split(sm_count(), m, n, k);
+  return s.splits > 1 ? sizeof(float) * size_t(s.splits) * m * n : 0;
 }
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y) {
-  return launch(ctx, m, n, k, w, x, y);
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace) {
+  return launch(ctx, m, n, k, w, x, y, workspace);
+}
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
+                   void* workspace) {
+  return launch(ctx, m, n, k, w, x, y, workspace);
 }
 #else
-bool streamed_gemm(const Context&, int, int, int, const float*, const float*, float*) { return false; }
-bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*) { return false; }
+std::size_t streamed_gemm_workspace_bytes(const Context&, int, int, int) { return 0; }
+bool streamed_gemm(const Context&, int, int, int, const float*, const float*, float*, void*) { return false; }
+bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*, void*) {
+  return false;
+}
 #endif
 
 void transpose_matrix(const Context& ctx, int64_t rows, int64_t cols, const float* in, float* out) {

@@ -2,10 +2,12 @@
 // (w: m x k row-major, x: k x n, y: m x n, both with n fastest) for n <= 16 columns. This is the GEMM
 // of a deep U-Net layer at batch 1 (m output rows of 8192 weights each against 1-16 pixels), where
 // cuBLAS's split-K kernels read the weights at a tenth of HBM speed (results/critical_path_h100.md).
-// Each block reads four rows of w once, coalesced; the sums are reduced in a fixed order
-// (deterministic). GPU only: returns false (and does nothing) on the CPU, for n > 16, or for
-// unaligned rows, where the caller runs gemm() / gemm_bf16() instead, which compute the same sums.
+// K is split over enough blocks to fill the card; each warp reads four rows of w once, coalesced,
+// against x staged in shared memory; the partial sums are reduced in a fixed order (deterministic).
+// GPU only: returns false (and does nothing) on the CPU, for n > 16, or for unaligned rows, where
+// the caller runs gemm() / gemm_bf16() instead, which compute the same sums.
 #pragma once
+#include <cstddef>
 #include <cstdint>
 
 #include "engine/core/context.h"
@@ -13,9 +15,14 @@
 
 namespace strehl::nn {
 
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y);
+// Bytes of device workspace the product of this shape needs (the split partial sums; 0 on the CPU or
+// when K is not split). Pass at least that much, 16-byte aligned, as `workspace`.
+std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int k);
+
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace);
 // w and x in bfloat16, sums in fp32 (the bf16 U-Net).
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y);
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
+                   void* workspace);
 
 // out (cols x rows, row-major) = in (rows x cols, row-major) transposed: a transposed convolution's
 // weight (in x out k k) laid out as the streamed product's rows (out k k x in).

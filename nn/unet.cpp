@@ -14,7 +14,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
     const std::string name = "down." + std::to_string(i);
     Down& d = down_[i];
     const int in = i == 0 ? config.in_channels : config.width(i - 1);
-    if (i > 0) d.leaky_relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::leaky_relu(0.2f));
+    if (i > 0) d.leaky_relu = std::make_unique<ElementwiseActivation>(ElementwiseActivation::leaky_relu(kLeakySlope));
     d.conv = std::make_unique<Conv2d>(slab, name + ".conv", Conv2dConfig{in, config.width(i), 4, 2, 1, false, conv_init(), Initialiser::zeros(), config.tf32, false, config.measured, false, config.gemm, config.bf16, config.streamed});
     if (i > 0 && i < levels - 1) d.bn = std::make_unique<BatchNorm2d>(slab, name + ".bn", config.width(i), batch_norm_init());
   }
@@ -34,6 +34,7 @@ UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
 }
 
 void UNet::set_training(bool training) {
+  training_ = training;
   for (Down& d : down_)
     if (d.bn) d.bn->set_training(training);
   for (Up& u : up_)
@@ -53,6 +54,8 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
                  "U-Net input ", x.dims.str(), ": expected (n x ", config_.in_channels, " x h x w) with h and w multiples of ",
                  multiple);
   input_ = x;
+  last_was_fused_ = fused_inference();
+  if (last_was_fused_) return fused_forward(ctx, x);
   ConstTensor t = x;
   for (int i = 0; i < levels; ++i) {
     Down& d = down_[i];
@@ -71,8 +74,50 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
   return up_[0].out;
 }
 
+// Down: each level's convolution alone (conv_out), its BatchNorm and the next LeakyReLU applied by
+// the next level's im2col. Up: one kernel builds the transposed convolution's operand, ReLU(concat
+// of the skip's BatchNorm output and the deeper level's output), then the GEMM and col2im with this
+// level's BatchNorm (or bias and tanh) inside.
+ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
+  const int levels = config_.levels;
+  auto skip_norm = [&](int i) { return down_[i].bn ? down_[i].bn->eval_transform() : ChannelTransform{}; };
+  ConstTensor t = x;
+  for (int i = 0; i < levels; ++i) {
+    Down& d = down_[i];
+    const ChannelTransform in = i == 0 ? ChannelTransform{} : skip_norm(i - 1).with_op(PointwiseOp::leaky_relu, kLeakySlope);
+    d.conv_out = d.conv->forward_inference(ctx, t, in);
+    d.input = d.out = {};  // not materialised
+    t = d.conv_out;
+  }
+  const ChannelTransform relu = ChannelTransform{}.with_op(PointwiseOp::relu);
+  for (int i = levels - 1; i >= 0; --i) {
+    Up& u = up_[i];
+    const ConstTensor a = down_[i].conv_out, b = u.concat ? up_[i + 1].out : ConstTensor{};
+    const Dims in{a.dims.n, a.dims.c + (b.data ? b.dims.c : 0), a.dims.h, a.dims.w};
+    const ChannelTransform ta = skip_norm(i).with_op(PointwiseOp::relu);
+    const int cb = b.data ? b.dims.c : 0;
+    const float* x_float = nullptr;
+    const bfloat16_bits* x_bf16 = nullptr;
+    if (config_.bf16) {
+      if (u.fused_input_bf16.size() < in.count()) u.fused_input_bf16 = Buffer<bfloat16_bits>(ctx, {in.count()});
+      concat_transformed_cnhw(ctx, in.n, in.plane(), a.data, a.dims.c, ta, b.data, cb, relu, u.fused_input_bf16.data());
+      x_bf16 = u.fused_input_bf16.data();
+    } else {
+      Tensor operand = u.fused_input.resize(ctx, in);
+      concat_transformed_cnhw(ctx, in.n, in.plane(), a.data, a.dims.c, ta, b.data, cb, relu, operand.data);
+      x_float = operand.data;
+    }
+    const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
+    u.out = u.conv->forward_inference(ctx, in, x_float, x_bf16, out);
+    u.input = u.relu_out = u.conv_out = {};
+  }
+  return up_[0].out;
+}
+
 void UNet::backward(const Context& ctx, ConstTensor dy) {
   const int levels = config_.levels;
+  STREHL_REQUIRE(!last_was_fused_, "U-Net backward after the fused inference forward: train with set_training(true) "
+                 "or UNetConfig::fused = false");
   STREHL_REQUIRE(up_[0].out.data && dy.dims == up_[0].out.dims, "U-Net backward: gradient ", dy.dims.str(),
                  " does not match the last forward's output ", up_[0].out.dims.str());
   // Up the path in reverse: each level hands the deeper level its share and keeps the skip's.

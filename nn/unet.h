@@ -27,6 +27,11 @@ struct UNetConfig {
   bool gemm = false;      // GPU forward as im2col + cuBLAS GEMM (Conv2dConfig::gemm): batch-1 inference
   bool bf16 = false;      // with gemm: bfloat16 weights and GEMM inputs, fp32 sums (Conv2dConfig::bf16)
   bool streamed = false;  // with gemm: <= 16-column products by the weight-streaming kernel (Conv2dConfig::streamed)
+  // With gemm, in eval mode: the fused inference forward. Each BatchNorm, bias and activation runs
+  // inside the im2col, concat or col2im kernel next to it, and a level's concat is written straight
+  // as the transposed convolution's operand. That is 2-3 kernels a level instead of 6-8, with the
+  // same bits as the layer-by-layer forward (which backward() needs).
+  bool fused = true;
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };
 
@@ -43,12 +48,16 @@ class UNet {
   void prepare_inference(const Context& ctx);
   // x: (n, in_channels, h, w) with h and w multiples of 2^levels. Output (n, out_channels, h, w) in
   // [-1, 1], valid until the next forward.
-  ConstTensor forward(const Context& ctx, ConstTensor x);
+  ConstTensor forward(const Context& ctx, ConstTensor x);  // the fused one when fused_inference()
   // dy: gradient of the loss with respect to the last forward's output. Accumulates into the slab.
   void backward(const Context& ctx, ConstTensor dy);
   const UNetConfig& config() const { return config_; }
+  bool fused_inference() const { return config_.fused && config_.gemm && !training_; }
+
+  static constexpr float kLeakySlope = 0.2f;  // LeakyReLU going down (pix2pix)
 
  private:
+  ConstTensor fused_forward(const Context& ctx, ConstTensor x);
   struct Down {
     std::unique_ptr<ElementwiseActivation> leaky_relu;  // absent on level 0
     std::unique_ptr<Conv2d> conv;
@@ -62,11 +71,15 @@ class UNet {
     std::unique_ptr<BatchNorm2d> bn;              // absent on level 0
     std::unique_ptr<ElementwiseActivation> tanh;  // level 0 only
     ConstTensor input, relu_out, conv_out, out;
+    TensorStorage fused_input;                 // the fused forward's transposed-convolution operand
+    Buffer<bfloat16_bits> fused_input_bf16;    // the same for bf16 layers
   };
   UNetConfig config_;
   std::vector<Down> down_;
   std::vector<Up> up_;
   ConstTensor input_;
+  bool training_ = true;       // as the BatchNorms (their default)
+  bool last_was_fused_ = false;  // backward() needs the layer-by-layer forward's tensors
   std::vector<TensorStorage> gradient_sums_;  // per down level: the skip's and the deeper level's gradient
 };
 

@@ -8,6 +8,9 @@
 
 namespace strehl {
 
+// `bytes` rounded up to 256: the offset of the next piece carved out of one scratch() allocation.
+constexpr std::size_t aligned_bytes(std::size_t bytes) { return (bytes + 255) / 256 * 256; }
+
 class Context {
  public:
   explicit Context(Device device);

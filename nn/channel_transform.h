@@ -1,0 +1,47 @@
+// A per-channel transform folded into a kernel that already touches every value: the eval BatchNorm,
+// a bias and an activation applied on the way in (im2col, the concat of a transposed convolution's
+// input) or out (col2im). The U-Net's fused inference forward (unet.h) runs its layers this way,
+// with the same arithmetic as the separate kernels (BatchNorm2d eval, add_channel_bias, the
+// ElementwiseActivation forwards), so that both forwards give the same bits.
+#pragma once
+
+#if defined(__CUDACC__)
+#define STREHL_TRANSFORM_HD __host__ __device__
+#else
+#define STREHL_TRANSFORM_HD
+#include <cmath>
+#endif
+
+namespace strehl::nn {
+
+enum class PointwiseOp { identity, relu, leaky_relu, tanh };
+
+struct ChannelTransform {
+  // Eval BatchNorm (mean null: none): (v - mean) / sqrt(var + eps) * gamma + beta.
+  const float *mean = nullptr, *var = nullptr, *gamma = nullptr, *beta = nullptr;
+  float eps = 0.f;
+  const float* bias = nullptr;  // then + bias (null: none)
+  PointwiseOp op = PointwiseOp::identity;
+  float slope = 0.f;  // leaky_relu
+
+  ChannelTransform with_op(PointwiseOp o, float s = 0.f) const {
+    ChannelTransform t = *this;
+    t.op = o, t.slope = s;
+    return t;
+  }
+  bool is_identity() const { return !mean && !bias && op == PointwiseOp::identity; }
+
+  STREHL_TRANSFORM_HD float operator()(int c, float v) const {
+    if (mean) v = (v - mean[c]) / sqrtf(var[c] + eps) * gamma[c] + beta[c];
+    if (bias) v += bias[c];
+    switch (op) {
+      case PointwiseOp::identity: return v;
+      case PointwiseOp::relu: return v > 0.f ? v : 0.f;
+      case PointwiseOp::leaky_relu: return v > 0.f ? v : slope * v;
+      case PointwiseOp::tanh: return tanhf(v);
+    }
+    return v;
+  }
+};
+
+}  // namespace strehl::nn

@@ -1,0 +1,88 @@
+// The U-Net's fused inference forward (UNetConfig::fused): the same bits as the layer-by-layer eval
+// forward on the CPU, in fp32 and bf16, at batch 1 and 2, with BatchNorm statistics away from their
+// initial values; backward after it is refused. On the GPU: fused equals layer-by-layer (the plain
+// GEMM and the streamed formulations) and follows the CPU (GPU cases skip without a GPU).
+#include "tests/nn_cases.h"
+
+namespace strehl::nn {
+namespace {
+
+using strehl::testing::relative_l2;
+
+struct FusedCase {
+  bool fused = true, bf16 = false, streamed = false;
+  int batch = 1;
+};
+
+// The eval output for one case; weights of seed 9, running statistics set to random values (mean in
+// [-0.3, 0.3], var in [0.5, 2]) so that every BatchNorm shifts and scales.
+std::vector<float> eval_output(const Context& ctx, const FusedCase& c) {
+  UNetConfig config;
+  config.base_width = 8;
+  config.gemm = true;
+  config.fused = c.fused, config.bf16 = c.bf16, config.streamed = c.streamed;
+  ParameterSlab slab;
+  UNet net(slab, config);
+  slab.allocate(ctx);
+  slab.initialise(9);
+  int seed = 100;
+  for (const SlabTensor& t : slab.tensors()) {
+    const bool mean = t.name.find("running_mean") != std::string::npos, var = t.name.find("running_var") != std::string::npos;
+    if (!mean && !var) continue;
+    const auto v = mean ? testing::random_values(t.shape.count(), ++seed, -0.3f, 0.3f)
+                        : testing::random_values(t.shape.count(), ++seed, 0.5f, 2.f);
+    ctx.copy_to_device(slab.value(slab.find(t.name)), v.data(), v.size() * sizeof(float));
+  }
+  net.set_training(false);
+  net.prepare_inference(ctx);
+  const Dims input{c.batch, 4, 64, 64};
+  auto bx = Buffer<float>::from_host(ctx, {input.count()}, testing::random_values(input.count(), 12, 0.f, 1.f));
+  EXPECT_EQ(net.fused_inference(), c.fused);
+  ConstTensor y = net.forward(ctx, {bx.data(), input});
+  std::vector<float> out(size_t(y.dims.count()));
+  ctx.copy_to_host(out.data(), y.data, out.size() * sizeof(float));
+  return out;
+}
+
+TEST(nnUNetFused, SameBitsAsTheLayerByLayerForwardOnTheCpu) {
+  auto cpu = strehl::testing::cpu_context();
+  for (bool bf16 : {false, true})
+    for (int batch : {1, 2}) {
+      const auto fused = eval_output(*cpu, {true, bf16, false, batch});
+      const auto layered = eval_output(*cpu, {false, bf16, false, batch});
+      ASSERT_EQ(fused.size(), layered.size());
+      EXPECT_EQ(fused, layered) << (bf16 ? "bf16" : "fp32") << ", batch " << batch;
+      EXPECT_GT(relative_l2(fused, std::vector<float>(fused.size(), 0.f)), 0.1) << "a non-trivial output";
+    }
+}
+
+TEST(nnUNetFused, BackwardAfterTheFusedForwardIsRefused) {
+  auto cpu = strehl::testing::cpu_context();
+  UNetConfig config;
+  config.base_width = 4;
+  config.gemm = true;
+  ParameterSlab slab;
+  UNet net(slab, config);
+  slab.allocate(*cpu);
+  slab.initialise(3);
+  net.set_training(false);
+  Buffer<float> x(*cpu, {4 * 64 * 64}), dy(*cpu, {64 * 64});
+  cpu->fill_zero(x.data(), x.bytes());
+  net.forward(*cpu, {x.data(), {1, 4, 64, 64}});
+  EXPECT_THROW(net.backward(*cpu, {dy.data(), {1, 1, 64, 64}}), Error);
+}
+
+TEST(nnUNetFusedGpu, FusedEqualsLayerByLayerAndFollowsTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  for (bool streamed : {false, true})
+    for (bool bf16 : {false, true}) {
+      const std::string name = std::string(streamed ? "streamed" : "gemm") + (bf16 ? ", bf16" : ", fp32");
+      const auto fused = eval_output(*gpu, {true, bf16, streamed, 1});
+      EXPECT_LT(relative_l2(fused, eval_output(*gpu, {false, bf16, streamed, 1})), 1e-6) << name;
+      EXPECT_LT(relative_l2(fused, eval_output(*cpu, {true, bf16, false, 1})), testing::kLayerParity) << name;
+    }
+}
+
+}  // namespace
+}  // namespace strehl::nn
