@@ -20,6 +20,7 @@ void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
   net.bf16 = loop.unet_math == "bf16";
   net.measured = loop.unet_conv == "measured";
   net.streamed = loop.unet_conv == "streamed";
+  net.fused = loop.unet_fused;
 }
 
 TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop) {

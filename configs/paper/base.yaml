@@ -49,6 +49,7 @@ control:
   tt_gain_factor: 1.0    # experiment 6: 0.1
   unet_math: fp32        # the U-Net's convolutions in the loop; bf16 / tf32: reduced precision (its cost: strehl run both)
   unet_conv: gemm        # ... as im2col + cuBLAS GEMM (batch-1 weight streaming); heuristic / measured: cuDNN
+  unet_fused: true       # gemm / streamed: BatchNorm and activations inside the im2col, concat and col2im kernels
   delay_frames: 2        # WFS exposure of frame k on the mirrors at frame k + 2
   clip_v: 1000.0
   filtered_modes: 100

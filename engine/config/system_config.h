@@ -129,6 +129,9 @@ struct ControlConfig {
   // streamed: gemm with the deep layers' products by our weight-streaming kernel (nn/streamed_gemm.h).
   // gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
   std::string unet_conv = "gemm";
+  // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
+  // next to it (nn/unet.h, UNetConfig::fused; the same bits). false: layer by layer, for comparison.
+  bool unet_fused = true;
   int delay_frames = 2;      // WFS exposure to command on the mirror, in frames (paper: 2; 0 = reference)
   double clip_v = 1000.0;    // HDDM command clip
   int filtered_modes = 100;  // highest HDDM modes dropped from the command matrix
@@ -143,6 +146,7 @@ struct ControlConfig {
     v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
     v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop",
             v.one_of({"heuristic", "measured", "gemm", "streamed"}));
+    v.field("unet_fused", unet_fused, "U-Net eval forward with fused BatchNorm and activations (gemm, streamed)", v.any());
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));
