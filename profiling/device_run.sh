@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [fused-check] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -162,6 +162,16 @@ for step in $steps; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
           --set control.unet="$U" --set control.gain_nl=0.5 --set control.gain_hddm=0.4 --set control.gain_tt=0.4 \
           --set control.unet_math=$m --set control.unet_conv=$f --envs 5 --frames 2000 --out "$OUT/unet_math_$m" 2>&1 | tail -3 | tee -a "$OUT/unet_math.log"
+      done ;;
+    fused-check)  # the fused U-Net eval forward and the split-K streamed kernel: their GPU cases, then the critical
+                  # path fused vs layer by layer (gemm fp32), and fused in bf16 and streamed, same call
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnUNetFused*:nnStreamedGpu*:nnParity.Bf16*' 2>&1 \
+        | tee "$OUT/fused_tests.log" | tail -8
+      for spec in "gemm fp32 false" "gemm fp32 true" "gemm bf16 false" "gemm bf16 true" "streamed fp32 true" "streamed bf16 true"; do
+        set -- $spec
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$1 \
+          --set control.unet_math=$2 --set control.unet_fused=$3 --runs 2000 --warmup 200 --out "$OUT/critical_path_$1_$2_fused_$3" \
+          2>&1 | grep -E "^bench|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
