@@ -43,7 +43,9 @@ TEST(nnParity, UNetTrainingAndEvalPasses) {
   config.base_width = 8;
   const Dims input{4, 4, 64, 64};
   for (bool training : {true, false}) {
-    if (!training) config.gemm = true;  // the eval pass with im2col + GEMM forwards (control.unet_conv: gemm)
+    // The eval pass with im2col + GEMM forwards (control.unet_conv: gemm), layer by layer: backward
+    // needs its tensors (the fused forward's cases: test_nn_unet_fused.cpp).
+    if (!training) config.gemm = true, config.fused = false;
     testing::LayerFactory factory = [config, training](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
       auto net = std::make_unique<testing::UNetUnderTest>(slab, config);
       net->net.set_training(training);
