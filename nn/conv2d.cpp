@@ -23,6 +23,7 @@ Conv2d::Conv2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig&
 
 void Conv2d::prepare_inference(const Context& ctx) {
   if (config_.bf16) copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
+  prepared_ = true;
 }
 
 void Conv2d::check_input(Dims x) const {
@@ -57,7 +58,7 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   void* partials = work + column_bytes + result_bytes;
   // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
   if (config_.bf16) {
-    STREHL_REQUIRE(!weight_bf16_.empty(), "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
+    STREHL_REQUIRE(prepared_, "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
     auto* columns = reinterpret_cast<bfloat16_bits*>(work);
     im2col(ctx, g, x.data, columns, input);
     if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials)))

@@ -77,6 +77,7 @@ class Conv2d {
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last (CPU): NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16
+  bool prepared_ = false;                                        // prepare_inference() has run
   CudnnConvolution cudnn_;
 };
 

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [fused-check] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -172,6 +172,12 @@ for step in $steps; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$1 \
           --set control.unet_math=$2 --set control.unet_fused=$3 --runs 2000 --warmup 200 --out "$OUT/critical_path_$1_$2_fused_$3" \
           2>&1 | grep -E "^bench|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
+      done ;;
+    agent-streams)  # sac.agent_streams: its GPU case, then the 3-agent training frame on one stream and on one per agent
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacTraining*AgentStreams*' 2>&1 | tail -4
+      for f in false true; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f \
+          --agents 3 --runs 50 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[agent_streams $f] /" | tee -a "$OUT/agent_streams.log"
       done ;;
     stages)
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;

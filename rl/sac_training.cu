@@ -45,10 +45,26 @@ SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const s
       ring(ctx, seeds, capacity, grid.px()),
       delayed(ctx, int(seeds.size()), grid.px()) {
   const int A = int(seeds.size()), C = kSacStateChannels, G = grid.px();
-  for (int a = 0; a < A; ++a) agents.push_back(std::make_unique<SacAgent>(ctx, agent_config(schedule, seeds[a]), G, grid.mask()));
+  if (schedule.agent_streams && A > 1) {  // on the CPU: separate contexts, nothing to overlap
+    ctx.synchronize();  // the grid's mask, which each agent reads on its own stream
+    for (int a = 0; a < A; ++a) agent_contexts.push_back(std::make_unique<Context>(ctx.device()));
+  }
+  for (int a = 0; a < A; ++a) {
+    const Context& agent_ctx = agent_contexts.empty() ? ctx : *agent_contexts[a];
+    agents.push_back(std::make_unique<SacAgent>(agent_ctx, agent_config(schedule, seeds[a]), G, grid.mask()));
+  }
+  for (const auto& c : agent_contexts) c->synchronize();  // the initial weights, before the first fork
   states = Buffer<float>::zeros(ctx, {A, C, G, G});
   policy_action = Buffer<float>::zeros(ctx, {A, G, G});
   stored_action = Buffer<float>::zeros(ctx, {A, G, G});
+}
+
+void SacTraining::Learners::fork(const Context& env) const {
+  for (const auto& c : agent_contexts) c->wait_for(env);
+}
+
+void SacTraining::Learners::join(const Context& env) const {
+  for (const auto& c : agent_contexts) env.wait_for(*c);
 }
 
 SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const TrainedUNet* unet,
@@ -169,8 +185,10 @@ void SacTraining::control() {
     for (Learners* l : sets) {
       if (!l || !acting(*l)) continue;  // a scratch env before the change: the integrator alone
       const bool deterministic = !sampling(*l);
+      l->fork(env_.context());
       for (int a = 0; a < A; ++a)
         l->agents[a]->act({l->states.data() + a * C * plane, {1, C, G, G}}, deterministic, l->policy_action.data() + a * plane);
+      l->join(env_.context());
       action_map_.apply(l->policy_action.data(), l->stored_action.data(),
                         increment_.data() + int64_t(l->first_env) * command_size_);
     }
@@ -205,13 +223,16 @@ void SacTraining::learn() {
       started = true;
       l->ring.sample(B, uint64_t(frame_), batch_states_.data(), batch_actions_.data(), batch_rewards_.data(),
                      batch_next_.data());
+      l->fork(env_.context());
       for (int a = 0; a < A; ++a) {
         l->agents[a]->update({batch_states_.data() + int64_t(a) * B * C * plane, batch_actions_.data() + int64_t(a) * B * plane,
                               batch_rewards_.data() + int64_t(a) * B * plane, batch_next_.data() + int64_t(a) * B * C * plane,
                               B});
+      }
+      l->join(env_.context());  // before the losses are read and the shared batch is sampled again
+      for (int a = 0; a < A; ++a)
         sac_add_into(env_.context(), l->agents[a]->losses(), kSacLossCount,
                      loss_sums_.data() + (set * A + a) * kSacLossCount);
-      }
       ++(set == 0 ? window_updates_ : window_scratch_updates_);
     }
     if (timed && started) {

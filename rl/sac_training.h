@@ -117,8 +117,14 @@ class SacTraining {
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
+    // sac.agent_streams on the GPU: one context (stream, library handles, scratch) per agent, which
+    // acts and updates on it between a fork from the environments' stream and a join back; empty
+    // otherwise (the agents use the environments' context). Declared first: it outlives the agents.
+    std::vector<std::unique_ptr<Context>> agent_contexts;
     std::vector<std::unique_ptr<SacAgent>> agents;
     Buffer<float> states, policy_action, stored_action;  // A x C x G x G, A x G x G, A x G x G
+    void fork(const Context& env) const;  // the agents' streams wait for the environments'
+    void join(const Context& env) const;  // the environments' stream waits for every agent's
   };
   bool acting(const Learners& learners) const { return frame_ >= learners.start_frame; }
   bool sampling(const Learners& learners) const;

@@ -48,13 +48,19 @@ TEST(SacAction, StoredMapAndIncrementAreTheFilteredSplit) {
   }
 }
 
-// LE Strehl per env after `frames` frames of a training run with A agents and their baselines.
-std::vector<float> training_run(const SystemConfig& c, const Calibration& cal, SacConfigSection schedule, int frames) {
-  auto ctx = testing::cpu_context();
+// A training run of 2 agents and their baselines on ctx: LE Strehl per env after `frames` frames and
+// the window's mean losses per agent.
+struct TrainingRun {
+  std::vector<float> le;
+  std::vector<SacLosses> losses;
+};
+
+TrainingRun training_run_on(const Context& ctx, const SystemConfig& c, const Calibration& cal, SacConfigSection schedule,
+                            int frames) {
   std::vector<EnvCondition> conditions;
   for (int copy = 0; copy < 2; ++copy)
     for (int a = 0; a < 2; ++a) conditions.push_back({c.loop.seed + uint32_t(a), c.atmosphere.r0_m, c.wfs.magnitude});
-  AoEnv env(*ctx, c, conditions);
+  AoEnv env(ctx, c, conditions);
   env.hddm().select(cal.valid_actuators);
   SacTrainingSpec spec;
   spec.agents = 2;
@@ -65,7 +71,12 @@ std::vector<float> training_run(const SystemConfig& c, const Calibration& cal, S
   const SacWindow w = training.window();
   EXPECT_EQ(w.frames, frames);
   EXPECT_EQ(w.updates, std::max(0, frames - 2 - schedule.batch));  // pushes from frame 2, updates once > batch
-  return env.science().long_exposure_strehl_host();
+  return {env.science().long_exposure_strehl_host(), w.losses};
+}
+
+std::vector<float> training_run(const SystemConfig& c, const Calibration& cal, SacConfigSection schedule, int frames) {
+  auto ctx = testing::cpu_context();
+  return training_run_on(*ctx, c, cal, schedule, frames).le;
 }
 
 SacConfigSection tiny_schedule() {
@@ -128,6 +139,39 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
 // baseline, with no updates and an empty ring; explore_always keeps the agent sampling past
 // explore_frames. At the change every env gets the new r0, the agent's ring empties (and, with
 // reset_optimisers, its Adam steps), and both agents then fill their rings and update alike.
+// sac.agent_streams: each agent on its own context gives the run of one shared context, bit for
+// bit (every env's Strehl, every agent's losses). On the CPU that checks the agents' separate
+// contexts (their own scratch arenas); on the GPU also the streams' fork and join.
+void expect_agent_streams_change_nothing(const Context& ctx) {
+  const SystemConfig c = testing::small_config();
+  const Calibration cal = testing::calibrate(ctx, c);
+  SacConfigSection schedule = tiny_schedule();
+  schedule.conv_algorithms = "heuristic";  // timed (measured) picks could differ between the two runs
+  const TrainingRun shared = training_run_on(ctx, c, cal, schedule, 30);
+  schedule.agent_streams = true;
+  const TrainingRun streams = training_run_on(ctx, c, cal, schedule, 30);
+  EXPECT_EQ(shared.le, streams.le);
+  ASSERT_EQ(shared.losses.size(), 2u);
+  ASSERT_EQ(streams.losses.size(), 2u);
+  for (int a = 0; a < 2; ++a) {
+    const SacLosses &x = shared.losses[a], &y = streams.losses[a];
+    EXPECT_NE(x.critic, 0.f) << "agent " << a << " updated";
+    EXPECT_EQ(x.critic, y.critic) << "agent " << a;
+    EXPECT_EQ(x.actor, y.actor) << "agent " << a;
+    EXPECT_EQ(x.alpha, y.alpha) << "agent " << a;
+  }
+}
+
+TEST(SacTraining, AgentStreamsGiveTheSameRun) {
+  auto ctx = testing::cpu_context();
+  expect_agent_streams_change_nothing(*ctx);
+}
+
+TEST(SacTrainingGpu, AgentStreamsGiveTheSameRun) {
+  STREHL_GPU_OR_SKIP(gpu);
+  expect_agent_streams_change_nothing(*gpu);
+}
+
 TEST(SacTrainingChange, ScratchAgentStartsAtTheChangeAndTheRingEmpties) {
   auto ctx = testing::cpu_context();
   const SystemConfig c = testing::small_config();

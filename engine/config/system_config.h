@@ -240,6 +240,9 @@ struct SacConfigSection {
   // 1.51x slower in fp32, profiling/results/sac_speed.md)
   std::string layout = "auto";
   bool channels_last() const { return layout == "nhwc" || (layout == "auto" && math == "tf32"); }
+  // GPU, train-rl with several agents: each agent acts and updates on its own CUDA stream, forked from
+  // and joined to the environments' stream, so that the agents' kernels overlap (the same bits).
+  bool agent_streams = false;
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -260,6 +263,7 @@ struct SacConfigSection {
             v.one_of({"measured", "heuristic"}));
     v.field("layout", layout, "SAC networks' activation layout: auto, nchw, or nhwc (channels-last)",
             v.one_of({"auto", "nchw", "nhwc"}));
+    v.field("agent_streams", agent_streams, "each agent on its own CUDA stream (GPU, several agents)", v.any());
     v.section("change", change);
   }
 };

@@ -34,6 +34,7 @@ Context::~Context() {
   if (cudnn_) cudnnDestroy(static_cast<cudnnHandle_t>(cudnn_));
 #endif
 #ifdef STREHL_WITH_CUDA
+  if (event_) cudaEventDestroy(static_cast<cudaEvent_t>(event_));
   if (cublas_) cublasDestroy(static_cast<cublasHandle_t>(cublas_));
   if (stream_) cudaStreamDestroy(static_cast<cudaStream_t>(stream_));
 #endif
@@ -51,6 +52,21 @@ void* Context::cudnn_handle() const {
   return cudnn_;
 #else
   fail("this strehl was built without cuDNN: the neural-network layers cannot run on the GPU");
+#endif
+}
+
+void Context::wait_for(const Context& other) const {
+  STREHL_REQUIRE(device_ == other.device_, "internal: a context waits for one on another device");
+  if (!on_gpu() || &other == this) return;
+#ifdef STREHL_WITH_CUDA
+  if (!other.event_) {
+    cudaEvent_t e;
+    STREHL_CUDA_CHECK(cudaEventCreateWithFlags(&e, cudaEventDisableTiming));
+    other.event_ = e;
+  }
+  auto event = static_cast<cudaEvent_t>(other.event_);
+  STREHL_CUDA_CHECK(cudaEventRecord(event, static_cast<cudaStream_t>(other.stream_)));
+  STREHL_CUDA_CHECK(cudaStreamWaitEvent(static_cast<cudaStream_t>(stream_), event, 0));
 #endif
 }
 

@@ -25,6 +25,10 @@ class Context {
   // cudnnHandle_t on this stream, created on first use so that runs without networks skip cuDNN start-up.
   void* cudnn_handle() const;
   void synchronize() const;
+  // Orders this context's later work after everything enqueued on `other` so far (an event recorded
+  // on other's stream that this stream waits for; captured into a CUDA graph as a dependency). The
+  // two contexts must be on the same device. CPU: nothing to order, each call runs to completion.
+  void wait_for(const Context& other) const;
 
   // Raw memory on this context's device (64-byte aligned host memory on the CPU).
   void* allocate(std::size_t bytes) const;
@@ -43,6 +47,7 @@ class Context {
   void* stream_ = nullptr;
   void* cublas_ = nullptr;
   mutable void* cudnn_ = nullptr;
+  mutable void* event_ = nullptr;  // cudaEvent_t recorded when another context waits for this one
   mutable void* scratch_ = nullptr;
   mutable std::size_t scratch_bytes_ = 0;
 };

@@ -54,16 +54,18 @@ void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
 #endif
     return;
   }
-  auto widen = [](const uint16_t* x, int64_t count) {
-    std::vector<float> out(static_cast<size_t>(count));
+  // The operands widened to fp32 (exact) into per-thread buffers that only grow, so that a CPU bf16
+  // loop allocates nothing per frame once its shapes are seen.
+  static thread_local std::vector<float> wa, wb;
+  auto widen = [](const uint16_t* x, int64_t count, std::vector<float>& out) {
+    if (out.size() < size_t(count)) out.resize(size_t(count));
     for (int64_t i = 0; i < count; ++i) out[size_t(i)] = from_bfloat16(x[i]);
-    return out;
   };
   // The extent BLAS reads: ld x (cols - 1) + rows.
   const int a_rows = trans_a == Transpose::yes ? k : m, a_cols = trans_a == Transpose::yes ? m : k;
   const int b_rows = trans_b == Transpose::yes ? n : k, b_cols = trans_b == Transpose::yes ? k : n;
-  const std::vector<float> wa = widen(a, int64_t(lda) * (a_cols - 1) + a_rows),
-                           wb = widen(b, int64_t(ldb) * (b_cols - 1) + b_rows);
+  widen(a, int64_t(lda) * (a_cols - 1) + a_rows, wa);
+  widen(b, int64_t(ldb) * (b_cols - 1) + b_rows, wb);
   gemm(ctx, trans_a, trans_b, m, n, k, alpha, wa.data(), lda, wb.data(), ldb, beta, c, ldc);
 }
 
