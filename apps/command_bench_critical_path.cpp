@@ -14,6 +14,7 @@
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
+#include "engine/core/gpu_clocks.h"
 #include "engine/core/nvtx_range.h"
 #include "engine/core/timer.h"
 #include "rl/sac_training.h"
@@ -81,6 +82,8 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
               config.control.unet_math.c_str(), config.control.unet_conv.c_str(), config.sac.hidden, config.sac.math.c_str(),
               describe_device(ctx.device()).c_str());
   std::printf("  build: %s\n", kBuildDescription);
+  const std::string clocks = gpu ? describe_gpu_clocks(ctx.device()) : "-";  // right after the timed runs
+  if (gpu) std::printf("  clocks: %s\n", clocks.c_str());
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})
     if (gpu || label[0] == 'e')
       std::printf("  %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n", label, t.median, t.mean,
@@ -88,11 +91,11 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_critical_path.csv",
-                  {"figure", "device", "median", "mean", "std", "p99", "unit", "count", "build"});
+                  {"figure", "device", "median", "mean", "std", "p99", "unit", "count", "build", "clocks"});
     for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"graph", graph}})
       if (gpu || label[0] == 'e')  // the CPU has no graphs
         csv.row({std::string("critical_path_") + label, device_name(ctx.device()), csv_value(t.median), csv_value(t.mean),
-                 csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription});
+                 csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription, clocks});
   }
 }
 

@@ -903,6 +903,12 @@ void experiment_8(Report& r) {
         if (figure.rfind("sac_training_frame", 0) != 0) plot.add(panel, figure, "strehl (" + device + ")", median, s);
       }
     r.md << "\n";
+    if (!path.empty() && !path.text(0, "build").empty()) {
+      r.md << "Build: " << path.text(0, "build") << ".";
+      const std::string clocks = path.text(0, "clocks");
+      if (!clocks.empty() && clocks != "-") r.md << " GPU clocks right after the critical-path timing (NVML): " << clocks << ".";
+      r.md << "\n\n";
+    }
     plot.add("critical path, batch 1 (us)", "unet_policy_batch1_graph", "paper bound (RTX 4080, TensorRT)", 1000, NAN);
     plot.add("training (ms)", sac.empty() ? "sac_update" : sac.text(0, "figure"), "paper (RTX 4080, PyTorch)", 72, 1);
   } else {
