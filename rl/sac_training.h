@@ -117,9 +117,10 @@ class SacTraining {
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
-    // sac.agent_streams on the GPU: one context (stream, library handles, scratch) per agent, which
-    // acts and updates on it between a fork from the environments' stream and a join back; empty
-    // otherwise (the agents use the environments' context). Declared first: it outlives the agents.
+    // sac.agent_streams with several agents: one context per agent (on the GPU its own stream and
+    // library handles; its own scratch on either), on which it acts and updates between a fork from
+    // the environments' stream and a join back; empty otherwise (the agents use the environments'
+    // context). Declared before the agents: it outlives them.
     std::vector<std::unique_ptr<Context>> agent_contexts;
     std::vector<std::unique_ptr<SacAgent>> agents;
     Buffer<float> states, policy_action, stored_action;  // A x C x G x G, A x G x G, A x G x G
