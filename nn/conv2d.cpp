@@ -46,9 +46,8 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
   const Dims yd = output_dims(x.dims);
-  // The columns (rows x cols, float or bf16), then the product (out, n, oh, ow); at batch 1 that is
-  // already NCHW, so the product lands in y.
-  // Scratch: the columns, the CNHW product when batch > 1, the streamed product's partial sums.
+  // Scratch: the columns (rows x cols, float or bf16), the product (out, n, oh, ow) when batch > 1
+  // (at batch 1 that is already NCHW, so the product lands in y), the streamed product's partial sums.
   const int out = config_.out_channels;
   const size_t column_bytes = aligned_bytes((config_.bf16 ? sizeof(bfloat16_bits) : sizeof(float)) * rows * cols);
   const size_t result_bytes = aligned_bytes(sizeof(float) * out * cols);
@@ -56,20 +55,16 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   char* work = static_cast<char*>(ctx.scratch(column_bytes + result_bytes + partial_bytes));
   float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
   void* partials = work + column_bytes + result_bytes;
-  // Row-major result (out x cols) = w (out x rows) * columns (rows x cols), written column-major.
+  // result (out x cols) = w (out x rows) * columns (rows x cols)
   if (config_.bf16) {
     STREHL_REQUIRE(prepared_, "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
     auto* columns = reinterpret_cast<bfloat16_bits*>(work);
     im2col(ctx, g, x.data, columns, input);
-    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials)))
-      gemm_bf16(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols),
-                weight_bf16_.data(), int(rows), 0.f, result, int(cols));
+    weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials);
   } else {
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns, input);
-    if (!(config_.streamed && streamed_gemm(ctx, out, int(cols), int(rows), slab_.value(weight_), columns, result, partials)))
-      gemm(ctx, Transpose::no, Transpose::no, int(cols), out, int(rows), 1.f, columns, int(cols), slab_.value(weight_),
-           int(rows), 0.f, result, int(cols));
+    weight_product(ctx, config_.streamed, out, int(cols), int(rows), slab_.value(weight_), columns, result, partials);
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }

@@ -56,8 +56,8 @@ void ConvTranspose2d::prepare_inference(const Context& ctx) {
 }
 
 // columns (rows x cols) = w^T (rows x in) * x (in x cols), x CNHW as floats or (bf16 layers) as
-// bfloat16. Streamed layers hold w^T itself (rows x in, prepare_inference()), which the fallback GEMM
-// reads untransposed. `work`: at least gemm_work_bytes() past the columns' floats.
+// bfloat16. Streamed layers hold w^T itself (rows x in, prepare_inference()) for the streamed
+// product. `work`: at least gemm_work_bytes() past the columns' floats.
 void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16,
                                    float* columns, void* work) {
   const ConvGeometry g = adjoint_geometry(x);
@@ -66,16 +66,15 @@ void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cn
   const bool streamed = config_.streamed;
   STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
                  "': bf16 or streamed forward before prepare_inference()");
-  const Transpose wt = streamed ? Transpose::no : Transpose::yes;
-  const int ldw = streamed ? in : int(rows);
-  if (config_.bf16) {
-    if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work)))
-      gemm_bf16(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(), ldw, 0.f,
-                columns, int(cols));
+  if (streamed) {
+    if (config_.bf16) weight_product(ctx, true, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work);
+    else weight_product(ctx, true, int(rows), int(cols), in, weight_rows_.data(), x_cnhw, columns, work);
+  } else if (config_.bf16) {
+    gemm_bf16(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(),
+              int(rows), 0.f, columns, int(cols));
   } else {
-    const float* wf = streamed ? weight_rows_.data() : slab_.value(weight_);
-    if (!(streamed && streamed_gemm(ctx, int(rows), int(cols), in, wf, x_cnhw, columns, work)))
-      gemm(ctx, Transpose::no, wt, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), wf, ldw, 0.f, columns, int(cols));
+    gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), slab_.value(weight_),
+         int(rows), 0.f, columns, int(cols));
   }
 }
 

@@ -1,5 +1,6 @@
 #include "nn/streamed_gemm.h"
 
+#include "engine/core/gemm.h"
 #include "kernels/launch.h"
 
 namespace strehl::nn {
@@ -183,6 +184,19 @@ bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bf
   return false;
 }
 #endif
+
+// Row-major y = w x is column-major y^T = x^T w^T: the GEMM's first operand is x.
+void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
+                    void* workspace) {
+  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace)))
+    gemm(ctx, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
+}
+
+void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,
+                    const bfloat16_bits* x, float* y, void* workspace) {
+  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace)))
+    gemm_bf16(ctx, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
+}
 
 void transpose_matrix(const Context& ctx, int64_t rows, int64_t cols, const float* in, float* out) {
   for_each(ctx, rows * cols, [=] STREHL_HD(int64_t i) {

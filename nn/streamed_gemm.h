@@ -24,6 +24,13 @@ bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, cons
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
                    void* workspace);
 
+// y (m x n) = w (m x k) x (k x n), the layouts above: by the streaming kernel when `streamed` and it
+// takes the shape, else by gemm() / gemm_bf16() (the CPU, wide products). The convolutions' forward.
+void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
+                    void* workspace);
+void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,
+                    const bfloat16_bits* x, float* y, void* workspace);
+
 // out (cols x rows, row-major) = in (rows x cols, row-major) transposed: a transposed convolution's
 // weight (in x out k k) laid out as the streamed product's rows (out k k x in).
 void transpose_matrix(const Context& ctx, int64_t rows, int64_t cols, const float* in, float* out);

@@ -62,14 +62,25 @@ struct UNetUnderTest : LayerUnderTest {
 };
 
 // The U-Net's eval-mode output on ctx for x (input), weights of seed 9, prepared for inference (the
-// bf16 and streamed formulations' weight copies).
-inline std::vector<float> unet_eval_output(const Context& ctx, const UNetConfig& config, Dims input, const std::vector<float>& x) {
+// bf16 and streamed formulations' weight copies). With random_statistics the BatchNorms' running
+// statistics are set to random values (mean in [-0.3, 0.3], var in [0.5, 2]) so that each shifts and
+// scales. `fused`, when given, receives whether the forward was the fused one (UNet::fused_inference).
+inline std::vector<float> unet_eval_output(const Context& ctx, const UNetConfig& config, Dims input, const std::vector<float>& x,
+                                           bool random_statistics = false, bool* fused = nullptr) {
   ParameterSlab slab;
   UNet net(slab, config);
   slab.allocate(ctx);
   slab.initialise(9);
+  int seed = 100;
+  for (const SlabTensor& t : slab.tensors()) {
+    const bool mean = t.name.find("running_mean") != std::string::npos, var = t.name.find("running_var") != std::string::npos;
+    if (!random_statistics || (!mean && !var)) continue;
+    const auto v = mean ? random_values(t.shape.count(), ++seed, -0.3f, 0.3f) : random_values(t.shape.count(), ++seed, 0.5f, 2.f);
+    ctx.copy_to_device(slab.value(slab.find(t.name)), v.data(), v.size() * sizeof(float));
+  }
   net.set_training(false);
   net.prepare_inference(ctx);
+  if (fused) *fused = net.fused_inference();
   auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
   ConstTensor y = net.forward(ctx, {bx.data(), input});
   std::vector<float> out(size_t(y.dims.count()));

@@ -14,33 +14,17 @@ struct FusedCase {
   int batch = 1;
 };
 
-// The eval output for one case; weights of seed 9, running statistics set to random values (mean in
-// [-0.3, 0.3], var in [0.5, 2]) so that every BatchNorm shifts and scales.
+// The eval output for one case, BatchNorm statistics away from their initial values
+// (testing::unet_eval_output); checks that the forward was the fused one exactly when asked.
 std::vector<float> eval_output(const Context& ctx, const FusedCase& c) {
   UNetConfig config;
   config.base_width = 8;
   config.gemm = true;
   config.fused = c.fused, config.bf16 = c.bf16, config.streamed = c.streamed;
-  ParameterSlab slab;
-  UNet net(slab, config);
-  slab.allocate(ctx);
-  slab.initialise(9);
-  int seed = 100;
-  for (const SlabTensor& t : slab.tensors()) {
-    const bool mean = t.name.find("running_mean") != std::string::npos, var = t.name.find("running_var") != std::string::npos;
-    if (!mean && !var) continue;
-    const auto v = mean ? testing::random_values(t.shape.count(), ++seed, -0.3f, 0.3f)
-                        : testing::random_values(t.shape.count(), ++seed, 0.5f, 2.f);
-    ctx.copy_to_device(slab.value(slab.find(t.name)), v.data(), v.size() * sizeof(float));
-  }
-  net.set_training(false);
-  net.prepare_inference(ctx);
   const Dims input{c.batch, 4, 64, 64};
-  auto bx = Buffer<float>::from_host(ctx, {input.count()}, testing::random_values(input.count(), 12, 0.f, 1.f));
-  EXPECT_EQ(net.fused_inference(), c.fused);
-  ConstTensor y = net.forward(ctx, {bx.data(), input});
-  std::vector<float> out(size_t(y.dims.count()));
-  ctx.copy_to_host(out.data(), y.data, out.size() * sizeof(float));
+  bool fused = !c.fused;
+  const auto out = testing::unet_eval_output(ctx, config, input, testing::random_values(input.count(), 12, 0.f, 1.f), true, &fused);
+  EXPECT_EQ(fused, c.fused);
   return out;
 }
 
