@@ -134,20 +134,48 @@ ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const C
   return y;
 }
 
-ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad,
-                             ParamGrad param_grad) {
+ConstTensor Conv2d::output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy) {
   check_input(x.dims);
   STREHL_REQUIRE(dy.dims == output_dims(x.dims), "conv '", slab_.tensor(weight_).name, "': output gradient ",
                  dy.dims.str(), " does not match the output ", output_dims(x.dims).str());
-  if (config_.relu) {  // through the fused ReLU first, masked by the last forward's output
-    STREHL_REQUIRE(output_.dims() == dy.dims, "conv '", slab_.tensor(weight_).name,
-                   "': backward without a forward of the same shape ", dy.dims.str());
-    Tensor dz = relu_grad_.resize(ctx, dy.dims);
-    relu_gradient_from_output(ctx, output_.view(), dy, dz);
-    dy = dz;
-  }
+  if (!config_.relu) return dy;
+  // through the fused ReLU, masked by the last forward's output
+  STREHL_REQUIRE(output_.dims() == dy.dims, "conv '", slab_.tensor(weight_).name,
+                 "': backward without a forward of the same shape ", dy.dims.str());
+  Tensor dz = relu_grad_.resize(ctx, dy.dims);
+  relu_gradient_from_output(ctx, output_.view(), dy, dz);
+  return dz;
+}
+
+ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad,
+                             ParamGrad param_grad) {
+  dy = output_gradient(ctx, x, dy);
+  Tensor dx{};
+  if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
+  gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, dx);
+  return dx;
+}
+
+ConstTensor Conv2d::input_channel_backward(const Context& ctx, ConstTensor x, ConstTensor dy, int channel,
+                                           ParamGrad param_grad) {
+  const Conv2dConfig& c = config_;
+  STREHL_REQUIRE(channel >= 0 && channel < c.in_channels && c.stride == 1 && 2 * c.padding == c.kernel - 1, "conv '",
+                 slab_.tensor(weight_).name, "': the gradient of input channel ", channel, " of ", c.in_channels,
+                 " is for stride-1 'same' convolutions");
+  dy = output_gradient(ctx, x, dy);
+  gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, Tensor{});
+  // dx_c = correlation of dy with w[:, c] rotated by 180 degrees: a tap convolution over the output channels.
+  const int K = c.out_channels, C = c.in_channels, k = c.kernel;
+  Tensor flipped = channel_weight_.resize(ctx, {1, K, k, k});
+  flipped_channel_weights(ctx, K, C, k, channel, slab_.value(weight_), flipped.data);
+  const TapGeometry g{dy.dims.n, K, dy.dims.h, dy.dims.w, k, k - 1 - c.padding, c.channels_last};
+  Tensor dx = channel_grad_.resize(ctx, {x.dims.n, 1, x.dims.h, x.dims.w});
+  tap_conv_forward(ctx, g, dy.data, flipped.data, nullptr, taps_.resize(ctx, {g.n, k * k, g.h, g.w}).data, dx.data);
+  return dx;
+}
+
+void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool params, Tensor dx) {
   const bool last = config_.channels_last;
-  const bool params = param_grad == ParamGrad::accumulate;
   float* dw = params ? slab_.grad(weight_) : nullptr;
   if (bias_ >= 0 && params) {
     if (last && dy.dims.c > 1) {
@@ -158,15 +186,13 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
       accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
     }
   }
-  Tensor dx{};
-  if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     float* shifted = taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data;
     // NHWC accumulates dw in one GEMM; NCHW sums per-sample partials
     float* partials = last ? nullptr : tap_partials_.resize(ctx, {g.n, g.kernel * g.kernel, 1, g.channels}).data;
     tap_conv_backward(ctx, g, x.data, slab_.value(weight_), dy.data, shifted, partials, dw, dx.data);
-    return dx;
+    return;
   }
   if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
@@ -180,11 +206,11 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
     }
     // The KRSC copy of the last forward is still current: the weights do not change in between.
     if (dx.data) cudnn_.backward_data(ctx, last ? weight_krsc_.view().data : slab_.value(weight_), dy.data, dx.data, 0.f);
-    return dx;
+    return;
   }
   if (!last) {
     cpu_backward(ctx, x, dy, dw, dx.data);
-    return dx;
+    return;
   }
   Tensor xc = cpu_input_.resize(ctx, x.dims), dyc = cpu_output_.resize(ctx, dy.dims);
   nhwc_to_nchw(ctx, x.dims, x.data, xc.data);
@@ -193,7 +219,6 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
   if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
   cpu_backward(ctx, xc, dyc, dw, dxc.data);
   if (dx.data) nchw_to_nhwc(ctx, x.dims, dxc.data, dx.data);
-  return dx;
 }
 
 }  // namespace strehl::nn

@@ -52,6 +52,11 @@ class Conv2d {
   // x: the input of the last forward. Accumulates dw (and db) unless skipped; returns dx unless skipped.
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute,
                        ParamGrad param_grad = ParamGrad::accumulate);
+  // backward() that returns the gradient of ONE input channel only (n x 1 x h x w; the SAC critics'
+  // d/d action): a tap convolution of dy with that channel's flipped weights instead of the whole
+  // input gradient (a 64 -> 1 pass where cuDNN's would be 64 -> 11). Stride 1, 'same' padding.
+  ConstTensor input_channel_backward(const Context& ctx, ConstTensor x, ConstTensor dy, int channel,
+                                     ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
   // forward() of input(x) (channel_transform.h), with the transform applied inside im2col: the U-Net's
   // fused inference forward. GEMM layers only (gemm, NCHW, no bias or ReLU).
@@ -65,6 +70,11 @@ class Conv2d {
   // NCHW, im2col (of input(x)) + GEMM, CPU or GPU
   void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {});
   void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
+  // backward()'s checks, then dy through the fused ReLU (when there is one).
+  ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy);
+  // The bias and weight gradients (accumulated, when `params`) and dx (when given) of the gradient dz
+  // behind the ReLU.
+  void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }
   TapGeometry tap_geometry(Dims x) const {
@@ -74,6 +84,7 @@ class Conv2d {
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
+  TensorStorage channel_weight_, channel_grad_;                 // input_channel_backward
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last (CPU): NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16

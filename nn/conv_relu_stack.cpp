@@ -31,20 +31,28 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   return x;
 }
 
-ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
+ConstTensor ConvReluStack::backward_to_first_stage(const Context& ctx, ConstTensor dy, ParamGrad param_grad) {
   STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
                  stages_.back().output.dims.str());
-  for (int i = int(stages_.size()) - 1; i >= 0; --i) {
-    Stage& s = stages_[i];
-    dy = s.conv->backward(ctx, s.input, dy, i > 0 ? InputGrad::compute : input_grad, param_grad);
-  }
+  for (int i = int(stages_.size()) - 1; i > 0; --i) dy = stages_[i].conv->backward(ctx, stages_[i].input, dy, InputGrad::compute, param_grad);
+  return dy;
+}
+
+ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
+  dy = backward_to_first_stage(ctx, dy, param_grad);
+  dy = stages_[0].conv->backward(ctx, stages_[0].input, dy, input_grad, param_grad);
   if (channels_last_ && dy.data) {
     Tensor t = input_grad_nchw_.resize(ctx, dy.dims);
     nhwc_to_nchw(ctx, dy.dims, dy.data, t.data);
     dy = t;
   }
   return dy;
+}
+
+ConstTensor ConvReluStack::input_channel_backward(const Context& ctx, ConstTensor dy, int channel, ParamGrad param_grad) {
+  dy = backward_to_first_stage(ctx, dy, param_grad);
+  return stages_[0].conv->input_channel_backward(ctx, stages_[0].input, dy, channel, param_grad);  // 1 channel: any layout
 }
 
 }  // namespace strehl::nn

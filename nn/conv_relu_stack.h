@@ -26,6 +26,10 @@ class ConvReluStack {
   // dy: the gradient of the last forward's output. Returns dx unless skipped.
   ConstTensor backward(const Context& ctx, ConstTensor dy, InputGrad input_grad,
                        ParamGrad param_grad = ParamGrad::accumulate);
+  // backward() to the gradient of ONE input channel only (n x 1 x h x w), e.g. the critics' action
+  // channel (Conv2d::input_channel_backward).
+  ConstTensor input_channel_backward(const Context& ctx, ConstTensor dy, int channel,
+                                     ParamGrad param_grad = ParamGrad::accumulate);
   int width() const { return width_; }
 
  private:
@@ -33,6 +37,8 @@ class ConvReluStack {
     std::unique_ptr<Conv2d> conv;
     ConstTensor input, output;  // of the last forward (output: after the ReLU)
   };
+  // Down to the first stage's output gradient (the stages above it, in reverse).
+  ConstTensor backward_to_first_stage(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
   int width_;
   bool channels_last_;
   std::vector<Stage> stages_;

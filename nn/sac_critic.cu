@@ -1,6 +1,7 @@
 #include "nn/sac_critic.h"
 
 #include "kernels/launch.h"
+#include "nn/elementwise.h"
 
 namespace strehl::nn {
 
@@ -51,31 +52,25 @@ ConstTensor TwinCritic::backward(const Context& ctx, ConstTensor q1_grad, ConstT
   STREHL_REQUIRE(input_.data && q1_grad.dims == q && q2_grad.dims == q, "critic backward: gradients ",
                  q1_grad.dims.str(), " and ", q2_grad.dims.str(), " do not match the last forward's Q ", q.str());
   const ConstTensor grads[2] = {q1_grad, q2_grad};
-  ConstTensor input_grads[2];
+  ConstTensor action_grads[2];
   for (int k = 0; k < 2; ++k) {
     Stack& st = stacks_[k];
     Tensor g = st.out_grad.resize(ctx, q);
     multiply_by_mask(ctx, q.count(), q.plane(), grads[k].data, mask(), g.data);
     ConstTensor d = st.out->backward(ctx, st.trunk_out, g, InputGrad::compute, param_grad);
-    input_grads[k] = st.trunk->backward(ctx, d, action_grad, param_grad);
+    if (action_grad == InputGrad::compute)  // the action channel only, not the state's
+      action_grads[k] = st.trunk->input_channel_backward(ctx, d, config_.state_channels, param_grad);
+    else
+      st.trunk->backward(ctx, d, InputGrad::skip, param_grad);
   }
   if (action_grad == InputGrad::skip) return {};
   Tensor da = action_grad_.resize(ctx, q);
-  sum_input_channel(ctx, q.n, input_.dims.c, config_.state_channels, q.plane(), input_grads[0].data,
-                    input_grads[1].data, da.data);
+  add_tensors(ctx, action_grads[0], action_grads[1], da);
   return da;
 }
 
 void multiply_by_mask(const Context& ctx, int64_t count, int64_t plane, const float* x, const float* mask, float* out) {
   for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = x[i] * mask[i % plane]; });
-}
-
-void sum_input_channel(const Context& ctx, int n, int channels, int channel, int64_t plane, const float* dx1,
-                       const float* dx2, float* da) {
-  for_each(ctx, int64_t(n) * plane, [=] STREHL_HD(int64_t i) {
-    const int64_t at = (i / plane * channels + channel) * plane + i % plane;
-    da[i] = dx1[at] + dx2[at];
-  });
 }
 
 }  // namespace strehl::nn

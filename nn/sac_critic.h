@@ -3,8 +3,8 @@
 // conv + ReLU stages of width `hidden`, then a 3x3 conv to one channel, times the 0/1 actuator mask,
 // so each Q is a per-actuator G x G map. Xavier-uniform weights, zero biases. The stacks run one
 // after the other on the shared concatenated input. Backward: dQ times the mask into each stack's
-// last conv, then down each stack; d/d action (for the actor loss) is the action channel of the
-// two stacks' input gradients, summed.
+// last conv, then down each stack; d/d action (for the actor loss) is the sum of the two stacks'
+// action-channel input gradients (ConvReluStack::input_channel_backward: no state-channel gradient).
 #pragma once
 #include <memory>
 
@@ -61,8 +61,5 @@ class TwinCritic {
 // The kernels (public: CUDA device lambdas need named enclosing functions).
 // out[i] = x[i] * mask[i % plane] for i < count (out may alias x).
 void multiply_by_mask(const Context& ctx, int64_t count, int64_t plane, const float* x, const float* mask, float* out);
-// da[n, p] = dx1[n, channel, p] + dx2[n, channel, p] for inputs of `channels` channels.
-void sum_input_channel(const Context& ctx, int n, int channels, int channel, int64_t plane, const float* dx1,
-                       const float* dx2, float* da);
 
 }  // namespace strehl::nn

@@ -72,4 +72,12 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
   });
 }
 
+void flipped_channel_weights(const Context& ctx, int K, int C, int k, int channel, const float* w, float* out) {
+  const int taps = k * k;
+  for_each(ctx, int64_t(K) * taps, [=] STREHL_HD(int64_t i) {
+    const int t = int(i % taps), o = int(i / taps);
+    out[i] = w[(int64_t(o) * C + channel) * taps + (taps - 1 - t)];
+  });
+}
+
 }  // namespace strehl::nn

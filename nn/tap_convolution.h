@@ -34,4 +34,9 @@ void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, 
 void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x, const float* w, const float* dy,
                        float* shifted, float* partials, float* dw, float* dx);
 
+// out (1 x K x k x k) = the weights w (K x C x k x k) of input channel `channel`, rotated by 180
+// degrees: with them tap_conv_forward of dy (K channels, padding k - 1 - pad) gives that channel's
+// input gradient of a stride-1 convolution (Conv2d::input_channel_backward).
+void flipped_channel_weights(const Context& ctx, int K, int C, int k, int channel, const float* w, float* out);
+
 }  // namespace strehl::nn

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [ncu-now] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -106,6 +106,13 @@ for step in $steps; do
       for m in fp32 tf32; do bash profiling/ncu.sh sac "sac update" "$OUT/ncu_$m" -- --set sac.math=$m 2>&1 | tail -2; done
       bash profiling/ncu.sh loop "loop frame" "$OUT/ncu_loop" 2>&1 | tail -2
       STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_critical_path" 2>&1 | tail -2
+      find "$OUT" -name "*.ncu-rep" -delete ;;
+    ncu-now)  # per-kernel times of the current defaults: one TF32 SAC update, the fused critical path (gemm and streamed)
+      NCU_LAUNCHES=700 bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_tf32" -- --set sac.math=tf32 2>&1 | tail -1
+      for f in gemm streamed; do
+        STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_cp_$f" -- \
+          --set control.unet_conv=$f 2>&1 | tail -1
+      done
       find "$OUT" -name "*.ncu-rep" -delete ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12

@@ -25,7 +25,7 @@ BIN=${STREHL_BINARY:-$(ls -t build/strehl .devbuild/strehl build-*/strehl 2>/dev
 command -v ncu >/dev/null || { echo "ncu.sh: Nsight Compute (ncu) not on the PATH" >&2; exit 2; }
 mkdir -p "$OUT"
 # --clock-control none: the card's own clocks, as the benchmarks run (ncu would lock them to base).
-ncu --nvtx --nvtx-include "$range/" --clock-control none --launch-count 200 \
+ncu --nvtx --nvtx-include "$range/" --clock-control none --launch-count "${NCU_LAUNCHES:-200}" \
   --section SpeedOfLight --section Occupancy --force-overwrite -o "$OUT/$BENCH" \
   "$BIN" bench "$BENCH" "${runs[@]}" "$@"
 ncu --import "$OUT/$BENCH.ncu-rep" --csv --page raw \

@@ -74,6 +74,44 @@ TEST(nnLayers, TapConvolutionMatchesTheConvolution) {
   }
 }
 
+// The critics' d/d action: one input channel's gradient by a tap convolution of dy with the
+// flipped weights equals that channel of the whole input gradient, through the fused ReLU, in both
+// layouts, and the parameter gradients are the same.
+TEST(nnLayers, InputChannelBackwardIsThatChannelOfTheInputGradient) {
+  auto ctx = strehl::testing::cpu_context();
+  for (bool last : {false, true}) {
+    const Dims xd{2, 5, 6, 7};
+    const int channel = 4;
+    ParameterSlab slab;
+    Conv2dConfig config{xd.c, 3, 3, 1, 1, true, Initialiser::normal(0.f, 1.f), Initialiser::constant(0.1f)};
+    config.relu = true;
+    config.channels_last = last;
+    Conv2d conv(slab, "conv", config);
+    slab.allocate(*ctx);
+    slab.initialise(5);
+    auto x = testing::random_values(xd.count(), 8);  // the layout does not matter to random values
+    ConstTensor y = conv.forward(*ctx, {x.data(), xd});
+    auto dy = testing::random_values(y.dims.count(), 9);
+    slab.zero_grad();
+    ConstTensor dx = conv.backward(*ctx, {x.data(), xd}, {dy.data(), y.dims});
+    const std::vector<float> dx_all(dx.data, dx.data + xd.count());
+    const std::vector<float> grads_all(slab.grads(), slab.grads() + slab.parameter_count());
+    slab.zero_grad();
+    ConstTensor dc = conv.input_channel_backward(*ctx, {x.data(), xd}, {dy.data(), y.dims}, channel);
+    ASSERT_EQ(dc.dims, (Dims{xd.n, 1, xd.h, xd.w}));
+    double norm = 0;
+    for (int n = 0; n < xd.n; ++n)
+      for (int p = 0; p < xd.h * xd.w; ++p) {
+        const float want = last ? dx_all[(int64_t(n) * xd.h * xd.w + p) * xd.c + channel]
+                                : dx_all[(int64_t(n) * xd.c + channel) * xd.h * xd.w + p];
+        ASSERT_NEAR(dc.data[n * xd.h * xd.w + p], want, 1e-5) << (last ? "NHWC" : "NCHW") << ", sample " << n << ", pixel " << p;
+        norm += std::fabs(want);
+      }
+    EXPECT_GT(norm, 1.0);
+    for (int64_t i = 0; i < slab.parameter_count(); ++i) ASSERT_EQ(slab.grads()[i], grads_all[i]) << "gradient " << i;
+  }
+}
+
 TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
   testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
 }
