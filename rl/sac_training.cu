@@ -175,8 +175,10 @@ void SacTraining::control() {
   Learners* const sets[] = {learners_.get(), scratch_.get()};
   {
     NvtxRange r("reconstruct");
-    const float* c_nl = unet_ ? unet_->correction(env_.wfs().noisy_image()) : nullptr;
-    integrator_.reconstruct(env_.wfs().measurement(), c_nl);
+    if (unet_)  // the U-Net beside the linear product (integrator.h)
+      integrator_.reconstruct(env_.wfs().measurement(), *unet_, env_.wfs().noisy_image());
+    else
+      integrator_.reconstruct(env_.wfs().measurement());
     for (Learners* l : sets)
       if (l && acting(*l)) l->state.build(integrator_.z() + int64_t(l->first_env) * command_size_, l->states.data());
   }

@@ -1,10 +1,14 @@
 // The linear loop on the GPU against the CPU oracle on the small system: the interaction matrix,
 // one integrator update, a short closed loop; the GPU batch of varied environments against single
-// GPU runs; and the zero-delay frame (two graphs) replayed equal to direct launches. Skips without a GPU.
+// GPU runs; the zero-delay frame (two graphs) replayed equal to direct launches; and the U-Net's
+// correction beside the linear product (two streams) equal to the two in order. Skips without a GPU
+// (but the last runs on the CPU too).
+#include <cmath>
 #include <random>
 
 #include "engine/calibration/calibration.h"
 #include "engine/control/closed_loop.h"
+#include "engine/core/cuda_graph.h"
 #include "engine/env_grid.h"
 #include "tests/test_inputs.h"
 #include "tests/test_support.h"
@@ -26,6 +30,64 @@ std::vector<float> closed_loop(const Context& ctx, const SystemConfig& c, const 
   loop.set_use_graphs(graphs);  // the frame's graphs and the update's
   for (int f = 0; f < frames; ++f) loop.step();
   return env.science().long_exposure_strehl_host();
+}
+
+// A stand-in for the U-Net: device work of its own in the stream (a copy of the "camera").
+class CameraCopy : public CorrectionSource {
+ public:
+  CameraCopy(const Context& ctx, int size) : ctx_(ctx), out_(Buffer<float>::zeros(ctx, {size})) {}
+  const float* correction(const float* camera) override {
+    ctx_.copy_on_device(out_.data(), camera, out_.bytes());
+    return out_.data();
+  }
+
+ private:
+  const Context& ctx_;
+  Buffer<float> out_;
+};
+
+// Integrator::reconstruct(measurement, source, camera), whose linear product runs on a second stream
+// on the GPU, gives the bits of the product then the correction in one stream: over 4 frames,
+// replayed as a CUDA graph against direct launches.
+void expect_reconstruct_beside_equals_in_order(const Context& ctx) {
+  auto cpu = testing::cpu_context();
+  SystemConfig c = small_config();
+  Calibration cal = testing::calibrate(*cpu, c);
+  const int m = int(cal.imat.matrix.rows()), n = int(cal.valid_actuators.size()), envs = 2;
+  std::mt19937 rng(5);
+  std::normal_distribution<float> normal(0.f, 0.05f);
+  std::vector<float> signals(size_t(m) * envs), camera(size_t(n + 2) * envs);
+  for (float& v : signals) v = normal(rng);
+  for (float& v : camera) v = 40.f * normal(rng);  // volts
+  auto d_signals = Buffer<float>::from_host(ctx, {envs, m}, signals);
+  auto d_camera = Buffer<float>::from_host(ctx, {envs, n + 2}, camera);
+  Integrator in_order(ctx, c.control, cal.command, cal.basis, n, envs), beside(ctx, c.control, cal.command, cal.basis, n, envs);
+  CameraCopy source_a(ctx, envs * (n + 2)), source_b(ctx, envs * (n + 2));
+  CudaGraph graph(ctx);
+  for (int frame = 0; frame < 4; ++frame) {
+    in_order.reconstruct(d_signals.data(), source_a.correction(d_camera.data()));
+    in_order.integrate();
+    graph.run(d_signals.data(), d_camera.data(), [&] {
+      beside.reconstruct(d_signals.data(), source_b, d_camera.data());
+      beside.integrate();
+    });
+    const size_t count = size_t(envs) * (n + 2);
+    const auto z = download(ctx, beside.z(), count);
+    ASSERT_EQ(z, download(ctx, in_order.z(), count)) << "frame " << frame;
+    ASSERT_EQ(download(ctx, beside.command(), count), download(ctx, in_order.command(), count)) << "frame " << frame;
+    double norm = 0;
+    for (float v : z) norm += std::fabs(v);
+    ASSERT_GT(norm, 1.0);
+  }
+}
+
+TEST(ClosedLoop, ReconstructBesideTheUNetEqualsInOrderOnTheCpu) {
+  expect_reconstruct_beside_equals_in_order(*testing::cpu_context());
+}
+
+TEST(ClosedLoopParity, ReconstructBesideTheUNetEqualsInOrderOnTheGpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  expect_reconstruct_beside_equals_in_order(*gpu);
 }
 
 TEST(ClosedLoopParity, InteractionMatrixAndUpdateMatchCpu) {

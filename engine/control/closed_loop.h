@@ -44,8 +44,11 @@ class ClosedLoop {
   void update() {
     NvtxRange range("controller update");
     update_graph_.run(env_.wfs().measurement(), env_.wfs().noisy_image(), [&] {
-      const float* c_nl = nonlinear_ ? nonlinear_->correction(env_.wfs().noisy_image()) : nullptr;
-      integrator_->update(env_.wfs().measurement(), c_nl);
+      if (nonlinear_)  // the U-Net beside the linear product (integrator.h)
+        integrator_->reconstruct(env_.wfs().measurement(), *nonlinear_, env_.wfs().noisy_image());
+      else
+        integrator_->reconstruct(env_.wfs().measurement());
+      integrator_->integrate();
     });
   }
   AoEnv& env_;

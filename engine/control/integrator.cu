@@ -32,13 +32,14 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
 // out[e] = alpha * matrix (rows x cols) * in[e] for every env. One GEMM on the GPU; on the CPU one
 // product per env, so that env e's bits do not depend on how many envs run beside it (Eigen takes
 // another path for one column than for several).
-void Integrator::batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const {
-  if (ctx_.on_gpu()) {
-    gemm(ctx_, Transpose::no, Transpose::no, rows, envs_, cols, alpha, matrix, rows, in, cols, 0.0f, out, rows);
+void Integrator::batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, const float* in,
+                              float* out) const {
+  if (on.on_gpu()) {
+    gemm(on, Transpose::no, Transpose::no, rows, envs_, cols, alpha, matrix, rows, in, cols, 0.0f, out, rows);
     return;
   }
   for (int e = 0; e < envs_; ++e)
-    gemm(ctx_, Transpose::no, Transpose::no, rows, 1, cols, alpha, matrix, rows, in + int64_t(e) * cols, cols, 0.0f,
+    gemm(on, Transpose::no, Transpose::no, rows, 1, cols, alpha, matrix, rows, in + int64_t(e) * cols, cols, 0.0f,
          out + int64_t(e) * rows, rows);
 }
 
@@ -74,12 +75,30 @@ void Integrator::update(const float* measurement, const float* nonlinear) {
 }
 
 void Integrator::reconstruct(const float* measurement, const float* nonlinear) {
-  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
+  linear_correction(ctx_, measurement);
+  combine(nonlinear);
+}
+
+void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
+  if (ctx_.on_gpu() && !side_) side_ = std::make_unique<Context>(ctx_.device());
+  const Context& side = side_ ? *side_ : ctx_;
+  side.wait_for(ctx_);  // the exposure is ready
+  linear_correction(side, measurement);
+  const float* c_nl = nonlinear.correction(camera);
+  ctx_.wait_for(side);
+  combine(c_nl);
+}
+
+void Integrator::linear_correction(const Context& on, const float* measurement) {
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
   if (linear_enabled_)
-    batched_gemm(total, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
+    batched_gemm(on, hddm_actuators_ + 2, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
   else
-    correction_.fill_zero();
+    on.fill_zero(correction_.data(), correction_.bytes());
+}
+
+void Integrator::combine(const float* nonlinear) {
+  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const float* gains = gains_.data();
   const float* gains_nl = nonlinear_gains_.data();
   const float* correction = correction_.data();
@@ -106,7 +125,7 @@ void Integrator::integrate(const float* residual) {
     const float zi = int(i % total) < n ? z[i] : tt_factor * z[i];
     command[i] += residual ? zi + residual[i] : zi;
   });
-  batched_gemm(total, total, 1.0f, filter_.data(), command, filtered_.data());
+  batched_gemm(ctx_, total, total, 1.0f, filter_.data(), command, filtered_.data());
   // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
   // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA
   // graph). Applied at the next frame: slot 0, the command of delay - 1 updates ago (with delay 0 or

@@ -7,9 +7,11 @@
 // it to the science exposure of the same frame. Batched over environments; the products are GEMMs.
 #pragma once
 #include <Eigen/Dense>
+#include <memory>
 
 #include "engine/calibration/calibration.h"
 #include "engine/config/system_config.h"
+#include "engine/control/correction_source.h"
 #include "engine/core/buffer.h"
 
 namespace strehl {
@@ -27,6 +29,11 @@ class Integrator {
   // reconstruct() computes z (kept in z()); integrate(residual) makes C_t = clip(F(C_{t-1} + z +
   // residual)), residual (envs x (n + 2) volts, device) optional, and advances the delay line.
   void reconstruct(const float* measurement, const float* nonlinear = nullptr);
+  // The same with the non-linear correction of `camera` from `nonlinear` (the U-Net). On the GPU
+  // the linear product runs on a second stream of the integrator's, beside the U-Net: the two read
+  // the same exposure and nothing else, and the product is a weight-streaming pass the U-Net's
+  // batch-1 kernels leave the memory bandwidth for. The same bits as reconstruct(measurement, c_nl).
+  void reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera);
   void integrate(const float* residual = nullptr);
   // z of the last reconstruct(): envs x (n + 2) volts, HDDM then TT (the gained reconstruction).
   const float* z() const { return z_.data(); }
@@ -46,8 +53,12 @@ class Integrator {
   int envs() const { return envs_; }
 
  private:
-  void batched_gemm(int rows, int cols, float alpha, const float* matrix, const float* in, float* out) const;
+  void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, const float* in,
+                    float* out) const;
+  void linear_correction(const Context& on, const float* measurement);  // correction = -cmat s (or 0)
+  void combine(const float* nonlinear);                                 // z from the correction (+ c_nl)
   const Context& ctx_;
+  std::unique_ptr<Context> side_;  // GPU: the linear product's stream beside the U-Net (made at first use)
   ControlConfig config_;
   int hddm_actuators_, envs_, measurements_;
   bool linear_enabled_ = true;
