@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [verify] [ncu] [ncu-now] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -114,6 +114,25 @@ for step in $steps; do
           --set control.unet_conv=$f 2>&1 | tail -1
       done
       find "$OUT" -name "*.ncu-rep" -delete ;;
+    check)  # one call after a change (about 8 min): the GPU cases, bench sac (1 and 3 agents, agent streams off/on),
+            # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for m in tf32 fp32; do
+        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|frame"
+      done
+      for f in false true; do
+        .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f --agents 3 --runs 30 --warmup 5 --frames 30 \
+          2>&1 | tail -1 | sed "s/^/[agent_streams $f] /" | tee -a "$OUT/agent_streams.log"
+      done
+      for spec in "gemm fp32" "streamed fp32" "gemm bf16"; do
+        set -- $spec
+        .devbuild/strehl bench critical-path --set control.unet_conv=$1 --set control.unet_math=$2 --runs 2000 --warmup 200 \
+          --out "$OUT/critical_path_$1_$2" 2>&1 | grep -E "^bench|clocks|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
+      done
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
+      unset STREHL_CACHE
+      bash "$0" ncu-now ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"

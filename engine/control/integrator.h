@@ -34,6 +34,10 @@ class Integrator {
   // the same exposure and nothing else, and the product is a weight-streaming pass the U-Net's
   // batch-1 kernels leave the memory bandwidth for. The same bits as reconstruct(measurement, c_nl).
   void reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera);
+  // reconstruct()'s two halves (public: CUDA device lambdas need accessible enclosing functions):
+  // correction = -cmat s (or 0 with the linear term off) on `on`, then z from it (+ g_nl c_nl).
+  void linear_correction(const Context& on, const float* measurement);
+  void combine(const float* nonlinear);
   void integrate(const float* residual = nullptr);
   // z of the last reconstruct(): envs x (n + 2) volts, HDDM then TT (the gained reconstruction).
   const float* z() const { return z_.data(); }
@@ -55,8 +59,6 @@ class Integrator {
  private:
   void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, const float* in,
                     float* out) const;
-  void linear_correction(const Context& on, const float* measurement);  // correction = -cmat s (or 0)
-  void combine(const float* nonlinear);                                 // z from the correction (+ c_nl)
   const Context& ctx_;
   std::unique_ptr<Context> side_;  // GPU: the linear product's stream beside the U-Net (made at first use)
   ControlConfig config_;
