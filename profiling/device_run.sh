@@ -133,7 +133,7 @@ for step in $steps; do
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
       bash "$0" ncu-now
-      .devbuild/strehl bench conv --runs 20 --out "$OUT/conv" 2>&1 | grep -E "nhwc.*tf32|^bench" | tee "$OUT/bench_conv.log" ;;
+      .devbuild/strehl bench conv --runs 20 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | tail -30 ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
