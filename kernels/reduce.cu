@@ -5,6 +5,7 @@
 
 #include "kernels/launch.h"
 #if defined(__CUDACC__)
+#include <cub/device/device_reduce.cuh>
 #include <cub/device/device_segmented_reduce.cuh>
 #include <thrust/iterator/counting_iterator.h>
 #include <thrust/iterator/transform_iterator.h>
@@ -38,6 +39,12 @@ void segmented_sum(const Context& ctx, const float* in, int segments, int64_t le
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     auto stream = static_cast<cudaStream_t>(ctx.stream());
+    if (segments == 1) {  // one block per segment would leave the card idle: the device-wide sum
+      std::size_t temp_bytes = 0;
+      STREHL_CUDA_CHECK(cub::DeviceReduce::Sum(nullptr, temp_bytes, in, out, length, stream));
+      STREHL_CUDA_CHECK(cub::DeviceReduce::Sum(ctx.scratch(temp_bytes), temp_bytes, in, out, length, stream));
+      return;
+    }
     gpu_segmented(ctx, in, segments, length, out, [stream](void* t, std::size_t& b, auto i, auto o, int n, auto s, auto e) {
       STREHL_CUDA_CHECK(cub::DeviceSegmentedReduce::Sum(t, b, i, o, n, s, e, stream));
     });

@@ -1,6 +1,9 @@
 #include "nn/channel_bias.h"
 
+#include <algorithm>
+
 #include "engine/core/gemm.h"
+#include "kernels/float4_access.h"
 #include "kernels/launch.h"
 #if defined(__CUDACC__)
 #include <cub/block/block_reduce.cuh>
@@ -22,6 +25,16 @@ void bias_pass(const Context& ctx, Tensor y, const float* bias, bool channels_la
   // 32-bit index arithmetic where the count allows, and in NCHW four consecutive elements (one
   // channel) per thread: a 64-bit division per element made these passes compute-bound.
   const bool narrow = count < (int64_t(1) << 31);
+  if (channels_last && channels % 4 == 0 && narrow && quad_aligned(count, out)) {  // 4 channels of a pixel
+    for_each(ctx, count / 4, [=] STREHL_HD(int64_t q) {
+      const int c = int(q * 4) % channels;
+      float* p = out + q * 4;
+      Float4 v = load4(p);
+      for (int k = 0; k < 4; ++k) v.v[k] = biased<Relu>(v.v[k], has_bias ? bias[c + k] : 0.f);
+      store4(p, v);
+    });
+    return;
+  }
   if (channels_last) {
     for_each(ctx, count, [=] STREHL_HD(int64_t i) {
       const int64_t c = narrow ? int(i) % channels : i % channels;
@@ -29,13 +42,15 @@ void bias_pass(const Context& ctx, Tensor y, const float* bias, bool channels_la
     });
     return;
   }
-  if (plane % 4 == 0 && narrow) {
+  if (plane % 4 == 0 && narrow && quad_aligned(count, out)) {  // 4 pixels of a channel
     const int quads_per_plane = int(plane / 4);
     for_each(ctx, count / 4, [=] STREHL_HD(int64_t q) {
       const int j = int(q);
       const float b = has_bias ? bias[(j / quads_per_plane) % channels] : 0.f;
       float* p = out + int64_t(j) * 4;
-      for (int k = 0; k < 4; ++k) p[k] = biased<Relu>(p[k], b);
+      Float4 v = load4(p);
+      for (int k = 0; k < 4; ++k) v.v[k] = biased<Relu>(v.v[k], b);
+      store4(p, v);
     });
     return;
   }
@@ -57,22 +72,34 @@ void accumulate_channel_sums_channels_last(const Context& ctx, ConstTensor dy, c
 
 #if defined(__CUDACC__)
 namespace {
-constexpr int kSumThreads = 1024;
-// Block c sums channel c over the batch: each thread a strided share of every plane (four
-// independent accumulators keep loads in flight), then one block reduction.
-__global__ void channel_sums_kernel(const float* dy, int n, int channels, int64_t plane, float* db) {
-  const int c = blockIdx.x;
+constexpr int kSumThreads = 256;
+using SumReduce = cub::BlockReduce<float, kSumThreads>;
+
+// Pass 1: block (k, c) sums channel c over samples [k spb, (k + 1) spb): each thread a strided share
+// of every plane (four independent accumulators keep loads in flight), then a block reduction.
+__global__ void channel_partials_kernel(const float* dy, int n, int channels, int plane, int spb, float* partials) {
+  const int k = blockIdx.x, c = blockIdx.y, chunks = gridDim.x;
   float acc[4] = {0.f, 0.f, 0.f, 0.f};
-  for (int b = 0; b < n; ++b) {
+  const int last = min(n, (k + 1) * spb);
+  for (int b = k * spb; b < last; ++b) {
     const float* p = dy + (int64_t(b) * channels + c) * plane;
-    int64_t i = threadIdx.x;
+    int i = threadIdx.x;
     for (; i + 3 * kSumThreads < plane; i += 4 * kSumThreads)
-      for (int k = 0; k < 4; ++k) acc[k] += p[i + k * kSumThreads];
+      for (int q = 0; q < 4; ++q) acc[q] += p[i + q * kSumThreads];
     for (; i < plane; i += kSumThreads) acc[0] += p[i];
   }
-  using Reduce = cub::BlockReduce<float, kSumThreads>;
-  __shared__ typename Reduce::TempStorage temp;
-  const float total = Reduce(temp).Sum((acc[0] + acc[1]) + (acc[2] + acc[3]));
+  __shared__ typename SumReduce::TempStorage temp;
+  const float total = SumReduce(temp).Sum((acc[0] + acc[1]) + (acc[2] + acc[3]));
+  if (threadIdx.x == 0) partials[int64_t(c) * chunks + k] = total;
+}
+
+// Pass 2: block c adds its chunks' partial sums, in a fixed order, to db[c].
+__global__ void channel_totals_kernel(const float* partials, int chunks, float* db) {
+  const int c = blockIdx.x;
+  float acc = 0.f;
+  for (int i = threadIdx.x; i < chunks; i += kSumThreads) acc += partials[int64_t(c) * chunks + i];
+  __shared__ typename SumReduce::TempStorage temp;
+  const float total = SumReduce(temp).Sum(acc);
   if (threadIdx.x == 0) db[c] += total;
 }
 }  // namespace
@@ -83,8 +110,16 @@ void accumulate_channel_sums(const Context& ctx, ConstTensor dy, float* db) {
   if (d.count() == 0) return;
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
-    channel_sums_kernel<<<d.c, kSumThreads, 0, static_cast<cudaStream_t>(ctx.stream())>>>(dy.data, d.n, d.c,
-                                                                                          d.plane(), db);
+    // Enough blocks to fill the card however few the channels (the SAC heads' single one): each
+    // block about 8192 elements, whole samples, so the order of the additions is fixed.
+    STREHL_REQUIRE(d.plane() < (int64_t(1) << 31), "channel sums: a plane of ", d.plane(), " elements is too large");
+    const int plane = int(d.plane());
+    const int spb = std::max(1, std::min(d.n, (8192 + plane - 1) / plane)), chunks = (d.n + spb - 1) / spb;
+    float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
+    auto stream = static_cast<cudaStream_t>(ctx.stream());
+    channel_partials_kernel<<<dim3(chunks, d.c), kSumThreads, 0, stream>>>(dy.data, d.n, d.c, plane, spb, partials);
+    STREHL_LAUNCH_CHECK();
+    channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, chunks, db);
     STREHL_LAUNCH_CHECK();
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");

@@ -9,8 +9,8 @@ namespace strehl::nn {
 void add_channel_bias(const Context& ctx, Tensor y, const float* bias, bool channels_last = false);
 // y[n, c, h, w] = max(y[n, c, h, w] + bias[c], 0) in one pass; bias may be null (ReLU only).
 void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool channels_last = false);
-// db[c] += sum over (n, h, w) of dy[n, c, h, w]. GPU: one block per channel, float partial sums in
-// a fixed order (deterministic); CPU: double accumulation.
+// db[c] += sum over (n, h, w) of dy[n, c, h, w]. GPU: float partial sums over blocks of whole
+// samples, then per channel, in a fixed order (deterministic); CPU: double accumulation.
 void accumulate_channel_sums(const Context& ctx, ConstTensor dy, float* db);
 // The same for dy stored NHWC: db += dy (c x n h w, column-major) * ones, one GEMM (cuBLAS / Eigen);
 // ones: n h w floats equal to 1.

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "kernels/float4_access.h"
 #include "kernels/launch.h"
 
 namespace strehl::nn {
@@ -23,6 +24,17 @@ void activation_forward(const Context& ctx, ActivationKind kind, float slope, in
 
 void activation_backward(const Context& ctx, ActivationKind kind, float slope, int64_t n, const float* x,
                          const float* y, const float* dy, float* dx) {
+  const bool piecewise = kind == ActivationKind::relu || kind == ActivationKind::leaky_relu;
+  if (piecewise && quad_aligned(n, x, dy, dx)) {
+    const bool leaky = kind == ActivationKind::leaky_relu;
+    for_each(ctx, n / 4, [=] STREHL_HD(int64_t q) {
+      const Float4 a = load4(x + 4 * q), g = load4(dy + 4 * q);
+      Float4 r;
+      for (int k = 0; k < 4; ++k) r.v[k] = a.v[k] > 0.f ? g.v[k] : (leaky ? slope * g.v[k] : 0.f);
+      store4(dx + 4 * q, r);
+    });
+    return;
+  }
   switch (kind) {
     case ActivationKind::relu:
       for_each(ctx, n, [=] STREHL_HD(int64_t i) { dx[i] = x[i] > 0.f ? dy[i] : 0.f; });
@@ -71,6 +83,15 @@ void add_tensors(const Context& ctx, ConstTensor a, ConstTensor b, Tensor out) {
   const float* pa = a.data;
   const float* pb = b.data;
   float* po = out.data;
+  if (quad_aligned(a.dims.count(), pa, pb, po)) {
+    for_each(ctx, a.dims.count() / 4, [=] STREHL_HD(int64_t q) {
+      const Float4 x = load4(pa + 4 * q), y = load4(pb + 4 * q);
+      Float4 r;
+      for (int k = 0; k < 4; ++k) r.v[k] = x.v[k] + y.v[k];
+      store4(po + 4 * q, r);
+    });
+    return;
+  }
   for_each(ctx, a.dims.count(), [=] STREHL_HD(int64_t i) { po[i] = pa[i] + pb[i]; });
 }
 
