@@ -15,11 +15,11 @@ namespace strehl::nn {
 class ConvReluStack {
  public:
   // `count` stages: in_channels -> width, then width -> width. Xavier-uniform weights, zero biases.
-  // tf32, measured: as Conv2dConfig's. channels_last: the stages run NHWC (Conv2dConfig); the
+  // tf32, measured, small_batch_gemm: as Conv2dConfig's. channels_last: the stages run NHWC (Conv2dConfig); the
   // stack takes an NCHW input (copied to NHWC) and returns an NHWC output, and its input gradient
   // comes back NCHW.
   ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count, bool tf32,
-                bool measured = false, bool channels_last = false);
+                bool measured = false, bool channels_last = false, bool small_batch_gemm = false);
 
   // The last stage's ReLU output, valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);
