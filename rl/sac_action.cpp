@@ -14,8 +14,8 @@ SacActionMap::SacActionMap(const Context& ctx, const Calibration& calibration, d
   const Eigen::MatrixXd split = -negative_split_matrix(calibration);  // [F_hh ; pzt2tt], (n + 2) x n
   const Eigen::MatrixXd& tt2pzt = calibration.tt_projectors.tt2pzt;   // n x 2
   const Eigen::MatrixXd filter = split.topRows(n) + tt2pzt * split.bottomRows(2);
-  filter_ = Buffer<float>::from_host(ctx, {n, n}, column_major_floats(filter));
-  increment_ = Buffer<float>::from_host(ctx, {n, n + 2}, column_major_floats(freedom_v * split * filter));
+  filter_ = Buffer<float>::from_host(ctx, {n, n}, row_major_floats(filter));
+  increment_ = Buffer<float>::from_host(ctx, {n + 2, n}, row_major_floats(freedom_v * split * filter));
   values_ = Buffer<float>(ctx, {agents, n});
   filtered_ = Buffer<float>(ctx, {agents, n});
 }
@@ -23,11 +23,9 @@ SacActionMap::SacActionMap(const Context& ctx, const Calibration& calibration, d
 void SacActionMap::apply(const float* policy_action, float* stored_action, float* increment_v) {
   const int n = actuators_;
   grid_.gather(policy_action, agents_, values_.data());
-  gemm(ctx_, Transpose::no, Transpose::no, n, agents_, n, 1.0f, filter_.data(), n, values_.data(), n, 0.0f,
-       filtered_.data(), n);
+  gemm_row_major(ctx_, n, agents_, n, 1.0f, filter_.data(), values_.data(), n, 0.0f, filtered_.data(), n);
   grid_.scatter(filtered_.data(), agents_, stored_action);
-  gemm(ctx_, Transpose::no, Transpose::no, n + 2, agents_, n, 1.0f, increment_.data(), n + 2, values_.data(), n, 0.0f,
-       increment_v, n + 2);
+  gemm_row_major(ctx_, n + 2, agents_, n, 1.0f, increment_.data(), values_.data(), n, 0.0f, increment_v, n + 2);
 }
 
 }  // namespace strehl

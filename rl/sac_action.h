@@ -26,7 +26,7 @@ class SacActionMap {
   const Context& ctx_;
   int agents_, actuators_;
   GridMap grid_;
-  Buffer<float> filter_, increment_;  // n x n (a -> a_f) and (n + 2) x n (a -> da), column-major
+  Buffer<float> filter_, increment_;  // n x n (a -> a_f) and (n + 2) x n (a -> da), row-major (gemm_row_major)
   Buffer<float> values_, filtered_;   // agents x n
 };
 

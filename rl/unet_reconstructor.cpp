@@ -69,7 +69,7 @@ UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& cali
   net_->prepare_inference(ctx);
   const int n = actuators_, total = n + 2, px = crops_.out_px;
   const Eigen::MatrixXd split = negative_split_matrix(calibration);
-  split_ = Buffer<float>::from_host(ctx, {n, total}, column_major_floats(split));
+  split_ = Buffer<float>::from_host(ctx, {total, n}, row_major_floats(split));
   input_ = Buffer<float>(ctx, {envs, 4, px, px});
   v_ = Buffer<float>(ctx, {envs, n});
   correction_ = Buffer<float>(ctx, {envs, total});
@@ -81,8 +81,7 @@ const float* UNetReconstructor::correction(const float* camera) {
   nn::ConstTensor out = net_->forward(ctx_, {input_.data(), {envs_, 4, px, px}});
   grid_.gather(out.data, envs_, v_.data());
   // c_nl = split (label_scale v), one GEMM for all envs: (n + 2) x n times n x envs.
-  gemm(ctx_, Transpose::no, Transpose::no, total, envs_, n, label_scale_, split_.data(), total, v_.data(), n, 0.0f,
-       correction_.data(), total);
+  gemm_row_major(ctx_, total, envs_, n, label_scale_, split_.data(), v_.data(), n, 0.0f, correction_.data(), total);
   return correction_.data();
 }
 

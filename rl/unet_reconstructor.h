@@ -49,7 +49,7 @@ class UNetReconstructor : public CorrectionSource {
   float input_factor_, label_scale_;
   nn::ParameterSlab slab_;
   std::unique_ptr<nn::UNet> net_;
-  Buffer<float> input_, v_, split_, correction_;  // split: (n + 2) x n column-major, -[F_hh; pzt2tt]
+  Buffer<float> input_, v_, split_, correction_;  // split: (n + 2) x n row-major, -[F_hh; pzt2tt]
 };
 
 }  // namespace strehl

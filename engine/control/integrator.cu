@@ -15,7 +15,7 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
   const Eigen::MatrixXd filter = modal_filter_matrix(cmat, basis);
   cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major_floats(cmat.cmat));
-  filter_ = Buffer<float>::from_host(ctx, {total, total}, column_major_floats(filter));
+  filter_ = Buffer<float>::from_host(ctx, {total, total}, row_major_floats(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
   z_ = Buffer<float>::zeros(ctx, {envs, total});
   filtered_ = Buffer<float>::zeros(ctx, {envs, total});
@@ -32,15 +32,17 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
 // out[e] = alpha * matrix (rows x cols) * in[e] for every env. One GEMM on the GPU; on the CPU one
 // product per env, so that env e's bits do not depend on how many envs run beside it (Eigen takes
 // another path for one column than for several).
-void Integrator::batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, const float* in,
-                              float* out) const {
-  if (on.on_gpu()) {
-    gemm(on, Transpose::no, Transpose::no, rows, envs_, cols, alpha, matrix, rows, in, cols, 0.0f, out, rows);
-    return;
+void Integrator::batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, bool row_major,
+                              const float* in, float* out) const {
+  const int columns = on.on_gpu() ? envs_ : 1;
+  for (int e = 0; e < envs_; e += columns) {
+    const float* x = in + int64_t(e) * cols;
+    float* y = out + int64_t(e) * rows;
+    if (row_major)
+      gemm_row_major(on, rows, columns, cols, alpha, matrix, x, cols, 0.0f, y, rows);
+    else
+      gemm(on, Transpose::no, Transpose::no, rows, columns, cols, alpha, matrix, rows, x, cols, 0.0f, y, rows);
   }
-  for (int e = 0; e < envs_; ++e)
-    gemm(on, Transpose::no, Transpose::no, rows, 1, cols, alpha, matrix, rows, in + int64_t(e) * cols, cols, 0.0f,
-         out + int64_t(e) * rows, rows);
 }
 
 void Integrator::set_gains(const std::vector<double>& gain_hddm, const std::vector<double>& gain_tt) {
@@ -92,7 +94,7 @@ void Integrator::reconstruct(const float* measurement, CorrectionSource& nonline
 void Integrator::linear_correction(const Context& on, const float* measurement) {
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
   if (linear_enabled_)
-    batched_gemm(on, hddm_actuators_ + 2, measurements_, -1.0f, cmat_.data(), measurement, correction_.data());
+    batched_gemm(on, hddm_actuators_ + 2, measurements_, -1.0f, cmat_.data(), false, measurement, correction_.data());
   else
     on.fill_zero(correction_.data(), correction_.bytes());
 }
@@ -125,7 +127,7 @@ void Integrator::integrate(const float* residual) {
     const float zi = int(i % total) < n ? z[i] : tt_factor * z[i];
     command[i] += residual ? zi + residual[i] : zi;
   });
-  batched_gemm(ctx_, total, total, 1.0f, filter_.data(), command, filtered_.data());
+  batched_gemm(ctx_, total, total, 1.0f, filter_.data(), true, command, filtered_.data());
   // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
   // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA
   // graph). Applied at the next frame: slot 0, the command of delay - 1 updates ago (with delay 0 or

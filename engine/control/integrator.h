@@ -57,15 +57,16 @@ class Integrator {
   int envs() const { return envs_; }
 
  private:
-  void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, const float* in,
-                    float* out) const;
+  // out = alpha M in for every env; M (rows x cols) column-major or row-major (gemm_row_major).
+  void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, bool row_major,
+                    const float* in, float* out) const;
   const Context& ctx_;
   std::unique_ptr<Context> side_;  // GPU: the linear product's stream beside the U-Net (made at first use)
   ControlConfig config_;
   int hddm_actuators_, envs_, measurements_;
   bool linear_enabled_ = true;
   Buffer<float> nonlinear_gains_;       // envs
-  Buffer<float> cmat_, filter_;        // (n+2) x m and (n+2) x (n+2), column-major
+  Buffer<float> cmat_, filter_;        // (n+2) x m column-major; F (n+2) x (n+2) row-major
   Buffer<float> correction_, z_, filtered_; // envs x (n+2): -cmat s, the gained z, F C
   Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t

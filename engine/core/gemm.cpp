@@ -119,6 +119,13 @@ void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans
   }
 }
 
+std::vector<float> row_major_floats(const Eigen::MatrixXd& m) { return column_major_floats(m.transpose()); }
+
+void gemm_row_major(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* b, int ldb,
+                    float beta, float* c, int ldc) {
+  gemm(ctx, Transpose::yes, Transpose::no, m, n, k, alpha, a, k, b, ldb, beta, c, ldc);
+}
+
 std::vector<float> column_major_floats(const Eigen::MatrixXd& m) {
   std::vector<float> out(size_t(m.rows()) * m.cols());
   for (Eigen::Index c = 0; c < m.cols(); ++c)

@@ -29,6 +29,15 @@ void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int 
 
 // A double matrix as the float column-major array the products above take (lda = rows).
 std::vector<float> column_major_floats(const Eigen::MatrixXd& m);
+// The same matrix row-major (its transpose column-major), for gemm_row_major.
+std::vector<float> row_major_floats(const Eigen::MatrixXd& m);
+
+// C (m x n) = alpha A B + beta C with A (m x k) stored row-major (row_major_floats): the loop's
+// constant matrices (modal filter, U-Net split, SAC action map) against a few columns. cuBLAS runs
+// this transposed product with the dot products of A's rows spread over the card, where its plain
+// GEMV of a 1202 x 1202 column-major matrix used 40 blocks (17 us on an H100, ncu of the batch-1 loop).
+void gemm_row_major(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* b, int ldb,
+                    float beta, float* c, int ldc);
 
 struct cfloat;
 // Batched complex products C_b = op(A_b) op(B_b) (op: transpose, never conjugate), column-major,
