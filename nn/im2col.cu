@@ -10,8 +10,22 @@ void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, 
   const int64_t cols = g.columns();
   const ConvGeometry geo = g;
   const ChannelTransform f = input;
-  // One work item per (row, image, output row): the index arithmetic is paid once per ow outputs
-  // (the CPU's cost was the divisions of a per-element loop), the inner loop walks x contiguously.
+  if (ctx.on_gpu() && g.rows() * cols < (int64_t(1) << 31)) {
+    // One thread per column entry, so that a warp's stores are consecutive: the per-line form below
+    // left the U-Net's first layer at batch 1 with 2048 threads each writing 32 strided values (14 us, ncu).
+    const int total_cols = int(cols);
+    for_each(ctx, g.rows() * cols, [=] STREHL_HD(int64_t e) {
+      const int i = int(e), col = i % total_cols, row = i / total_cols;
+      const int x = col % ow, y = col / ow % oh, n = col / (ow * oh);
+      const int kx = row % geo.kw, ky = row / geo.kw % geo.kh, c = row / (geo.kw * geo.kh);
+      const int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
+      const bool inside = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
+      store_as(columns[e], inside ? f(c, image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix]) : 0.f);
+    });
+    return;
+  }
+  // CPU: one work item per (row, image, output row): the index arithmetic is paid once per ow outputs
+  // (the cost of a per-element loop was its divisions), the inner loop walks x contiguously.
   const int64_t lines = g.rows() * g.n * oh;
   for_each(ctx, lines, [=] STREHL_HD(int64_t i) {
     const int y = int(i % oh), n = int(i / oh % geo.n);

@@ -147,6 +147,7 @@ void expect_agent_streams_change_nothing(const Context& ctx) {
   const Calibration cal = testing::calibrate(ctx, c);
   SacConfigSection schedule = tiny_schedule();
   schedule.conv_algorithms = "heuristic";  // timed (measured) picks could differ between the two runs
+  schedule.agent_streams = false;
   const TrainingRun shared = training_run_on(ctx, c, cal, schedule, 30);
   schedule.agent_streams = true;
   const TrainingRun streams = training_run_on(ctx, c, cal, schedule, 30);

@@ -242,7 +242,7 @@ struct SacConfigSection {
   bool channels_last() const { return layout == "nhwc" || (layout == "auto" && math == "tf32"); }
   // GPU, train-rl with several agents: each agent acts and updates on its own CUDA stream, forked from
   // and joined to the environments' stream, so that the agents' kernels overlap (the same bits).
-  bool agent_streams = false;
+  bool agent_streams = true;  // 3 agents: 36.2 ms a frame against 41.3 on one stream (H100, TF32)
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));

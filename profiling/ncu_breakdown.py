@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""Per-class kernel times of ONE repetition from a profiling/ncu.sh CSV (ncu --page raw).
+
+ncu.sh profiles the first N kernels of an NVTX range, which include the warm-up repetition (and,
+with measured cuDNN algorithms, cudnnFind's trial kernels). This takes the last complete repetition,
+the kernels after the second-to-last occurrence of END up to its last one, and prints its kernels
+grouped by class (a markdown table) and, with --kernels, each kernel over a threshold.
+
+Usage: python3 profiling/ncu_breakdown.py CSV --end KERNEL_SUBSTRING [--kernels] [--over-us 20]
+  e.g. ncu_breakdown.py runs/ncu/sac.csv --end soft_update       (one SAC update)
+       ncu_breakdown.py runs/ncu/critical-path.csv --end "integrate(const float *)::[lambda(long) (instance 2)"
+"""
+import argparse
+import csv
+import sys
+
+# (class, substrings of the kernel name): the first match wins.
+CLASSES = [
+    ("cuDNN convolution forward", ["fprop", "convolve_common", "ImplicitGemmConvolution", "implicit_convolve_sgemm"]),
+    ("cuDNN backward data", ["dgrad"]),
+    ("cuDNN backward filter", ["wgrad", "ReduceSplitK"]),
+    ("cuDNN layout and padding helpers", ["nhwcAddPadding", "convertTensor", "init_device_workspace"]),
+    ("bias + ReLU forward", ["bias_pass<1>"]),
+    ("bias forward", ["bias_pass<0>"]),
+    ("ReLU backward", ["activation_backward"]),
+    ("bias gradient (channel sums)", ["channel_sums", "channel_partials", "channel_totals"]),
+    ("tap convolution shifts and sums", ["tap_conv"]),
+    ("weight-streaming GEMM (ours)", ["streamed_gemm_kernel", "launch<"]),
+    ("im2col / col2im / concat", ["im2col", "col2im", "concat"]),
+    ("cuBLAS GEMM / GEMV", ["gemm", "Gemv", "gemv", "splitKreduce", "internal::kernel"]),
+    ("segmented reductions", ["Reduce"]),
+    ("layout copies", ["nchw_to_nhwc", "nhwc_to_nchw", "copy_channels", "kcrs_to_krsc", "krsc_to_kcrs"]),
+    ("element-wise add", ["add_tensors"]),
+]
+
+
+def kernel_class(name):
+    for label, keys in CLASSES:
+        if any(k in name for k in keys):
+            return label
+    return "other small kernels"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("csv")
+    ap.add_argument("--end", required=True, help="substring of the last kernel of a repetition")
+    ap.add_argument("--kernels", action="store_true", help="also list each kernel over --over-us")
+    ap.add_argument("--over-us", type=float, default=20.0)
+    a = ap.parse_args()
+    rows = list(csv.reader(open(a.csv)))
+    header, units, rows = rows[0], rows[1], rows[2:]
+    t, n = header.index("gpu__time_duration.sum"), header.index("Kernel Name")
+    scale = {"ns": 1e-3, "us": 1.0, "usecond": 1.0, "ms": 1e3, "msecond": 1e3}.get(units[t], None)
+    if scale is None:
+        sys.exit(f"ncu_breakdown: unknown time unit '{units[t]}' in {a.csv}")
+    ends = [i for i, r in enumerate(rows) if a.end in r[n]]
+    if len(ends) < 2:
+        sys.exit(f"ncu_breakdown: '{a.end}' ends {len(ends)} repetition(s) in {a.csv}; two are needed")
+    rep = rows[ends[-2] + 1: ends[-1] + 1]
+    total = sum(float(r[t]) * scale for r in rep)
+    by = {}
+    for r in rep:
+        c = kernel_class(r[n])
+        s = by.setdefault(c, [0.0, 0])
+        s[0] += float(r[t]) * scale
+        s[1] += 1
+    print(f"One repetition: {len(rep)} kernels, {total:.1f} us of kernel time (ncu: one kernel at a time, caches flushed).\n")
+    print("| kernels | count | us | share |\n|---|---|---|---|")
+    for c, (us, k) in sorted(by.items(), key=lambda x: -x[1][0]):
+        print(f"| {c} | {k} | {us:.1f} | {100 * us / total:.0f}% |")
+    if a.kernels:
+        print()
+        for r in rep:
+            us = float(r[t]) * scale
+            if us >= a.over_us:
+                print(f"{us:8.1f} us  {r[n][:110]}")
+
+
+if __name__ == "__main__":
+    main()
