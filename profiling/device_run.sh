@@ -113,7 +113,9 @@ for step in $steps; do
         STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_cp_$f" -- \
           --set control.unet_conv=$f 2>&1 | tail -1
       done
-      find "$OUT" -name "*.ncu-rep" -delete ;;
+      find "$OUT" -name "*.ncu-rep" -delete
+      # Only a few files come back from a call: the CSVs as one archive.
+      (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed && rm -rf ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed) ;;
     check)  # one call after a change (about 8 min): the GPU cases, bench sac (1 and 3 agents, agent streams off/on),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
@@ -133,7 +135,8 @@ for step in $steps; do
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
       bash "$0" ncu-now
-      .devbuild/strehl bench conv --runs 20 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | tail -30 ;;
+      .devbuild/strehl bench conv --runs 20 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | tail -30
+      (cd "$OUT" && tar czf check.tgz sac_* critical_path_* conv && rm -rf sac_* critical_path_*/ conv) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
