@@ -86,6 +86,11 @@ void bench_sac(const BenchSacOptions& o) {
   }
   std::printf("  its steps (median ms):");
   for (int k = 0; k < 4; ++k) std::printf(" %s %.3f%s", phase_names[k], summarise(phase_ms[k]).median, k < 3 ? "," : "\n");
+  if (gpu) {  // which cuDNN algorithms the update's convolutions run (the target critics' are the critics')
+    std::vector<const nn::Conv2d*> convs = agent.policy().convolutions();
+    for (const nn::Conv2d* c : agent.critic().convolutions()) convs.push_back(c);
+    for (const nn::Conv2d* c : convs) std::printf("  plan %s\n", c->describe_plan().c_str());
+  }
 
   // One training frame of the real loop with `agents` agents (the replay ring kept small: its size
   // does not change a frame's work).

@@ -63,6 +63,8 @@ class Conv2d {
   ConstTensor input_channel_backward(const Context& ctx, ConstTensor x, ConstTensor dy, int channel,
                                      ParamGrad param_grad = ParamGrad::accumulate);
   const Conv2dConfig& config() const { return config_; }
+  // "<name>: <the cuDNN algorithms of the shape used last>", for benchmarks.
+  std::string describe_plan() const;
   // forward() of input(x) (channel_transform.h), with the transform applied inside im2col: the U-Net's
   // fused inference forward. GEMM layers only (gemm, NCHW, no bias or ReLU).
   ConstTensor forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input);

@@ -19,6 +19,12 @@ ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, int
   }
 }
 
+std::vector<const Conv2d*> ConvReluStack::convolutions() const {
+  std::vector<const Conv2d*> out;
+  for (const Stage& s : stages_) out.push_back(s.conv.get());
+  return out;
+}
+
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   if (channels_last_) {
     Tensor t = input_nhwc_.resize(ctx, x.dims);

@@ -31,6 +31,7 @@ class ConvReluStack {
   ConstTensor input_channel_backward(const Context& ctx, ConstTensor dy, int channel,
                                      ParamGrad param_grad = ParamGrad::accumulate);
   int width() const { return width_; }
+  std::vector<const Conv2d*> convolutions() const;
 
  private:
   struct Stage {

@@ -21,6 +21,15 @@ TwinCritic::TwinCritic(ParameterSlab& slab, const TwinCriticConfig& config) : sl
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }
 
+std::vector<const Conv2d*> TwinCritic::convolutions() const {
+  std::vector<const Conv2d*> out;
+  for (const Stack& s : stacks_) {
+    for (const Conv2d* c : s.trunk->convolutions()) out.push_back(c);
+    out.push_back(s.out.get());
+  }
+  return out;
+}
+
 void TwinCritic::set_mask(const float* mask) {
   slab_.context().copy_on_device(slab_.value(mask_), mask, sizeof(float) * config_.grid_px * config_.grid_px);
 }

@@ -41,6 +41,7 @@ class TwinCritic {
   ConstTensor backward(const Context& ctx, ConstTensor q1_grad, ConstTensor q2_grad,
                        InputGrad action_grad = InputGrad::skip, ParamGrad param_grad = ParamGrad::accumulate);
   const TwinCriticConfig& config() const { return config_; }
+  std::vector<const Conv2d*> convolutions() const;  // Q1's trunk and output, then Q2's
 
  private:
   struct Stack {

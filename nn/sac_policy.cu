@@ -35,6 +35,13 @@ GaussianPolicy::GaussianPolicy(ParameterSlab& slab, const GaussianPolicyConfig& 
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }
 
+std::vector<const Conv2d*> GaussianPolicy::convolutions() const {
+  std::vector<const Conv2d*> out = trunk_.convolutions();
+  out.push_back(mean_head_.get());
+  out.push_back(log_std_head_.get());
+  return out;
+}
+
 void GaussianPolicy::set_mask(const float* mask) {
   slab_.context().copy_on_device(slab_.value(mask_), mask, sizeof(float) * config_.grid_px * config_.grid_px);
 }

@@ -63,6 +63,7 @@ class GaussianPolicy {
   ConstTensor log_std() const { return log_std_; }
   ConstTensor noise() const { return noise_.view(); }
   const GaussianPolicyConfig& config() const { return config_; }
+  std::vector<const Conv2d*> convolutions() const;  // the trunk's, then the heads
 
  private:
   Dims map_dims(Dims state) const;

@@ -121,7 +121,7 @@ for step in $steps; do
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
-        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|frame"
+        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
       for f in false true; do
         .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f --agents 3 --runs 30 --warmup 5 --frames 30 \
