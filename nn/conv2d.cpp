@@ -102,12 +102,13 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const bool last = config_.channels_last;
+  const bool small_gemm = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
-  } else if (ctx.on_gpu() && (!config_.gemm || last) && !(config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch)) {
-    cudnn_.prepare(ctx, shape(x.dims));  // (`gemm` is NCHW only)
+  } else if (ctx.on_gpu() && (!config_.gemm || last) && !small_gemm) {  // (`gemm` is NCHW only)
+    cudnn_.prepare(ctx, shape(x.dims));
     cudnn_.forward(ctx, x.data, cudnn_weight(ctx), y.data, 0.f);
   } else if (last) {  // the GEMM formulation in NCHW between two layout copies
     Tensor xc = cpu_input_.resize(ctx, x.dims), yc = cpu_output_.resize(ctx, y.dims);

@@ -42,7 +42,8 @@ ConstTensor ConvReluStack::backward_to_first_stage(const Context& ctx, ConstTens
   STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
                  stages_.back().output.dims.str());
-  for (int i = int(stages_.size()) - 1; i > 0; --i) dy = stages_[i].conv->backward(ctx, stages_[i].input, dy, InputGrad::compute, param_grad);
+  for (int i = int(stages_.size()) - 1; i > 0; --i)
+    dy = stages_[i].conv->backward(ctx, stages_[i].input, dy, InputGrad::compute, param_grad);
   return dy;
 }
 
