@@ -138,8 +138,7 @@ ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const C
 std::string Conv2d::describe_plan() const {
   std::string name = slab_.tensor(weight_).name;
   name = name.substr(0, name.rfind(".weight"));
-  const bool taps = config_.out_channels == 1 && config_.stride == 1;  // uses_taps() on a GPU
-  return name + ": " + (taps ? "tap convolution (GPU: a GEMM and a tap sum)" : cudnn_.describe());
+  return name + ": " + (tap_shaped() ? "tap convolution (GPU: a GEMM and a tap sum)" : cudnn_.describe());
 }
 
 ConstTensor Conv2d::output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy) {

@@ -83,7 +83,8 @@ class Conv2d {
   // behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
-  bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && config_.out_channels == 1 && config_.stride == 1; }
+  bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
+  bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last};
   }

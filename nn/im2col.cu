@@ -24,7 +24,7 @@ void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, 
     });
     return;
   }
-  // CPU: one work item per (row, image, output row): the index arithmetic is paid once per ow outputs
+  // CPU (and huge GPU products): one work item per (row, image, output row): the index arithmetic is paid once per ow outputs
   // (the cost of a per-element loop was its divisions), the inner loop walks x contiguously.
   const int64_t lines = g.rows() * g.n * oh;
   for_each(ctx, lines, [=] STREHL_HD(int64_t i) {

@@ -45,7 +45,9 @@ SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const s
       ring(ctx, seeds, capacity, grid.px()),
       delayed(ctx, int(seeds.size()), grid.px()) {
   const int A = int(seeds.size()), C = kSacStateChannels, G = grid.px();
-  if (schedule.agent_streams && A > 1) {  // on the CPU: separate contexts, nothing to overlap
+  // GPU only: on the CPU there is nothing to overlap, and each context would hold its own scratch
+  // arena (about 1 GB of im2col columns per agent at batch 256 on the paper system).
+  if (schedule.agent_streams && A > 1 && ctx.on_gpu()) {
     ctx.synchronize();  // the grid's mask, which each agent reads on its own stream
     for (int a = 0; a < A; ++a) agent_contexts.push_back(std::make_unique<Context>(ctx.device()));
   }

@@ -117,9 +117,9 @@ class SacTraining {
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
-    // sac.agent_streams with several agents: one context per agent (on the GPU its own stream and
-    // library handles; its own scratch on either), on which it acts and updates between a fork from
-    // the environments' stream and a join back; empty otherwise (the agents use the environments'
+    // sac.agent_streams with several agents on the GPU: one context per agent (its own stream,
+    // library handles and scratch), on which it acts and updates between a fork from the
+    // environments' stream and a join back; empty otherwise (the agents use the environments'
     // context). Declared before the agents: it outlives them.
     std::vector<std::unique_ptr<Context>> agent_contexts;
     std::vector<std::unique_ptr<SacAgent>> agents;

@@ -139,9 +139,9 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
 // baseline, with no updates and an empty ring; explore_always keeps the agent sampling past
 // explore_frames. At the change every env gets the new r0, the agent's ring empties (and, with
 // reset_optimisers, its Adam steps), and both agents then fill their rings and update alike.
-// sac.agent_streams: each agent on its own context gives the run of one shared context, bit for
-// bit (every env's Strehl, every agent's losses). On the CPU that checks the agents' separate
-// contexts (their own scratch arenas); on the GPU also the streams' fork and join.
+// sac.agent_streams: each agent on its own context (stream, handles, scratch; GPU only) gives the
+// run of one shared context, bit for bit (every env's Strehl, every agent's losses), fork and join
+// included. On the CPU the option must change nothing.
 void expect_agent_streams_change_nothing(const Context& ctx) {
   const SystemConfig c = testing::small_config();
   const Calibration cal = testing::calibrate(ctx, c);

@@ -263,7 +263,7 @@ struct SacConfigSection {
             v.one_of({"measured", "heuristic"}));
     v.field("layout", layout, "SAC networks' activation layout: auto, nchw, or nhwc (channels-last)",
             v.one_of({"auto", "nchw", "nhwc"}));
-    v.field("agent_streams", agent_streams, "each agent on its own CUDA stream (GPU, several agents)", v.any());
+    v.field("agent_streams", agent_streams, "each agent on its own CUDA stream (GPU, several agents; ignored on the CPU)", v.any());
     v.section("change", change);
   }
 };
