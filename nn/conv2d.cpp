@@ -109,7 +109,14 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
   } else if (ctx.on_gpu() && (!config_.gemm || last) && !small_gemm) {  // (`gemm` is NCHW only)
     cudnn_.prepare(ctx, shape(x.dims));
-    cudnn_.forward(ctx, x.data, cudnn_weight(ctx), y.data, 0.f);
+    const float* w = cudnn_weight(ctx);
+    if (config_.relu && bias_ >= 0) {
+      // The fused call reads y as its residual input z, scaled by 0: y must not hold NaN from before.
+      if (y.data != fused_output_) ctx.fill_zero(y.data, sizeof(float) * y.dims.count());
+      fused_output_ = y.data;
+      if (cudnn_.forward_bias_relu(ctx, x.data, w, slab_.value(bias_), y.data)) return y;
+    }
+    cudnn_.forward(ctx, x.data, w, y.data, 0.f);
   } else if (last) {  // the GEMM formulation in NCHW between two layout copies
     Tensor xc = cpu_input_.resize(ctx, x.dims), yc = cpu_output_.resize(ctx, y.dims);
     nhwc_to_nchw(ctx, x.dims, x.data, xc.data);

@@ -97,6 +97,7 @@ class Conv2d {
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU (and small_batch_gemm): NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16
   bool prepared_ = false;                                        // prepare_inference() has run
+  const float* fused_output_ = nullptr;  // the output buffer cuDNN's fused bias + ReLU last wrote (zeroed once)
   CudnnConvolution cudnn_;
 };
 

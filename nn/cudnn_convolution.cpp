@@ -22,6 +22,16 @@ bool measured_by_environment() {
   return on;
 }
 
+// STREHL_CUDNN_FUSED_RELU=0: bias and ReLU as a pass of their own after the convolution, as before
+// the fused call, for benchmarks of the difference.
+bool fused_relu_by_environment() {
+  static const bool on = [] {
+    const char* v = std::getenv("STREHL_CUDNN_FUSED_RELU");
+    return !(v && std::string(v) == "0");
+  }();
+  return on;
+}
+
 bool uses_tensor_cores(cudnnMathType_t m) { return m == CUDNN_TENSOR_OP_MATH || m == CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION; }
 
 // The fastest choice (heuristic or measured) that is deterministic (no atomics: a run, a graph replay
@@ -39,9 +49,10 @@ Algo pick(const Perf* results, int count, bool tf32, Algo fallback) {
 
 struct CudnnConvolution::Plan {
   ConvolutionShape shape{};
-  TensorDescriptor x, y;
+  TensorDescriptor x, y, bias;
   cudnnFilterDescriptor_t w = nullptr;
   cudnnConvolutionDescriptor_t conv = nullptr;
+  cudnnActivationDescriptor_t relu = nullptr;
   cudnnConvolutionFwdAlgo_t forward_algo{};
   cudnnConvolutionBwdDataAlgo_t data_algo{};
   cudnnConvolutionBwdFilterAlgo_t filter_algo{};
@@ -49,10 +60,13 @@ struct CudnnConvolution::Plan {
   Plan() {
     STREHL_CUDNN_CHECK(cudnnCreateFilterDescriptor(&w));
     STREHL_CUDNN_CHECK(cudnnCreateConvolutionDescriptor(&conv));
+    STREHL_CUDNN_CHECK(cudnnCreateActivationDescriptor(&relu));
+    STREHL_CUDNN_CHECK(cudnnSetActivationDescriptor(relu, CUDNN_ACTIVATION_RELU, CUDNN_NOT_PROPAGATE_NAN, 0.0));
   }
   ~Plan() {
     cudnnDestroyFilterDescriptor(w);
     cudnnDestroyConvolutionDescriptor(conv);
+    cudnnDestroyActivationDescriptor(relu);
   }
 };
 
@@ -86,6 +100,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   STREHL_REQUIRE(n == y.n && c == y.c && oh == y.h && ow == y.w, "internal: cuDNN output shape (", n, " x ", c,
                  " x ", oh, " x ", ow, ") differs from ", y.str());
   p.y.set(y, s.nhwc);
+  p.bias.set({1, s.out_channels, 1, 1});
 
   const bool measured = s.measured || measured_by_environment();
   int found = 0;
@@ -131,6 +146,19 @@ void CudnnConvolution::forward(const Context& ctx, const float* x, const float* 
                                              p.forward_bytes, &beta, p.y.get(), y));
 }
 
+bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float* x, const float* w, const float* bias,
+                                         float* y) const {
+  if (!fused_relu_by_environment()) return false;
+  const Plan& p = *plan_;
+  const float one = 1.f, zero = 0.f;
+  void* work = p.forward_bytes ? ctx.scratch(p.forward_bytes) : nullptr;
+  // z (the residual input) is y scaled by alpha2 = 0: it does not contribute.
+  STREHL_CUDNN_CHECK(cudnnConvolutionBiasActivationForward(cudnn(ctx), &one, p.x.get(), x, p.w, w, p.conv,
+                                                           p.forward_algo, work, p.forward_bytes, &zero, p.y.get(), y,
+                                                           p.bias.get(), bias, p.relu, p.y.get(), y));
+  return true;
+}
+
 void CudnnConvolution::backward_data(const Context& ctx, const float* w, const float* dy, float* dx,
                                      float beta) const {
   const Plan& p = *plan_;
@@ -166,6 +194,10 @@ CudnnConvolution::~CudnnConvolution() = default;
 void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape&) { ctx.cudnn_handle(); }
 void CudnnConvolution::forward(const Context& ctx, const float*, const float*, float*, float) const {
   ctx.cudnn_handle();
+}
+bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float*, const float*, const float*, float*) const {
+  ctx.cudnn_handle();
+  return false;
 }
 void CudnnConvolution::backward_data(const Context& ctx, const float*, const float*, float*, float) const {
   ctx.cudnn_handle();

@@ -116,12 +116,17 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed && rm -rf ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed) ;;
-    check)  # one call after a change (about 8 min): the GPU cases, bench sac (1 and 3 agents, agent streams off/on),
+    check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents, fused bias + ReLU
+            # off, agent streams off/on),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
+      done
+      for m in tf32 fp32; do  # bias + ReLU as their own pass, as before cuDNN's fused call
+        STREHL_CUDNN_FUSED_RELU=0 .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
+          | grep -E "SAC update|frame" | sed "s/^/[fused relu off, $m] /"
       done
       for f in false true; do
         .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f --agents 3 --runs 30 --warmup 5 --frames 30 \
@@ -135,8 +140,7 @@ for step in $steps; do
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
       bash "$0" ncu-now
-      .devbuild/strehl bench conv --runs 20 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | tail -30
-      (cd "$OUT" && tar czf check.tgz sac_* critical_path_* conv && rm -rf sac_* critical_path_*/ conv) ;;
+      (cd "$OUT" && tar czf check.tgz sac_* critical_path_* && rm -rf sac_* critical_path_*/) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
