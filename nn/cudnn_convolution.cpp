@@ -103,11 +103,16 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   p.bias.set({1, s.out_channels, 1, 1});
 
   const bool measured = s.measured || measured_by_environment();
+  // cudnnFind times each algorithm once: the first timing of a shape includes loading its kernels
+  // (the first layers of the SAC networks, the first shapes planned, got cuDNN's FMA engine at twice
+  // the TF32 kernel's time). So each Find runs twice and the second, warm, ranking is used.
+  const int finds = measured ? 2 : 1;
   int found = 0;
   cudnnConvolutionFwdAlgoPerf_t forward[CUDNN_CONVOLUTION_FWD_ALGO_COUNT];
   if (measured)  // times each algorithm on buffers cuDNN allocates itself (once per shape)
-    STREHL_CUDNN_CHECK(cudnnFindConvolutionForwardAlgorithm(h, p.x.get(), p.w, p.conv, p.y.get(),
-                                                            CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
+    for (int i = 0; i < finds; ++i)
+      STREHL_CUDNN_CHECK(cudnnFindConvolutionForwardAlgorithm(h, p.x.get(), p.w, p.conv, p.y.get(),
+                                                              CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
                                                               CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
@@ -117,8 +122,9 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
 
   cudnnConvolutionBwdDataAlgoPerf_t data[CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT];
   if (measured)
-    STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardDataAlgorithm(h, p.w, p.y.get(), p.conv, p.x.get(),
-                                                                 CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
+    for (int i = 0; i < finds; ++i)
+      STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardDataAlgorithm(h, p.w, p.y.get(), p.conv, p.x.get(),
+                                                                   CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                    CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
@@ -128,8 +134,9 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
 
   cudnnConvolutionBwdFilterAlgoPerf_t filter[CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT];
   if (measured)
-    STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardFilterAlgorithm(
-        h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
+    for (int i = 0; i < finds; ++i)
+      STREHL_CUDNN_CHECK(cudnnFindConvolutionBackwardFilterAlgorithm(
+          h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
         h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
