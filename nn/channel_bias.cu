@@ -1,6 +1,8 @@
 #include "nn/channel_bias.h"
 
 #include <algorithm>
+#include <cstdlib>
+#include <string>
 
 #include "engine/core/gemm.h"
 #include "kernels/float4_access.h"
@@ -65,6 +67,14 @@ void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool
   bias_pass<true>(ctx, y, bias, channels_last);
 }
 
+bool fused_relu_passes() {
+  static const bool on = [] {
+    const char* v = std::getenv("STREHL_FUSED_RELU");
+    return !(v && std::string(v) == "0");
+  }();
+  return on;
+}
+
 void accumulate_channel_sums_channels_last(const Context& ctx, ConstTensor dy, const float* ones, float* db) {
   const int rows = int(dy.dims.count() / dy.dims.c);
   gemm(ctx, Transpose::no, Transpose::no, dy.dims.c, 1, rows, 1.f, dy.data, dy.dims.c, ones, rows, 1.f, db, dy.dims.c);
@@ -75,22 +85,66 @@ namespace {
 constexpr int kSumThreads = 256;
 using SumReduce = cub::BlockReduce<float, kSumThreads>;
 
+// dy masked by ReLU's output y (y > 0) when Relu; then written to dz.
+template <bool Relu>
+__device__ inline float relu_masked(const float* dy, const float* y, float* dz, int64_t i) {
+  if (!Relu) return dy[i];
+  const float v = y[i] > 0.f ? dy[i] : 0.f;
+  dz[i] = v;
+  return v;
+}
+
 // Pass 1: block (k, c) sums channel c over samples [k spb, (k + 1) spb): each thread a strided share
 // of every plane (four independent accumulators keep loads in flight), then a block reduction.
-__global__ void channel_partials_kernel(const float* dy, int n, int channels, int plane, int spb, float* partials) {
+// With Relu the values summed (and written to dz) are dy masked by ReLU's output y.
+template <bool Relu>
+__global__ void channel_partials_kernel(const float* dy, const float* y, float* dz, int n, int channels, int plane,
+                                        int spb, float* partials) {
   const int k = blockIdx.x, c = blockIdx.y, chunks = gridDim.x;
   float acc[4] = {0.f, 0.f, 0.f, 0.f};
   const int last = min(n, (k + 1) * spb);
   for (int b = k * spb; b < last; ++b) {
-    const float* p = dy + (int64_t(b) * channels + c) * plane;
+    const int64_t base = (int64_t(b) * channels + c) * plane;
     int i = threadIdx.x;
     for (; i + 3 * kSumThreads < plane; i += 4 * kSumThreads)
-      for (int q = 0; q < 4; ++q) acc[q] += p[i + q * kSumThreads];
-    for (; i < plane; i += kSumThreads) acc[0] += p[i];
+      for (int q = 0; q < 4; ++q) acc[q] += relu_masked<Relu>(dy, y, dz, base + i + q * kSumThreads);
+    for (; i < plane; i += kSumThreads) acc[0] += relu_masked<Relu>(dy, y, dz, base + i);
   }
   __shared__ typename SumReduce::TempStorage temp;
   const float total = SumReduce(temp).Sum((acc[0] + acc[1]) + (acc[2] + acc[3]));
   if (threadIdx.x == 0) partials[int64_t(c) * chunks + k] = total;
+}
+
+// Pass 1, NHWC (rows x channels, channels = 4 quads): block k masks and sums rows [k rpb, (k + 1) rpb);
+// thread t takes quad t % quads of rows t / quads, t / quads + lanes, ... (16-byte loads, coalesced
+// along the row), then the lanes' sums are added per channel in lane order.
+__global__ void relu_channel_partials_nhwc_kernel(const float* dy, const float* y, float* dz, int64_t rows,
+                                                  int channels, int rpb, float* partials) {
+  const int quads = channels / 4, lanes = kSumThreads / quads, k = blockIdx.x, chunks = gridDim.x;
+  const int q = threadIdx.x % quads, lane = threadIdx.x / quads;
+  float acc[4] = {0.f, 0.f, 0.f, 0.f};
+  if (lane < lanes) {
+    const int64_t first = int64_t(k) * rpb, last = min(rows, first + rpb);
+    for (int64_t r = first + lane; r < last; r += lanes) {
+      const int64_t i = r * channels + 4 * q;
+      const Float4 g = load4(dy + i), out = load4(y + i);
+      Float4 v;
+      for (int j = 0; j < 4; ++j) {
+        v.v[j] = out.v[j] > 0.f ? g.v[j] : 0.f;
+        acc[j] += v.v[j];
+      }
+      store4(dz + i, v);
+    }
+  }
+  __shared__ float sums[kSumThreads * 4];
+  if (lane < lanes)
+    for (int j = 0; j < 4; ++j) sums[lane * channels + 4 * q + j] = acc[j];
+  __syncthreads();
+  for (int c = threadIdx.x; c < channels; c += kSumThreads) {
+    float total = 0.f;
+    for (int l = 0; l < lanes; ++l) total += sums[l * channels + c];
+    partials[int64_t(c) * chunks + k] = total;
+  }
 }
 
 // Pass 2: block c adds its chunks' partial sums, in a fixed order, to db[c].
@@ -102,25 +156,66 @@ __global__ void channel_totals_kernel(const float* partials, int chunks, float* 
   const float total = SumReduce(temp).Sum(acc);
   if (threadIdx.x == 0) db[c] += total;
 }
+
+// NCHW on the GPU: passes 1 and 2; with y and dz, dy masked by ReLU's output on the way (into dz).
+void gpu_channel_sums(const Context& ctx, ConstTensor dy, const float* y, float* dz, float* db) {
+  const Dims d = dy.dims;
+  // Enough blocks to fill the card however few the channels (the SAC heads' single one): each
+  // block about 8192 elements, whole samples, so the order of the additions is fixed.
+  STREHL_REQUIRE(d.plane() < (int64_t(1) << 31), "channel sums: a plane of ", d.plane(), " elements is too large");
+  const int plane = int(d.plane());
+  const int spb = std::max(1, std::min(d.n, (8192 + plane - 1) / plane)), chunks = (d.n + spb - 1) / spb;
+  float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
+  auto stream = static_cast<cudaStream_t>(ctx.stream());
+  const dim3 grid(chunks, d.c);
+  if (y)
+    channel_partials_kernel<true><<<grid, kSumThreads, 0, stream>>>(dy.data, y, dz, d.n, d.c, plane, spb, partials);
+  else
+    channel_partials_kernel<false><<<grid, kSumThreads, 0, stream>>>(dy.data, y, dz, d.n, d.c, plane, spb, partials);
+  STREHL_LAUNCH_CHECK();
+  channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, chunks, db);
+  STREHL_LAUNCH_CHECK();
+}
 }  // namespace
 #endif
+
+bool relu_gradient_with_channel_sums(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dz, float* db,
+                                     bool channels_last) {
+  STREHL_REQUIRE(y.dims == dy.dims && y.dims == dz.dims, "ReLU backward with bias sums: shapes ", y.dims.str(), ", ",
+                 dy.dims.str(), " and ", dz.dims.str(), " differ");
+  const Dims d = dy.dims;
+  if (!ctx.on_gpu() || d.count() == 0 || !fused_relu_passes()) return false;
+#if defined(__CUDACC__)
+  if (!channels_last) {
+    gpu_channel_sums(ctx, dy, y.data, dz.data, db);
+    return true;
+  }
+  if (d.c % 4 != 0 || d.c > kSumThreads * 4 || !quad_aligned(d.count(), y.data, dy.data, dz.data)) return false;
+  // Blocks of about 16384 elements (a whole number of lanes' rows), whole rows: a fixed order.
+  const int lanes = kSumThreads / (d.c / 4);
+  const int64_t rows = d.count() / d.c;
+  const int rpb = std::max(lanes, (16384 / d.c) / lanes * lanes);
+  const int64_t chunks = (rows + rpb - 1) / rpb;
+  STREHL_REQUIRE(chunks < (int64_t(1) << 31), "ReLU backward with bias sums: ", rows, " rows are too many");
+  float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
+  auto stream = static_cast<cudaStream_t>(ctx.stream());
+  relu_channel_partials_nhwc_kernel<<<int(chunks), kSumThreads, 0, stream>>>(dy.data, y.data, dz.data, rows, d.c, rpb,
+                                                                             partials);
+  STREHL_LAUNCH_CHECK();
+  channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, int(chunks), db);
+  STREHL_LAUNCH_CHECK();
+  return true;
+#else
+  fail("internal: a GPU launch from a translation unit compiled without CUDA");
+#endif
+}
 
 void accumulate_channel_sums(const Context& ctx, ConstTensor dy, float* db) {
   const Dims d = dy.dims;
   if (d.count() == 0) return;
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
-    // Enough blocks to fill the card however few the channels (the SAC heads' single one): each
-    // block about 8192 elements, whole samples, so the order of the additions is fixed.
-    STREHL_REQUIRE(d.plane() < (int64_t(1) << 31), "channel sums: a plane of ", d.plane(), " elements is too large");
-    const int plane = int(d.plane());
-    const int spb = std::max(1, std::min(d.n, (8192 + plane - 1) / plane)), chunks = (d.n + spb - 1) / spb;
-    float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
-    auto stream = static_cast<cudaStream_t>(ctx.stream());
-    channel_partials_kernel<<<dim3(chunks, d.c), kSumThreads, 0, stream>>>(dy.data, d.n, d.c, plane, spb, partials);
-    STREHL_LAUNCH_CHECK();
-    channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, chunks, db);
-    STREHL_LAUNCH_CHECK();
+    gpu_channel_sums(ctx, dy, nullptr, nullptr, db);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

@@ -148,22 +148,35 @@ std::string Conv2d::describe_plan() const {
   return name + ": " + (tap_shaped() ? "tap convolution (GPU: a GEMM and a tap sum)" : cudnn_.describe());
 }
 
-ConstTensor Conv2d::output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy) {
+ConstTensor Conv2d::output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params) {
   check_input(x.dims);
   STREHL_REQUIRE(dy.dims == output_dims(x.dims), "conv '", slab_.tensor(weight_).name, "': output gradient ",
                  dy.dims.str(), " does not match the output ", output_dims(x.dims).str());
-  if (!config_.relu) return dy;
-  // through the fused ReLU, masked by the last forward's output
-  STREHL_REQUIRE(output_.dims() == dy.dims, "conv '", slab_.tensor(weight_).name,
-                 "': backward without a forward of the same shape ", dy.dims.str());
-  Tensor dz = relu_grad_.resize(ctx, dy.dims);
-  relu_gradient_from_output(ctx, output_.view(), dy, dz);
-  return dz;
+  const bool last = config_.channels_last;
+  float* db = params && bias_ >= 0 ? slab_.grad(bias_) : nullptr;
+  if (config_.relu) {
+    // through the fused ReLU, masked by the last forward's output (on the GPU with the bias sums in the same pass)
+    STREHL_REQUIRE(output_.dims() == dy.dims, "conv '", slab_.tensor(weight_).name,
+                   "': backward without a forward of the same shape ", dy.dims.str());
+    Tensor dz = relu_grad_.resize(ctx, dy.dims);
+    if (db && relu_gradient_with_channel_sums(ctx, output_.view(), dy, dz, db, last)) return dz;
+    relu_gradient_from_output(ctx, output_.view(), dy, dz);
+    dy = dz;
+  }
+  if (!db) return dy;
+  if (last && dy.dims.c > 1) {
+    const int64_t rows = dy.dims.count() / dy.dims.c;
+    if (ones_.dims().count() != rows) fill_ones(ctx, ones_.resize(ctx, {1, 1, 1, int(rows)}));
+    accumulate_channel_sums_channels_last(ctx, dy, ones_.view().data, db);
+  } else {
+    accumulate_channel_sums(ctx, dy, db);
+  }
+  return dy;
 }
 
 ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad,
                              ParamGrad param_grad) {
-  dy = output_gradient(ctx, x, dy);
+  dy = output_gradient(ctx, x, dy, param_grad == ParamGrad::accumulate);
   Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
   gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, dx);
@@ -176,7 +189,7 @@ ConstTensor Conv2d::input_channel_backward(const Context& ctx, ConstTensor x, Co
   STREHL_REQUIRE(channel >= 0 && channel < c.in_channels && c.stride == 1 && 2 * c.padding == c.kernel - 1, "conv '",
                  slab_.tensor(weight_).name, "': the gradient of input channel ", channel, " of ", c.in_channels,
                  " is for stride-1 'same' convolutions");
-  dy = output_gradient(ctx, x, dy);
+  dy = output_gradient(ctx, x, dy, param_grad == ParamGrad::accumulate);
   gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, Tensor{});
   // dx_c = correlation of dy with w[:, c] rotated by 180 degrees: a tap convolution over the output channels.
   const int K = c.out_channels, C = c.in_channels, k = c.kernel;
@@ -191,15 +204,6 @@ ConstTensor Conv2d::input_channel_backward(const Context& ctx, ConstTensor x, Co
 void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool params, Tensor dx) {
   const bool last = config_.channels_last;
   float* dw = params ? slab_.grad(weight_) : nullptr;
-  if (bias_ >= 0 && params) {
-    if (last && dy.dims.c > 1) {
-      const int64_t rows = dy.dims.count() / dy.dims.c;
-      if (ones_.dims().count() != rows) fill_ones(ctx, ones_.resize(ctx, {1, 1, 1, int(rows)}));
-      accumulate_channel_sums_channels_last(ctx, dy, ones_.view().data, slab_.grad(bias_));
-    } else {
-      accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
-    }
-  }
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     float* shifted = taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data;

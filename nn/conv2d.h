@@ -77,10 +77,10 @@ class Conv2d {
   // NCHW, im2col (of input(x)) + GEMM, CPU or GPU
   void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {});
   void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
-  // backward()'s checks, then dy through the fused ReLU (when there is one).
-  ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy);
-  // The bias and weight gradients (accumulated, when `params`) and dx (when given) of the gradient dz
-  // behind the ReLU.
+  // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
+  // accumulates the bias gradient (on the GPU in the ReLU's pass).
+  ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
+  // The weight gradient (accumulated, when `params`) and dx (when given) of the gradient dz behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape

@@ -5,6 +5,7 @@
 #include <string>
 
 #include "engine/core/error.h"
+#include "nn/channel_bias.h"
 #include "nn/cudnn_support.h"
 
 namespace strehl::nn {
@@ -18,16 +19,6 @@ bool measured_by_environment() {
   static const bool on = [] {
     const char* v = std::getenv("STREHL_CUDNN_FIND");
     return v && std::string(v) == "1";
-  }();
-  return on;
-}
-
-// STREHL_CUDNN_FUSED_RELU=0: bias and ReLU as a pass of their own after the convolution, as before
-// the fused call, for benchmarks of the difference.
-bool fused_relu_by_environment() {
-  static const bool on = [] {
-    const char* v = std::getenv("STREHL_CUDNN_FUSED_RELU");
-    return !(v && std::string(v) == "0");
   }();
   return on;
 }
@@ -155,7 +146,7 @@ void CudnnConvolution::forward(const Context& ctx, const float* x, const float* 
 
 bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float* x, const float* w, const float* bias,
                                          float* y) const {
-  if (!fused_relu_by_environment()) return false;
+  if (!fused_relu_passes()) return false;
   const Plan& p = *plan_;
   const float one = 1.f, zero = 0.f;
   void* work = p.forward_bytes ? ctx.scratch(p.forward_bytes) : nullptr;

@@ -45,7 +45,7 @@ class CudnnConvolution {
   void forward(const Context& ctx, const float* x, const float* w, float* y, float beta) const;
   // y = max(conv(x, w) + bias, 0), bias of out_channels, in one cuDNN call
   // (cudnnConvolutionBiasActivationForward: bias and ReLU in the convolution's epilogue, saving a pass
-  // over y). Returns false, doing nothing, where that is off (STREHL_CUDNN_FUSED_RELU=0, to compare).
+  // over y). Returns false, doing nothing, where that is off (fused_relu_passes(), channel_bias.h).
   bool forward_bias_relu(const Context& ctx, const float* x, const float* w, const float* bias, float* y) const;
   // dx = beta dx + conv^T(dy, w)
   void backward_data(const Context& ctx, const float* w, const float* dy, float* dx, float beta) const;

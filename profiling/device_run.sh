@@ -109,13 +109,13 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete ;;
     ncu-now)  # per-kernel times of the current defaults: one TF32 SAC update, the fused critical path (gemm and streamed)
       NCU_LAUNCHES=700 bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_tf32" -- --set sac.math=tf32 2>&1 | tail -1
-      for f in gemm streamed; do
+      for f in ${NCU_CP:-gemm streamed}; do
         STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_cp_$f" -- \
           --set control.unet_conv=$f 2>&1 | tail -1
       done
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
-      (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed && rm -rf ncu_sac_tf32 ncu_cp_gemm ncu_cp_streamed) ;;
+      (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
     check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents, fused bias + ReLU
             # off, agent streams off/on),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
@@ -124,8 +124,8 @@ for step in $steps; do
       for m in tf32 fp32; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
-      for m in tf32 fp32; do  # bias + ReLU as their own pass, as before cuDNN's fused call
-        STREHL_CUDNN_FUSED_RELU=0 .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
+      for m in tf32 fp32; do  # the bias passes of the ReLU layers unfused, as before
+        STREHL_FUSED_RELU=0 .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
           | grep -E "SAC update|frame" | sed "s/^/[fused relu off, $m] /"
       done
       for f in false true; do
