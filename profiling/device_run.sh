@@ -93,6 +93,11 @@ for step in $steps; do
       m=${step#rl-m}
       UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
         .devbuild/strehl .devstate/rl $m "${RL_R0:-12}" ${RL_FRAMES:-20000} ${RL_EXPLORE:-10000}
+      runs=(); for r in ${RL_R0:-12}; do runs+=("M$m, r0 0.$r m=.devstate/rl/m${m}_r$r/metrics.csv"); done
+      python3 profiling/rl_table.py "${runs[@]}" | tee .devstate/rl/table_m$m.md
+      for py in python3 /usr/bin/python3; do  # the learning curves, where a python has matplotlib
+        $py profiling/plots/rl_curves.py .devstate/rl/curves_m$m.png "Experiment 4, M $m" "${runs[@]}" 2>/dev/null && break
+      done
       # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
       tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
