@@ -4,16 +4,16 @@
 
 namespace strehl::nn {
 
-ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count,
-                             bool tf32, bool measured, bool channels_last, bool small_batch_gemm)
-    : width_(width), channels_last_(channels_last) {
-  STREHL_REQUIRE(count >= 1 && width >= 1 && in_channels >= 1, "conv stack '", prefix, "': ", count, " stages of width ",
-                 width, " on ", in_channels, " channels; all must be >= 1");
-  for (int i = 0; i < count; ++i) {
+ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, const ConvReluStackConfig& config)
+    : width_(config.width), channels_last_(config.channels_last) {
+  const ConvReluStackConfig& k = config;
+  STREHL_REQUIRE(k.count >= 1 && k.width >= 1 && k.in_channels >= 1, "conv stack '", prefix, "': ", k.count,
+                 " stages of width ", k.width, " on ", k.in_channels, " channels; all must be >= 1");
+  for (int i = 0; i < k.count; ++i) {
     Stage s;
-    Conv2dConfig c{i == 0 ? in_channels : width, width, 3, 1, 1, true, Initialiser::xavier_uniform(),
-                   Initialiser::zeros(), tf32, true, measured, channels_last};
-    c.small_batch_gemm = small_batch_gemm;
+    Conv2dConfig c{i == 0 ? k.in_channels : k.width, k.width, 3, 1, 1, true, Initialiser::xavier_uniform(),
+                   Initialiser::zeros(), k.tf32, true, k.measured, k.channels_last};
+    c.small_batch_gemm = k.small_batch_gemm;
     s.conv = std::make_unique<Conv2d>(slab, prefix + "." + std::to_string(i), c);
     stages_.push_back(std::move(s));
   }

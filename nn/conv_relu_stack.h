@@ -12,14 +12,17 @@
 
 namespace strehl::nn {
 
+struct ConvReluStackConfig {
+  int in_channels = 1, width = 1, count = 1;  // `count` stages: in_channels -> width, then width -> width
+  // As Conv2dConfig's. channels_last: the stages run NHWC; the stack takes an NCHW input (copied to
+  // NHWC) and returns an NHWC output, and its input gradient comes back NCHW.
+  bool tf32 = false, measured = false, channels_last = false, small_batch_gemm = false;
+};
+
 class ConvReluStack {
  public:
-  // `count` stages: in_channels -> width, then width -> width. Xavier-uniform weights, zero biases.
-  // tf32, measured, small_batch_gemm: as Conv2dConfig's. channels_last: the stages run NHWC (Conv2dConfig); the
-  // stack takes an NCHW input (copied to NHWC) and returns an NHWC output, and its input gradient
-  // comes back NCHW.
-  ConvReluStack(ParameterSlab& slab, const std::string& prefix, int in_channels, int width, int count, bool tf32,
-                bool measured = false, bool channels_last = false, bool small_batch_gemm = false);
+  // Xavier-uniform weights, zero biases.
+  ConvReluStack(ParameterSlab& slab, const std::string& prefix, const ConvReluStackConfig& config);
 
   // The last stage's ReLU output, valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);

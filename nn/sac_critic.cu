@@ -11,8 +11,9 @@ TwinCritic::TwinCritic(ParameterSlab& slab, const TwinCriticConfig& config) : sl
   const char* names[2] = {"q1_list", "q2_list"};
   for (int k = 0; k < 2; ++k) {
     Stack& s = stacks_[k];
-    s.trunk = std::make_unique<ConvReluStack>(slab, names[k], config.state_channels + 1, config.hidden,
-                                              config.layers, config.tf32, config.measured, config.channels_last);
+    s.trunk = std::make_unique<ConvReluStack>(
+        slab, names[k], ConvReluStackConfig{config.state_channels + 1, config.hidden, config.layers, config.tf32,
+                                            config.measured, config.channels_last});
     s.out = std::make_unique<Conv2d>(slab, std::string(names[k]) + "." + std::to_string(config.layers),
                                      Conv2dConfig{config.hidden, 1, 3, 1, 1, true, Initialiser::xavier_uniform(),
                                                   Initialiser::zeros(), config.tf32, false, config.measured,
