@@ -222,8 +222,9 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     } else if (dw) {
       cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
     }
-    // The KRSC copy of the last forward is still current: the weights do not change in between.
-    if (dx.data) cudnn_.backward_data(ctx, last ? weight_krsc_.view().data : slab_.value(weight_), dy.data, dx.data, 0.f);
+    // The KRSC copy is made again: a small batch's forward (small_batch_gemm) does not make one, and
+    // the copy is a few microseconds against the product's hundreds.
+    if (dx.data) cudnn_.backward_data(ctx, cudnn_weight(ctx), dy.data, dx.data, 0.f);
     return;
   }
   if (!last) {
