@@ -113,7 +113,7 @@ for step in $steps; do
       STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_critical_path" 2>&1 | tail -2
       find "$OUT" -name "*.ncu-rep" -delete ;;
     ncu-now)  # per-kernel times of the current defaults: one TF32 SAC update, the fused critical path (gemm and streamed)
-      NCU_LAUNCHES=700 bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_tf32" -- --set sac.math=tf32 2>&1 | tail -1
+      NCU_LAUNCHES=${NCU_LAUNCHES:-1400} bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_tf32" -- --set sac.math=tf32 2>&1 | tail -1
       for f in ${NCU_CP:-gemm streamed}; do
         STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_cp_$f" -- \
           --set control.unet_conv=$f 2>&1 | tail -1
