@@ -102,19 +102,27 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const bool last = config_.channels_last;
-  const bool small_gemm = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
+  const bool small_batch = config_.small_batch_direct && x.dims.n <= Conv2dConfig::kSmallBatch;
+  const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
+  if (ctx.on_gpu() && small_batch && !uses_taps(ctx)) {
+    const Conv2dConfig& c = config_;
+    const DirectConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, c.out_channels, c.kernel, c.stride, c.padding,
+                               last};
+    direct_conv_forward(ctx, g, x.data, slab_.value(weight_), bias, c.relu, y.data);
+    return y;
+  }
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
-  } else if (ctx.on_gpu() && (!config_.gemm || last) && !small_gemm) {  // (`gemm` is NCHW only)
+  } else if (ctx.on_gpu() && (!config_.gemm || last)) {  // (`gemm` is NCHW only)
     cudnn_.prepare(ctx, shape(x.dims));
     const float* w = cudnn_weight(ctx);
-    if (config_.relu && bias_ >= 0) {
+    if (config_.relu && bias) {
       // The fused call reads y as its residual input z, scaled by 0: y must not hold NaN from before.
       if (y.data != fused_output_) ctx.fill_zero(y.data, sizeof(float) * y.dims.count());
       fused_output_ = y.data;
-      if (cudnn_.forward_bias_relu(ctx, x.data, w, slab_.value(bias_), y.data)) return y;
+      if (cudnn_.forward_bias_relu(ctx, x.data, w, bias, y.data)) return y;
     }
     cudnn_.forward(ctx, x.data, w, y.data, 0.f);
   } else if (last) {  // the GEMM formulation in NCHW between two layout copies
@@ -125,7 +133,6 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   } else {
     gemm_forward(ctx, x, y.data);
   }
-  const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
   if (config_.relu)
     add_channel_bias_relu(ctx, y, bias, last);
   else if (bias)
@@ -222,7 +229,7 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     } else if (dw) {
       cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
     }
-    // The KRSC copy is made again: a small batch's forward (small_batch_gemm) does not make one, and
+    // The KRSC copy is made again: a small batch's forward (small_batch_direct) does not make one, and
     // the copy is a few microseconds against the product's hundreds.
     if (dx.data) cudnn_.backward_data(ctx, cudnn_weight(ctx), dy.data, dx.data, 0.f);
     return;

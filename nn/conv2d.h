@@ -11,6 +11,7 @@
 #include "kernels/bfloat16.h"
 #include "nn/channel_transform.h"
 #include "nn/cudnn_convolution.h"
+#include "nn/direct_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
 #include "nn/tap_convolution.h"
@@ -39,10 +40,11 @@ struct Conv2dConfig {
   // With gemm on the GPU: products of at most 16 columns (deep layers at batch 1) by the weight-
   // streaming kernel (streamed_gemm.h) instead of cuBLAS. Transposed convolutions need prepare_inference().
   bool streamed = false;
-  // GPU: the forward of a batch of at most kSmallBatch as im2col + GEMM (strict fp32; through NCHW
-  // copies when channels_last) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s (the
-  // SAC policy acting at batch 1: 41 us per 64 -> 64 layer on an H100, ncu). Training batches stay cuDNN's.
-  bool small_batch_gemm = false;
+  // GPU: the forward of a batch of at most kSmallBatch by the direct kernel (direct_convolution.h;
+  // strict fp32, bias and ReLU included) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s
+  // (the SAC policy acting at batch 1: 41 us per 64 -> 64 layer on an H100, ncu), or im2col + GEMM
+  // (33 us in four kernels). Training batches stay cuDNN's. The CPU keeps its im2col + GEMM.
+  bool small_batch_direct = false;
   static constexpr int kSmallBatch = 4;
 };
 
@@ -94,7 +96,7 @@ class Conv2d {
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
   TensorStorage channel_weight_, channel_grad_;                 // input_channel_backward
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
-  TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU (and small_batch_gemm): NCHW copies
+  TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16
   bool prepared_ = false;                                        // prepare_inference() has run
   const float* fused_output_ = nullptr;  // the output buffer cuDNN's fused bias + ReLU last wrote (zeroed once)

@@ -115,6 +115,10 @@ inline std::vector<LayerCase> layer_cases() {
     c.gemm = true;
     return c;
   };
+  auto small_batch = [](Conv2dConfig c) {
+    c.small_batch_direct = true;
+    return c;
+  };
   auto activation = [](ActivationKind kind, float slope = 0.f) {
     return [kind, slope](ParameterSlab&) -> std::unique_ptr<LayerUnderTest> {
       return std::make_unique<Adapted<ElementwiseActivation>>(kind, slope);
@@ -140,6 +144,15 @@ inline std::vector<LayerCase> layer_cases() {
       // the SAC trunks' fused bias + ReLU (4 x 4 planes: the four-wide pass)
       {"conv3x3_bias_relu_fused", conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true}),
        {2, 3, 4, 4}, false, 1e-3f},
+      // batches of at most 4: the GPU's direct kernel forward (the SAC policy acting), both layouts
+      {"conv3x3_bias_relu_small_batch",
+       conv(small_batch({5, 6, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true})),
+       {2, 5, 6, 7}, false, 1e-3f},
+      {"conv3x3_bias_relu_small_batch_channels_last",
+       conv(small_batch({5, 6, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true, false,
+                         true})),
+       {1, 5, 6, 7}, false, 1e-3f},
+      {"conv4x4_stride2_small_batch", conv(small_batch({3, 5, 4, 2, 1, true})), {3, 3, 8, 8}},
       {"deconv4x4_stride2_pad1_bias", transposed({3, 2, 4, 2, 1, true}), {2, 3, 4, 4}},
       // im2col + cuBLAS GEMM forwards on the GPU (Conv2dConfig::gemm; the loop's batch-1 U-Net), batch 1 and more
       {"conv4x4_stride2_gemm_batch1", conv(with_gemm({3, 4, 4, 2, 1, false})), {1, 3, 8, 8}},

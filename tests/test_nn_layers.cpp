@@ -112,6 +112,44 @@ TEST(nnLayers, InputChannelBackwardIsThatChannelOfTheInputGradient) {
   }
 }
 
+// The small-batch GPU path's direct kernel (Conv2dConfig::small_batch_direct), run here on the CPU,
+// against the layer's im2col + GEMM forward: strides, padding, output channels that are not a
+// multiple of its four per thread, bias and ReLU, both layouts.
+TEST(nnLayers, DirectConvolutionEqualsTheGemmForward) {
+  auto ctx = strehl::testing::cpu_context();
+  struct Case {
+    Dims x;
+    int out, kernel, stride, padding;
+    bool bias, relu, last;
+  };
+  const Case cases[] = {{{1, 10, 7, 6}, 8, 3, 1, 1, true, true, false},  {{2, 5, 6, 7}, 6, 3, 1, 1, true, true, true},
+                        {{1, 3, 8, 8}, 5, 4, 2, 1, false, false, false}, {{3, 4, 9, 5}, 7, 2, 3, 0, true, false, true},
+                        {{1, 6, 5, 5}, 1, 3, 1, 1, true, false, false}};
+  for (const Case& k : cases) {
+    ParameterSlab slab;
+    Conv2dConfig config{k.x.c, k.out, k.kernel, k.stride, k.padding, k.bias, Initialiser::normal(0.f, 1.f),
+                        Initialiser::normal(0.f, 1.f)};
+    config.relu = k.relu;
+    config.channels_last = k.last;
+    Conv2d conv(slab, "conv", config);
+    slab.allocate(*ctx);
+    slab.initialise(3);
+    auto x = testing::random_values(k.x.count(), 4);
+    ConstTensor want = conv.forward(*ctx, {x.data(), k.x});
+    std::vector<float> got(want.dims.count(), -7.f);
+    const DirectConvGeometry g{k.x.n, k.x.c, k.x.h, k.x.w, k.out, k.kernel, k.stride, k.padding, k.last};
+    ASSERT_EQ(int64_t(g.n) * k.out * g.out_h() * g.out_w(), want.dims.count());
+    direct_conv_forward(*ctx, g, x.data(), slab.value(slab.find("conv.weight")),
+                        k.bias ? slab.value(slab.find("conv.bias")) : nullptr, k.relu, got.data());
+    int positive = 0;
+    for (int64_t i = 0; i < want.dims.count(); ++i) {
+      ASSERT_NEAR(got[i], want.data[i], 1e-5f * (1.f + std::fabs(want.data[i]))) << k.x.str() << " -> " << k.out << ", " << i;
+      positive += want.data[i] > 0.f;
+    }
+    EXPECT_GT(positive, 0) << k.x.str();
+  }
+}
+
 TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
   testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
 }

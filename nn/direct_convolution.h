@@ -1,0 +1,27 @@
+// A convolution of a small batch computed directly, bias and ReLU included: each thread sums one
+// output pixel of four output channels over the input channels and taps, in a fixed order (strict
+// fp32, deterministic). The SAC policy acting at batch 1 on the GPU: a 64 -> 64 3x3 layer on 40 x 40
+// is 59 MFLOP over 0.4 MB of input and 0.15 MB of weights, where im2col + a cuBLAS GEMM + its split-K
+// reduction + the bias pass spent 33 us in four kernels (ncu, H100, critical path). Any kernel size,
+// stride and padding; NCHW or NHWC activations, PyTorch's KCRS weights. Both backends (the CPU runs the
+// same per-output function; Conv2d uses it on the GPU only, where it is the fast path).
+#pragma once
+#include <cstdint>
+
+#include "nn/tensor.h"
+
+namespace strehl::nn {
+
+struct DirectConvGeometry {
+  int n, channels, h, w, out_channels, kernel, stride, padding;
+  bool channels_last = false;
+  int out_h() const { return (h + 2 * padding - kernel) / stride + 1; }
+  int out_w() const { return (w + 2 * padding - kernel) / stride + 1; }
+};
+
+// y = conv(x, w) + bias (bias may be null), then max(., 0) with relu; y: n x out_channels x out_h x
+// out_w in the layout of x.
+void direct_conv_forward(const Context& ctx, const DirectConvGeometry& g, const float* x, const float* w,
+                         const float* bias, bool relu, float* y);
+
+}  // namespace strehl::nn
