@@ -6,7 +6,8 @@
 # UNET_DIR (e.g. from an earlier call on the same warm machine) is reused.
 # Usage: bash profiling/rl_experiments.sh STREHL_BINARY OUT_DIR MAGNITUDE "R0_LIST" [FRAMES] [EXPLORE]
 #        e.g. rl_experiments.sh .devbuild/strehl out 9 "12" 20000 10000   (r0 0.12 m only)
-# Env: UNET_DIR (default /tmp/strehl-rl-unet-m$M), SAMPLES (100000), UNET_MINUTES (4), SEEDS (3).
+# Env: UNET_DIR (default /tmp/strehl-rl-unet-m$M), SAMPLES (100000), UNET_MINUTES (4), SEEDS (3), SAC_MATH
+# (fp32, the default; tf32 halves the update: PyTorch's cuDNN convolutions allow TF32 by default too).
 set -euo pipefail
 BIN=$1
 OUT=$2
@@ -36,6 +37,6 @@ for r in $R0_LIST; do
   read -r g_nl g_lin <<< "$(gains ${m}_$r)"
   "$BIN" train-rl configs/paper/m${m}_r$r.yaml --set control.controller=unet+linear --set control.unet="$UNET" \
     --set control.gain_nl=$g_nl --set control.gain_hddm=$g_lin --set control.gain_tt=$g_lin \
-    --seeds "${SEEDS:-3}" --baseline --frames "$FRAMES" --set sac.explore_frames="$EXPLORE" \
+    --seeds "${SEEDS:-3}" --baseline --frames "$FRAMES" --set sac.explore_frames="$EXPLORE" --set sac.math="${SAC_MATH:-fp32}" \
     --out "$OUT/m${m}_r$r" 2>&1 | quiet | tee "$OUT/m${m}_r$r.log"
 done
