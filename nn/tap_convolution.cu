@@ -1,17 +1,94 @@
 #include "nn/tap_convolution.h"
 
+#include <algorithm>
+
 #include "engine/core/gemm.h"
+#include "kernels/float4_access.h"
 #include "kernels/launch.h"
 
 namespace strehl::nn {
+
+#if defined(__CUDACC__)
+namespace {
+constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
+
+// The NHWC forward's product T[t rows + r] = sum_c x[r C + c] w[c K + t] at HBM speed: Lanes = C / 4
+// consecutive threads share a row (one 16-byte load each, coalesced along the row), each holding its
+// four channels' weights in registers, and add their partial sums by shuffles. cuBLAS ran this
+// product (409,600 x 64 times 64 x 9 at batch 256) at 1.4 TB/s, 75 us (ncu, H100).
+template <int Lanes>
+__global__ void nhwc_taps_kernel(const float* __restrict__ x, const float* __restrict__ w, int64_t rows, int K,
+                                 float* __restrict__ taps) {
+  constexpr int kRowsPerWarp = 32 / Lanes;
+  const int lane = threadIdx.x % Lanes, slot = threadIdx.x % 32 / Lanes;
+  // Every index into wr and sum is a constant after unrolling: they stay in registers.
+  float wr[4][kMaxTaps];
+#pragma unroll
+  for (int j = 0; j < 4; ++j)
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? w[(4 * lane + j) * K + t] : 0.f;
+  const int64_t warp = (int64_t(blockIdx.x) * blockDim.x + threadIdx.x) / 32;
+  const int64_t warps = int64_t(gridDim.x) * blockDim.x / 32;
+  // Every thread of a warp takes the same trips through the loop: the shuffles need them all.
+  for (int64_t base = warp * kRowsPerWarp; base < rows; base += warps * kRowsPerWarp) {
+    const int64_t r = base + slot;
+    Float4 v{{0.f, 0.f, 0.f, 0.f}};
+    if (r < rows) v = load4(x + r * (4 * Lanes) + 4 * lane);
+    float sum[kMaxTaps];
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t)
+      sum[t] = v.v[0] * wr[0][t] + v.v[1] * wr[1][t] + v.v[2] * wr[2][t] + v.v[3] * wr[3][t];
+#pragma unroll
+    for (int offset = Lanes / 2; offset > 0; offset /= 2)
+#pragma unroll
+      for (int t = 0; t < kMaxTaps; ++t) sum[t] += __shfl_xor_sync(0xffffffffu, sum[t], offset, Lanes);
+    // After the butterfly every lane holds every sum: lane l writes taps l, l + Lanes, ...
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t)
+      if (r < rows && t < K && t % Lanes == lane) taps[t * rows + r] = sum[t];
+  }
+}
+
+// Launches nhwc_taps_kernel where the shape allows (channels 4 x a power of two up to 128, at most
+// 3 x 3 taps, 16-byte aligned input); returns false elsewhere.
+bool nhwc_taps(const Context& ctx, const float* x, const float* w, int64_t rows, int channels, int K, float* taps) {
+  if (channels % 4 != 0 || K > kMaxTaps || !quad_aligned(rows * channels, x)) return false;
+  const int lanes = channels / 4;
+  const int64_t threads = 256, blocks = std::min<int64_t>((rows * lanes + threads - 1) / threads, 2048);
+  auto stream = static_cast<cudaStream_t>(ctx.stream());
+  switch (lanes) {
+#define STREHL_TAPS_CASE(L) \
+  case L:                   \
+    nhwc_taps_kernel<L><<<unsigned(blocks), unsigned(threads), 0, stream>>>(x, w, rows, K, taps); \
+    break;
+    STREHL_TAPS_CASE(1)
+    STREHL_TAPS_CASE(2)
+    STREHL_TAPS_CASE(4)
+    STREHL_TAPS_CASE(8)
+    STREHL_TAPS_CASE(16)
+    STREHL_TAPS_CASE(32)
+#undef STREHL_TAPS_CASE
+    default:
+      return false;
+  }
+  STREHL_LAUNCH_CHECK();
+  return true;
+}
+}  // namespace
+#endif
 
 void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, const float* w, const float* bias,
                       float* taps, float* y) {
   const int K = g.kernel * g.kernel, hw = g.h * g.w, oh = g.out_h(), ow = g.out_w();
   const int rows = g.n * hw;
-  if (g.channels_last)  // T (n hw x K) = X^T * W^T, X being column-major C x (n hw)
-    gemm(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K, 0.f, taps, rows);
-  else  // T_n (hw x K, column-major) = X_n (hw x C) * W^T, W being column-major K x C (w[c, t] at c K + t).
+  if (g.channels_last) {  // T (n hw x K) = X^T * W^T, X being column-major C x (n hw)
+#if defined(__CUDACC__)
+    const bool done = ctx.on_gpu() && nhwc_taps(ctx, x, w, rows, g.channels, K, taps);
+#else
+    const bool done = false;
+#endif
+    if (!done) gemm(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K, 0.f, taps, rows);
+  } else  // T_n (hw x K, column-major) = X_n (hw x C) * W^T, W being column-major K x C (w[c, t] at c K + t).
     gemm_batched(ctx, Transpose::no, Transpose::yes, hw, K, g.channels, 1.f, x, hw, int64_t(g.channels) * hw, w, K, 0,
                  0.f, taps, hw, int64_t(K) * hw, g.n);
   // T[n, t, p] at n sample + t tap + p

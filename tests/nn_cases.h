@@ -141,6 +141,13 @@ inline std::vector<LayerCase> layer_cases() {
       {"conv3x3_to_one_channel_channels_last",
        conv({5, 1, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, false, false, true}),
        {3, 5, 6, 7}},
+      // 4 x a power of two channels: the GPU's shuffle kernel for the taps product (the SAC heads)
+      {"conv3x3_to_one_channel_channels_last_8",
+       conv({8, 1, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, false, false, true}),
+       {3, 8, 5, 6}},
+      {"conv2x2_to_one_channel_channels_last_64",
+       conv({64, 1, 2, 1, 0, false, Initialiser::xavier_uniform(), Initialiser::zeros(), false, false, false, true}),
+       {2, 64, 4, 3}},
       // the SAC trunks' fused bias + ReLU (4 x 4 planes: the four-wide pass)
       {"conv3x3_bias_relu_fused", conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true}),
        {2, 3, 4, 4}, false, 1e-3f},
