@@ -74,6 +74,48 @@ bool nhwc_taps(const Context& ctx, const float* x, const float* w, int64_t rows,
   STREHL_LAUNCH_CHECK();
   return true;
 }
+
+// The NHWC backward's dx[r C + c] = sum_t S[t rows + r] w[c K + t]: one thread per four channels of a
+// row (a 16-byte store), their weights in registers, the row's K shifted gradients read by all the
+// row's threads (cuBLAS's kernel for this product: 100 us at batch 256, ncu, H100).
+__global__ void nhwc_tap_input_grad_kernel(const float* __restrict__ shifted, const float* __restrict__ w,
+                                           int64_t rows, int channels, int K, float* __restrict__ dx) {
+  const int quads = channels / 4;
+  const int64_t first = int64_t(blockIdx.x) * blockDim.x + threadIdx.x, step = int64_t(gridDim.x) * blockDim.x;
+  // The stride is a multiple of quads, so a thread keeps its four channels on every trip.
+  const int q = int(first % quads);
+  float wr[4][kMaxTaps];
+#pragma unroll
+  for (int j = 0; j < 4; ++j)
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? w[(4 * q + j) * K + t] : 0.f;
+  for (int64_t i = first; i < rows * quads; i += step) {
+    const int64_t r = i / quads;
+    Float4 out{{0.f, 0.f, 0.f, 0.f}};
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t) {
+      if (t >= K) break;
+      const float s = shifted[t * rows + r];
+#pragma unroll
+      for (int j = 0; j < 4; ++j) out.v[j] += s * wr[j][t];
+    }
+    store4(dx + r * channels + 4 * q, out);
+  }
+}
+
+bool nhwc_tap_input_grad(const Context& ctx, const float* shifted, const float* w, int64_t rows, int channels, int K,
+                         float* dx) {
+  if (channels % 4 != 0 || K > kMaxTaps || !quad_aligned(rows * channels, dx)) return false;
+  const int quads = channels / 4;
+  // Blocks of 256 threads, a whole number of rows' quads per grid so that the stride keeps q.
+  const int64_t threads = 256, wanted = (rows * quads + threads - 1) / threads;
+  int64_t blocks = std::min<int64_t>(wanted, 2048 * int64_t(quads));  // 256 * blocks is then a multiple of quads
+  blocks = std::max<int64_t>(1, blocks / quads) * quads;
+  nhwc_tap_input_grad_kernel<<<unsigned(blocks), unsigned(threads), 0, static_cast<cudaStream_t>(ctx.stream())>>>(
+      shifted, w, rows, channels, K, dx);
+  STREHL_LAUNCH_CHECK();
+  return true;
+}
 }  // namespace
 #endif
 
@@ -127,7 +169,13 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
   });
   if (last) {
     // dX (C x n hw) = W^T * S^T;  dw (K x C) += S^T * X^T
-    if (dx) gemm(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows, 0.f, dx, g.channels);
+#if defined(__CUDACC__)
+    const bool done = dx && ctx.on_gpu() && nhwc_tap_input_grad(ctx, shifted, w, rows, g.channels, K, dx);
+#else
+    const bool done = false;
+#endif
+    if (dx && !done)
+      gemm(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows, 0.f, dx, g.channels);
     if (dw) gemm(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x, g.channels, 1.f, dw, K);
     return;
   }
