@@ -55,32 +55,47 @@ void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloa
   im2col_into(ctx, g, image, columns, input);
 }
 
+namespace {
+// col2im's image pixel e, with the index arithmetic in Index: int where the sizes allow (the 64-bit
+// divisions made the U-Net's col2im at batch 1 take 7-14 us for a few hundred thousand pixels; ncu, H100).
+template <class Index>
+struct Col2imPixel {
+  ConvGeometry geo;
+  Index oh, ow, cols;
+  const float* columns;
+  float* image;
+  ChannelTransform f;
+  STREHL_HD void operator()(int64_t e) const {
+    const Index i = Index(e), w = geo.w, h = geo.h, ch = geo.c;
+    const Index ix = i % w, iy = i / w % h, c = i / (w * h) % ch, n = i / (w * h * ch);
+    float sum = 0.f;
+    for (int ky = 0; ky < geo.kh; ++ky) {
+      const Index ty = iy + geo.padding - ky;  // = y * stride for the output row y that reads this pixel
+      if (ty < 0 || ty % geo.stride) continue;
+      const Index y = ty / geo.stride;
+      if (y >= oh) continue;
+      for (int kx = 0; kx < geo.kw; ++kx) {
+        const Index tx = ix + geo.padding - kx;
+        if (tx < 0 || tx % geo.stride) continue;
+        const Index x = tx / geo.stride;
+        if (x >= ow) continue;
+        const Index row = (c * geo.kh + ky) * geo.kw + kx;
+        sum += columns[row * cols + (n * oh + y) * ow + x];
+      }
+    }
+    image[e] = f(int(c), sum);
+  }
+};
+}  // namespace
+
 void col2im(const Context& ctx, const ConvGeometry& g, const float* columns, float* image,
             const ChannelTransform& output) {
   const int oh = g.out_h(), ow = g.out_w();
-  const int64_t cols = g.columns();
-  const ConvGeometry geo = g;
-  const ChannelTransform f = output;
-  for_each(ctx, int64_t(g.n) * g.c * g.h * g.w, [=] STREHL_HD(int64_t i) {
-    int ix = int(i % geo.w), iy = int(i / geo.w % geo.h), c = int(i / (int64_t(geo.w) * geo.h) % geo.c);
-    int n = int(i / (int64_t(geo.w) * geo.h * geo.c));
-    float sum = 0.f;
-    for (int ky = 0; ky < geo.kh; ++ky) {
-      int ty = iy + geo.padding - ky;  // = y * stride for the output row y that reads this pixel
-      if (ty < 0 || ty % geo.stride) continue;
-      int y = ty / geo.stride;
-      if (y >= oh) continue;
-      for (int kx = 0; kx < geo.kw; ++kx) {
-        int tx = ix + geo.padding - kx;
-        if (tx < 0 || tx % geo.stride) continue;
-        int x = tx / geo.stride;
-        if (x >= ow) continue;
-        int64_t row = (int64_t(c) * geo.kh + ky) * geo.kw + kx;
-        sum += columns[row * cols + (int64_t(n) * oh + y) * ow + x];
-      }
-    }
-    image[i] = f(c, sum);
-  });
+  const int64_t cols = g.columns(), count = int64_t(g.n) * g.c * g.h * g.w;
+  if (count < (int64_t(1) << 31) && g.rows() * cols < (int64_t(1) << 31))
+    for_each(ctx, count, Col2imPixel<int>{g, oh, ow, int(cols), columns, image, output});
+  else
+    for_each(ctx, count, Col2imPixel<int64_t>{g, oh, ow, cols, columns, image, output});
 }
 
 void nchw_to_cnhw(const Context& ctx, int n, int c, int64_t plane, const float* in, float* out) {
