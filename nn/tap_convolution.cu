@@ -137,9 +137,9 @@ void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, 
   const int64_t sample = g.channels_last ? hw : int64_t(K) * hw, tap = g.channels_last ? rows : hw;
   const int k = g.kernel, pad = g.padding, h = g.h, wd = g.w;
   const bool has_bias = bias != nullptr;
-  for_each(ctx, int64_t(g.n) * oh * ow, [=] STREHL_HD(int64_t i) {
-    const int ox = int(i % ow), oy = int(i / ow % oh);
-    const int64_t n = i / (int64_t(oh) * ow);
+  // 32-bit index arithmetic (rows is an int): 64-bit divisions dominated these passes.
+  for_each(ctx, int64_t(g.n) * oh * ow, [=] STREHL_HD(int64_t e) {
+    const int i = int(e), ox = i % ow, oy = i / ow % oh, n = i / (oh * ow);
     const float* t = taps + n * sample;
     float sum = has_bias ? bias[0] : 0.f;
     for (int ky = 0; ky < k; ++ky) {
@@ -150,7 +150,7 @@ void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, 
         if (ix >= 0 && ix < wd) sum += t[int64_t(ky * k + kx) * tap + iy * wd + ix];
       }
     }
-    y[i] = sum;
+    y[e] = sum;
   });
 }
 
@@ -160,12 +160,14 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
   const int K = g.kernel * g.kernel, hw = g.h * g.w, oh = g.out_h(), ow = g.out_w();
   const int k = g.kernel, pad = g.padding, wd = g.w, rows = g.n * hw;
   const bool last = g.channels_last;
-  for_each(ctx, g.taps_count(), [=] STREHL_HD(int64_t i) {  // i over S in its layout
-    const int p = int(i % hw);
-    const int t = int(last ? i / rows : i / hw % K);
-    const int64_t n = last ? i % rows / hw : i / (int64_t(K) * hw);
+  STREHL_REQUIRE(g.taps_count() < (int64_t(1) << 31), "tap convolution: ", g.taps_count(),
+                 " shifted gradients (batch ", g.n, ") exceed 2^31");
+  for_each(ctx, g.taps_count(), [=] STREHL_HD(int64_t e) {  // e over S in its layout (32-bit arithmetic)
+    const int i = int(e), p = i % hw;
+    const int t = last ? i / rows : i / hw % K;
+    const int n = last ? i % rows / hw : i / (K * hw);
     const int oy = p / wd + pad - t / k, ox = p % wd + pad - t % k;
-    shifted[i] = oy >= 0 && oy < oh && ox >= 0 && ox < ow ? dy[n * oh * ow + oy * ow + ox] : 0.f;
+    shifted[e] = oy >= 0 && oy < oh && ox >= 0 && ox < ow ? dy[int64_t(n) * oh * ow + oy * ow + ox] : 0.f;
   });
   if (last) {
     // dX (C x n hw) = W^T * S^T;  dw (K x C) += S^T * X^T
