@@ -121,19 +121,15 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
-    check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents, fused bias + ReLU
-            # off, agent streams off/on),
+    check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
-      for m in tf32 fp32; do  # the bias passes of the ReLU layers unfused, as before
-        STREHL_FUSED_RELU=0 .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
-          | grep -E "SAC update|frame" | sed "s/^/[fused relu off, $m] /"
-      done
-      for f in false true; do
+      # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
+      for f in true; do
         .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f --agents 3 --runs 30 --warmup 5 --frames 30 \
           2>&1 | tail -1 | sed "s/^/[agent_streams $f] /" | tee -a "$OUT/agent_streams.log"
       done
