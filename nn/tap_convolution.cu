@@ -116,6 +116,77 @@ bool nhwc_tap_input_grad(const Context& ctx, const float* shifted, const float* 
   STREHL_LAUNCH_CHECK();
   return true;
 }
+
+// The NHWC backward's weight gradient, pass 1: block k takes rows [k rpb, (k + 1) rpb); thread
+// (lane, q) accumulates x[r, 4q .. 4q + 3] S[t, r] for its rows r = lane, lane + lanes, ... (16-byte
+// loads of x, the row's K shifted gradients shared by its threads), then the block adds its lanes'
+// sums per (channel, tap) in lane order into partials[(c K + t) chunks + k]. Fixed order: deterministic.
+constexpr int kWeightGradThreads = 256;
+__global__ void nhwc_tap_weight_grad_partials_kernel(const float* __restrict__ x, const float* __restrict__ shifted,
+                                                     int64_t rows, int channels, int K, int rpb,
+                                                     float* __restrict__ partials) {
+  const int quads = channels / 4, lanes = kWeightGradThreads / quads, CK = channels * K;
+  const int q = threadIdx.x % quads, lane = threadIdx.x / quads, k = blockIdx.x, chunks = gridDim.x;
+  float acc[4][kMaxTaps] = {};
+  if (lane < lanes) {
+    const int64_t first = int64_t(k) * rpb, last = min(rows, first + rpb);
+    for (int64_t r = first + lane; r < last; r += lanes) {
+      const Float4 v = load4(x + r * channels + 4 * q);
+#pragma unroll
+      for (int t = 0; t < kMaxTaps; ++t) {
+        if (t >= K) break;
+        const float s = shifted[t * rows + r];
+#pragma unroll
+        for (int j = 0; j < 4; ++j) acc[j][t] += v.v[j] * s;
+      }
+    }
+  }
+  __shared__ float sums[4 * kWeightGradThreads * kMaxTaps];  // lanes x C x K at most
+  if (lane < lanes)
+#pragma unroll
+    for (int j = 0; j < 4; ++j)
+#pragma unroll
+      for (int t = 0; t < kMaxTaps; ++t)
+        if (t < K) sums[lane * CK + (4 * q + j) * K + t] = acc[j][t];
+  __syncthreads();
+  for (int e = threadIdx.x; e < CK; e += kWeightGradThreads) {
+    float total = 0.f;
+    for (int l = 0; l < lanes; ++l) total += sums[l * CK + e];
+    partials[int64_t(e) * chunks + k] = total;
+  }
+}
+
+// Pass 2: dw[e] += the chunks' partials of e, in order.
+__global__ void nhwc_tap_weight_grad_totals_kernel(const float* __restrict__ partials, int chunks, int CK,
+                                                   float* __restrict__ dw) {
+  const int e = blockIdx.x * blockDim.x + threadIdx.x;
+  if (e >= CK) return;
+  float total = 0.f;
+  for (int i = 0; i < chunks; ++i) total += partials[int64_t(e) * chunks + i];
+  dw[e] += total;
+}
+
+bool nhwc_tap_weight_grad(const Context& ctx, const float* x, const float* shifted, int64_t rows, int channels, int K,
+                          float* dw) {
+  if (channels % 4 != 0 || channels > 4 * kWeightGradThreads || K > kMaxTaps || !quad_aligned(rows * channels, x))
+    return false;
+  const int lanes = kWeightGradThreads / (channels / 4);
+  // About 512 blocks at any batch (a whole number of lanes' rows each): the chunks depend on the shape only.
+  const int64_t wanted = (rows + 511) / 512;
+  const int64_t rpb = std::max<int64_t>(lanes, (wanted + lanes - 1) / lanes * lanes);
+  const int64_t chunks = (rows + rpb - 1) / rpb;
+  STREHL_REQUIRE(rpb < (int64_t(1) << 31) && chunks < (int64_t(1) << 31), "tap convolution: ", rows,
+                 " rows are too many for the weight gradient");
+  const int CK = channels * K;
+  float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * CK));
+  auto stream = static_cast<cudaStream_t>(ctx.stream());
+  nhwc_tap_weight_grad_partials_kernel<<<unsigned(chunks), kWeightGradThreads, 0, stream>>>(
+      x, shifted, rows, channels, K, int(rpb), partials);
+  STREHL_LAUNCH_CHECK();
+  nhwc_tap_weight_grad_totals_kernel<<<unsigned((CK + 255) / 256), 256, 0, stream>>>(partials, int(chunks), CK, dw);
+  STREHL_LAUNCH_CHECK();
+  return true;
+}
 }  // namespace
 #endif
 
@@ -178,7 +249,13 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
 #endif
     if (dx && !done)
       gemm(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows, 0.f, dx, g.channels);
-    if (dw) gemm(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x, g.channels, 1.f, dw, K);
+#if defined(__CUDACC__)
+    const bool dw_done = dw && ctx.on_gpu() && nhwc_tap_weight_grad(ctx, x, shifted, rows, g.channels, K, dw);
+#else
+    const bool dw_done = false;
+#endif
+    if (dw && !dw_done)
+      gemm(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x, g.channels, 1.f, dw, K);
     return;
   }
   const int64_t x_stride = int64_t(g.channels) * hw, s_stride = int64_t(K) * hw;
