@@ -129,10 +129,8 @@ for step in $steps; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
       # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
-      for f in true; do
-        .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f --agents 3 --runs 30 --warmup 5 --frames 30 \
-          2>&1 | tail -1 | sed "s/^/[agent_streams $f] /" | tee -a "$OUT/agent_streams.log"
-      done
+      .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 \
+        | sed "s/^/[3 agents, agent streams] /" | tee -a "$OUT/agent_streams.log"
       for spec in "gemm fp32" "streamed fp32" "gemm bf16"; do
         set -- $spec
         .devbuild/strehl bench critical-path --set control.unet_conv=$1 --set control.unet_math=$2 --runs 2000 --warmup 200 \
