@@ -147,14 +147,14 @@ __global__ void relu_channel_partials_nhwc_kernel(const float* dy, const float* 
   }
 }
 
-// Pass 2: block c adds its chunks' partial sums, in a fixed order, to db[c].
-__global__ void channel_totals_kernel(const float* partials, int chunks, float* db) {
-  const int c = blockIdx.x;
+// Pass 2: block e adds its chunks' partial sums, in a fixed order, to out[e].
+__global__ void partial_totals_kernel(const float* partials, int chunks, float* out) {
+  const int e = blockIdx.x;
   float acc = 0.f;
-  for (int i = threadIdx.x; i < chunks; i += kSumThreads) acc += partials[int64_t(c) * chunks + i];
+  for (int i = threadIdx.x; i < chunks; i += kSumThreads) acc += partials[int64_t(e) * chunks + i];
   __shared__ typename SumReduce::TempStorage temp;
   const float total = SumReduce(temp).Sum(acc);
-  if (threadIdx.x == 0) db[c] += total;
+  if (threadIdx.x == 0) out[e] += total;
 }
 
 // NCHW on the GPU: passes 1 and 2; with y and dz, dy masked by ReLU's output on the way (into dz).
@@ -173,11 +173,20 @@ void gpu_channel_sums(const Context& ctx, ConstTensor dy, const float* y, float*
   else
     channel_partials_kernel<false><<<grid, kSumThreads, 0, stream>>>(dy.data, y, dz, d.n, d.c, plane, spb, partials);
   STREHL_LAUNCH_CHECK();
-  channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, chunks, db);
-  STREHL_LAUNCH_CHECK();
+  accumulate_partial_sums(ctx, partials, d.c, chunks, db);
 }
 }  // namespace
 #endif
+
+void accumulate_partial_sums(const Context& ctx, const float* partials, int entries, int chunks, float* out) {
+  if (entries <= 0) return;
+#if defined(__CUDACC__)
+  partial_totals_kernel<<<entries, kSumThreads, 0, static_cast<cudaStream_t>(ctx.stream())>>>(partials, chunks, out);
+  STREHL_LAUNCH_CHECK();
+#else
+  fail("internal: a GPU launch from a translation unit compiled without CUDA");
+#endif
+}
 
 bool relu_gradient_with_channel_sums(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dz, float* db,
                                      bool channels_last) {
@@ -202,8 +211,7 @@ bool relu_gradient_with_channel_sums(const Context& ctx, ConstTensor y, ConstTen
   relu_channel_partials_nhwc_kernel<<<int(chunks), kSumThreads, 0, stream>>>(dy.data, y.data, dz.data, rows, d.c, rpb,
                                                                              partials);
   STREHL_LAUNCH_CHECK();
-  channel_totals_kernel<<<d.c, kSumThreads, 0, stream>>>(partials, int(chunks), db);
-  STREHL_LAUNCH_CHECK();
+  accumulate_partial_sums(ctx, partials, d.c, int(chunks), db);
   return true;
 #else
   fail("internal: a GPU launch from a translation unit compiled without CUDA");

@@ -21,6 +21,9 @@ bool fused_relu_passes();
 // separate passes. Deterministic, in the order of accumulate_channel_sums.
 bool relu_gradient_with_channel_sums(const Context& ctx, ConstTensor y, ConstTensor dy, Tensor dz, float* db,
                                      bool channels_last);
+// out[e] += sum over i of partials[e chunks + i] for e < entries, each in a fixed order (GPU only):
+// the second pass of the two-pass sums here and of the SAC heads' weight gradient (tap_convolution.cu).
+void accumulate_partial_sums(const Context& ctx, const float* partials, int entries, int chunks, float* out);
 // The same for dy stored NHWC: db += dy (c x n h w, column-major) * ones, one GEMM (cuBLAS / Eigen);
 // ones: n h w floats equal to 1.
 void accumulate_channel_sums_channels_last(const Context& ctx, ConstTensor dy, const float* ones, float* db);

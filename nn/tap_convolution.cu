@@ -5,6 +5,7 @@
 #include "engine/core/gemm.h"
 #include "kernels/float4_access.h"
 #include "kernels/launch.h"
+#include "nn/channel_bias.h"
 
 namespace strehl::nn {
 
@@ -156,16 +157,6 @@ __global__ void nhwc_tap_weight_grad_partials_kernel(const float* __restrict__ x
   }
 }
 
-// Pass 2: dw[e] += the chunks' partials of e, in order.
-__global__ void nhwc_tap_weight_grad_totals_kernel(const float* __restrict__ partials, int chunks, int CK,
-                                                   float* __restrict__ dw) {
-  const int e = blockIdx.x * blockDim.x + threadIdx.x;
-  if (e >= CK) return;
-  float total = 0.f;
-  for (int i = 0; i < chunks; ++i) total += partials[int64_t(e) * chunks + i];
-  dw[e] += total;
-}
-
 bool nhwc_tap_weight_grad(const Context& ctx, const float* x, const float* shifted, int64_t rows, int channels, int K,
                           float* dw) {
   if (channels % 4 != 0 || channels > 4 * kWeightGradThreads || K > kMaxTaps || !quad_aligned(rows * channels, x))
@@ -183,10 +174,15 @@ bool nhwc_tap_weight_grad(const Context& ctx, const float* x, const float* shift
   nhwc_tap_weight_grad_partials_kernel<<<unsigned(chunks), kWeightGradThreads, 0, stream>>>(
       x, shifted, rows, channels, K, int(rpb), partials);
   STREHL_LAUNCH_CHECK();
-  nhwc_tap_weight_grad_totals_kernel<<<unsigned((CK + 255) / 256), 256, 0, stream>>>(partials, int(chunks), CK, dw);
-  STREHL_LAUNCH_CHECK();
+  accumulate_partial_sums(ctx, partials, CK, int(chunks), dw);  // pass 2, in order
   return true;
 }
+}  // namespace
+#else  // built without CUDA there is no GPU context: the GEMMs below serve every call
+namespace {
+bool nhwc_taps(const Context&, const float*, const float*, int64_t, int, int, float*) { return false; }
+bool nhwc_tap_input_grad(const Context&, const float*, const float*, int64_t, int, int, float*) { return false; }
+bool nhwc_tap_weight_grad(const Context&, const float*, const float*, int64_t, int, int, float*) { return false; }
 }  // namespace
 #endif
 
@@ -195,12 +191,8 @@ void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, 
   const int K = g.kernel * g.kernel, hw = g.h * g.w, oh = g.out_h(), ow = g.out_w();
   const int rows = g.n * hw;
   if (g.channels_last) {  // T (n hw x K) = X^T * W^T, X being column-major C x (n hw)
-#if defined(__CUDACC__)
-    const bool done = ctx.on_gpu() && nhwc_taps(ctx, x, w, rows, g.channels, K, taps);
-#else
-    const bool done = false;
-#endif
-    if (!done) gemm(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K, 0.f, taps, rows);
+    if (!(ctx.on_gpu() && nhwc_taps(ctx, x, w, rows, g.channels, K, taps)))
+      gemm(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K, 0.f, taps, rows);
   } else  // T_n (hw x K, column-major) = X_n (hw x C) * W^T, W being column-major K x C (w[c, t] at c K + t).
     gemm_batched(ctx, Transpose::no, Transpose::yes, hw, K, g.channels, 1.f, x, hw, int64_t(g.channels) * hw, w, K, 0,
                  0.f, taps, hw, int64_t(K) * hw, g.n);
@@ -242,19 +234,9 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
   });
   if (last) {
     // dX (C x n hw) = W^T * S^T;  dw (K x C) += S^T * X^T
-#if defined(__CUDACC__)
-    const bool done = dx && ctx.on_gpu() && nhwc_tap_input_grad(ctx, shifted, w, rows, g.channels, K, dx);
-#else
-    const bool done = false;
-#endif
-    if (dx && !done)
+    if (dx && !(ctx.on_gpu() && nhwc_tap_input_grad(ctx, shifted, w, rows, g.channels, K, dx)))
       gemm(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows, 0.f, dx, g.channels);
-#if defined(__CUDACC__)
-    const bool dw_done = dw && ctx.on_gpu() && nhwc_tap_weight_grad(ctx, x, shifted, rows, g.channels, K, dw);
-#else
-    const bool dw_done = false;
-#endif
-    if (dw && !dw_done)
+    if (dw && !(ctx.on_gpu() && nhwc_tap_weight_grad(ctx, x, shifted, rows, g.channels, K, dw)))
       gemm(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x, g.channels, 1.f, dw, K);
     return;
   }
