@@ -1,10 +1,11 @@
-// A convolution of a small batch computed directly, bias and ReLU included: each thread sums one
-// output pixel of four output channels over the input channels and taps, in a fixed order (strict
-// fp32, deterministic). The SAC policy acting at batch 1 on the GPU: a 64 -> 64 3x3 layer on 40 x 40
-// is 59 MFLOP over 0.4 MB of input and 0.15 MB of weights, where im2col + a cuBLAS GEMM + its split-K
-// reduction + the bias pass spent 33 us in four kernels (ncu, H100, critical path). Any kernel size,
-// stride and padding; NCHW or NHWC activations, PyTorch's KCRS weights. Both backends (the CPU runs the
-// same per-output function; Conv2d uses it on the GPU only, where it is the fast path).
+// A convolution of a small batch computed directly, bias and ReLU included (strict fp32,
+// deterministic). The SAC policy acting at batch 1 on the GPU: a 64 -> 64 3x3 layer on 40 x 40 is 59
+// MFLOP over 0.4 MB of input and 0.15 MB of weights, where im2col + a cuBLAS GEMM + its split-K
+// reduction + the bias pass spent 33 us in four kernels (ncu, H100, critical path). Each output pixel
+// of four output channels is summed in 8 slices of the input channels (c = s, s + 8, ...; one thread
+// each on the GPU, so that enough loads are in flight), then the slices in order: the same sums on
+// both backends. Any kernel size, stride and padding; NCHW or NHWC activations, PyTorch's KCRS
+// weights. Conv2d uses it on the GPU only, where it is the fast path.
 #pragma once
 #include <cstdint>
 

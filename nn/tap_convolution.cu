@@ -12,22 +12,34 @@ namespace strehl::nn {
 #if defined(__CUDACC__)
 namespace {
 constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
+constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory: at most 36 KiB
 
 // The NHWC forward's product T[t rows + r] = sum_c x[r C + c] w[c K + t] at HBM speed: Lanes = C / 4
 // consecutive threads share a row (one 16-byte load each, coalesced along the row), each holding its
 // four channels' weights in registers, and add their partial sums by shuffles. cuBLAS ran this
 // product (409,600 x 64 times 64 x 9 at batch 256) at 1.4 TB/s, 75 us (ncu, H100).
+// wr[j][t] = w[(4 q + j) K + t] (zero past K), through shared memory (`count` = C K floats of dynamic
+// shared memory): read from global memory directly, the threads of a warp touched 16 lines a load,
+// and the input gradient spent most of its time there.
+__device__ void load_weights_to_registers(const float* __restrict__ w, int count, int q, int K,
+                                          float (&wr)[4][kMaxTaps]) {
+  extern __shared__ float staged_weights[];
+  for (int i = threadIdx.x; i < count; i += blockDim.x) staged_weights[i] = w[i];
+  __syncthreads();
+  // Every index into wr is a constant after unrolling: it stays in registers.
+#pragma unroll
+  for (int j = 0; j < 4; ++j)
+#pragma unroll
+    for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? staged_weights[(4 * q + j) * K + t] : 0.f;
+}
+
 template <int Lanes>
 __global__ void nhwc_taps_kernel(const float* __restrict__ x, const float* __restrict__ w, int64_t rows, int K,
                                  float* __restrict__ taps) {
   constexpr int kRowsPerWarp = 32 / Lanes;
   const int lane = threadIdx.x % Lanes, slot = threadIdx.x % 32 / Lanes;
-  // Every index into wr and sum is a constant after unrolling: they stay in registers.
   float wr[4][kMaxTaps];
-#pragma unroll
-  for (int j = 0; j < 4; ++j)
-#pragma unroll
-    for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? w[(4 * lane + j) * K + t] : 0.f;
+  load_weights_to_registers(w, 4 * Lanes * K, lane, K, wr);
   const int64_t warp = (int64_t(blockIdx.x) * blockDim.x + threadIdx.x) / 32;
   const int64_t warps = int64_t(gridDim.x) * blockDim.x / 32;
   // Every thread of a warp takes the same trips through the loop: the shuffles need them all.
@@ -60,7 +72,8 @@ bool nhwc_taps(const Context& ctx, const float* x, const float* w, int64_t rows,
   switch (lanes) {
 #define STREHL_TAPS_CASE(L) \
   case L:                   \
-    nhwc_taps_kernel<L><<<unsigned(blocks), unsigned(threads), 0, stream>>>(x, w, rows, K, taps); \
+    nhwc_taps_kernel<L><<<unsigned(blocks), unsigned(threads), sizeof(float) * channels * K, stream>>>(x, w, rows, K, \
+                                                                                                      taps); \
     break;
     STREHL_TAPS_CASE(1)
     STREHL_TAPS_CASE(2)
@@ -86,10 +99,7 @@ __global__ void nhwc_tap_input_grad_kernel(const float* __restrict__ shifted, co
   // The stride is a multiple of quads, so a thread keeps its four channels on every trip.
   const int q = int(first % quads);
   float wr[4][kMaxTaps];
-#pragma unroll
-  for (int j = 0; j < 4; ++j)
-#pragma unroll
-    for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? w[(4 * q + j) * K + t] : 0.f;
+  load_weights_to_registers(w, channels * K, q, K, wr);
   for (int64_t i = first; i < rows * quads; i += step) {
     const int64_t r = i / quads;
     Float4 out{{0.f, 0.f, 0.f, 0.f}};
@@ -106,14 +116,15 @@ __global__ void nhwc_tap_input_grad_kernel(const float* __restrict__ shifted, co
 
 bool nhwc_tap_input_grad(const Context& ctx, const float* shifted, const float* w, int64_t rows, int channels, int K,
                          float* dx) {
-  if (channels % 4 != 0 || K > kMaxTaps || !quad_aligned(rows * channels, dx)) return false;
+  if (channels % 4 != 0 || channels > kMaxStagedChannels || K > kMaxTaps || !quad_aligned(rows * channels, dx))
+    return false;
   const int quads = channels / 4;
-  // Blocks of 256 threads, a whole number of rows' quads per grid so that the stride keeps q.
+  // At most about 2048 blocks of 256 threads, each thread taking several rows for its one weight
+  // load; a whole number of quads' blocks, so that the grid's stride keeps a thread's q.
   const int64_t threads = 256, wanted = (rows * quads + threads - 1) / threads;
-  int64_t blocks = std::min<int64_t>(wanted, 2048 * int64_t(quads));  // 256 * blocks is then a multiple of quads
-  blocks = std::max<int64_t>(1, blocks / quads) * quads;
-  nhwc_tap_input_grad_kernel<<<unsigned(blocks), unsigned(threads), 0, static_cast<cudaStream_t>(ctx.stream())>>>(
-      shifted, w, rows, channels, K, dx);
+  const int64_t blocks = std::max<int64_t>(1, std::min<int64_t>(wanted, 2048) / quads) * quads;
+  nhwc_tap_input_grad_kernel<<<unsigned(blocks), unsigned(threads), sizeof(float) * channels * K,
+                               static_cast<cudaStream_t>(ctx.stream())>>>(shifted, w, rows, channels, K, dx);
   STREHL_LAUNCH_CHECK();
   return true;
 }

@@ -122,7 +122,7 @@ for step in $steps; do
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
     check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents),
-            # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now
+            # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now (unless NCU=0)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
@@ -138,7 +138,7 @@ for step in $steps; do
       done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
-      bash "$0" ncu-now
+      [ "${NCU:-1}" = 0 ] || bash "$0" ncu-now  # NCU=0 skips the profile (about 2 min)
       (cd "$OUT" && tar czf check.tgz sac_* critical_path_* && rm -rf sac_* critical_path_*/) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
