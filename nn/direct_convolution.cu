@@ -133,7 +133,7 @@ void direct_conv_forward(const Context& ctx, const DirectConvGeometry& g, const 
     const int64_t tiles = (pixels + kPixelsPerBlock - 1) / kPixelsPerBlock;
     STREHL_REQUIRE(tiles < (int64_t(1) << 31) && groups < 65536, "direct convolution: ", pixels, " pixels x ",
                    g.out_channels, " outputs are too many");
-    const dim3 blocks(unsigned(tiles), unsigned(groups));
+    const dim3 blocks{unsigned(tiles), unsigned(groups)};
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     if (g.kernel == 3)
       direct_conv_kernel<3><<<blocks, kPixelsPerBlock * kSlices, 0, stream>>>(g, g.out_h(), g.out_w(), x, w, bias,
