@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -121,6 +121,13 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
+    ncu-ours)  # Nsight Compute of our own SAC kernels only (heads' NHWC products, direct convolution): TF32 update, critical path
+      NCU_FILTER="regex:nhwc_|direct_conv|partial_totals" NCU_LAUNCHES=${NCU_LAUNCHES:-80} bash profiling/ncu.sh sac "sac update" \
+        "$OUT/ncu_ours_sac" -- --set sac.math=tf32 2>&1 | tail -1
+      NCU_FILTER="regex:direct_conv" NCU_LAUNCHES=12 STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path \
+        "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
     check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now (unless NCU=0)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12

@@ -3,6 +3,7 @@
 # Usage: bash profiling/ncu.sh BENCH [RANGE] [OUT_DIR] [-- extra strehl bench arguments]
 #   BENCH: sim | loop | nn | sac | critical-path; RANGE: an NVTX range (default per bench: "loop frame", "sac update").
 #   e.g. bash profiling/ncu.sh sac "sac update" runs/ncu -- --set sac.math=tf32
+# Env: NCU_LAUNCHES (kernels profiled, default 200), NCU_FILTER (kernel names, below).
 # Writes OUT_DIR/BENCH.ncu-rep (open it in ncu-ui) and BENCH.csv (per kernel: duration, DRAM and SM
 # throughput, achieved occupancy). Few runs: ncu replays every kernel many times.
 set -euo pipefail
@@ -25,7 +26,10 @@ BIN=${STREHL_BINARY:-$(ls -t build/strehl .devbuild/strehl build-*/strehl 2>/dev
 command -v ncu >/dev/null || { echo "ncu.sh: Nsight Compute (ncu) not on the PATH" >&2; exit 2; }
 mkdir -p "$OUT"
 # --clock-control none: the card's own clocks, as the benchmarks run (ncu would lock them to base).
-ncu --nvtx --nvtx-include "$range/" --clock-control none --launch-count "${NCU_LAUNCHES:-200}" \
+# NCU_FILTER (e.g. "regex:nhwc_|direct_conv"): only the kernels of those names, so that cuDNN's
+# algorithm trials in the first update do not use up the launch count.
+filter=(); [ -n "${NCU_FILTER:-}" ] && filter=(-k "$NCU_FILTER")
+ncu --nvtx --nvtx-include "$range/" "${filter[@]}" --clock-control none --launch-count "${NCU_LAUNCHES:-200}" \
   --section SpeedOfLight --section Occupancy --force-overwrite -o "$OUT/$BENCH" \
   "$BIN" bench "$BENCH" "${runs[@]}" "$@"
 ncu --import "$OUT/$BENCH.ncu-rep" --csv --page raw \
