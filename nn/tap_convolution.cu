@@ -14,10 +14,6 @@ namespace {
 constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
 constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory: at most 36 KiB
 
-// The NHWC forward's product T[t rows + r] = sum_c x[r C + c] w[c K + t] at HBM speed: Lanes = C / 4
-// consecutive threads share a row (one 16-byte load each, coalesced along the row), each holding its
-// four channels' weights in registers, and add their partial sums by shuffles. cuBLAS ran this
-// product (409,600 x 64 times 64 x 9 at batch 256) at 1.4 TB/s, 75 us (ncu, H100).
 // wr[j][t] = w[(4 q + j) K + t] (zero past K), through shared memory (`count` = C K floats of dynamic
 // shared memory): read from global memory directly, the threads of a warp touched 16 lines a load,
 // and the input gradient spent most of its time there.
@@ -33,6 +29,10 @@ __device__ void load_weights_to_registers(const float* __restrict__ w, int count
     for (int t = 0; t < kMaxTaps; ++t) wr[j][t] = t < K ? staged_weights[(4 * q + j) * K + t] : 0.f;
 }
 
+// The NHWC forward's product T[t rows + r] = sum_c x[r C + c] w[c K + t] at HBM speed: Lanes = C / 4
+// consecutive threads share a row (one 16-byte load each, coalesced along the row), each holding its
+// four channels' weights in registers, and add their partial sums by shuffles. cuBLAS ran this
+// product (409,600 x 64 times 64 x 9 at batch 256) at 1.4 TB/s, 75 us (ncu, H100).
 template <int Lanes>
 __global__ void nhwc_taps_kernel(const float* __restrict__ x, const float* __restrict__ w, int64_t rows, int K,
                                  float* __restrict__ taps) {
