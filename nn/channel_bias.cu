@@ -1,9 +1,8 @@
 #include "nn/channel_bias.h"
 
 #include <algorithm>
-#include <cstdlib>
-#include <string>
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/float4_access.h"
 #include "kernels/launch.h"
@@ -68,10 +67,7 @@ void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool
 }
 
 bool fused_relu_passes() {
-  static const bool on = [] {
-    const char* v = std::getenv("STREHL_FUSED_RELU");
-    return !(v && std::string(v) == "0");
-  }();
+  static const bool on = env_switch_on("STREHL_FUSED_RELU");
   return on;
 }
 

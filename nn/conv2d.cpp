@@ -1,5 +1,6 @@
 #include "nn/conv2d.h"
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "nn/channel_bias.h"
 #include "nn/channels_last.h"
@@ -102,9 +103,11 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const bool last = config_.channels_last;
+  // A small batch on the GPU: the direct kernel, or with STREHL_DIRECT_CONV=0 im2col + GEMM (its predecessor).
+  static const bool direct_on = env_switch_on("STREHL_DIRECT_CONV");
   const bool small_batch = config_.small_batch_direct && x.dims.n <= Conv2dConfig::kSmallBatch;
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
-  if (ctx.on_gpu() && small_batch && !uses_taps(ctx)) {
+  if (ctx.on_gpu() && small_batch && direct_on && !uses_taps(ctx)) {
     const Conv2dConfig& c = config_;
     const DirectConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, c.out_channels, c.kernel, c.stride, c.padding,
                                last};
@@ -115,7 +118,7 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
-  } else if (ctx.on_gpu() && (!config_.gemm || last)) {  // (`gemm` is NCHW only)
+  } else if (ctx.on_gpu() && (!config_.gemm || last) && !small_batch) {  // (`gemm` is NCHW only)
     cudnn_.prepare(ctx, shape(x.dims));
     const float* w = cudnn_weight(ctx);
     if (config_.relu && bias) {

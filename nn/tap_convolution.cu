@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/float4_access.h"
 #include "kernels/launch.h"
@@ -13,6 +14,12 @@ namespace strehl::nn {
 namespace {
 constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
 constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory: at most 36 KiB
+
+// STREHL_TAP_KERNELS=0: cuBLAS runs the three NHWC products instead (env_switch.h).
+bool own_tap_kernels() {
+  static const bool on = env_switch_on("STREHL_TAP_KERNELS");
+  return on;
+}
 
 // wr[j][t] = w[(4 q + j) K + t] (zero past K), through shared memory (`count` = C K floats of dynamic
 // shared memory): read from global memory directly, the threads of a warp touched 16 lines a load,
@@ -65,7 +72,7 @@ __global__ void nhwc_taps_kernel(const float* __restrict__ x, const float* __res
 // Launches nhwc_taps_kernel where the shape allows (channels 4 x a power of two up to 128, at most
 // 3 x 3 taps, 16-byte aligned input); returns false elsewhere.
 bool nhwc_taps(const Context& ctx, const float* x, const float* w, int64_t rows, int channels, int K, float* taps) {
-  if (channels % 4 != 0 || K > kMaxTaps || !quad_aligned(rows * channels, x)) return false;
+  if (!own_tap_kernels() || channels % 4 != 0 || K > kMaxTaps || !quad_aligned(rows * channels, x)) return false;
   const int lanes = channels / 4;
   const int64_t threads = 256, blocks = std::min<int64_t>((rows * lanes + threads - 1) / threads, 2048);
   auto stream = static_cast<cudaStream_t>(ctx.stream());
@@ -116,7 +123,8 @@ __global__ void nhwc_tap_input_grad_kernel(const float* __restrict__ shifted, co
 
 bool nhwc_tap_input_grad(const Context& ctx, const float* shifted, const float* w, int64_t rows, int channels, int K,
                          float* dx) {
-  if (channels % 4 != 0 || channels > kMaxStagedChannels || K > kMaxTaps || !quad_aligned(rows * channels, dx))
+  if (!own_tap_kernels() || channels % 4 != 0 || channels > kMaxStagedChannels || K > kMaxTaps ||
+      !quad_aligned(rows * channels, dx))
     return false;
   const int quads = channels / 4;
   // At most about 2048 blocks of 256 threads, each thread taking several rows for its one weight
@@ -170,7 +178,8 @@ __global__ void nhwc_tap_weight_grad_partials_kernel(const float* __restrict__ x
 
 bool nhwc_tap_weight_grad(const Context& ctx, const float* x, const float* shifted, int64_t rows, int channels, int K,
                           float* dw) {
-  if (channels % 4 != 0 || channels > 4 * kWeightGradThreads || K > kMaxTaps || !quad_aligned(rows * channels, x))
+  if (!own_tap_kernels() || channels % 4 != 0 || channels > 4 * kWeightGradThreads || K > kMaxTaps ||
+      !quad_aligned(rows * channels, x))
     return false;
   const int lanes = kWeightGradThreads / (channels / 4);
   // About 512 blocks at any batch (a whole number of lanes' rows each): the chunks depend on the shape only.

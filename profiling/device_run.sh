@@ -136,6 +136,9 @@ for step in $steps; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
       # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
+      # The heads' NHWC products on cuBLAS instead of our kernels, same binary (STREHL_TAP_KERNELS=0):
+      STREHL_TAP_KERNELS=0 .devbuild/strehl bench sac --set sac.math=tf32 --runs 200 --warmup 20 --frames 20 2>&1 \
+        | grep -E "SAC update|steps" | sed "s/^/[STREHL_TAP_KERNELS=0] /"
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 \
         | sed "s/^/[3 agents, agent streams] /" | tee -a "$OUT/agent_streams.log"
       for spec in "gemm fp32" "streamed fp32" "gemm bf16"; do
@@ -143,6 +146,9 @@ for step in $steps; do
         .devbuild/strehl bench critical-path --set control.unet_conv=$1 --set control.unet_math=$2 --runs 2000 --warmup 200 \
           --out "$OUT/critical_path_$1_$2" 2>&1 | grep -E "^bench|clocks|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done
+      # The policy acting through im2col + GEMM instead of the direct kernel, same binary (STREHL_DIRECT_CONV=0):
+      STREHL_DIRECT_CONV=0 .devbuild/strehl bench critical-path --runs 2000 --warmup 200 2>&1 | grep graph \
+        | sed "s/^/[gemm fp32, STREHL_DIRECT_CONV=0] /" | tee -a "$OUT/critical_path.log"
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
       [ "${NCU:-1}" = 0 ] || bash "$0" ncu-now  # NCU=0 skips the profile (about 2 min)
