@@ -103,9 +103,10 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const bool last = config_.channels_last;
-  // A small batch on the GPU: the direct kernel, or with STREHL_DIRECT_CONV=0 im2col + GEMM (its predecessor).
-  static const bool direct_on = env_switch_on("STREHL_DIRECT_CONV");
-  const bool small_batch = config_.small_batch_direct && x.dims.n <= Conv2dConfig::kSmallBatch;
+  // A small batch on the GPU: im2col + GEMM, or with STREHL_DIRECT_CONV=1 the direct kernel (off by default:
+  // its first version was slower on the H100, the second is not yet timed; profiling/results/critical_path_h100.md).
+  static const bool direct_on = env_switch("STREHL_DIRECT_CONV", false);
+  const bool small_batch = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
   if (ctx.on_gpu() && small_batch && direct_on && !uses_taps(ctx)) {
     const Conv2dConfig& c = config_;
@@ -232,7 +233,7 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     } else if (dw) {
       cudnn_.backward_filter(ctx, x.data, dy.data, dw, 1.f);
     }
-    // The KRSC copy is made again: a small batch's forward (small_batch_direct) does not make one, and
+    // The KRSC copy is made again: a small batch's forward (small_batch_gemm) does not make one, and
     // the copy is a few microseconds against the product's hundreds.
     if (dx.data) cudnn_.backward_data(ctx, cudnn_weight(ctx), dy.data, dx.data, 0.f);
     return;

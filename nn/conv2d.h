@@ -40,11 +40,11 @@ struct Conv2dConfig {
   // With gemm on the GPU: products of at most 16 columns (deep layers at batch 1) by the weight-
   // streaming kernel (streamed_gemm.h) instead of cuBLAS. Transposed convolutions need prepare_inference().
   bool streamed = false;
-  // GPU: the forward of a batch of at most kSmallBatch by the direct kernel (direct_convolution.h;
-  // strict fp32, bias and ReLU included) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s
-  // (the SAC policy acting at batch 1: 41 us per 64 -> 64 layer on an H100, ncu), or im2col + GEMM
-  // (33 us in four kernels). Training batches stay cuDNN's. The CPU keeps its im2col + GEMM.
-  bool small_batch_direct = false;
+  // GPU: the forward of a batch of at most kSmallBatch as im2col + GEMM (33 us in four kernels per
+  // 64 -> 64 layer at batch 1) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s (the SAC
+  // policy acting: 41 us a layer on an H100, ncu); with STREHL_DIRECT_CONV=1 by the direct kernel
+  // (direct_convolution.h; strict fp32, bias and ReLU included). Training batches stay cuDNN's.
+  bool small_batch_gemm = false;
   static constexpr int kSmallBatch = 4;
 };
 

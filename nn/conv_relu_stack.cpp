@@ -13,7 +13,7 @@ ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, con
     Stage s;
     Conv2dConfig c{i == 0 ? k.in_channels : k.width, k.width, 3, 1, 1, true, Initialiser::xavier_uniform(),
                    Initialiser::zeros(), k.tf32, true, k.measured, k.channels_last};
-    c.small_batch_direct = k.small_batch_direct;
+    c.small_batch_gemm = k.small_batch_gemm;
     s.conv = std::make_unique<Conv2d>(slab, prefix + "." + std::to_string(i), c);
     stages_.push_back(std::move(s));
   }

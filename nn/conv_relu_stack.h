@@ -16,7 +16,7 @@ struct ConvReluStackConfig {
   int in_channels = 1, width = 1, count = 1;  // `count` stages: in_channels -> width, then width -> width
   // As Conv2dConfig's. channels_last: the stages run NHWC; the stack takes an NCHW input (copied to
   // NHWC) and returns an NHWC output, and its input gradient comes back NCHW.
-  bool tf32 = false, measured = false, channels_last = false, small_batch_direct = false;
+  bool tf32 = false, measured = false, channels_last = false, small_batch_gemm = false;
 };
 
 class ConvReluStack {

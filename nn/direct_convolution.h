@@ -5,7 +5,7 @@
 // of four output channels is summed in 8 slices of the input channels (c = s, s + 8, ...; one thread
 // each on the GPU, so that enough loads are in flight), then the slices in order: the same sums on
 // both backends. Any kernel size, stride and padding; NCHW or NHWC activations, PyTorch's KCRS
-// weights. Conv2d uses it on the GPU only, where it is the fast path.
+// weights. Conv2d uses it on the GPU only, with STREHL_DIRECT_CONV=1 (conv2d.h).
 #pragma once
 #include <cstdint>
 

@@ -9,7 +9,7 @@
 // Noise: eps[i] of a sample at counter c is standard_normal({seed, policy_noise}, c, draw i) for the
 // i-th pixel of the batch (n x G x G, row-major), so the CPU and the GPU draw the same numbers; the
 // counter is a host value or a device word (CUDA-graph replays see it advance).
-// Acting (batch <= 4) the trunk's forward is the direct kernel on the GPU (Conv2dConfig::small_batch_direct).
+// Acting (batch <= 4) the trunk's forward is im2col + GEMM on the GPU, not cuDNN (Conv2dConfig::small_batch_gemm).
 #pragma once
 #include <cstdint>
 #include <memory>

@@ -15,9 +15,11 @@ namespace {
 constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
 constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory: at most 36 KiB
 
-// STREHL_TAP_KERNELS=0: cuBLAS runs the three NHWC products instead (env_switch.h).
+// STREHL_TAP_KERNELS=1: our kernels run the three NHWC products; by default cuBLAS does (env_switch.h).
+// Off by default: their first version made the TF32 update slower on the H100, the second is not yet
+// timed (profiling/results/sac_speed.md section 9).
 bool own_tap_kernels() {
-  static const bool on = env_switch_on("STREHL_TAP_KERNELS");
+  static const bool on = env_switch("STREHL_TAP_KERNELS", false);
   return on;
 }
 

@@ -122,6 +122,7 @@ for step in $steps; do
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
     ncu-ours)  # Nsight Compute of our own SAC kernels only (heads' NHWC products, direct convolution): TF32 update, critical path
+      export STREHL_TAP_KERNELS=1 STREHL_DIRECT_CONV=1
       NCU_FILTER="regex:nhwc_|direct_conv|partial_totals" NCU_LAUNCHES=${NCU_LAUNCHES:-80} bash profiling/ncu.sh sac "sac update" \
         "$OUT/ncu_ours_sac" -- --set sac.math=tf32 2>&1 | tail -1
       NCU_FILTER="regex:direct_conv" NCU_LAUNCHES=12 STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path \
@@ -131,14 +132,17 @@ for step in $steps; do
     check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents),
             # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now (unless NCU=0)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
+      # the same cases on the formulations still off by default (env_switch.h)
+      STREHL_TAP_KERNELS=1 STREHL_DIRECT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 \
+        | tee "$OUT/gpu_tests_switched_on.log" | tail -6
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
       done
       # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
-      # The heads' NHWC products on cuBLAS instead of our kernels, same binary (STREHL_TAP_KERNELS=0):
-      STREHL_TAP_KERNELS=0 .devbuild/strehl bench sac --set sac.math=tf32 --runs 200 --warmup 20 --frames 20 2>&1 \
-        | grep -E "SAC update|steps" | sed "s/^/[STREHL_TAP_KERNELS=0] /"
+      # The heads' NHWC products on our kernels instead of cuBLAS, same binary (STREHL_TAP_KERNELS=1):
+      STREHL_TAP_KERNELS=1 .devbuild/strehl bench sac --set sac.math=tf32 --runs 200 --warmup 20 --frames 20 2>&1 \
+        | grep -E "SAC update|steps|frame" | sed "s/^/[STREHL_TAP_KERNELS=1] /" | tee "$OUT/tap_kernels.log"
       .devbuild/strehl bench sac --set sac.math=tf32 --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 \
         | sed "s/^/[3 agents, agent streams] /" | tee -a "$OUT/agent_streams.log"
       for spec in "gemm fp32" "streamed fp32" "gemm bf16"; do
@@ -146,9 +150,9 @@ for step in $steps; do
         .devbuild/strehl bench critical-path --set control.unet_conv=$1 --set control.unet_math=$2 --runs 2000 --warmup 200 \
           --out "$OUT/critical_path_$1_$2" 2>&1 | grep -E "^bench|clocks|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done
-      # The policy acting through im2col + GEMM instead of the direct kernel, same binary (STREHL_DIRECT_CONV=0):
-      STREHL_DIRECT_CONV=0 .devbuild/strehl bench critical-path --runs 2000 --warmup 200 2>&1 | grep graph \
-        | sed "s/^/[gemm fp32, STREHL_DIRECT_CONV=0] /" | tee -a "$OUT/critical_path.log"
+      # The policy acting through the direct kernel instead of im2col + GEMM, same binary (STREHL_DIRECT_CONV=1):
+      STREHL_DIRECT_CONV=1 .devbuild/strehl bench critical-path --runs 2000 --warmup 200 2>&1 | grep graph \
+        | sed "s/^/[gemm fp32, STREHL_DIRECT_CONV=1] /" | tee -a "$OUT/critical_path.log"
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
       [ "${NCU:-1}" = 0 ] || bash "$0" ncu-now  # NCU=0 skips the profile (about 2 min)

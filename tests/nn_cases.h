@@ -116,7 +116,7 @@ inline std::vector<LayerCase> layer_cases() {
     return c;
   };
   auto small_batch = [](Conv2dConfig c) {
-    c.small_batch_direct = true;
+    c.small_batch_gemm = true;
     return c;
   };
   auto activation = [](ActivationKind kind, float slope = 0.f) {

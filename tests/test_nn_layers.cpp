@@ -112,7 +112,7 @@ TEST(nnLayers, InputChannelBackwardIsThatChannelOfTheInputGradient) {
   }
 }
 
-// The small-batch GPU path's direct kernel (Conv2dConfig::small_batch_direct), run here on the CPU,
+// The direct kernel (direct_convolution.h; the small-batch GPU path with STREHL_DIRECT_CONV=1), run here on the CPU,
 // against the layer's im2col + GEMM forward: strides, padding, output channels that are not a
 // multiple of its four per thread, bias and ReLU, both layouts.
 TEST(nnLayers, DirectConvolutionEqualsTheGemmForward) {
