@@ -14,6 +14,7 @@
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
+#include "engine/core/env_switch.h"
 #include "engine/core/gpu_clocks.h"
 #include "engine/core/nvtx_range.h"
 #include "engine/core/timer.h"
@@ -83,7 +84,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
               describe_device(ctx.device()).c_str());
   std::printf("  build: %s\n", kBuildDescription);
   const std::string clocks = gpu ? describe_gpu_clocks(ctx.device()) : "-";  // right after the timed runs
-  if (gpu) std::printf("  clocks: %s\n", clocks.c_str());
+  if (gpu) std::printf("  clocks: %s\n  switches: %s\n", clocks.c_str(), describe_env_switches().c_str());
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})
     if (gpu || label[0] == 'e')
       std::printf("  %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n", label, t.median, t.mean,

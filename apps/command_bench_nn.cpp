@@ -13,6 +13,7 @@
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
+#include "engine/core/env_switch.h"
 #include "engine/core/gpu_clocks.h"
 #include "engine/core/timer.h"
 #include "nn/loss.h"
@@ -119,7 +120,8 @@ void bench_nn(const BenchNnOptions& o) {
   std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s convolutions, %s\n", config.base_width,
               config.levels, static_cast<long long>(slab.parameter_count()), s.config.unet.math.c_str(),
               describe_device(ctx.device()).c_str());
-  if (gpu) std::printf("  clocks: %s\n", describe_gpu_clocks(ctx.device()).c_str());
+  if (gpu)
+    std::printf("  clocks: %s\n  switches: %s\n", describe_gpu_clocks(ctx.device()).c_str(), describe_env_switches().c_str());
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
               train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
   std::printf("  batch 1 as in the loop: %s convolutions, %s\n", s.config.control.unet_math.c_str(),

@@ -67,7 +67,7 @@ void add_channel_bias_relu(const Context& ctx, Tensor y, const float* bias, bool
 }
 
 bool fused_relu_passes() {
-  static const bool on = env_switch("STREHL_FUSED_RELU", true);
+  static const bool on = env_switch(kFusedReluPasses);
   return on;
 }
 

@@ -19,7 +19,7 @@ constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory
 // Off by default: their first version made the TF32 update slower on the H100, the second is not yet
 // timed (profiling/results/sac_speed.md section 9).
 bool own_tap_kernels() {
-  static const bool on = env_switch("STREHL_TAP_KERNELS", false);
+  static const bool on = env_switch(kTapKernels);
   return on;
 }
 

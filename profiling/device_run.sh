@@ -137,7 +137,7 @@ for step in $steps; do
         | tee "$OUT/gpu_tests_switched_on.log" | tail -6
       export STREHL_CACHE="$PWD/.devstate/cache"
       for m in tf32 fp32; do
-        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|SAC update|steps|plan|frame"
+        .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|switches|SAC update|steps|plan|frame"
       done
       # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
       # The heads' NHWC products on our kernels instead of cuBLAS, same binary (STREHL_TAP_KERNELS=1):
@@ -148,7 +148,7 @@ for step in $steps; do
       for spec in "gemm fp32" "streamed fp32" "gemm bf16"; do
         set -- $spec
         .devbuild/strehl bench critical-path --set control.unet_conv=$1 --set control.unet_math=$2 --runs 2000 --warmup 200 \
-          --out "$OUT/critical_path_$1_$2" 2>&1 | grep -E "^bench|clocks|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
+          --out "$OUT/critical_path_$1_$2" 2>&1 | grep -E "^bench|clocks|switches|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done
       # The policy acting through the direct kernel instead of im2col + GEMM, same binary (STREHL_DIRECT_CONV=1):
       STREHL_DIRECT_CONV=1 .devbuild/strehl bench critical-path --runs 2000 --warmup 200 2>&1 | grep graph \

@@ -1,7 +1,9 @@
 // Core: buffers, for_each on both drivers, reductions, RNG streams, FFT and GEMM wrappers.
+#include <cstdlib>
 #include <numeric>
 
 #include "engine/core/buffer.h"
+#include "engine/core/env_switch.h"
 #include "engine/core/fft.h"
 #include "engine/core/gemm.h"
 #include "kernels/random.h"
@@ -121,6 +123,31 @@ TEST(Core, GemmMatchesNaiveProduct) {
 }
 
 // ---- CPU vs GPU parity ----
+
+// The benchmark switches: "1" and "0" override the default, anything else (or unset) keeps it.
+TEST(Core, EnvSwitchesOverrideTheirDefaults) {
+  const EnvSwitch on_by_default{"STREHL_TEST_SWITCH", true}, off_by_default{"STREHL_TEST_SWITCH", false};
+  unsetenv("STREHL_TEST_SWITCH");
+  EXPECT_TRUE(env_switch(on_by_default));
+  EXPECT_FALSE(env_switch(off_by_default));
+  setenv("STREHL_TEST_SWITCH", "0", 1);
+  EXPECT_FALSE(env_switch(on_by_default));
+  setenv("STREHL_TEST_SWITCH", "1", 1);
+  EXPECT_TRUE(env_switch(off_by_default));
+  setenv("STREHL_TEST_SWITCH", "yes", 1);
+  EXPECT_FALSE(env_switch(off_by_default));
+  unsetenv("STREHL_TEST_SWITCH");
+  const char* old = std::getenv(kTapKernels.variable);
+  const std::string saved = old ? old : "";
+  setenv(kTapKernels.variable, "1", 1);
+  EXPECT_NE(describe_env_switches().find("STREHL_TAP_KERNELS=1"), std::string::npos) << describe_env_switches();
+  setenv(kTapKernels.variable, "0", 1);
+  EXPECT_NE(describe_env_switches().find("STREHL_TAP_KERNELS=0"), std::string::npos) << describe_env_switches();
+  if (old)
+    setenv(kTapKernels.variable, saved.c_str(), 1);
+  else
+    unsetenv(kTapKernels.variable);
+}
 
 TEST(CoreParity, NormalAndPoissonStreams) {
   STREHL_GPU_OR_SKIP(gpu);

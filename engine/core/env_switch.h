@@ -1,18 +1,38 @@
 // Benchmark switches: STREHL_<NAME>=1 or =0 in the environment turns one of our GPU formulations on
 // or off in the same binary (the other one runs instead), so that a benchmark times both on the same
 // card in one call. A formulation not yet timed on a GPU stays off by default. Callers read theirs
-// once per process.
+// once per process; the benchmarks print them all (describe_env_switches) beside their figures.
 #pragma once
 #include <cstdlib>
 #include <string>
 
 namespace strehl {
 
-inline bool env_switch(const char* variable, bool by_default) {
-  const char* v = std::getenv(variable);
+struct EnvSwitch {
+  const char* variable;
+  bool by_default;
+};
+
+// bias + ReLU in cuDNN's convolution, ReLU backward with the bias gradient (nn/channel_bias.h)
+inline constexpr EnvSwitch kFusedReluPasses{"STREHL_FUSED_RELU", true};
+// the SAC heads' NHWC products on our kernels instead of cuBLAS (nn/tap_convolution.h)
+inline constexpr EnvSwitch kTapKernels{"STREHL_TAP_KERNELS", false};
+// small-batch convolutions by the direct kernel instead of im2col + GEMM (nn/direct_convolution.h)
+inline constexpr EnvSwitch kDirectConvolution{"STREHL_DIRECT_CONV", false};
+
+inline bool env_switch(const EnvSwitch& s) {
+  const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
   if (v && std::string(v) == "1") return true;
-  return by_default;
+  return s.by_default;
+}
+
+// "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ...": the state of every switch in this process.
+inline std::string describe_env_switches() {
+  std::string out;
+  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution})
+    out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
+  return out;
 }
 
 }  // namespace strehl
