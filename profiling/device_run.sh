@@ -129,8 +129,9 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    check)  # one call after a change (about 9 min): the GPU cases, bench sac (1 and 3 agents),
-            # the critical path (gemm and streamed, fp32 and bf16), PyTorch's SAC, then ncu-now (unless NCU=0)
+    check)  # one call after a change (about 3 min): the GPU cases (also with the switches of env_switch.h on),
+            # bench sac (1 and 3 agents), the critical path (gemm and streamed, fp32 and bf16), the switched-on
+            # formulations beside them, PyTorch's SAC; with NCU=1 then ncu-now
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       # the same cases on the formulations still off by default (env_switch.h)
       STREHL_TAP_KERNELS=1 STREHL_DIRECT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 \
@@ -155,7 +156,8 @@ for step in $steps; do
         | sed "s/^/[gemm fp32, STREHL_DIRECT_CONV=1] /" | tee -a "$OUT/critical_path.log"
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       unset STREHL_CACHE
-      [ "${NCU:-1}" = 0 ] || bash "$0" ncu-now  # NCU=0 skips the profile (about 2 min)
+      # (ncu-now did not finish in 400 s at build 09dd2a4: cudnnFind's trials; ncu-ours profiles our kernels only)
+      [ "${NCU:-0}" = 1 ] && bash "$0" ncu-now
       (cd "$OUT" && tar czf check.tgz sac_* critical_path_* && rm -rf sac_* critical_path_*/) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
