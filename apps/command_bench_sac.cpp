@@ -37,14 +37,7 @@ void bench_sac(const BenchSacOptions& o) {
   for (int y = 0; y < G; ++y)
     for (int x = 0; x < G; ++x) mask[y * G + x] = std::hypot(x - 19.5, y - 19.5) <= 20.0 ? 1.f : 0.f;
   const auto d_mask = Buffer<float>::from_host(ctx, {G, G}, mask);
-  SacConfig config;
-  config.policy_hidden = config.critic_hidden = sc.hidden;
-  config.gamma = sc.gamma;
-  config.tau = sc.tau;
-  config.tf32 = sc.math == "tf32";
-  config.measured_algorithms = sc.conv_algorithms == "measured";
-  config.channels_last = sc.channels_last();
-  SacAgent agent(ctx, config, G, d_mask.data());
+  SacAgent agent(ctx, sac_agent_config(sc, 1), G, d_mask.data());
   const size_t state = size_t(B) * C * G * G, map = size_t(B) * G * G;
   const auto states = Buffer<float>::from_host(ctx, {B, C, G, G}, uniform(state, 1, -1, 1));
   const auto next = Buffer<float>::from_host(ctx, {B, C, G, G}, uniform(state, 2, -1, 1));

@@ -42,7 +42,8 @@ ConvolutionShape Conv2d::shape(Dims x) const {
 
 Dims Conv2d::output_dims(Dims input) const { return shape(input).output(); }
 
-void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input) {
+void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input,
+                          const float* weight) {
   const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
@@ -65,12 +66,14 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   } else {
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns, input);
-    weight_product(ctx, config_.streamed, out, int(cols), int(rows), slab_.value(weight_), columns, result, partials);
+    weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
+                   result, partials);
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }
 
-void Conv2d::cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx) {
+void Conv2d::cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx,
+                          const float* weight) {
   const ConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.kernel, config_.kernel, config_.stride,
                        config_.padding};
   const int64_t rows = g.rows(), cols = g.columns();
@@ -86,8 +89,8 @@ void Conv2d::cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, flo
   }
   if (!dx) return;
   // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
-  gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols), slab_.value(weight_),
-       int(rows), 0.f, columns, int(cols));
+  gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols),
+       weight ? weight : slab_.value(weight_), int(rows), 0.f, columns, int(cols));
   col2im(ctx, g, columns, dx);
 }
 
@@ -196,19 +199,28 @@ ConstTensor Conv2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, 
 
 ConstTensor Conv2d::input_channel_backward(const Context& ctx, ConstTensor x, ConstTensor dy, int channel,
                                            ParamGrad param_grad) {
+  check_channel_gradient(channel);
+  dy = output_gradient(ctx, x, dy, param_grad == ParamGrad::accumulate);
+  gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, Tensor{});
+  return channel_input_gradient(ctx, x.dims, dy, channel);
+}
+
+void Conv2d::check_channel_gradient(int channel) const {
   const Conv2dConfig& c = config_;
   STREHL_REQUIRE(channel >= 0 && channel < c.in_channels && c.stride == 1 && 2 * c.padding == c.kernel - 1, "conv '",
                  slab_.tensor(weight_).name, "': the gradient of input channel ", channel, " of ", c.in_channels,
                  " is for stride-1 'same' convolutions");
-  dy = output_gradient(ctx, x, dy, param_grad == ParamGrad::accumulate);
-  gradients(ctx, x, dy, param_grad == ParamGrad::accumulate, Tensor{});
-  // dx_c = correlation of dy with w[:, c] rotated by 180 degrees: a tap convolution over the output channels.
+}
+
+ConstTensor Conv2d::channel_input_gradient(const Context& ctx, Dims x, ConstTensor dz, int channel) {
+  // dx_c = correlation of dz with w[:, c] rotated by 180 degrees: a tap convolution over the output channels.
+  const Conv2dConfig& c = config_;
   const int K = c.out_channels, C = c.in_channels, k = c.kernel;
   Tensor flipped = channel_weight_.resize(ctx, {1, K, k, k});
   flipped_channel_weights(ctx, K, C, k, channel, slab_.value(weight_), flipped.data);
-  const TapGeometry g{dy.dims.n, K, dy.dims.h, dy.dims.w, k, k - 1 - c.padding, c.channels_last};
-  Tensor dx = channel_grad_.resize(ctx, {x.dims.n, 1, x.dims.h, x.dims.w});
-  tap_conv_forward(ctx, g, dy.data, flipped.data, nullptr, taps_.resize(ctx, {g.n, k * k, g.h, g.w}).data, dx.data);
+  const TapGeometry g{dz.dims.n, K, dz.dims.h, dz.dims.w, k, k - 1 - c.padding, c.channels_last};
+  Tensor dx = channel_grad_.resize(ctx, {x.n, 1, x.h, x.w});
+  tap_conv_forward(ctx, g, dz.data, flipped.data, nullptr, taps_.resize(ctx, {g.n, k * k, g.h, g.w}).data, dx.data);
   return dx;
 }
 

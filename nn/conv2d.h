@@ -9,6 +9,7 @@
 #include <string>
 
 #include "kernels/bfloat16.h"
+#include "nn/bf16_activations.h"
 #include "nn/channel_transform.h"
 #include "nn/cudnn_convolution.h"
 #include "nn/direct_convolution.h"
@@ -73,17 +74,43 @@ class Conv2d {
   // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
   void prepare_inference(const Context& ctx);
 
+  // Mixed precision (the SAC trunks with sac.math: bf16; channels_last layers with bias and fused
+  // ReLU, conv2d_bf16.cpp): the forward on bfloat16 NHWC activations and a bfloat16 copy of the
+  // weights with fp32 sums, rounded to bf16, then bias and ReLU, rounded again. GPU: cuDNN's bf16
+  // tensor-core kernels; CPU: the fp32 GEMM formulation on the same rounded inputs and weights,
+  // rounded where the GPU rounds. The output lives in this layer until the next forward.
+  ConstBf16Tensor forward_bf16(const Context& ctx, ConstBf16Tensor x);
+  // Its backward (dy: the gradient of that output, bf16): the ReLU's mask and the bias gradient in one
+  // pass, the weight gradient in bf16 added into the slab's fp32 one, and dx in bf16 unless skipped.
+  ConstBf16Tensor backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy,
+                                InputGrad input_grad = InputGrad::compute, ParamGrad param_grad = ParamGrad::accumulate);
+  // input_channel_backward() of forward_bf16: the one channel's gradient, fp32 (n x 1 x h x w).
+  ConstTensor input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, int channel,
+                                          ParamGrad param_grad = ParamGrad::accumulate);
+
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
-  // NCHW, im2col (of input(x)) + GEMM, CPU or GPU
-  void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {});
-  void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx);  // NCHW; dw, dx nullable
+  // NCHW, im2col (of input(x)) + GEMM, CPU or GPU; fp32 weights other than the slab's may be given
+  void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {},
+                    const float* weight = nullptr);
+  // NCHW; dw, dx nullable; weight as gemm_forward's
+  void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx,
+                    const float* weight = nullptr);
   // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
   // accumulates the bias gradient (on the GPU in the ReLU's pass).
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
   // The weight gradient (accumulated, when `params`) and dx (when given) of the gradient dz behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
+  // The gradient of input `channel` from dz behind the ReLU (fp32, as stored): a tap convolution.
+  void check_channel_gradient(int channel) const;
+  ConstTensor channel_input_gradient(const Context& ctx, Dims x, ConstTensor dz, int channel);
+  // bf16 (conv2d_bf16.cpp): the checks; the KRSC bfloat16 weights (GPU); the CPU's rounded fp32 KCRS
+  // weights; backward_bf16's products behind the ReLU.
+  void check_bf16(Dims x) const;
+  const bfloat16_bits* bf16_weight(const Context& ctx);
+  const float* rounded_weight(const Context& ctx);
+  void bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
@@ -97,7 +124,10 @@ class Conv2d {
   TensorStorage channel_weight_, channel_grad_;                 // input_channel_backward
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
-  Buffer<bfloat16_bits> weight_bf16_;                            // bf16
+  Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
+  Bf16TensorStorage output_bf16_, relu_grad_bf16_, input_grad_bf16_;  // forward_bf16 and its backward
+  Buffer<bfloat16_bits> weight_krsc_bf16_, weight_grad_krsc_bf16_;     // (GPU: cuDNN's bf16 operands)
+  TensorStorage weight_rounded_, weight_grad_staging_, bf16_staging_;  // (CPU: the fp32 twin; dz in fp32)
   bool prepared_ = false;                                        // prepare_inference() has run
   const float* fused_output_ = nullptr;  // the output buffer cuDNN's fused bias + ReLU last wrote (zeroed once)
   CudnnConvolution cudnn_;

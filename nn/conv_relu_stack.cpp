@@ -5,10 +5,13 @@
 namespace strehl::nn {
 
 ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, const ConvReluStackConfig& config)
-    : width_(config.width), channels_last_(config.channels_last) {
+    : width_(config.width), channels_last_(config.channels_last), config_(config) {
   const ConvReluStackConfig& k = config;
   STREHL_REQUIRE(k.count >= 1 && k.width >= 1 && k.in_channels >= 1, "conv stack '", prefix, "': ", k.count,
                  " stages of width ", k.width, " on ", k.in_channels, " channels; all must be >= 1");
+  STREHL_REQUIRE(!k.bf16 || (k.channels_last && k.width % 8 == 0), "conv stack '", prefix,
+                 "': bf16 activations need the channels-last layout and a width that is a multiple of 8 (got ",
+                 k.width, ")");
   for (int i = 0; i < k.count; ++i) {
     Stage s;
     Conv2dConfig c{i == 0 ? k.in_channels : k.width, k.width, 3, 1, 1, true, Initialiser::xavier_uniform(),
@@ -25,7 +28,25 @@ std::vector<const Conv2d*> ConvReluStack::convolutions() const {
   return out;
 }
 
+bool ConvReluStack::runs_bf16(Dims x) const {
+  return config_.bf16 && !(config_.small_batch_gemm && x.n <= Conv2dConfig::kSmallBatch);
+}
+
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
+  last_bf16_ = runs_bf16(x.dims);
+  if (last_bf16_) {
+    Bf16Tensor t = input_bf16_.resize(ctx, x.dims);
+    nchw_to_nhwc_bfloat16(ctx, x.dims, x.data, t.data);
+    ConstBf16Tensor h = t;
+    for (Stage& s : stages_) {
+      s.input_bf16 = h;
+      h = s.conv->forward_bf16(ctx, h);
+    }
+    Tensor out = output_fp32_.resize(ctx, h.dims);
+    bfloat16_to_float(ctx, h.dims.count(), h.data, out.data);
+    stages_.back().output = out;
+    return out;
+  }
   if (channels_last_) {
     Tensor t = input_nhwc_.resize(ctx, x.dims);
     nchw_to_nhwc(ctx, x.dims, x.data, t.data);
@@ -47,7 +68,28 @@ ConstTensor ConvReluStack::backward_to_first_stage(const Context& ctx, ConstTens
   return dy;
 }
 
+ConstBf16Tensor ConvReluStack::backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad) {
+  STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
+                 "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
+                 stages_.back().output.dims.str());
+  Bf16Tensor g = output_grad_bf16_.resize(ctx, dy.dims);
+  convert_to_bfloat16(ctx, dy.dims.count(), dy.data, g.data);
+  ConstBf16Tensor h = g;
+  for (int i = int(stages_.size()) - 1; i > 0; --i)
+    h = stages_[i].conv->backward_bf16(ctx, stages_[i].input_bf16, h, InputGrad::compute, param_grad);
+  return h;
+}
+
 ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
+  if (last_bf16_) {
+    const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
+    const ConstBf16Tensor dx = stages_[0].conv->backward_bf16(ctx, stages_[0].input_bf16, h, input_grad, param_grad);
+    if (!dx.data) return {};
+    Tensor staged = input_grad_nhwc_.resize(ctx, dx.dims), t = input_grad_nchw_.resize(ctx, dx.dims);
+    bfloat16_to_float(ctx, dx.dims.count(), dx.data, staged.data);
+    nhwc_to_nchw(ctx, dx.dims, staged.data, t.data);
+    return t;
+  }
   dy = backward_to_first_stage(ctx, dy, param_grad);
   dy = stages_[0].conv->backward(ctx, stages_[0].input, dy, input_grad, param_grad);
   if (channels_last_ && dy.data) {
@@ -59,6 +101,10 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
 }
 
 ConstTensor ConvReluStack::input_channel_backward(const Context& ctx, ConstTensor dy, int channel, ParamGrad param_grad) {
+  if (last_bf16_) {
+    const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
+    return stages_[0].conv->input_channel_backward_bf16(ctx, stages_[0].input_bf16, h, channel, param_grad);
+  }
   dy = backward_to_first_stage(ctx, dy, param_grad);
   return stages_[0].conv->input_channel_backward(ctx, stages_[0].input, dy, channel, param_grad);  // 1 channel: any layout
 }

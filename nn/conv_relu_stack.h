@@ -17,6 +17,10 @@ struct ConvReluStackConfig {
   // As Conv2dConfig's. channels_last: the stages run NHWC; the stack takes an NCHW input (copied to
   // NHWC) and returns an NHWC output, and its input gradient comes back NCHW.
   bool tf32 = false, measured = false, channels_last = false, small_batch_gemm = false;
+  // Mixed precision (with channels_last): the stages exchange bfloat16 activations (Conv2d::forward_bf16);
+  // the stack's input, output and gradients stay fp32, converted at its ends. Small batches that
+  // small_batch_gemm serves (a policy acting) run the fp32 stages on the same fp32 weights.
+  bool bf16 = false;
 };
 
 class ConvReluStack {
@@ -40,13 +44,19 @@ class ConvReluStack {
   struct Stage {
     std::unique_ptr<Conv2d> conv;
     ConstTensor input, output;  // of the last forward (output: after the ReLU)
+    ConstBf16Tensor input_bf16; // of the last bf16 forward
   };
   // Down to the first stage's output gradient (the stages above it, in reverse).
   ConstTensor backward_to_first_stage(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
+  ConstBf16Tensor backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
+  bool runs_bf16(Dims x) const;  // bf16, except the batches small_batch_gemm serves
   int width_;
   bool channels_last_;
+  ConvReluStackConfig config_;
+  bool last_bf16_ = false;  // the last forward ran the bf16 stages
   std::vector<Stage> stages_;
-  TensorStorage input_nhwc_, input_grad_nchw_;
+  TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_, input_grad_nhwc_;
+  Bf16TensorStorage input_bf16_, output_grad_bf16_;
 };
 
 }  // namespace strehl::nn

@@ -78,19 +78,22 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   Plan& p = *plan_;
   cudnnHandle_t h = cudnn(ctx);
   p.shape = s;
-  p.x.set(s.input, s.nhwc);
-  STREHL_CUDNN_CHECK(cudnnSetFilter4dDescriptor(p.w, CUDNN_DATA_FLOAT, s.nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW,
-                                                s.out_channels, s.input.c,
-                                                s.kernel_h, s.kernel_w));
+  STREHL_REQUIRE(!s.bf16 || s.nhwc, "internal: bf16 convolutions are NHWC only");
+  // bf16: tensors and filters in bfloat16, the convolution's compute type fp32 (cuDNN's PSEUDO_BFLOAT16_CONFIG)
+  const cudnnDataType_t type = s.bf16 ? CUDNN_DATA_BFLOAT16 : CUDNN_DATA_FLOAT;
+  p.x.set(s.input, s.nhwc, type);
+  STREHL_CUDNN_CHECK(cudnnSetFilter4dDescriptor(p.w, type, s.nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW,
+                                                s.out_channels, s.input.c, s.kernel_h, s.kernel_w));
   STREHL_CUDNN_CHECK(cudnnSetConvolution2dDescriptor(p.conv, s.padding, s.padding, s.stride, s.stride, 1, 1,
                                                      CUDNN_CROSS_CORRELATION, CUDNN_DATA_FLOAT));
-  STREHL_CUDNN_CHECK(cudnnSetConvolutionMathType(p.conv, s.tf32 ? CUDNN_TENSOR_OP_MATH : CUDNN_FMA_MATH));
+  const bool tensor_cores = s.tf32 || s.bf16;
+  STREHL_CUDNN_CHECK(cudnnSetConvolutionMathType(p.conv, tensor_cores ? CUDNN_TENSOR_OP_MATH : CUDNN_FMA_MATH));
   int n, c, oh, ow;
   STREHL_CUDNN_CHECK(cudnnGetConvolution2dForwardOutputDim(p.conv, p.x.get(), p.w, &n, &c, &oh, &ow));
   Dims y = s.output();
   STREHL_REQUIRE(n == y.n && c == y.c && oh == y.h && ow == y.w, "internal: cuDNN output shape (", n, " x ", c,
                  " x ", oh, " x ", ow, ") differs from ", y.str());
-  p.y.set(y, s.nhwc);
+  p.y.set(y, s.nhwc, type);
   p.bias.set({1, s.out_channels, 1, 1});
 
   const bool measured = s.measured || measured_by_environment();
@@ -107,7 +110,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardAlgorithm_v7(h, p.x.get(), p.w, p.conv, p.y.get(),
                                                               CUDNN_CONVOLUTION_FWD_ALGO_COUNT, &found, forward));
-  p.forward_algo = pick(forward, found, s.tf32, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
+  p.forward_algo = pick(forward, found, tensor_cores, CUDNN_CONVOLUTION_FWD_ALGO_IMPLICIT_GEMM);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionForwardWorkspaceSize(h, p.x.get(), p.w, p.conv, p.y.get(), p.forward_algo,
                                                              &p.forward_bytes));
 
@@ -119,7 +122,7 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataAlgorithm_v7(h, p.w, p.y.get(), p.conv, p.x.get(),
                                                                    CUDNN_CONVOLUTION_BWD_DATA_ALGO_COUNT, &found, data));
-  p.data_algo = pick(data, found, s.tf32, CUDNN_CONVOLUTION_BWD_DATA_ALGO_1);
+  p.data_algo = pick(data, found, tensor_cores, CUDNN_CONVOLUTION_BWD_DATA_ALGO_1);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardDataWorkspaceSize(h, p.w, p.y.get(), p.conv, p.x.get(), p.data_algo,
                                                                   &p.data_bytes));
 
@@ -131,12 +134,12 @@ void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape& s) {
   else
     STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterAlgorithm_v7(
         h, p.x.get(), p.y.get(), p.conv, p.w, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_COUNT, &found, filter));
-  p.filter_algo = pick(filter, found, s.tf32, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_1);
+  p.filter_algo = pick(filter, found, tensor_cores, CUDNN_CONVOLUTION_BWD_FILTER_ALGO_1);
   STREHL_CUDNN_CHECK(cudnnGetConvolutionBackwardFilterWorkspaceSize(h, p.x.get(), p.y.get(), p.conv, p.w,
                                                                     p.filter_algo, &p.filter_bytes));
 }
 
-void CudnnConvolution::forward(const Context& ctx, const float* x, const float* w, float* y, float beta) const {
+void CudnnConvolution::forward(const Context& ctx, const void* x, const void* w, void* y, float beta) const {
   const Plan& p = *plan_;
   const float one = 1.f;
   void* work = p.forward_bytes ? ctx.scratch(p.forward_bytes) : nullptr;
@@ -146,8 +149,8 @@ void CudnnConvolution::forward(const Context& ctx, const float* x, const float* 
 
 bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float* x, const float* w, const float* bias,
                                          float* y) const {
-  if (!fused_relu_passes()) return false;
   const Plan& p = *plan_;
+  if (!fused_relu_passes() || p.shape.bf16) return false;
   const float one = 1.f, zero = 0.f;
   void* work = p.forward_bytes ? ctx.scratch(p.forward_bytes) : nullptr;
   // z (the residual input) is y scaled by alpha2 = 0: it does not contribute.
@@ -157,7 +160,7 @@ bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float* x, con
   return true;
 }
 
-void CudnnConvolution::backward_data(const Context& ctx, const float* w, const float* dy, float* dx,
+void CudnnConvolution::backward_data(const Context& ctx, const void* w, const void* dy, void* dx,
                                      float beta) const {
   const Plan& p = *plan_;
   const float one = 1.f;
@@ -166,7 +169,7 @@ void CudnnConvolution::backward_data(const Context& ctx, const float* w, const f
                                                   p.data_bytes, &beta, p.x.get(), dx));
 }
 
-void CudnnConvolution::backward_filter(const Context& ctx, const float* x, const float* dy, float* dw,
+void CudnnConvolution::backward_filter(const Context& ctx, const void* x, const void* dy, void* dw,
                                        float beta) const {
   const Plan& p = *plan_;
   const float one = 1.f;
@@ -190,17 +193,17 @@ struct CudnnConvolution::Plan {};
 CudnnConvolution::CudnnConvolution() = default;
 CudnnConvolution::~CudnnConvolution() = default;
 void CudnnConvolution::prepare(const Context& ctx, const ConvolutionShape&) { ctx.cudnn_handle(); }
-void CudnnConvolution::forward(const Context& ctx, const float*, const float*, float*, float) const {
+void CudnnConvolution::forward(const Context& ctx, const void*, const void*, void*, float) const {
   ctx.cudnn_handle();
 }
 bool CudnnConvolution::forward_bias_relu(const Context& ctx, const float*, const float*, const float*, float*) const {
   ctx.cudnn_handle();
   return false;
 }
-void CudnnConvolution::backward_data(const Context& ctx, const float*, const float*, float*, float) const {
+void CudnnConvolution::backward_data(const Context& ctx, const void*, const void*, void*, float) const {
   ctx.cudnn_handle();
 }
-void CudnnConvolution::backward_filter(const Context& ctx, const float*, const float*, float*, float) const {
+void CudnnConvolution::backward_filter(const Context& ctx, const void*, const void*, void*, float) const {
   ctx.cudnn_handle();
 }
 std::string CudnnConvolution::describe() const { return "(built without cuDNN)"; }

@@ -16,9 +16,9 @@ class TensorDescriptor {
   ~TensorDescriptor() { cudnnDestroyTensorDescriptor(handle_); }
   TensorDescriptor(const TensorDescriptor&) = delete;
   TensorDescriptor& operator=(const TensorDescriptor&) = delete;
-  void set(Dims d, bool nhwc = false) {
-    STREHL_CUDNN_CHECK(cudnnSetTensor4dDescriptor(handle_, nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW,
-                                                  CUDNN_DATA_FLOAT, d.n, d.c, d.h, d.w));
+  void set(Dims d, bool nhwc = false, cudnnDataType_t type = CUDNN_DATA_FLOAT) {
+    STREHL_CUDNN_CHECK(cudnnSetTensor4dDescriptor(handle_, nhwc ? CUDNN_TENSOR_NHWC : CUDNN_TENSOR_NCHW, type, d.n,
+                                                  d.c, d.h, d.w));
   }
   cudnnTensorDescriptor_t get() const { return handle_; }
 

@@ -13,7 +13,7 @@ TwinCritic::TwinCritic(ParameterSlab& slab, const TwinCriticConfig& config) : sl
     Stack& s = stacks_[k];
     s.trunk = std::make_unique<ConvReluStack>(
         slab, names[k], ConvReluStackConfig{config.state_channels + 1, config.hidden, config.layers, config.tf32,
-                                            config.measured, config.channels_last});
+                                            config.measured, config.channels_last, false, config.bf16});
     s.out = std::make_unique<Conv2d>(slab, std::string(names[k]) + "." + std::to_string(config.layers),
                                      Conv2dConfig{config.hidden, 1, 3, 1, 1, true, Initialiser::xavier_uniform(),
                                                   Initialiser::zeros(), config.tf32, false, config.measured,

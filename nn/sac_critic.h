@@ -21,6 +21,7 @@ struct TwinCriticConfig {
   bool tf32 = false;
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
   bool channels_last = false;  // trunks and heads on NHWC activations (Conv2dConfig::channels_last)
+  bool bf16 = false;  // the trunks' activations in bfloat16 (ConvReluStackConfig::bf16)
 };
 
 class TwinCritic {

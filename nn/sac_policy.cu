@@ -21,7 +21,7 @@ GaussianPolicy::GaussianPolicy(ParameterSlab& slab, const GaussianPolicyConfig& 
       config_(config),
       trunk_(slab, "pi_list",
              {config.state_channels, config.hidden, config.layers, config.tf32, config.measured, config.channels_last,
-              /*small_batch_gemm=*/true}) {
+              /*small_batch_gemm=*/true, config.bf16}) {
   STREHL_REQUIRE(config.grid_px >= 1, "policy: grid of ", config.grid_px, " px must be >= 1");
   STREHL_REQUIRE(config.log_std_min < config.log_std_max, "policy: log_std clamp [", config.log_std_min, ", ",
                  config.log_std_max, "] is empty");

@@ -30,6 +30,7 @@ struct GaussianPolicyConfig {
   bool tf32 = false;
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
   bool channels_last = false;  // trunk and heads on NHWC activations (Conv2dConfig::channels_last)
+  bool bf16 = false;  // the trunk's activations in bfloat16 while training (ConvReluStackConfig::bf16)
 };
 
 struct PolicyNoise {

@@ -12,6 +12,25 @@
 
 namespace strehl {
 
+SacConfig sac_agent_config(const SacConfigSection& s, uint32_t seed) {
+  const bool bf16 = s.math == "bf16";
+  STREHL_REQUIRE(!bf16 || (s.channels_last() && s.hidden % 8 == 0), "sac.math = bf16 keeps the trunks' activations "
+                 "channels-last in bfloat16: it needs sac.layout auto or nhwc (got ", s.layout,
+                 ") and sac.hidden a multiple of 8 (got ", s.hidden, ")");
+  SacConfig c;
+  c.policy_hidden = c.critic_hidden = s.hidden;
+  c.gamma = s.gamma;
+  c.tau = s.tau;
+  c.actor_lr = c.critic_lr = c.alpha_lr = s.learning_rate;
+  c.initial_alpha = s.initial_alpha;
+  c.tf32 = s.math == "tf32";
+  c.bf16 = bf16;
+  c.measured_algorithms = s.conv_algorithms == "measured";
+  c.channels_last = s.channels_last();
+  c.seed = seed;
+  return c;
+}
+
 SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, const float* mask)
     : ctx_(ctx), config_(config), grid_px_(grid_px) {
   STREHL_REQUIRE(grid_px >= 1 && mask, "SAC agent: grid of ", grid_px, " px (must be >= 1) and a mask are needed");
@@ -26,9 +45,10 @@ SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, con
   policy.tf32 = config.tf32;
   policy.measured = config.measured_algorithms;
   policy.channels_last = config.channels_last;
+  policy.bf16 = config.bf16;
   policy_ = std::make_unique<nn::GaussianPolicy>(policy_slab_, policy);
   const nn::TwinCriticConfig critic{config.state_channels, config.critic_hidden, config.critic_layers, grid_px,
-                                    config.tf32, config.measured_algorithms, config.channels_last};
+                                    config.tf32, config.measured_algorithms, config.channels_last, config.bf16};
   critic_ = std::make_unique<nn::TwinCritic>(critic_slab_, critic);
   target_ = std::make_unique<nn::TwinCritic>(target_slab_, critic);
   log_alpha_ = alpha_slab_.add_parameter("log_alpha", Shape{},

@@ -22,6 +22,7 @@
 #include <memory>
 #include <string>
 
+#include "engine/config/system_config.h"
 #include "engine/core/buffer.h"
 #include "nn/sac_critic.h"
 #include "nn/sac_policy.h"
@@ -40,8 +41,13 @@ struct SacConfig {
   bool tf32 = false;  // GPU convolutions on TF32 tensor cores
   bool measured_algorithms = false;  // GPU convolutions' cuDNN algorithms chosen by timing them
   bool channels_last = false;        // the networks' activations NHWC (cuDNN's tensor-core layout)
+  bool bf16 = false;  // mixed precision: the trunks' activations bfloat16, fp32 weights and heads (channels_last)
   uint32_t seed = 1;  // weights: policy 2 seed, critic 2 seed + 1 (slab initialiser); noise: seed
 };
+
+// The agent of the config file's sac section (its networks' size and math, the update's constants),
+// seeded with `seed`. Refuses a math the layout cannot run, naming the keys.
+SacConfig sac_agent_config(const SacConfigSection& section, uint32_t seed);
 
 // A batch on the agent's device, in the replay ring's layout: states and next_states B x C x G x G,
 // actions and rewards B x G x G.

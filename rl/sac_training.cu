@@ -15,20 +15,6 @@ void sac_add_into(const Context& ctx, const float* src, int64_t n, float* dst) {
 
 namespace {
 
-SacConfig agent_config(const SacConfigSection& s, uint32_t seed) {
-  SacConfig c;
-  c.policy_hidden = c.critic_hidden = s.hidden;
-  c.gamma = s.gamma;
-  c.tau = s.tau;
-  c.actor_lr = c.critic_lr = c.alpha_lr = s.learning_rate;
-  c.initial_alpha = s.initial_alpha;
-  c.tf32 = s.math == "tf32";
-  c.measured_algorithms = s.conv_algorithms == "measured";
-  c.channels_last = s.channels_last();
-  c.seed = seed;
-  return c;
-}
-
 std::vector<uint32_t> env_seeds(const AoEnv& env, int first, int count) {
   std::vector<uint32_t> seeds;
   for (int a = 0; a < count; ++a) seeds.push_back(env.conditions()[first + a].seed);
@@ -53,7 +39,7 @@ SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const s
   }
   for (int a = 0; a < A; ++a) {
     const Context& agent_ctx = agent_contexts.empty() ? ctx : *agent_contexts[a];
-    agents.push_back(std::make_unique<SacAgent>(agent_ctx, agent_config(schedule, seeds[a]), G, grid.mask()));
+    agents.push_back(std::make_unique<SacAgent>(agent_ctx, sac_agent_config(schedule, seeds[a]), G, grid.mask()));
   }
   for (const auto& c : agent_contexts) c->synchronize();  // the initial weights, before the first fork
   states = Buffer<float>::zeros(ctx, {A, C, G, G});

@@ -548,6 +548,52 @@ TEST(SacUpdate, ChannelsLastMatchesNchw) {
   expect_same_runs(run_two_updates(*cpu, last, host), run_two_updates(*cpu, tiny_config(), host), "channels-last");
 }
 
+// ---- Mixed precision (sac.math: bf16) ----
+
+SacConfig bf16_config() {
+  SacConfig c = tiny_config();
+  c.policy_hidden = c.critic_hidden = 8;  // bf16 trunks take widths in multiples of 8
+  c.channels_last = c.bf16 = true;
+  return c;
+}
+const int kBf16Batch = 6;  // above the policy's small batches, which act in fp32 (ConvReluStackConfig::bf16)
+
+// The same update with the trunks' activations in bf16: losses and actions within bf16's precision
+// of fp32 (8 significant bits, a few roundings deep), but not equal to them (the bf16 path ran).
+TEST(SacUpdate, Bf16FollowsFp32ToBf16Precision) {
+  auto cpu = testing::cpu_context();
+  const HostBatch host = random_batch(kBf16Batch, 52);
+  SacConfig fp32 = bf16_config();
+  fp32.bf16 = false;
+  const AgentRun a = run_two_updates(*cpu, bf16_config(), host), b = run_two_updates(*cpu, fp32, host);
+  for (size_t i = 0; i < b.losses.size(); ++i)
+    EXPECT_NEAR(a.losses[i], b.losses[i], 3e-2 * std::max(0.1f, std::fabs(b.losses[i]))) << "loss " << i;
+  EXPECT_NE(a.losses, b.losses);
+  EXPECT_LT(testing::relative_l2(a.actions, b.actions), 3e-2);
+  for (int k = 0; k < 4; ++k) {
+    std::vector<float> x(a.slabs[k].begin(), a.slabs[k].end()), y(b.slabs[k].begin(), b.slabs[k].end());
+    EXPECT_LT(testing::relative_l2(x, y), 1e-3) << "slab " << k;
+  }
+}
+
+TEST(SacUpdate, Bf16NeedsChannelsLastAndWidthsOfEight) {
+  SacConfigSection s;
+  s.math = "bf16";
+  EXPECT_TRUE(sac_agent_config(s, 1).bf16 && sac_agent_config(s, 1).channels_last);  // auto layout: NHWC
+  for (auto [key, value] : {std::pair<std::string, std::string>{"layout", "nchw"}, {"hidden", "60"}}) {
+    SacConfigSection bad = s;
+    if (key == "layout") bad.layout = value;
+    else bad.hidden = std::stoi(value);
+    try {
+      sac_agent_config(bad, 1);
+      ADD_FAILURE() << "sac.math = bf16 with sac." << key << " = " << value << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("sac." + key), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(value), std::string::npos) << e.what();
+    }
+  }
+}
+
 // ---- GPU against CPU ----
 
 TEST(SacParity, TwoUpdatesAndActions) {
@@ -564,6 +610,21 @@ TEST(SacParity, TwoUpdatesAndActions) {
       expect_same_runs(run_two_updates(*gpu, config, host), reference,
                        std::string(last ? "nhwc" : "nchw") + (measured ? ", measured" : ", heuristic"));
     }
+}
+
+// cuDNN's bf16 kernels against the CPU twin (the same rounded operands, sums in another order).
+TEST(SacParity, Bf16TwoUpdatesAndActions) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  const HostBatch host = random_batch(kBf16Batch, 53);
+  const AgentRun g = run_two_updates(*gpu, bf16_config(), host), c = run_two_updates(*cpu, bf16_config(), host);
+  for (size_t i = 0; i < c.losses.size(); ++i)
+    EXPECT_NEAR(g.losses[i], c.losses[i], 1e-2 * std::max(0.1f, std::fabs(c.losses[i]))) << "loss " << i;
+  EXPECT_LT(testing::relative_l2(g.actions, c.actions), 1e-2);
+  for (int k = 0; k < 4; ++k) {
+    std::vector<float> x(g.slabs[k].begin(), g.slabs[k].end()), y(c.slabs[k].begin(), c.slabs[k].end());
+    EXPECT_LT(testing::relative_l2(x, y), 1e-3) << "slab " << k;
+  }
 }
 
 }  // namespace

@@ -232,14 +232,16 @@ struct SacConfigSection {
   double freedom_v = 10.0;      // action scale: 10 V = 0.1 um on the HDDM, 0.005 arcsec on TT
   double reward_scale = 10.0;
   double penalty_weight = 1e-5; // neighbour penalty per volt^2 (the paper: 1e-5 at M = 9, 1e-4 at M = 0)
-  std::string math = "fp32";    // networks' GPU convolutions: fp32 or tf32
+  // networks' GPU convolutions: fp32, tf32, or bf16 (mixed precision: the trunks' activations and
+  // convolutions in bfloat16 with fp32 sums, fp32 weights, heads and losses; on the CPU too)
+  std::string math = "fp32";
   // cuDNN algorithm choice: measured (timed once per shape, as PyTorch's cudnn.benchmark) or heuristic
   std::string conv_algorithms = "measured";
   // activations' memory layout: nchw, nhwc (channels-last, the layout of cuDNN's TF32 tensor-core kernels),
-  // or auto: nhwc with tf32, nchw with fp32 (measured on an H100: NHWC is 1.29x faster in TF32 and
+  // or auto: nhwc with tf32 and bf16, nchw with fp32 (measured on an H100: NHWC is 1.29x faster in TF32 and
   // 1.51x slower in fp32, profiling/results/sac_speed.md)
   std::string layout = "auto";
-  bool channels_last() const { return layout == "nhwc" || (layout == "auto" && math == "tf32"); }
+  bool channels_last() const { return layout == "nhwc" || (layout == "auto" && math != "fp32"); }
   // GPU, train-rl with several agents: each agent acts and updates on its own CUDA stream, forked from
   // and joined to the environments' stream, so that the agents' kernels overlap (the same bits).
   bool agent_streams = true;  // 3 agents: 36.2 ms a frame against 41.3 on one stream (H100, TF32)
@@ -258,7 +260,7 @@ struct SacConfigSection {
     v.field("freedom_v", freedom_v, "action scale in volts", v.positive());
     v.field("reward_scale", reward_scale, "reward scale", v.positive());
     v.field("penalty_weight", penalty_weight, "neighbour penalty weight per volt^2", v.range(0.0, 1e6));
-    v.field("math", math, "GPU convolutions of the SAC networks", v.one_of({"fp32", "tf32"}));
+    v.field("math", math, "convolutions of the SAC networks", v.one_of({"fp32", "tf32", "bf16"}));
     v.field("conv_algorithms", conv_algorithms, "cuDNN algorithms of the SAC networks: timed once per shape, or heuristic",
             v.one_of({"measured", "heuristic"}));
     v.field("layout", layout, "SAC networks' activation layout: auto, nchw, or nhwc (channels-last)",

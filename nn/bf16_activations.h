@@ -1,0 +1,60 @@
+// bfloat16 activations of the SAC trunks in mixed precision (sac.math: bf16): NHWC tensors of
+// bfloat16, the layout and type of cuDNN's bf16 tensor-core kernels, with the passes around those
+// kernels. The parameters stay fp32 in the slab (the master weights Adam updates); each forward reads
+// a bfloat16 KRSC copy, and the bf16 weight gradient is added back into the slab's fp32 one. The
+// passes here run the same arithmetic on the CPU and the GPU (round-to-nearest-even, kernels/bfloat16.h).
+#pragma once
+#include <cstdint>
+
+#include "kernels/bfloat16.h"
+#include "nn/tensor.h"
+
+namespace strehl::nn {
+
+struct Bf16Tensor {
+  bfloat16_bits* data = nullptr;
+  Dims dims;  // logical (n, c, h, w); stored NHWC
+};
+
+struct ConstBf16Tensor {
+  const bfloat16_bits* data = nullptr;
+  Dims dims;
+  ConstBf16Tensor() = default;
+  ConstBf16Tensor(const bfloat16_bits* d, Dims s) : data(d), dims(s) {}
+  ConstBf16Tensor(Bf16Tensor t) : data(t.data), dims(t.dims) {}  // NOLINT: a view narrows to const
+};
+
+// Owning storage of one bf16 activation, regrown only when the shape grows (as TensorStorage).
+class Bf16TensorStorage {
+ public:
+  Bf16Tensor resize(const Context& ctx, Dims dims) {
+    if (storage_.empty() || storage_.size() < dims.count()) storage_ = Buffer<bfloat16_bits>(ctx, {dims.count()});
+    dims_ = dims;
+    return view();
+  }
+  Bf16Tensor view() { return {storage_.data(), dims_}; }
+  ConstBf16Tensor view() const { return {storage_.data(), dims_}; }
+  const Dims& dims() const { return dims_; }
+
+ private:
+  Buffer<bfloat16_bits> storage_;
+  Dims dims_;
+};
+
+// d: the logical shape. in NCHW float -> out NHWC bfloat16 (the trunk's input).
+void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16_bits* out);
+// The same layout both sides (NHWC): out[i] = float(in[i]) / bf16(in[i]).
+void bfloat16_to_float(const Context& ctx, int64_t n, const bfloat16_bits* in, float* out);
+// w: KCRS float (the slab's) -> KRSC bfloat16 (what cuDNN's NHWC kernels read).
+void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, const float* in, bfloat16_bits* out);
+// out (KCRS float) += in (KRSC bfloat16) permuted: cuDNN's bf16 weight gradient into the slab.
+void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, const bfloat16_bits* in, float* out);
+// y = bf16(max(y + bias[c], 0)) in place (the trunk stage's epilogue); bias may be null.
+void add_channel_bias_relu_bfloat16(const Context& ctx, Bf16Tensor y, const float* bias);
+// ReLU backward through the output y, with the bias gradient in the same pass:
+// dz = dy where y > 0, else 0; db[c] += sum over (n, h, w) of dz (db may be null). Deterministic: on
+// the GPU fixed blocks of whole pixels, then per channel in order; on the CPU double sums per channel.
+// On the GPU the channels must be a multiple of 8, at most 2048 (16-byte loads of whole pixels).
+void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tensor dy, Bf16Tensor dz, float* db);
+
+}  // namespace strehl::nn

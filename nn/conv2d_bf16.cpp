@@ -1,0 +1,117 @@
+// Conv2d on bfloat16 activations (conv2d.h: forward_bf16 and its backward), the SAC trunks' mixed
+// precision. The GPU runs cuDNN's bf16 kernels on NHWC tensors; the CPU is its twin: the same
+// rounded values through the fp32 GEMM formulation in NCHW, rounded to bf16 where cuDNN writes bf16.
+#include "nn/channels_last.h"
+#include "nn/conv2d.h"
+
+namespace strehl::nn {
+
+void Conv2d::check_bf16(Dims x) const {
+  const Conv2dConfig& c = config_;
+  STREHL_REQUIRE(c.channels_last && c.relu && bias_ >= 0 && !tap_shaped() && !c.bf16 && !c.gemm, "conv '",
+                 slab_.tensor(weight_).name,
+                 "': bf16 activations are for channels-last convolutions with bias and ReLU to several channels");
+  check_input(x);
+}
+
+const bfloat16_bits* Conv2d::bf16_weight(const Context& ctx) {
+  const Conv2dConfig& c = config_;
+  const int64_t count = int64_t(c.out_channels) * c.in_channels * c.kernel * c.kernel;
+  if (weight_krsc_bf16_.empty()) weight_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
+  // Made again at every use: the fp32 weights change with every optimiser step (a few microseconds).
+  kcrs_to_krsc_bfloat16(ctx, c.out_channels, c.in_channels, c.kernel, c.kernel, slab_.value(weight_),
+                        weight_krsc_bf16_.data());
+  return weight_krsc_bf16_.data();
+}
+
+const float* Conv2d::rounded_weight(const Context& ctx) {
+  const Conv2dConfig& c = config_;
+  const Tensor w = weight_rounded_.resize(ctx, {c.out_channels, c.in_channels, c.kernel, c.kernel});
+  copy_to_bfloat16(ctx, w.dims.count(), slab_.value(weight_), weight_bf16_);
+  bfloat16_to_float(ctx, w.dims.count(), weight_bf16_.data(), w.data);
+  return w.data;
+}
+
+ConstBf16Tensor Conv2d::forward_bf16(const Context& ctx, ConstBf16Tensor x) {
+  check_bf16(x.dims);
+  const Bf16Tensor y = output_bf16_.resize(ctx, output_dims(x.dims));
+  if (ctx.on_gpu()) {
+    ConvolutionShape s = shape(x.dims);
+    s.tf32 = false;
+    s.bf16 = true;
+    cudnn_.prepare(ctx, s);
+    cudnn_.forward(ctx, x.data, bf16_weight(ctx), y.data, 0.f);
+  } else {
+    const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
+    bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
+    nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
+    const Tensor yc = cpu_output_.resize(ctx, y.dims), yl = bf16_staging_.resize(ctx, y.dims);
+    gemm_forward(ctx, xc, yc.data, {}, rounded_weight(ctx));
+    nchw_to_nhwc(ctx, y.dims, yc.data, yl.data);
+    convert_to_bfloat16(ctx, y.dims.count(), yl.data, y.data);
+  }
+  add_channel_bias_relu_bfloat16(ctx, y, slab_.value(bias_));
+  return y;
+}
+
+void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx) {
+  const Conv2dConfig& c = config_;
+  const int K = c.out_channels, C = c.in_channels, k = c.kernel;
+  const int64_t weights = int64_t(K) * C * k * k;
+  if (weight_grad_krsc_bf16_.empty()) weight_grad_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {weights});
+  bfloat16_bits* dw_krsc = weight_grad_krsc_bf16_.data();
+  if (ctx.on_gpu()) {
+    ConvolutionShape s = shape(x.dims);
+    s.tf32 = false;
+    s.bf16 = true;
+    cudnn_.prepare(ctx, s);
+    if (params) cudnn_.backward_filter(ctx, x.data, dz.data, dw_krsc, 0.f);
+    if (dx.data) cudnn_.backward_data(ctx, bf16_weight(ctx), dz.data, dx.data, 0.f);
+  } else {
+    const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
+    bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
+    nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
+    const Tensor zl = bf16_staging_.resize(ctx, dz.dims), zc = cpu_output_.resize(ctx, dz.dims);
+    bfloat16_to_float(ctx, dz.dims.count(), dz.data, zl.data);
+    nhwc_to_nchw(ctx, dz.dims, zl.data, zc.data);
+    Tensor dw{}, dxc{};
+    if (params) {
+      dw = weight_grad_staging_.resize(ctx, {K, C, k, k});
+      ctx.fill_zero(dw.data, sizeof(float) * weights);
+    }
+    if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
+    cpu_backward(ctx, xc, zc, dw.data, dxc.data, rounded_weight(ctx));
+    // cuDNN writes the weight gradient and dx in bf16: round them here too
+    if (params) kcrs_to_krsc_bfloat16(ctx, K, C, k, k, dw.data, dw_krsc);
+    if (dx.data) nchw_to_nhwc_bfloat16(ctx, x.dims, dxc.data, dx.data);
+  }
+  if (params) add_krsc_bfloat16_to_kcrs(ctx, K, C, k, k, dw_krsc, slab_.grad(weight_));
+}
+
+ConstBf16Tensor Conv2d::backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, InputGrad input_grad,
+                                     ParamGrad param_grad) {
+  check_bf16(x.dims);
+  STREHL_REQUIRE(output_bf16_.dims() == dy.dims && dy.dims == output_dims(x.dims), "conv '",
+                 slab_.tensor(weight_).name, "': bf16 backward of ", dy.dims.str(),
+                 " without a bf16 forward of that output shape");
+  const bool params = param_grad == ParamGrad::accumulate;
+  const Bf16Tensor dz = relu_grad_bf16_.resize(ctx, dy.dims);
+  relu_gradient_bfloat16(ctx, output_bf16_.view(), dy, dz, params ? slab_.grad(bias_) : nullptr);
+  Bf16Tensor dx{};
+  if (input_grad == InputGrad::compute) dx = input_grad_bf16_.resize(ctx, x.dims);
+  bf16_gradients(ctx, x, dz, params, dx);
+  return dx;
+}
+
+ConstTensor Conv2d::input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, int channel,
+                                                ParamGrad param_grad) {
+  check_channel_gradient(channel);
+  backward_bf16(ctx, x, dy, InputGrad::skip, param_grad);
+  // dz behind the ReLU in fp32 for the tap convolution (a 64 -> 1 pass, as input_channel_backward's)
+  const ConstBf16Tensor dz = relu_grad_bf16_.view();
+  const Tensor z = bf16_staging_.resize(ctx, dz.dims);
+  bfloat16_to_float(ctx, dz.dims.count(), dz.data, z.data);
+  return channel_input_gradient(ctx, x.dims, z, channel);
+}
+
+}  // namespace strehl::nn
