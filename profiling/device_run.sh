@@ -130,7 +130,7 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
     check)  # one call after a change (about 3 min): the GPU cases (also with the switches of env_switch.h on),
-            # bench sac (1 and 3 agents), the critical path (gemm and streamed, fp32 and bf16), the switched-on
+            # bench sac (1 and 3 agents; TF32, fp32 and bf16), the critical path (gemm and streamed, fp32 and bf16), the switched-on
             # formulations beside them, PyTorch's SAC; with NCU=1 then ncu-now
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       # the same cases on the formulations still off by default (env_switch.h)
@@ -140,6 +140,11 @@ for step in $steps; do
       for m in tf32 fp32; do
         .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_$m" 2>&1 | grep -E "^bench|clocks|switches|SAC update|steps|plan|frame"
       done
+      # Mixed precision (sac.math: bf16): the trunks on cuDNN's bf16 kernels, 1 and 3 agents
+      .devbuild/strehl bench sac --set sac.math=bf16 --runs 200 --warmup 20 --frames 20 --out "$OUT/sac_bf16" 2>&1 \
+        | grep -E "SAC update|steps|frame|plan" | sed "s/^/[bf16] /" | tee "$OUT/bf16.log"
+      .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 \
+        | sed "s/^/[bf16, 3 agents, agent streams] /" | tee -a "$OUT/bf16.log"
       # (STREHL_FUSED_RELU=0 and sac.agent_streams=false were timed in the sixth session: sac_speed.md section 8)
       # The heads' NHWC products on our kernels instead of cuBLAS, same binary (STREHL_TAP_KERNELS=1):
       STREHL_TAP_KERNELS=1 .devbuild/strehl bench sac --set sac.math=tf32 --runs 200 --warmup 20 --frames 20 2>&1 \
