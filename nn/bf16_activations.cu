@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <vector>
 
+#include "kernels/float4_access.h"
 #include "kernels/launch.h"
 #include "nn/channel_bias.h"
 
@@ -58,27 +59,79 @@ void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, c
   });
 }
 
+namespace {
+// max(v + bias[c], 0), rounded to bf16: the trunk stage's epilogue
+STREHL_HD inline bfloat16_bits biased_relu(bfloat16_bits v, const float* bias, int c) {
+  const float t = from_bfloat16(v) + (bias ? bias[c] : 0.f);
+  return to_bfloat16(t > 0.f ? t : 0.f);
+}
+}  // namespace
+
 void add_channel_bias_relu_bfloat16(const Context& ctx, Bf16Tensor y, const float* bias) {
   bfloat16_bits* out = y.data;
   const int channels = y.dims.c;
-  const bool has_bias = bias != nullptr;
   const int64_t count = y.dims.count();
-  auto biased = [=] STREHL_HD(bfloat16_bits v, int c) {
-    const float t = from_bfloat16(v) + (has_bias ? bias[c] : 0.f);
-    return to_bfloat16(t > 0.f ? t : 0.f);
-  };
   if (channels % 8 == 0 && octet_aligned(count, out)) {  // 8 channels of a pixel per thread
     for_each(ctx, count / 8, [=] STREHL_HD(int64_t j) {
       Bf16x8* p = reinterpret_cast<Bf16x8*>(out) + j;
       Bf16x8 v = *p;
       const int c = int(j * 8 % channels);
-      for (int k = 0; k < 8; ++k) v.v[k] = biased(v.v[k], c + k);
+      for (int k = 0; k < 8; ++k) v.v[k] = biased_relu(v.v[k], bias, c + k);
       *p = v;
     });
     return;
   }
-  for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased(out[i], int(i % channels)); });
+  for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = biased_relu(out[i], bias, int(i % channels)); });
 }
+
+void add_channel_bias_relu_bfloat16_to_float(const Context& ctx, ConstBf16Tensor conv, const float* bias, Tensor y) {
+  STREHL_REQUIRE(conv.dims == y.dims, "bf16 bias + ReLU: shapes ", conv.dims.str(), " and ", y.dims.str(), " differ");
+  const bfloat16_bits* in = conv.data;
+  float* out = y.data;
+  const int channels = y.dims.c;
+  const int64_t count = y.dims.count();
+  if (channels % 8 == 0 && octet_aligned(count, in, out)) {
+    for_each(ctx, count / 8, [=] STREHL_HD(int64_t j) {
+      const Bf16x8 v = reinterpret_cast<const Bf16x8*>(in)[j];
+      const int c = int(j * 8 % channels);
+      Float4 lo, hi;
+      for (int k = 0; k < 4; ++k) {
+        lo.v[k] = from_bfloat16(biased_relu(v.v[k], bias, c + k));
+        hi.v[k] = from_bfloat16(biased_relu(v.v[k + 4], bias, c + k + 4));
+      }
+      store4(out + j * 8, lo);
+      store4(out + j * 8 + 4, hi);
+    });
+    return;
+  }
+  for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = from_bfloat16(biased_relu(in[i], bias, int(i % channels))); });
+}
+
+namespace {
+// Eight values of a pixel's channels 8o .. 8o + 7, widened to float, from bf16 or fp32 storage.
+struct Octet {
+  float v[8];
+};
+STREHL_HD inline Octet load8(const bfloat16_bits* p, int64_t o) {
+  const Bf16x8 b = reinterpret_cast<const Bf16x8*>(p)[o];
+  Octet r;
+  for (int k = 0; k < 8; ++k) r.v[k] = from_bfloat16(b.v[k]);
+  return r;
+}
+STREHL_HD inline Octet load8(const float* p, int64_t o) {
+  const Float4 a = load4(p + o * 8), b = load4(p + o * 8 + 4);
+  Octet r;
+  for (int k = 0; k < 4; ++k) {
+    r.v[k] = a.v[k];
+    r.v[k + 4] = b.v[k];
+  }
+  return r;
+}
+STREHL_HD inline float float_of(float v) { return v; }
+STREHL_HD inline float float_of(bfloat16_bits b) { return from_bfloat16(b); }
+// dz = bf16(dy) where y > 0, else 0 (dy already bf16 passes unchanged: the rounding of a bf16 value is itself)
+STREHL_HD inline bfloat16_bits masked(float y, float dy) { return y > 0.f ? to_bfloat16(dy) : bfloat16_bits(0); }
+}  // namespace
 
 #if defined(__CUDACC__)
 namespace {
@@ -87,8 +140,9 @@ constexpr int kSumThreads = 256;
 // Block k masks rows [k rpb, (k + 1) rpb) (a row: one pixel's channels, 8 per thread): thread t takes
 // octet t % octets of rows t / octets, t / octets + lanes, ...; then the lanes' sums are added per
 // channel in lane order into partials[c chunks + k] (with db).
-__global__ void relu_bfloat16_partials_kernel(const bfloat16_bits* dy, const bfloat16_bits* y, bfloat16_bits* dz,
-                                              int64_t rows, int channels, int rpb, float* partials) {
+template <class T>
+__global__ void relu_bfloat16_partials_kernel(const T* dy, const T* y, bfloat16_bits* dz, int64_t rows, int channels,
+                                              int rpb, float* partials) {
   const int octets = channels / 8, lanes = kSumThreads / octets, k = blockIdx.x, chunks = gridDim.x;
   const int q = threadIdx.x % octets, lane = threadIdx.x / octets;
   float acc[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
@@ -96,10 +150,10 @@ __global__ void relu_bfloat16_partials_kernel(const bfloat16_bits* dy, const bfl
     const int64_t first = int64_t(k) * rpb, last = min(rows, first + rpb);
     for (int64_t r = first + lane; r < last; r += lanes) {
       const int64_t o = (r * channels) / 8 + q;
-      const Bf16x8 g = reinterpret_cast<const Bf16x8*>(dy)[o], out = reinterpret_cast<const Bf16x8*>(y)[o];
+      const Octet g = load8(dy, o), out = load8(y, o);
       Bf16x8 v;
       for (int j = 0; j < 8; ++j) {
-        v.v[j] = from_bfloat16(out.v[j]) > 0.f ? g.v[j] : bfloat16_bits(0);
+        v.v[j] = masked(out.v[j], g.v[j]);
         acc[j] += from_bfloat16(v.v[j]);
       }
       reinterpret_cast<Bf16x8*>(dz)[o] = v;
@@ -119,15 +173,15 @@ __global__ void relu_bfloat16_partials_kernel(const bfloat16_bits* dy, const bfl
 }  // namespace
 #endif
 
-void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tensor dy, Bf16Tensor dz, float* db) {
-  STREHL_REQUIRE(y.dims == dy.dims && y.dims == dz.dims, "bf16 ReLU backward: shapes ", y.dims.str(), ", ",
-                 dy.dims.str(), " and ", dz.dims.str(), " differ");
-  const Dims d = dy.dims;
+namespace {
+template <class T>
+void relu_gradient_to_bfloat16(const Context& ctx, const T* y, const T* dy, Dims d, bfloat16_bits* dz, float* db) {
   const int64_t count = d.count();
   if (count == 0) return;
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
-    STREHL_REQUIRE(d.c % 8 == 0 && d.c <= kSumThreads * 8 && octet_aligned(count, y.data, dy.data, dz.data),
+    STREHL_REQUIRE(d.c % 8 == 0 && d.c <= kSumThreads * 8 && octet_aligned(count, y, dy, dz) &&
+                       reinterpret_cast<uintptr_t>(y) % 16 == 0 && reinterpret_cast<uintptr_t>(dy) % 16 == 0,
                    "bf16 ReLU backward: ", d.c, " channels; the GPU pass takes a multiple of 8, at most ",
                    kSumThreads * 8, ", on 16-byte aligned tensors");
     // Blocks of about 32768 values (a whole number of lanes' rows), whole rows: a fixed order.
@@ -138,8 +192,8 @@ void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tens
     STREHL_REQUIRE(chunks < (int64_t(1) << 31), "bf16 ReLU backward: ", rows, " rows are too many");
     float* partials = db ? static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c)) : nullptr;
     const size_t shared = sizeof(float) * size_t(lanes) * d.c;
-    relu_bfloat16_partials_kernel<<<int(chunks), kSumThreads, shared, static_cast<cudaStream_t>(ctx.stream())>>>(
-        dy.data, y.data, dz.data, rows, d.c, rpb, partials);
+    relu_bfloat16_partials_kernel<T><<<int(chunks), kSumThreads, shared, static_cast<cudaStream_t>(ctx.stream())>>>(
+        dy, y, dz, rows, d.c, rpb, partials);
     STREHL_LAUNCH_CHECK();
     if (db) accumulate_partial_sums(ctx, partials, d.c, int(chunks), db);
 #else
@@ -147,15 +201,28 @@ void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tens
 #endif
     return;
   }
-  const bfloat16_bits *yp = y.data, *gp = dy.data;
-  bfloat16_bits* zp = dz.data;
-  for_each(ctx, count, [=] STREHL_HD(int64_t i) { zp[i] = from_bfloat16(yp[i]) > 0.f ? gp[i] : bfloat16_bits(0); });
+  for_each(ctx, count, [=] STREHL_HD(int64_t i) {
+    dz[i] = masked(float_of(y[i]), float_of(dy[i]));
+  });
   if (!db) return;
   const int64_t rows = count / d.c;
   std::vector<double> sums(d.c, 0.0);
   for (int64_t r = 0; r < rows; ++r)
-    for (int c = 0; c < d.c; ++c) sums[c] += from_bfloat16(zp[r * d.c + c]);
+    for (int c = 0; c < d.c; ++c) sums[c] += from_bfloat16(dz[r * d.c + c]);
   for (int c = 0; c < d.c; ++c) db[c] += float(sums[c]);
+}
+}  // namespace
+
+void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tensor dy, Bf16Tensor dz, float* db) {
+  STREHL_REQUIRE(y.dims == dy.dims && y.dims == dz.dims, "bf16 ReLU backward: shapes ", y.dims.str(), ", ",
+                 dy.dims.str(), " and ", dz.dims.str(), " differ");
+  relu_gradient_to_bfloat16(ctx, y.data, dy.data, dy.dims, dz.data, db);
+}
+
+void relu_gradient_float_to_bfloat16(const Context& ctx, ConstTensor y, ConstTensor dy, Bf16Tensor dz, float* db) {
+  STREHL_REQUIRE(y.dims == dy.dims && y.dims == dz.dims, "bf16 ReLU backward: shapes ", y.dims.str(), ", ",
+                 dy.dims.str(), " and ", dz.dims.str(), " differ");
+  relu_gradient_to_bfloat16(ctx, y.data, dy.data, dy.dims, dz.data, db);
 }
 
 }  // namespace strehl::nn

@@ -51,10 +51,15 @@ void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, const
 void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, const bfloat16_bits* in, float* out);
 // y = bf16(max(y + bias[c], 0)) in place (the trunk stage's epilogue); bias may be null.
 void add_channel_bias_relu_bfloat16(const Context& ctx, Bf16Tensor y, const float* bias);
+// The same epilogue with y written in fp32 (the same values, widened): the last stage of a bf16 trunk,
+// whose readers are fp32 layers, in one pass instead of two. conv: the stage's convolution (no bias).
+void add_channel_bias_relu_bfloat16_to_float(const Context& ctx, ConstBf16Tensor conv, const float* bias, Tensor y);
 // ReLU backward through the output y, with the bias gradient in the same pass:
 // dz = dy where y > 0, else 0; db[c] += sum over (n, h, w) of dz (db may be null). Deterministic: on
 // the GPU fixed blocks of whole pixels, then per channel in order; on the CPU double sums per channel.
 // On the GPU the channels must be a multiple of 8, at most 2048 (16-byte loads of whole pixels).
 void relu_gradient_bfloat16(const Context& ctx, ConstBf16Tensor y, ConstBf16Tensor dy, Bf16Tensor dz, float* db);
+// The same with y and dy in fp32 (that last stage's backward): dz = bf16(dy) where y > 0.
+void relu_gradient_float_to_bfloat16(const Context& ctx, ConstTensor y, ConstTensor dy, Bf16Tensor dz, float* db);
 
 }  // namespace strehl::nn

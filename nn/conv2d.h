@@ -80,13 +80,20 @@ class Conv2d {
   // tensor-core kernels; CPU: the fp32 GEMM formulation on the same rounded inputs and weights,
   // rounded where the GPU rounds. The output lives in this layer until the next forward.
   ConstBf16Tensor forward_bf16(const Context& ctx, ConstBf16Tensor x);
+  // The same output written in fp32 into y (the same values, widened, in the epilogue's one pass): the
+  // last stage of a bf16 trunk, whose readers are fp32 layers. Its backwards take y and dy in fp32.
+  void forward_bf16(const Context& ctx, ConstBf16Tensor x, Tensor y);
   // Its backward (dy: the gradient of that output, bf16): the ReLU's mask and the bias gradient in one
   // pass, the weight gradient in bf16 added into the slab's fp32 one, and dx in bf16 unless skipped.
   ConstBf16Tensor backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy,
                                 InputGrad input_grad = InputGrad::compute, ParamGrad param_grad = ParamGrad::accumulate);
+  ConstBf16Tensor backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy,
+                                InputGrad input_grad = InputGrad::compute, ParamGrad param_grad = ParamGrad::accumulate);
   // input_channel_backward() of forward_bf16: the one channel's gradient, fp32 (n x 1 x h x w).
   ConstTensor input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, int channel,
                                           ParamGrad param_grad = ParamGrad::accumulate);
+  ConstTensor input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy,
+                                          int channel, ParamGrad param_grad = ParamGrad::accumulate);
 
  private:
   void check_input(Dims x) const;
@@ -111,6 +118,14 @@ class Conv2d {
   const bfloat16_bits* bf16_weight(const Context& ctx);
   const float* rounded_weight(const Context& ctx);
   void bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx);
+  Bf16Tensor convolve_bf16(const Context& ctx, ConstBf16Tensor x);  // into output_bf16_, before bias and ReLU
+  // dz behind the ReLU, with the bias gradient when `params`: of a bf16 output, or of an fp32 one (y)
+  Bf16Tensor bf16_output_gradient(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, bool params);
+  Bf16Tensor bf16_output_gradient(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy, bool params);
+  ConstBf16Tensor bf16_backward_from(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, InputGrad input_grad,
+                                     bool params);
+  ConstTensor bf16_channel_gradient_from(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, int channel,
+                                         bool params);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
@@ -126,6 +141,7 @@ class Conv2d {
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
   Bf16TensorStorage output_bf16_, relu_grad_bf16_, input_grad_bf16_;  // forward_bf16 and its backward
+  bool bf16_output_ = false;  // output_bf16_ holds the last bf16 forward's output (not an fp32 one's convolution)
   Buffer<bfloat16_bits> weight_krsc_bf16_, weight_grad_krsc_bf16_;     // (GPU: cuDNN's bf16 operands)
   TensorStorage weight_rounded_, weight_grad_staging_, bf16_staging_;  // (CPU: the fp32 twin; dz in fp32)
   bool prepared_ = false;                                        // prepare_inference() has run

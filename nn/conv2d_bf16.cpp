@@ -32,7 +32,7 @@ const float* Conv2d::rounded_weight(const Context& ctx) {
   return w.data;
 }
 
-ConstBf16Tensor Conv2d::forward_bf16(const Context& ctx, ConstBf16Tensor x) {
+Bf16Tensor Conv2d::convolve_bf16(const Context& ctx, ConstBf16Tensor x) {
   check_bf16(x.dims);
   const Bf16Tensor y = output_bf16_.resize(ctx, output_dims(x.dims));
   if (ctx.on_gpu()) {
@@ -41,17 +41,30 @@ ConstBf16Tensor Conv2d::forward_bf16(const Context& ctx, ConstBf16Tensor x) {
     s.bf16 = true;
     cudnn_.prepare(ctx, s);
     cudnn_.forward(ctx, x.data, bf16_weight(ctx), y.data, 0.f);
-  } else {
-    const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
-    bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
-    nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
-    const Tensor yc = cpu_output_.resize(ctx, y.dims), yl = bf16_staging_.resize(ctx, y.dims);
-    gemm_forward(ctx, xc, yc.data, {}, rounded_weight(ctx));
-    nchw_to_nhwc(ctx, y.dims, yc.data, yl.data);
-    convert_to_bfloat16(ctx, y.dims.count(), yl.data, y.data);
+    return y;
   }
-  add_channel_bias_relu_bfloat16(ctx, y, slab_.value(bias_));
+  const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
+  bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
+  nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
+  const Tensor yc = cpu_output_.resize(ctx, y.dims), yl = bf16_staging_.resize(ctx, y.dims);
+  gemm_forward(ctx, xc, yc.data, {}, rounded_weight(ctx));
+  nchw_to_nhwc(ctx, y.dims, yc.data, yl.data);
+  convert_to_bfloat16(ctx, y.dims.count(), yl.data, y.data);
   return y;
+}
+
+ConstBf16Tensor Conv2d::forward_bf16(const Context& ctx, ConstBf16Tensor x) {
+  const Bf16Tensor y = convolve_bf16(ctx, x);
+  add_channel_bias_relu_bfloat16(ctx, y, slab_.value(bias_));
+  bf16_output_ = true;
+  return y;
+}
+
+void Conv2d::forward_bf16(const Context& ctx, ConstBf16Tensor x, Tensor y) {
+  STREHL_REQUIRE(y.dims == output_dims(x.dims), "conv '", slab_.tensor(weight_).name, "': fp32 output ",
+                 y.dims.str(), " of a bf16 forward is not ", output_dims(x.dims).str());
+  add_channel_bias_relu_bfloat16_to_float(ctx, convolve_bf16(ctx, x), slab_.value(bias_), y);
+  bf16_output_ = false;  // output_bf16_ holds the convolution before the bias
 }
 
 void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx) {
@@ -88,30 +101,68 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
   if (params) add_krsc_bfloat16_to_kcrs(ctx, K, C, k, k, dw_krsc, slab_.grad(weight_));
 }
 
-ConstBf16Tensor Conv2d::backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, InputGrad input_grad,
-                                     ParamGrad param_grad) {
+Bf16Tensor Conv2d::bf16_output_gradient(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, bool params) {
   check_bf16(x.dims);
-  STREHL_REQUIRE(output_bf16_.dims() == dy.dims && dy.dims == output_dims(x.dims), "conv '",
+  STREHL_REQUIRE(bf16_output_ && output_bf16_.dims() == dy.dims && dy.dims == output_dims(x.dims), "conv '",
                  slab_.tensor(weight_).name, "': bf16 backward of ", dy.dims.str(),
-                 " without a bf16 forward of that output shape");
-  const bool params = param_grad == ParamGrad::accumulate;
+                 " without a bf16-output forward of that shape");
   const Bf16Tensor dz = relu_grad_bf16_.resize(ctx, dy.dims);
   relu_gradient_bfloat16(ctx, output_bf16_.view(), dy, dz, params ? slab_.grad(bias_) : nullptr);
+  return dz;
+}
+
+Bf16Tensor Conv2d::bf16_output_gradient(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy,
+                                        bool params) {
+  check_bf16(x.dims);
+  STREHL_REQUIRE(!bf16_output_ && y.dims == dy.dims && dy.dims == output_dims(x.dims), "conv '",
+                 slab_.tensor(weight_).name, "': fp32-output bf16 backward of ", dy.dims.str(),
+                 " without an fp32-output forward of that shape");
+  const Bf16Tensor dz = relu_grad_bf16_.resize(ctx, dy.dims);
+  relu_gradient_float_to_bfloat16(ctx, y, dy, dz, params ? slab_.grad(bias_) : nullptr);
+  return dz;
+}
+
+ConstBf16Tensor Conv2d::bf16_backward_from(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz,
+                                           InputGrad input_grad, bool params) {
   Bf16Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_bf16_.resize(ctx, x.dims);
   bf16_gradients(ctx, x, dz, params, dx);
   return dx;
 }
 
-ConstTensor Conv2d::input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, int channel,
-                                                ParamGrad param_grad) {
-  check_channel_gradient(channel);
-  backward_bf16(ctx, x, dy, InputGrad::skip, param_grad);
+ConstTensor Conv2d::bf16_channel_gradient_from(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, int channel,
+                                               bool params) {
+  bf16_gradients(ctx, x, dz, params, Bf16Tensor{});
   // dz behind the ReLU in fp32 for the tap convolution (a 64 -> 1 pass, as input_channel_backward's)
-  const ConstBf16Tensor dz = relu_grad_bf16_.view();
   const Tensor z = bf16_staging_.resize(ctx, dz.dims);
   bfloat16_to_float(ctx, dz.dims.count(), dz.data, z.data);
   return channel_input_gradient(ctx, x.dims, z, channel);
+}
+
+ConstBf16Tensor Conv2d::backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, InputGrad input_grad,
+                                     ParamGrad param_grad) {
+  const bool params = param_grad == ParamGrad::accumulate;
+  return bf16_backward_from(ctx, x, bf16_output_gradient(ctx, x, dy, params), input_grad, params);
+}
+
+ConstBf16Tensor Conv2d::backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy,
+                                     InputGrad input_grad, ParamGrad param_grad) {
+  const bool params = param_grad == ParamGrad::accumulate;
+  return bf16_backward_from(ctx, x, bf16_output_gradient(ctx, x, y, dy, params), input_grad, params);
+}
+
+ConstTensor Conv2d::input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, int channel,
+                                                ParamGrad param_grad) {
+  check_channel_gradient(channel);
+  const bool params = param_grad == ParamGrad::accumulate;
+  return bf16_channel_gradient_from(ctx, x, bf16_output_gradient(ctx, x, dy, params), channel, params);
+}
+
+ConstTensor Conv2d::input_channel_backward_bf16(const Context& ctx, ConstBf16Tensor x, ConstTensor y, ConstTensor dy,
+                                                int channel, ParamGrad param_grad) {
+  check_channel_gradient(channel);
+  const bool params = param_grad == ParamGrad::accumulate;
+  return bf16_channel_gradient_from(ctx, x, bf16_output_gradient(ctx, x, y, dy, params), channel, params);
 }
 
 }  // namespace strehl::nn

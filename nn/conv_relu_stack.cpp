@@ -38,13 +38,16 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
     Bf16Tensor t = input_bf16_.resize(ctx, x.dims);
     nchw_to_nhwc_bfloat16(ctx, x.dims, x.data, t.data);
     ConstBf16Tensor h = t;
-    for (Stage& s : stages_) {
-      s.input_bf16 = h;
-      h = s.conv->forward_bf16(ctx, h);
+    for (size_t i = 0; i + 1 < stages_.size(); ++i) {
+      stages_[i].input_bf16 = h;
+      h = stages_[i].conv->forward_bf16(ctx, h);
     }
-    Tensor out = output_fp32_.resize(ctx, h.dims);
-    bfloat16_to_float(ctx, h.dims.count(), h.data, out.data);
-    stages_.back().output = out;
+    // the last stage writes the fp32 output its readers (the heads) take, in its epilogue
+    Stage& last = stages_.back();
+    last.input_bf16 = h;
+    Tensor out = output_fp32_.resize(ctx, last.conv->output_dims(h.dims));
+    last.conv->forward_bf16(ctx, h, out);
+    last.output = out;
     return out;
   }
   if (channels_last_) {
@@ -72,10 +75,10 @@ ConstBf16Tensor ConvReluStack::backward_to_first_stage_bf16(const Context& ctx, 
   STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
                  stages_.back().output.dims.str());
-  Bf16Tensor g = output_grad_bf16_.resize(ctx, dy.dims);
-  convert_to_bfloat16(ctx, dy.dims.count(), dy.data, g.data);
-  ConstBf16Tensor h = g;
-  for (int i = int(stages_.size()) - 1; i > 0; --i)
+  if (stages_.size() == 1) return {};  // the first stage is the last: it takes dy in fp32 (below)
+  const Stage& last = stages_.back();
+  ConstBf16Tensor h = last.conv->backward_bf16(ctx, last.input_bf16, last.output, dy, InputGrad::compute, param_grad);
+  for (int i = int(stages_.size()) - 2; i > 0; --i)
     h = stages_[i].conv->backward_bf16(ctx, stages_[i].input_bf16, h, InputGrad::compute, param_grad);
   return h;
 }
@@ -83,7 +86,11 @@ ConstBf16Tensor ConvReluStack::backward_to_first_stage_bf16(const Context& ctx, 
 ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
-    const ConstBf16Tensor dx = stages_[0].conv->backward_bf16(ctx, stages_[0].input_bf16, h, input_grad, param_grad);
+    const Stage& first = stages_[0];
+    const ConstBf16Tensor dx =
+        stages_.size() == 1
+            ? first.conv->backward_bf16(ctx, first.input_bf16, first.output, dy, input_grad, param_grad)
+            : first.conv->backward_bf16(ctx, first.input_bf16, h, input_grad, param_grad);
     if (!dx.data) return {};
     Tensor staged = input_grad_nhwc_.resize(ctx, dx.dims), t = input_grad_nchw_.resize(ctx, dx.dims);
     bfloat16_to_float(ctx, dx.dims.count(), dx.data, staged.data);
@@ -103,7 +110,10 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
 ConstTensor ConvReluStack::input_channel_backward(const Context& ctx, ConstTensor dy, int channel, ParamGrad param_grad) {
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
-    return stages_[0].conv->input_channel_backward_bf16(ctx, stages_[0].input_bf16, h, channel, param_grad);
+    const Stage& first = stages_[0];
+    return stages_.size() == 1
+               ? first.conv->input_channel_backward_bf16(ctx, first.input_bf16, first.output, dy, channel, param_grad)
+               : first.conv->input_channel_backward_bf16(ctx, first.input_bf16, h, channel, param_grad);
   }
   dy = backward_to_first_stage(ctx, dy, param_grad);
   return stages_[0].conv->input_channel_backward(ctx, stages_[0].input, dy, channel, param_grad);  // 1 channel: any layout

@@ -48,6 +48,7 @@ class ConvReluStack {
   };
   // Down to the first stage's output gradient (the stages above it, in reverse).
   ConstTensor backward_to_first_stage(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
+  // bf16: down to the first stage's output gradient; empty for a one-stage stack (its stage takes dy in fp32)
   ConstBf16Tensor backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
   bool runs_bf16(Dims x) const;  // bf16, except the batches small_batch_gemm serves
   int width_;
@@ -56,7 +57,7 @@ class ConvReluStack {
   bool last_bf16_ = false;  // the last forward ran the bf16 stages
   std::vector<Stage> stages_;
   TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_, input_grad_nhwc_;
-  Bf16TensorStorage input_bf16_, output_grad_bf16_;
+  Bf16TensorStorage input_bf16_;
 };
 
 }  // namespace strehl::nn

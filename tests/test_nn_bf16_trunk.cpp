@@ -47,10 +47,13 @@ TEST(nnBf16Trunk, BiasReluAndItsGradientOnHandValues) {
   std::vector<float> y = {1.f, 1.f, -1.f, 0.f, 1.f, 1.f, 0.f, -3.5f,   // pixel 0
                           -1.f, 0.25f, 2.f, -1.f, 2.5f, -0.25f, 1.f, 0.f};  // pixel 1
   Buffer<bfloat16_bits> yb = Buffer<bfloat16_bits>::from_host(*ctx, {16}, to_bf16(y));
+  std::vector<float> y_fp32(16);  // the same epilogue writing fp32 (a trunk's last stage)
+  add_channel_bias_relu_bfloat16_to_float(*ctx, ConstBf16Tensor(yb.data(), d), bias.data(), {y_fp32.data(), d});
   add_channel_bias_relu_bfloat16(*ctx, {yb.data(), d}, bias.data());
   const std::vector<float> expected = {1.5f, 0.5f, 0.f, 1.f, 0.f, 1.25f, 0.f, 0.f,
                                        0.f, 0.f, 2.f, 0.f, 0.5f, 0.f, 1.f, 3.f};
   EXPECT_EQ(to_float(yb.download()), expected);
+  EXPECT_EQ(y_fp32, expected);
   // 1 + 2^-9 rounds to 1 in bf16: the pass rounds its fp32 sum once.
   std::vector<float> one = {1.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
   std::vector<float> tiny_bias = {0x1p-9f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
@@ -69,6 +72,13 @@ TEST(nnBf16Trunk, BiasReluAndItsGradientOnHandValues) {
   EXPECT_EQ(to_float(dz.download()), dz_expected);
   const std::vector<float> db_expected = {11.f, 12.f, 7.f, 14.f, 5.f, 16.f, 3.f, 2.f};
   EXPECT_EQ(db, db_expected);
+  // From fp32 y and dy: dy is rounded to bf16 (1 + 2^-9 to 1) where the mask passes it.
+  std::vector<float> dy_fp32 = dy, db_fp32(8, 10.f);
+  dy_fp32[0] = 1.f + 0x1p-9f;
+  Buffer<bfloat16_bits> dz_fp32(*ctx, {16});
+  relu_gradient_float_to_bfloat16(*ctx, {expected.data(), d}, {dy_fp32.data(), d}, {dz_fp32.data(), d}, db_fp32.data());
+  EXPECT_EQ(to_float(dz_fp32.download()), dz_expected);
+  EXPECT_EQ(db_fp32, db_expected);
 }
 
 TEST(nnBf16Trunk, WeightCopiesPermuteAndRound) {
@@ -159,15 +169,15 @@ std::vector<float> small_integers(int64_t n, uint32_t seed) {
   return v;
 }
 
-// A 3-stage trunk as the policy's (state channels 3 -> 8 -> 8 -> 8): output, parameter gradients and
+// A 3-stage trunk as the policy's (state channels 3 -> 8 -> 8 -> 8), or one stage: output, parameter gradients and
 // the gradient of input channel 1; weights, biases, input and output gradient small integers, or
 // xavier-uniform weights and uniform values in [-1, 1].
 struct StackRun {
   std::vector<float> y, grads, channel_grad;
 };
-StackRun run_stack(const Context& ctx, bool bf16, bool integers) {
+StackRun run_stack(const Context& ctx, bool bf16, bool integers, int stages = 3) {
   ParameterSlab slab;
-  ConvReluStackConfig config{3, 8, 3};
+  ConvReluStackConfig config{3, 8, stages};
   config.channels_last = true;
   config.bf16 = bf16;
   ConvReluStack stack(slab, "pi_list", config);
@@ -196,13 +206,15 @@ StackRun run_stack(const Context& ctx, bool bf16, bool integers) {
 TEST(nnBf16Trunk, StackFollowsFp32ToBf16Precision) {
   auto ctx = strehl::testing::cpu_context();
   // Integers: the same masks and, where no sum passes 256, the same values.
-  const StackRun bf16 = run_stack(*ctx, true, true), fp32 = run_stack(*ctx, false, true);
-  int flips = 0;
-  for (size_t i = 0; i < fp32.y.size(); ++i) flips += (bf16.y[i] > 0) != (fp32.y[i] > 0);
-  EXPECT_EQ(flips, 0);
-  EXPECT_LT(relative_l2(bf16.y, fp32.y), 4e-3);
-  EXPECT_LT(relative_l2(bf16.grads, fp32.grads), 4e-3);
-  EXPECT_LT(relative_l2(bf16.channel_grad, fp32.channel_grad), 4e-3);
+  for (int stages : {1, 3}) {
+    const StackRun bf16 = run_stack(*ctx, true, true, stages), fp32 = run_stack(*ctx, false, true, stages);
+    int flips = 0;
+    for (size_t i = 0; i < fp32.y.size(); ++i) flips += (bf16.y[i] > 0) != (fp32.y[i] > 0);
+    EXPECT_EQ(flips, 0) << stages << " stages";
+    EXPECT_LT(relative_l2(bf16.y, fp32.y), 4e-3) << stages << " stages";
+    EXPECT_LT(relative_l2(bf16.grads, fp32.grads), 4e-3) << stages << " stages";
+    EXPECT_LT(relative_l2(bf16.channel_grad, fp32.channel_grad), 4e-3) << stages << " stages";
+  }
   // Arbitrary values: the output within bf16's precision of fp32's, and rounded (the bf16 stages ran).
   const StackRun bf16_any = run_stack(*ctx, true, false), fp32_any = run_stack(*ctx, false, false);
   EXPECT_LT(relative_l2(bf16_any.y, fp32_any.y), 2e-2);
