@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -164,6 +164,23 @@ for step in $steps; do
       # (ncu-now did not finish in 400 s at build 09dd2a4: cudnnFind's trials; ncu-ours profiles our kernels only)
       [ "${NCU:-0}" = 1 ] && bash "$0" ncu-now
       (cd "$OUT" && tar czf check.tgz sac_* critical_path_* && rm -rf sac_* critical_path_*/) ;;
+    check-lean)  # check's core when device time is short (about 2.5 min): the GPU cases, bench sac TF32 / bf16
+                 # (1 and 3 agents) / TF32 with STREHL_TAP_KERNELS=1, the critical path with and without STREHL_DIRECT_CONV=1
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for m in tf32 bf16; do
+        .devbuild/strehl bench sac --set sac.math=$m --runs 100 --warmup 10 --frames 10 --out "$OUT/sac_$m" 2>&1 \
+          | grep -E "^bench|clocks|switches|SAC update|steps|frame" | sed "s/^/[$m] /"
+      done
+      .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 10 --warmup 3 --frames 20 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents] /"
+      STREHL_TAP_KERNELS=1 .devbuild/strehl bench sac --set sac.math=tf32 --runs 100 --warmup 10 --frames 5 2>&1 \
+        | grep -E "SAC update" | sed "s/^/[tf32, STREHL_TAP_KERNELS=1] /"
+      for d in 0 1; do
+        STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
+          | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /"
+      done
+      unset STREHL_CACHE
+      (cd "$OUT" && tar czf check.tgz sac_* && rm -rf sac_*) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -12
       export STREHL_CACHE="$PWD/.devstate/cache"
