@@ -134,6 +134,25 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   EXPECT_NE(diverging.output.find("non-finite loss"), std::string::npos) << diverging.output;
 }
 
+// sac.math: bf16 through the command line: the mixed-precision trunks train (finite losses, updates
+// counted) and a width they cannot take is refused with the keys named.
+TEST(SacTraining, CommandLineTrainsInMixedPrecision) {
+  const std::string out = ::testing::TempDir() + "/strehl_train_rl_bf16";
+  std::filesystem::remove_all(out);
+  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
+                            ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
+                            "--set loop.window_frames=20 --set sac.math=bf16 ";
+  auto train = testing::run_strehl("train-rl " + small + "--set sac.hidden=8 --frames 40 --out " + out + "/a");
+  ASSERT_EQ(train.code, 0) << train.output;
+  const std::string metrics = testing::read_text(out + "/a/metrics.csv");
+  EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 1 + 2);  // 2 windows x 1 agent
+  EXPECT_EQ(metrics.find("nan"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find(",20,0,none"), std::string::npos) << metrics;  // 20 updates by frame 40
+  auto odd = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --frames 20 --out " + out + "/b");
+  EXPECT_NE(odd.code, 0);
+  EXPECT_NE(odd.output.find("sac.hidden"), std::string::npos) << odd.output;
+}
+
 // Experiment 7 through the API (r0 0.12 -> 0.16 after 30 of 60 frames): one agent, its baseline and
 // one scratch agent. Before the change the scratch env runs the integrator alone, bit for bit its
 // baseline, with no updates and an empty ring; explore_always keeps the agent sampling past
