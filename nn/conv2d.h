@@ -109,8 +109,9 @@ class Conv2d {
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
   // The weight gradient (accumulated, when `params`) and dx (when given) of the gradient dz behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
-  // The gradient of input `channel` from dz behind the ReLU (fp32, as stored): a tap convolution.
+  // input_channel_backward's checks of `channel` and the layer's shape
   void check_channel_gradient(int channel) const;
+  // The gradient of input `channel` from dz behind the ReLU (fp32, as stored): a tap convolution.
   ConstTensor channel_input_gradient(const Context& ctx, Dims x, ConstTensor dz, int channel);
   // bf16 (conv2d_bf16.cpp): the checks; the KRSC bfloat16 weights (GPU); the CPU's rounded fp32 KCRS
   // weights; backward_bf16's products behind the ReLU.
