@@ -16,8 +16,8 @@ constexpr int kMaxTaps = 9;  // 3 x 3 kernels and smaller
 constexpr int kMaxStagedChannels = 1024;  // the weights staged in shared memory: at most 36 KiB
 
 // STREHL_TAP_KERNELS=1: our kernels run the three NHWC products; by default cuBLAS does (env_switch.h).
-// Off by default: their first version made the TF32 update slower on the H100, the second is not yet
-// timed (profiling/results/sac_speed.md section 9).
+// Off by default: on the H100 both versions made the TF32 update slower (11.48 and 11.16 ms against
+// cuBLAS's 10.3; profiling/results/sac_speed.md sections 9 and 10).
 bool own_tap_kernels() {
   static const bool on = env_switch(kTapKernels);
   return on;

@@ -9,7 +9,7 @@
 // w is PyTorch's 1 x C x k x k weight. Strict fp32 on both backends (cuBLAS / Eigen).
 // channels_last: x and dx stored NHWC; then T and S are (n h w) x taps column-major and each
 // product is one GEMM over the whole batch (dw accumulates in it directly, no partials). On the GPU
-// with STREHL_TAP_KERNELS=1 (not yet the default: env_switch.h), with channels a multiple of 4 and at
+// with STREHL_TAP_KERNELS=1 (off by default, measured slower: env_switch.h), with channels a multiple of 4 and at
 // most 3 x 3 taps, our kernels run the three products instead
 // (cuBLAS streamed the 105 MB activation at 1.4 TB/s or less): four channels a thread, 16-byte
 // loads, shuffles for T, and for dw fixed blocks of rows summed in order (deterministic).
