@@ -5,7 +5,7 @@
 namespace strehl::nn {
 
 ConvReluStack::ConvReluStack(ParameterSlab& slab, const std::string& prefix, const ConvReluStackConfig& config)
-    : width_(config.width), channels_last_(config.channels_last), config_(config) {
+    : config_(config) {
   const ConvReluStackConfig& k = config;
   STREHL_REQUIRE(k.count >= 1 && k.width >= 1 && k.in_channels >= 1, "conv stack '", prefix, "': ", k.count,
                  " stages of width ", k.width, " on ", k.in_channels, " channels; all must be >= 1");
@@ -50,7 +50,7 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
     last.output = out;
     return out;
   }
-  if (channels_last_) {
+  if (config_.channels_last) {
     Tensor t = input_nhwc_.resize(ctx, x.dims);
     nchw_to_nhwc(ctx, x.dims, x.data, t.data);
     x = t;
@@ -99,7 +99,7 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
   }
   dy = backward_to_first_stage(ctx, dy, param_grad);
   dy = stages_[0].conv->backward(ctx, stages_[0].input, dy, input_grad, param_grad);
-  if (channels_last_ && dy.data) {
+  if (config_.channels_last && dy.data) {
     Tensor t = input_grad_nchw_.resize(ctx, dy.dims);
     nhwc_to_nchw(ctx, dy.dims, dy.data, t.data);
     dy = t;

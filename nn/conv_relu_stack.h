@@ -37,7 +37,7 @@ class ConvReluStack {
   // channel (Conv2d::input_channel_backward).
   ConstTensor input_channel_backward(const Context& ctx, ConstTensor dy, int channel,
                                      ParamGrad param_grad = ParamGrad::accumulate);
-  int width() const { return width_; }
+  int width() const { return config_.width; }
   std::vector<const Conv2d*> convolutions() const;
 
  private:
@@ -51,8 +51,6 @@ class ConvReluStack {
   // bf16: down to the first stage's output gradient; empty for a one-stage stack (its stage takes dy in fp32)
   ConstBf16Tensor backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
   bool runs_bf16(Dims x) const;  // bf16, except the batches small_batch_gemm serves
-  int width_;
-  bool channels_last_;
   ConvReluStackConfig config_;
   bool last_bf16_ = false;  // the last forward ran the bf16 stages
   std::vector<Stage> stages_;
