@@ -101,14 +101,18 @@ class Conv2d {
   // NCHW, im2col (of input(x)) + GEMM, CPU or GPU; fp32 weights other than the slab's may be given
   void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {},
                     const float* weight = nullptr);
-  // NCHW; dw, dx nullable; weight as gemm_forward's
-  void cpu_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx,
+  // NCHW, im2col + GEMM, CPU or GPU; dw, dx nullable; weight as gemm_forward's
+  void gemm_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx,
                     const float* weight = nullptr);
   // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
   // accumulates the bias gradient (on the GPU in the ReLU's pass).
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
   // The weight gradient (accumulated, when `params`) and dx (when given) of the gradient dz behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
+  // GPU: this layer's weight gradient by im2col + one cuBLAS GEMM instead of cuDNN (strict fp32 NCHW
+  // layers of few input channels, the SAC trunks' first stages: kGemmFilterGradient)
+  bool gemm_filter_gradient(const Context& ctx) const;
+  static constexpr int kGemmFilterRows = 128;  // in_channels x k x k at most (the first stages: 90 and 99)
   // input_channel_backward's checks of `channel` and the layer's shape
   void check_channel_gradient(int channel) const;
   // The gradient of input `channel` from dz behind the ReLU (fp32, as stored): a tap convolution.

@@ -93,7 +93,7 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
       ctx.fill_zero(dw.data, sizeof(float) * weights);
     }
     if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
-    cpu_backward(ctx, xc, zc, dw.data, dxc.data, rounded_weight(ctx));
+    gemm_backward(ctx, xc, zc, dw.data, dxc.data, rounded_weight(ctx));
     // cuDNN writes the weight gradient and dx in bf16: round them here too
     if (params) kcrs_to_krsc_bfloat16(ctx, K, C, k, k, dw.data, dw_krsc);
     if (dx.data) nchw_to_nhwc_bfloat16(ctx, x.dims, dxc.data, dx.data);

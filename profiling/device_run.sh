@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [gemm-filter] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -89,6 +89,15 @@ for step in $steps; do
         | grep -v ETA | tail -20
       rm -rf "$OUT/cache" "$OUT/rl/agents"
       tar czf "$OUT/rl-smoke.tgz" -C "$OUT" rl && rm -rf "$OUT/rl" ;;
+    bf16-cost)  # sac.math bf16 against tf32 in closed loop: the same seeds and turbulence, linear z (no U-Net to train), about 5 min
+      for m in tf32 bf16; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear \
+          --seeds ${SEEDS:-2} --baseline --frames ${RL_FRAMES:-8000} --set sac.explore_frames=${RL_EXPLORE:-4000} \
+          --set sac.math=$m --out "$OUT/bf16cost/$m" 2>&1 | grep -v ETA | tail -4
+        rm -rf "$OUT/bf16cost/$m/agents"
+      done
+      python3 profiling/rl_table.py "TF32=$OUT/bf16cost/tf32/metrics.csv" "bf16=$OUT/bf16cost/bf16/metrics.csv" \
+        | tee "$OUT/bf16cost/table.md" ;;
     rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh); the U-Net stays in .devstate for later calls
       m=${step#rl-m}
       UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
@@ -129,6 +138,14 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
+    gemm-filter)  # the first stages' strict fp32 filter gradient on im2col + cuBLAS (STREHL_GEMM_FILTER_GRAD=1):
+                  # its GPU cases, then bench sac fp32 with the switch off and on, same binary (about 1.5 min)
+      STREHL_GEMM_FILTER_GRAD=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity.*:SacParity.*:SacTrainingGpu.*' 2>&1 \
+        | tee "$OUT/gemm_filter_tests.log" | tail -4
+      for v in 0 1; do
+        STREHL_GEMM_FILTER_GRAD=$v STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=fp32 --runs 200 \
+          --warmup 20 --frames 20 2>&1 | grep -E "SAC update|frame" | sed "s/^/[fp32, STREHL_GEMM_FILTER_GRAD=$v] /" | tee -a "$OUT/gemm_filter.log"
+      done ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
     ncu-bf16)  # per-kernel times of one SAC update, bf16 then TF32 (heuristic cuDNN algorithms: no cudnnFind trials,
