@@ -25,21 +25,7 @@ struct ConstBf16Tensor {
 };
 
 // Owning storage of one bf16 activation, regrown only when the shape grows (as TensorStorage).
-class Bf16TensorStorage {
- public:
-  Bf16Tensor resize(const Context& ctx, Dims dims) {
-    if (storage_.empty() || storage_.size() < dims.count()) storage_ = Buffer<bfloat16_bits>(ctx, {dims.count()});
-    dims_ = dims;
-    return view();
-  }
-  Bf16Tensor view() { return {storage_.data(), dims_}; }
-  ConstBf16Tensor view() const { return {storage_.data(), dims_}; }
-  const Dims& dims() const { return dims_; }
-
- private:
-  Buffer<bfloat16_bits> storage_;
-  Dims dims_;
-};
+using Bf16TensorStorage = BasicTensorStorage<bfloat16_bits, Bf16Tensor, ConstBf16Tensor>;
 
 // d: the logical shape. in NCHW float -> out NHWC bfloat16 (the trunk's input).
 void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16_bits* out);

@@ -32,21 +32,25 @@ struct Tensor {
   operator ConstTensor() const { return {data, dims}; }
 };
 
-// Owning storage for one activation (or gradient) of a layer.
-class TensorStorage {
+// Owning storage for one activation (or gradient) of a layer, of element type T with its view types
+// (float: Tensor / ConstTensor; nn/bf16_activations.h: the bfloat16 ones).
+template <class T, class View, class ConstView>
+class BasicTensorStorage {
  public:
-  Tensor resize(const Context& ctx, Dims dims) {
-    if (storage_.empty() || storage_.size() < dims.count()) storage_ = Buffer<float>(ctx, {dims.count()});
+  View resize(const Context& ctx, Dims dims) {
+    if (storage_.empty() || storage_.size() < dims.count()) storage_ = Buffer<T>(ctx, {dims.count()});
     dims_ = dims;
     return view();
   }
-  Tensor view() { return {storage_.data(), dims_}; }
-  ConstTensor view() const { return {storage_.data(), dims_}; }
+  View view() { return {storage_.data(), dims_}; }
+  ConstView view() const { return {storage_.data(), dims_}; }
   const Dims& dims() const { return dims_; }
 
  private:
-  Buffer<float> storage_;
+  Buffer<T> storage_;
   Dims dims_;
 };
+
+using TensorStorage = BasicTensorStorage<float, Tensor, ConstTensor>;
 
 }  // namespace strehl::nn
