@@ -46,10 +46,12 @@ void bench_sac(const BenchSacOptions& o) {
   const SacBatch batch{states.data(), actions.data(), rewards.data(), next.data(), B};
   DeviceTimer timer(ctx);
   for (int i = 0; i < warmup; ++i) agent.update(batch);
-  std::vector<double> update_ms;
+  std::vector<double> update_ms, enqueue_ms;
   for (int i = 0; i < runs; ++i) {
     timer.start();
+    const auto host_start = std::chrono::steady_clock::now();
     agent.update(batch);
+    enqueue_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - host_start).count());
     update_ms.push_back(timer.stop_ms());
   }
   const Summary update = summarise(update_ms);
@@ -59,6 +61,9 @@ void bench_sac(const BenchSacOptions& o) {
     std::printf("  clocks: %s\n  switches: %s\n", describe_gpu_clocks(ctx.device()).c_str(), describe_env_switches().c_str());
   std::printf("  SAC update, batch %d: median %.3f ms, mean %.3f, std %.3f, p99 %.3f ms (%d runs after %d)\n", B,
               update.median, update.mean, update.std, update.p99, runs, warmup);
+  // The host's time to enqueue it (launches and library calls, no waiting): near the update's own
+  // time, the host is what limits it, and a CUDA graph of the update is the cure.
+  if (gpu) std::printf("  host enqueue of one update: median %.3f ms\n", summarise(enqueue_ms).median);
 
   // Where the update's time goes: each of its four steps timed on its own (same order, so the state
   // each step sees is the one it sees inside update()).

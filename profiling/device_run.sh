@@ -142,9 +142,11 @@ for step in $steps; do
                   # its GPU cases, then bench sac fp32 with the switch off and on, same binary (about 1.5 min)
       STREHL_GEMM_FILTER_GRAD=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity.*:SacParity.*:SacTrainingGpu.*' 2>&1 \
         | tee "$OUT/gemm_filter_tests.log" | tail -4
-      for v in 0 1; do
-        STREHL_GEMM_FILTER_GRAD=$v STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=fp32 --runs 200 \
-          --warmup 20 --frames 20 2>&1 | grep -E "SAC update|frame" | sed "s/^/[fp32, STREHL_GEMM_FILTER_GRAD=$v] /" | tee -a "$OUT/gemm_filter.log"
+      for spec in "fp32 0" "fp32 1" "bf16 0" "tf32 0"; do  # (bf16 and TF32: the host's enqueue time beside the update's)
+        set -- $spec
+        STREHL_GEMM_FILTER_GRAD=$2 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$1 --runs 200 \
+          --warmup 20 --frames 20 2>&1 | grep -E "SAC update|enqueue|frame" | sed "s/^/[$1, STREHL_GEMM_FILTER_GRAD=$2] /" \
+          | tee -a "$OUT/gemm_filter.log"
       done ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
