@@ -41,20 +41,38 @@ void fill_tensor(const Context& ctx, float* out, int64_t n, Initialiser init, do
 }
 
 // PyTorch's torch.optim.Adam (foreach=False): the moments, then p -= lr/bc1 * m / (sqrt(v)/sqrt(bc2) + eps).
-// Scalars rounded to float from double on the host (in float, 1 - 0.999f is 1.3e-5 off 0.001).
+// Scalars rounded to float from double (in float, 1 - 0.999f is 1.3e-5 off 0.001).
 struct AdamScalars {
   float beta1, beta2, one_minus_beta1, one_minus_beta2, epsilon, weight_decay, step_size, bias_correction2_sqrt;
 };
+constexpr int kAdamScalarFloats = int(sizeof(AdamScalars) / sizeof(float));
+
+// Step t's scalars, the same code on the host and on the device.
+STREHL_HD inline AdamScalars adam_scalars(const AdamConfig& config, int64_t t) {
+  const double beta1 = config.beta1, beta2 = config.beta2;
+  const double bias_correction1 = 1.0 - ::pow(beta1, double(t));
+  const double bias_correction2 = 1.0 - ::pow(beta2, double(t));
+  return {float(beta1), float(beta2), float(1.0 - beta1), float(1.0 - beta2), float(config.epsilon),
+          float(config.weight_decay), float(config.learning_rate / bias_correction1), float(::sqrt(bias_correction2))};
+}
+
+STREHL_HD inline void adam_element(int64_t i, float* value, const float* grad, float* m, float* v, const AdamScalars& c) {
+  float g = grad[i] + c.weight_decay * value[i];
+  float mi = c.beta1 * m[i] + c.one_minus_beta1 * g;
+  float vi = c.beta2 * v[i] + c.one_minus_beta2 * g * g;
+  m[i] = mi;
+  v[i] = vi;
+  value[i] -= c.step_size * mi / (sqrtf(vi) / c.bias_correction2_sqrt + c.epsilon);
+}
 
 void adam_update(const Context& ctx, int64_t n, float* value, const float* grad, float* m, float* v, AdamScalars c) {
-  for_each(ctx, n, [=] STREHL_HD(int64_t i) {
-    float g = grad[i] + c.weight_decay * value[i];
-    float mi = c.beta1 * m[i] + c.one_minus_beta1 * g;
-    float vi = c.beta2 * v[i] + c.one_minus_beta2 * g * g;
-    m[i] = mi;
-    v[i] = vi;
-    value[i] -= c.step_size * mi / (sqrtf(vi) / c.bias_correction2_sqrt + c.epsilon);
-  });
+  for_each(ctx, n, [=] STREHL_HD(int64_t i) { adam_element(i, value, grad, m, v, c); });
+}
+
+// The same with the scalars read from device memory (written by the step's first kernel).
+void adam_update(const Context& ctx, int64_t n, float* value, const float* grad, float* m, float* v,
+                 const AdamScalars* scalars) {
+  for_each(ctx, n, [=] STREHL_HD(int64_t i) { adam_element(i, value, grad, m, v, *scalars); });
 }
 
 }  // namespace
@@ -86,6 +104,8 @@ int ParameterSlab::find(const std::string& name) const {
 void ParameterSlab::allocate(const Context& ctx) {
   STREHL_REQUIRE(!allocated(), "the parameter slab is allocated already");
   storage_ = Buffer<float>::zeros(ctx, {4 * parameter_count_ + state_count_ + 1});
+  device_step_ = Buffer<int64_t>::zeros(ctx, {1});
+  device_scalars_ = Buffer<float>::zeros(ctx, {kAdamScalarFloats});
 }
 
 float* ParameterSlab::field(int index) {
@@ -124,13 +144,20 @@ void ParameterSlab::zero_grad() { context().fill_zero(grads(), std::size_t(param
 
 void ParameterSlab::adam_step(const AdamConfig& config, int64_t step) {
   STREHL_REQUIRE(step >= 1, "Adam step counts from 1, got ", step);
-  const double beta1 = config.beta1, beta2 = config.beta2;
-  const double bias_correction1 = 1.0 - std::pow(beta1, double(step));
-  const double bias_correction2 = 1.0 - std::pow(beta2, double(step));
-  AdamScalars c{float(beta1), float(beta2), float(1.0 - beta1), float(1.0 - beta2), float(config.epsilon),
-                float(config.weight_decay), float(config.learning_rate / bias_correction1),
-                float(std::sqrt(bias_correction2))};
-  adam_update(context(), parameter_count_, values(), grads(), adam_m(), adam_v(), c);
+  adam_update(context(), parameter_count_, values(), grads(), adam_m(), adam_v(), adam_scalars(config, step));
+}
+
+void ParameterSlab::adam_step(const AdamConfig& config) {
+  STREHL_REQUIRE(allocated(), "Adam step on a parameter slab that is not allocated");
+  int64_t* step = device_step_.data();
+  auto* scalars = reinterpret_cast<AdamScalars*>(device_scalars_.data());
+  for_each(context(), 1, [=] STREHL_HD(int64_t) { scalars[0] = adam_scalars(config, ++step[0]); });
+  adam_update(context(), parameter_count_, values(), grads(), adam_m(), adam_v(), scalars);
+}
+
+void ParameterSlab::set_adam_step(int64_t step) {
+  STREHL_REQUIRE(allocated() && step >= 0, "Adam step count ", step, " (must be >= 0, on an allocated slab)");
+  context().copy_to_device(device_step_.data(), &step, sizeof(step));
 }
 
 }  // namespace strehl::nn

@@ -71,6 +71,11 @@ class ParameterSlab {
   void zero_grad();
   // One Adam step over every trainable value (PyTorch's rule); `step` counts from 1.
   void adam_step(const AdamConfig& config, int64_t step);
+  // The same with the step count kept on the device and advanced by the step itself, so that a CUDA
+  // graph replays it unchanged (the SAC update). The count starts at 0; set_adam_step() sets it (a
+  // loaded checkpoint's count, or 0 on a reset).
+  void adam_step(const AdamConfig& config);
+  void set_adam_step(int64_t step);
 
  private:
   float* field(int index);
@@ -78,6 +83,8 @@ class ParameterSlab {
   std::vector<SlabTensor> tensors_;
   int64_t parameter_count_ = 0, state_count_ = 0;
   Buffer<float> storage_;
+  Buffer<int64_t> device_step_;   // adam_step(config)'s count
+  Buffer<float> device_scalars_;  // its step's scalars (AdamScalars), written on the device
 };
 
 }  // namespace strehl::nn

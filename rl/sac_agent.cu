@@ -4,6 +4,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/core/env_switch.h"
 #include "engine/core/nvtx_range.h"
 #include "kernels/counter.h"
 #include "kernels/launch.h"
@@ -32,7 +33,7 @@ SacConfig sac_agent_config(const SacConfigSection& s, uint32_t seed) {
 }
 
 SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, const float* mask)
-    : ctx_(ctx), config_(config), grid_px_(grid_px) {
+    : ctx_(ctx), config_(config), grid_px_(grid_px), update_graph_(ctx) {
   STREHL_REQUIRE(grid_px >= 1 && mask, "SAC agent: grid of ", grid_px, " px (must be >= 1) and a mask are needed");
   STREHL_REQUIRE(config.gamma >= 0 && config.gamma <= 1, "SAC agent: gamma = ", config.gamma, " must be in [0, 1]");
   STREHL_REQUIRE(config.tau >= 0 && config.tau <= 1, "SAC agent: tau = ", config.tau, " must be in [0, 1]");
@@ -77,6 +78,7 @@ SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, con
   }
   noise_step_ = Buffer<uint64_t>::zeros(ctx, {1});
   losses_ = Buffer<float>::zeros(ctx, {kSacLossCount});
+  if (!env_switch(kSacUpdateGraph)) update_graph_.set_enabled(false);
 }
 
 nn::PolicyNoise SacAgent::noise() const { return {config_.seed, 0, noise_step_.data()}; }
@@ -99,14 +101,46 @@ void SacAgent::act(nn::ConstTensor state, bool deterministic, float* action) {
 
 void SacAgent::update(const SacBatch& batch) {
   NvtxRange range("sac update");
-  critic_step(batch);
-  actor_step(batch);
-  alpha_step();
-  target_step();
+  check_batch(batch);
+  const SacBatch& g = graph_batch_;
+  if (batch.states != g.states || batch.actions != g.actions || batch.rewards != g.rewards ||
+      batch.next_states != g.next_states || batch.size != g.size) {  // another batch: capture again
+    update_graph_.reset();
+    graph_batch_ = batch;
+  }
+  update_graph_.run(nullptr, nullptr, [&] {
+    enqueue_critic_step(batch);
+    enqueue_actor_step(batch);
+    enqueue_alpha_step(batch.size);
+    target_step();
+  });
+  ++critic_steps_;
+  ++actor_steps_;
+  ++alpha_steps_;
+  log_prob_batch_ = 0;
 }
 
 void SacAgent::critic_step(const SacBatch& batch) {
   check_batch(batch);
+  enqueue_critic_step(batch);
+  ++critic_steps_;
+}
+
+void SacAgent::actor_step(const SacBatch& batch) {
+  check_batch(batch);
+  enqueue_actor_step(batch);
+  ++actor_steps_;
+  log_prob_batch_ = batch.size;
+}
+
+void SacAgent::alpha_step() {
+  STREHL_REQUIRE(log_prob_batch_ > 0, "SAC alpha step: no actor step since the last alpha step");
+  enqueue_alpha_step(log_prob_batch_);
+  ++alpha_steps_;
+  log_prob_batch_ = 0;
+}
+
+void SacAgent::enqueue_critic_step(const SacBatch& batch) {
   const int G = grid_px_;
   const nn::Dims sd{batch.size, config_.state_channels, G, G}, md{batch.size, 1, G, G};
   nn::GaussianPolicy::Sample next = policy_->sample(ctx_, {batch.next_states, sd}, noise());
@@ -122,12 +156,11 @@ void SacAgent::critic_step(const SacBatch& batch) {
   nn::mse_loss(ctx_, q.q1, y, losses + sac_loss_q1, g1.data);
   nn::mse_loss(ctx_, q.q2, y, losses + sac_loss_q2, g2.data);
   critic_->backward(ctx_, g1, g2, nn::InputGrad::skip);
-  critic_slab_.adam_step(critic_adam_, ++critic_steps_);
+  critic_slab_.adam_step(critic_adam_);
   sum_critic_losses(ctx_, losses);
 }
 
-void SacAgent::actor_step(const SacBatch& batch) {
-  check_batch(batch);
+void SacAgent::enqueue_actor_step(const SacBatch& batch) {
   const int G = grid_px_, B = batch.size;
   const nn::Dims sd{B, config_.state_channels, G, G}, md{B, 1, G, G};
   nn::GaussianPolicy::Sample a = policy_->sample(ctx_, {batch.states, sd}, noise());
@@ -140,21 +173,18 @@ void SacAgent::actor_step(const SacBatch& batch) {
   segmented_sum(ctx_, terms.data, 1, md.count(), losses_.data() + sac_loss_actor);
   nn::Tensor sums = log_prob_sums_.resize(ctx_, {B, 1, 1, 1});
   segmented_sum(ctx_, a.log_prob.data, B, md.plane(), sums.data);
-  log_prob_batch_ = B;
   policy_slab_.zero_grad();
   // Through the critics to the action only: their weights are not the actor's to change.
   nn::ConstTensor action_grad = critic_->backward(ctx_, g1, g2, nn::InputGrad::compute, nn::ParamGrad::skip);
   policy_->backward(ctx_, action_grad, log_prob_grad);
-  policy_slab_.adam_step(actor_adam_, ++actor_steps_);
+  policy_slab_.adam_step(actor_adam_);
 }
 
-void SacAgent::alpha_step() {
-  STREHL_REQUIRE(log_prob_batch_ > 0, "SAC alpha step: no actor step since the last alpha step");
-  sac_alpha_loss(ctx_, log_prob_batch_, log_prob_sums_.view().data, log_alpha(), float(target_entropy_),
+void SacAgent::enqueue_alpha_step(int batch) {
+  sac_alpha_loss(ctx_, batch, log_prob_sums_.view().data, log_alpha(), float(target_entropy_),
                  losses_.data() + sac_loss_alpha, alpha_slab_.grad(log_alpha_));
-  alpha_slab_.adam_step(alpha_adam_, ++alpha_steps_);
+  alpha_slab_.adam_step(alpha_adam_);
   exp_log_alpha(ctx_, log_alpha(), losses_.data() + sac_alpha_value);
-  log_prob_batch_ = 0;
 }
 
 void SacAgent::target_step() {
@@ -168,6 +198,13 @@ void SacAgent::reset_optimisers() {
     ctx_.fill_zero(slab->adam_v(), bytes);
   }
   actor_steps_ = critic_steps_ = alpha_steps_ = 0;
+  sync_adam_steps();
+}
+
+void SacAgent::sync_adam_steps() {
+  policy_slab_.set_adam_step(actor_steps_);
+  critic_slab_.set_adam_step(critic_steps_);
+  alpha_slab_.set_adam_step(alpha_steps_);
 }
 
 SacLosses SacAgent::read_losses() const {

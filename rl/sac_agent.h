@@ -24,6 +24,7 @@
 
 #include "engine/config/system_config.h"
 #include "engine/core/buffer.h"
+#include "engine/core/cuda_graph.h"
 #include "nn/sac_critic.h"
 #include "nn/sac_policy.h"
 
@@ -74,7 +75,8 @@ class SacAgent {
   // state: n x C x G x G -> action (n x G x G, device): the sample (advancing the noise counter), or
   // tanh(mean) x mask when deterministic.
   void act(nn::ConstTensor state, bool deterministic, float* action);
-  // The four steps below, in order.
+  // The four steps below, in order. With kSacUpdateGraph (env_switch.h) on the GPU, replayed as one
+  // CUDA graph from the third update on (same results: the steps only enqueue device work).
   void update(const SacBatch& batch);
   void critic_step(const SacBatch& batch);
   void actor_step(const SacBatch& batch);
@@ -112,6 +114,13 @@ class SacAgent {
  private:
   nn::PolicyNoise noise() const;
   void check_batch(const SacBatch& batch) const;
+  // The steps' device work, no host state changed (the Adam counts advance on the device): what
+  // the update's graph captures. The public steps add their host bookkeeping.
+  void enqueue_critic_step(const SacBatch& batch);
+  void enqueue_actor_step(const SacBatch& batch);
+  void enqueue_alpha_step(int batch);
+  // Sets the slabs' device Adam counts from the host ones (after load() and reset_optimisers()).
+  void sync_adam_steps();
   const Context& ctx_;
   SacConfig config_;
   int grid_px_;
@@ -126,6 +135,8 @@ class SacAgent {
   Buffer<float> losses_;         // kSacLossCount
   nn::TensorStorage td_target_, q1_grad_, q2_grad_, log_prob_grad_, actor_terms_, log_prob_sums_;
   int log_prob_batch_ = 0;  // batch of the last actor_step (0: none since the last alpha_step)
+  CudaGraph update_graph_;
+  SacBatch graph_batch_{};  // the batch the graph was captured for
 };
 
 // The kernels (public: tested on hand-worked values; CUDA device lambdas need named enclosing functions).

@@ -112,6 +112,7 @@ void SacAgent::load(const std::string& path) {
   actor_steps_ = int64_t(counter_values[0]);
   critic_steps_ = int64_t(counter_values[1]);
   alpha_steps_ = int64_t(counter_values[2]);
+  sync_adam_steps();
   const uint64_t noise_step = uint64_t(counter_values[3]);
   ctx_.copy_to_device(noise_step_.data(), &noise_step, sizeof(noise_step));
   log_prob_batch_ = 0;

@@ -87,6 +87,45 @@ TEST(nnTraining, AdamMatchesTheHandWorkedPyTorchExample) {
   EXPECT_NEAR(decayed.adam_m()[0], 0.1, 1e-7);
 }
 
+// adam_step(config) keeps the count on the device: the same values as counting on the host, from
+// set_adam_step's count on.
+TEST(nnTraining, AdamWithTheStepCountOnTheDevice) {
+  auto ctx = strehl::testing::cpu_context();
+  ParameterSlab host, device;
+  for (ParameterSlab* s : {&host, &device}) {
+    s->add_parameter("p", {3}, Initialiser::constant(1.f));
+    s->allocate(*ctx);
+    s->initialise(0);
+  }
+  AdamConfig config;
+  config.learning_rate = 0.1;
+  const float grads[4] = {0.5f, -1.f, 2.f, 0.25f};
+  int64_t host_step = 0;
+  for (int t = 0; t < 4; ++t) {
+    if (t == 2) {  // a count set from outside (a loaded checkpoint's): both go on from step 6
+      device.set_adam_step(5);
+      host_step = 5;
+    }
+    for (ParameterSlab* s : {&host, &device})
+      for (int i = 0; i < 3; ++i) s->grads()[i] = grads[t] * float(i + 1);
+    host.adam_step(config, ++host_step);
+    device.adam_step(config);
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(device.values()[i], host.values()[i]) << "step " << host_step << ", value " << i;
+  }
+  device.set_adam_step(0);  // a reset: the next step is step 1 again (bias corrections of t = 1)
+  ParameterSlab fresh;
+  fresh.add_parameter("p", {3}, Initialiser::constant(1.f));
+  fresh.allocate(*ctx);
+  fresh.initialise(0);
+  for (int i = 0; i < 3; ++i) device.values()[i] = 1.f, device.adam_m()[i] = device.adam_v()[i] = 0.f;
+  for (ParameterSlab* s : {&device, &fresh})
+    for (int i = 0; i < 3; ++i) s->grads()[i] = 0.5f;
+  device.adam_step(config);
+  fresh.adam_step(config, 1);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(device.values()[i], fresh.values()[i]);
+  EXPECT_THROW(device.set_adam_step(-1), Error);
+}
+
 TEST(nnTraining, MseLossAndGradient) {
   auto ctx = strehl::testing::cpu_context();
   std::vector<float> p = {1.f, 2.f, -1.f, 0.5f}, y = {0.f, 2.5f, -1.f, 1.5f};

@@ -7,6 +7,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <tuple>
 
@@ -624,6 +625,42 @@ TEST(SacParity, Bf16TwoUpdatesAndActions) {
   for (int k = 0; k < 4; ++k) {
     std::vector<float> x(g.slabs[k].begin(), g.slabs[k].end()), y(c.slabs[k].begin(), c.slabs[k].end());
     EXPECT_LT(testing::relative_l2(x, y), 1e-3) << "slab " << k;
+  }
+}
+
+// The update replayed as a CUDA graph (STREHL_SAC_GRAPH=1) gives the eager update's bits: new batch
+// contents in the same buffers, acts between the updates, the Adam counts advancing on the device.
+TEST(SacParity, GraphedUpdatesGiveTheEagerBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  for (bool last : {false, true}) {
+    SacConfig config = tiny_config();
+    config.channels_last = last;
+    setenv("STREHL_SAC_GRAPH", "1", 1);
+    TestAgent graphed(*gpu, config);
+    setenv("STREHL_SAC_GRAPH", "0", 1);
+    TestAgent eager(*gpu, config);
+    unsetenv("STREHL_SAC_GRAPH");
+    DeviceBatch batch(*gpu, random_batch(4, 60));
+    const nn::Dims one{1, kSacChannels, kSacGrid, kSacGrid};
+    Buffer<float> action(*gpu, {kPlane});
+    for (int u = 0; u < 5; ++u) {
+      const HostBatch next = random_batch(4, 61 + u);
+      gpu->copy_to_device(batch.states.data(), next.states.data(), sizeof(float) * next.states.size());
+      gpu->copy_to_device(batch.rewards.data(), next.rewards.data(), sizeof(float) * next.rewards.size());
+      for (TestAgent* t : {&graphed, &eager}) {
+        t->agent.update(batch.view());
+        t->agent.act({batch.states.data(), one}, false, action.data());
+      }
+    }
+    const std::string layout = last ? "nhwc" : "nchw";
+    for (auto slab : {&SacAgent::policy_slab, &SacAgent::critic_slab, &SacAgent::target_slab, &SacAgent::alpha_slab})
+      EXPECT_EQ(weights_of((graphed.agent.*slab)(), true), weights_of((eager.agent.*slab)(), true)) << layout;
+    const SacLosses a = graphed.agent.read_losses(), b = eager.agent.read_losses();
+    EXPECT_EQ(a.critic, b.critic) << layout;
+    EXPECT_EQ(a.actor, b.actor) << layout;
+    EXPECT_EQ(a.alpha, b.alpha) << layout;
+    EXPECT_EQ(graphed.agent.updates(), 5) << layout;
+    EXPECT_EQ(graphed.agent.read_noise_step(), eager.agent.read_noise_step()) << layout;
   }
 }
 

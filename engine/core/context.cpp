@@ -155,6 +155,7 @@ void* Context::scratch(std::size_t bytes) const {
     release(scratch_);
     scratch_ = allocate(bytes);
     scratch_bytes_ = bytes;
+    ++scratch_generation_;
   }
   return scratch_;
 }

@@ -3,6 +3,7 @@
 // Handles are opaque here so that plain C++ translation units need no CUDA headers.
 #pragma once
 #include <cstddef>
+#include <cstdint>
 
 #include "engine/core/device.h"
 
@@ -41,6 +42,9 @@ class Context {
   // Scratch of at least `bytes`, valid until the next scratch() call. Stream-ordered reuse is safe
   // because every user enqueues on this context's stream.
   void* scratch(std::size_t bytes) const;
+  // Counts the scratch block's reallocations: a CUDA graph captured before the last one holds
+  // pointers into a freed block (CudaGraph recaptures when this changes).
+  uint64_t scratch_generation() const { return scratch_generation_; }
 
  private:
   Device device_;
@@ -50,6 +54,7 @@ class Context {
   mutable void* event_ = nullptr;  // cudaEvent_t recorded when another context waits for this one
   mutable void* scratch_ = nullptr;
   mutable std::size_t scratch_bytes_ = 0;
+  mutable uint64_t scratch_generation_ = 0;
 };
 
 }  // namespace strehl

@@ -25,7 +25,7 @@ void CudaGraph::run(const void* key_a, const void* key_b, const std::function<vo
     return;
   }
 #ifdef STREHL_WITH_CUDA
-  if (exec_ && (key_a != key_a_ || key_b != key_b_)) reset();
+  if (exec_ && (key_a != key_a_ || key_b != key_b_ || ctx_.scratch_generation() != scratch_generation_)) reset();
   if (!exec_) {
     if (calls_++ == 0) {  // warm-up: let scratch buffers grow outside any capture
       body();
@@ -56,6 +56,7 @@ void CudaGraph::run(const void* key_a, const void* key_b, const std::function<vo
     exec_ = exec;
     key_a_ = key_a;
     key_b_ = key_b;
+    scratch_generation_ = ctx_.scratch_generation();
   }
   STREHL_CUDA_CHECK(cudaGraphLaunch(static_cast<cudaGraphExec_t>(exec_), static_cast<cudaStream_t>(ctx_.stream())));
 #endif

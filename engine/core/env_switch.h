@@ -23,6 +23,9 @@ inline constexpr EnvSwitch kDirectConvolution{"STREHL_DIRECT_CONV", false};
 // strict fp32 NCHW filter gradients of few input channels by im2col + cuBLAS instead of cuDNN (nn/conv2d.h)
 inline constexpr EnvSwitch kGemmFilterGradient{"STREHL_GEMM_FILTER_GRAD", false};
 
+// the SAC update replayed as one CUDA graph (rl/sac_agent.h)
+inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -33,7 +36,7 @@ inline bool env_switch(const EnvSwitch& s) {
 // "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ...": the state of every switch in this process.
 inline std::string describe_env_switches() {
   std::string out;
-  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kGemmFilterGradient})
+  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kGemmFilterGradient, kSacUpdateGraph})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
