@@ -17,6 +17,7 @@ void CudaGraph::reset() {
   if (graph_) cudaGraphDestroy(static_cast<cudaGraph_t>(graph_));
 #endif
   exec_ = graph_ = nullptr;
+  calls_ = 0;  // the next call runs directly again: new inputs may need larger scratch, outside a capture
 }
 
 void CudaGraph::run(const void* key_a, const void* key_b, const std::function<void()>& body) {
