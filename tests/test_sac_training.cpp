@@ -109,12 +109,17 @@ TEST(SacTraining, BaselineEnvironmentsEqualThePlainIntegratorLoop) {
   for (int a = 0; a < 2; ++a) EXPECT_NEAR(still[a], still[2 + a], 1e-5) << "agent " << a;
 }
 
+// train-rl's arguments for the tests below: the small system on the CPU, batch 8, windows of 20
+// frames, then `extra`. `out` (emptied here) is where their runs go.
+std::string small_train_rl_arguments(const std::string& out, const std::string& extra = "") {
+  std::filesystem::remove_all(out);
+  return std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " + ::testing::TempDir() +
+         "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 --set loop.window_frames=20 " + extra;
+}
+
 TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl";
-  std::filesystem::remove_all(out);
-  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
-                            ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
-                            "--set loop.window_frames=20 ";
+  const std::string small = small_train_rl_arguments(out);
   auto train = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --baseline --frames 40 --out " + out + "/a");
   ASSERT_EQ(train.code, 0) << train.output;
   const std::string metrics = testing::read_text(out + "/a/metrics.csv");
@@ -138,10 +143,7 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
 // counted) and a width they cannot take is refused with the keys named.
 TEST(SacTraining, CommandLineTrainsInMixedPrecision) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl_bf16";
-  std::filesystem::remove_all(out);
-  const std::string small = std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --device cpu --cache " +
-                            ::testing::TempDir() + "/strehl_rl_cache --set sac.batch=8 --set sac.replay=64 " +
-                            "--set loop.window_frames=20 --set sac.math=bf16 ";
+  const std::string small = small_train_rl_arguments(out, "--set sac.math=bf16 ");
   auto train = testing::run_strehl("train-rl " + small + "--set sac.hidden=8 --frames 40 --out " + out + "/a");
   ASSERT_EQ(train.code, 0) << train.output;
   const std::string metrics = testing::read_text(out + "/a/metrics.csv");
