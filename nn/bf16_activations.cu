@@ -33,29 +33,46 @@ void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16
 
 void bfloat16_to_float(const Context& ctx, int64_t n, const bfloat16_bits* in, float* out) {
   if (octet_aligned(n, in, out)) {
+    // two 16-byte stores: eight scalar ones a thread, 32 bytes apart across the warp, took 185 us for
+    // the 26 M values of a trunk gradient on an H200 (ncu), 4.7x the bias + ReLU pass below
     for_each(ctx, n / 8, [=] STREHL_HD(int64_t j) {
       const Bf16x8 v = reinterpret_cast<const Bf16x8*>(in)[j];
-      float* o = out + j * 8;
-      for (int k = 0; k < 8; ++k) o[k] = from_bfloat16(v.v[k]);
+      Float4 lo, hi;
+      for (int k = 0; k < 4; ++k) lo.v[k] = from_bfloat16(v.v[k]), hi.v[k] = from_bfloat16(v.v[k + 4]);
+      store4(out + j * 8, lo);
+      store4(out + j * 8 + 4, hi);
     });
     return;
   }
   for_each(ctx, n, [=] STREHL_HD(int64_t i) { out[i] = from_bfloat16(in[i]); });
 }
 
-void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, const float* in, bfloat16_bits* out) {
+void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, int krsc_c, const float* in,
+                           bfloat16_bits* out) {
+  STREHL_REQUIRE(krsc_c >= c, "kcrs_to_krsc_bfloat16: ", krsc_c, " KRSC channels for a ", c, "-channel weight");
   const int rs = r * s;
-  for_each(ctx, int64_t(k) * c * rs, [=] STREHL_HD(int64_t i) {  // i over KRSC
-    const int ch = int(i % c), tap = int(i / c % rs), o = int(i / (int64_t(c) * rs));
-    out[i] = to_bfloat16(in[(int64_t(o) * c + ch) * rs + tap]);
+  for_each(ctx, int64_t(k) * krsc_c * rs, [=] STREHL_HD(int64_t i) {  // i over KRSC
+    const int ch = int(i % krsc_c), tap = int(i / krsc_c % rs), o = int(i / (int64_t(krsc_c) * rs));
+    out[i] = ch < c ? to_bfloat16(in[(int64_t(o) * c + ch) * rs + tap]) : bfloat16_bits(0);
   });
 }
 
-void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, const bfloat16_bits* in, float* out) {
+void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, int krsc_c, const bfloat16_bits* in,
+                               float* out) {
+  STREHL_REQUIRE(krsc_c >= c, "add_krsc_bfloat16_to_kcrs: ", krsc_c, " KRSC channels for a ", c, "-channel weight");
   const int rs = r * s;
   for_each(ctx, int64_t(k) * c * rs, [=] STREHL_HD(int64_t i) {  // i over KCRS
     const int tap = int(i % rs), ch = int(i / rs % c), o = int(i / (int64_t(c) * rs));
-    out[i] += from_bfloat16(in[(int64_t(o) * rs + tap) * c + ch]);
+    out[i] += from_bfloat16(in[(int64_t(o) * rs + tap) * krsc_c + ch]);
+  });
+}
+
+void copy_channels_bfloat16(const Context& ctx, int64_t pixels, int in_c, const bfloat16_bits* in, int out_c,
+                            bfloat16_bits* out) {
+  for_each(ctx, pixels * out_c, [=] STREHL_HD(int64_t i) {  // written in order
+    const int64_t pixel = i / out_c;
+    const int ch = int(i % out_c);
+    out[i] = ch < in_c ? in[pixel * in_c + ch] : bfloat16_bits(0);
   });
 }
 

@@ -31,10 +31,22 @@ using Bf16TensorStorage = BasicTensorStorage<bfloat16_bits, Bf16Tensor, ConstBf1
 void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16_bits* out);
 // The same layout both sides (NHWC): out[i] = float(in[i]) / bf16(in[i]).
 void bfloat16_to_float(const Context& ctx, int64_t n, const bfloat16_bits* in, float* out);
-// w: KCRS float (the slab's) -> KRSC bfloat16 (what cuDNN's NHWC kernels read).
-void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, const float* in, bfloat16_bits* out);
-// out (KCRS float) += in (KRSC bfloat16) permuted: cuDNN's bf16 weight gradient into the slab.
-void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, const bfloat16_bits* in, float* out);
+// w: KCRS float (the slab's) -> KRSC bfloat16 (what cuDNN's NHWC kernels read) of krsc_c >= c channels,
+// the channels from c on zero (a layer padded to kBf16ChannelMultiple, below).
+void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, int krsc_c, const float* in,
+                           bfloat16_bits* out);
+// out (KCRS float) += in (KRSC bfloat16 of krsc_c >= c channels, the first c read) permuted: cuDNN's bf16
+// weight gradient into the slab.
+void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, int krsc_c, const bfloat16_bits* in,
+                               float* out);
+// cuDNN runs a bf16 NHWC convolution on tensor cores only when its input channels are a multiple of 8.
+// With 10 or 11 (the SAC trunks' first stages) it falls back to a generic kernel: 265-287 us a forward
+// at batch 256 on an H200 (ncu), about 30% of the bf16 update. Conv2d pads such layers to this multiple.
+inline constexpr int kBf16ChannelMultiple = 8;
+// NHWC, pixel by pixel: out (out_c channels) = in (in_c channels), channels c < in_c copied and the rest
+// zero. Pads a tensor to kBf16ChannelMultiple channels, or strips the padding (out_c < in_c) again.
+void copy_channels_bfloat16(const Context& ctx, int64_t pixels, int in_c, const bfloat16_bits* in, int out_c,
+                            bfloat16_bits* out);
 // y = bf16(max(y + bias[c], 0)) in place (the trunk stage's epilogue); bias may be null.
 void add_channel_bias_relu_bfloat16(const Context& ctx, Bf16Tensor y, const float* bias);
 // The same epilogue with y written in fp32 (the same values, widened): the last stage of a bf16 trunk,

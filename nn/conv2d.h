@@ -120,6 +120,10 @@ class Conv2d {
   // bf16 (conv2d_bf16.cpp): the checks; the KRSC bfloat16 weights (GPU); the CPU's rounded fp32 KCRS
   // weights; backward_bf16's products behind the ReLU.
   void check_bf16(Dims x) const;
+  // The input channels cuDNN's bf16 kernels see: on the GPU in_channels rounded up to
+  // kBf16ChannelMultiple (zero channels and zero weights), so that they run on tensor cores.
+  int cudnn_channels_bf16(const Context& ctx) const;
+  ConstBf16Tensor cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x);  // x, or its padded copy
   const bfloat16_bits* bf16_weight(const Context& ctx);
   const float* rounded_weight(const Context& ctx);
   void bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx);
@@ -146,6 +150,7 @@ class Conv2d {
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
   Bf16TensorStorage output_bf16_, relu_grad_bf16_, input_grad_bf16_;  // forward_bf16 and its backward
+  Bf16TensorStorage input_padded_bf16_, input_grad_padded_bf16_;      // (GPU: cudnn_channels_bf16 > in_channels)
   bool bf16_output_ = false;  // output_bf16_ holds the last bf16 forward's output (not an fp32 one's convolution)
   Buffer<bfloat16_bits> weight_krsc_bf16_, weight_grad_krsc_bf16_;     // (GPU: cuDNN's bf16 operands)
   TensorStorage weight_rounded_, weight_grad_staging_, bf16_staging_;  // (CPU: the fp32 twin; dz in fp32)

@@ -14,12 +14,26 @@ void Conv2d::check_bf16(Dims x) const {
   check_input(x);
 }
 
+int Conv2d::cudnn_channels_bf16(const Context& ctx) const {
+  const int c = config_.in_channels, m = kBf16ChannelMultiple;
+  return ctx.on_gpu() ? (c + m - 1) / m * m : c;
+}
+
+ConstBf16Tensor Conv2d::cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x) {
+  const int padded = cudnn_channels_bf16(ctx);
+  if (padded == x.dims.c) return x;
+  const Bf16Tensor p = input_padded_bf16_.resize(ctx, {x.dims.n, padded, x.dims.h, x.dims.w});
+  copy_channels_bfloat16(ctx, x.dims.n * x.dims.plane(), x.dims.c, x.data, padded, p.data);
+  return p;
+}
+
 const bfloat16_bits* Conv2d::bf16_weight(const Context& ctx) {
   const Conv2dConfig& c = config_;
-  const int64_t count = int64_t(c.out_channels) * c.in_channels * c.kernel * c.kernel;
+  const int channels = cudnn_channels_bf16(ctx);
+  const int64_t count = int64_t(c.out_channels) * channels * c.kernel * c.kernel;
   if (weight_krsc_bf16_.empty()) weight_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
   // Made again at every use: the fp32 weights change with every optimiser step (a few microseconds).
-  kcrs_to_krsc_bfloat16(ctx, c.out_channels, c.in_channels, c.kernel, c.kernel, slab_.value(weight_),
+  kcrs_to_krsc_bfloat16(ctx, c.out_channels, c.in_channels, c.kernel, c.kernel, channels, slab_.value(weight_),
                         weight_krsc_bf16_.data());
   return weight_krsc_bf16_.data();
 }
@@ -36,11 +50,12 @@ Bf16Tensor Conv2d::convolve_bf16(const Context& ctx, ConstBf16Tensor x) {
   check_bf16(x.dims);
   const Bf16Tensor y = output_bf16_.resize(ctx, output_dims(x.dims));
   if (ctx.on_gpu()) {
-    ConvolutionShape s = shape(x.dims);
+    const ConstBf16Tensor xc = cudnn_input_bf16(ctx, x);
+    ConvolutionShape s = shape(xc.dims);
     s.tf32 = false;
     s.bf16 = true;
     cudnn_.prepare(ctx, s);
-    cudnn_.forward(ctx, x.data, bf16_weight(ctx), y.data, 0.f);
+    cudnn_.forward(ctx, xc.data, bf16_weight(ctx), y.data, 0.f);
     return y;
   }
   const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
@@ -71,15 +86,23 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
   const Conv2dConfig& c = config_;
   const int K = c.out_channels, C = c.in_channels, k = c.kernel;
   const int64_t weights = int64_t(K) * C * k * k;
-  if (weight_grad_krsc_bf16_.empty()) weight_grad_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {weights});
+  const int krsc_c = cudnn_channels_bf16(ctx);  // C, or C padded on the GPU
+  if (weight_grad_krsc_bf16_.empty()) weight_grad_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {int64_t(K) * krsc_c * k * k});
   bfloat16_bits* dw_krsc = weight_grad_krsc_bf16_.data();
   if (ctx.on_gpu()) {
-    ConvolutionShape s = shape(x.dims);
+    const ConstBf16Tensor xc = cudnn_input_bf16(ctx, x);  // padded again: a few microseconds, no saved state
+    ConvolutionShape s = shape(xc.dims);
     s.tf32 = false;
     s.bf16 = true;
     cudnn_.prepare(ctx, s);
-    if (params) cudnn_.backward_filter(ctx, x.data, dz.data, dw_krsc, 0.f);
-    if (dx.data) cudnn_.backward_data(ctx, bf16_weight(ctx), dz.data, dx.data, 0.f);
+    if (params) cudnn_.backward_filter(ctx, xc.data, dz.data, dw_krsc, 0.f);
+    if (dx.data && xc.data == x.data) {
+      cudnn_.backward_data(ctx, bf16_weight(ctx), dz.data, dx.data, 0.f);
+    } else if (dx.data) {  // into the padded layout, then the real channels out of it
+      const Bf16Tensor dxc = input_grad_padded_bf16_.resize(ctx, xc.dims);
+      cudnn_.backward_data(ctx, bf16_weight(ctx), dz.data, dxc.data, 0.f);
+      copy_channels_bfloat16(ctx, x.dims.n * x.dims.plane(), krsc_c, dxc.data, C, dx.data);
+    }
   } else {
     const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
     bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
@@ -95,10 +118,10 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
     if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
     gemm_backward(ctx, xc, zc, dw.data, dxc.data, rounded_weight(ctx));
     // cuDNN writes the weight gradient and dx in bf16: round them here too
-    if (params) kcrs_to_krsc_bfloat16(ctx, K, C, k, k, dw.data, dw_krsc);
+    if (params) kcrs_to_krsc_bfloat16(ctx, K, C, k, k, krsc_c, dw.data, dw_krsc);
     if (dx.data) nchw_to_nhwc_bfloat16(ctx, x.dims, dxc.data, dx.data);
   }
-  if (params) add_krsc_bfloat16_to_kcrs(ctx, K, C, k, k, dw_krsc, slab_.grad(weight_));
+  if (params) add_krsc_bfloat16_to_kcrs(ctx, K, C, k, k, krsc_c, dw_krsc, slab_.grad(weight_));
 }
 
 Bf16Tensor Conv2d::bf16_output_gradient(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dy, bool params) {

@@ -89,20 +89,22 @@ for step in $steps; do
         | grep -v ETA | tail -20
       rm -rf "$OUT/cache" "$OUT/rl/agents"
       tar czf "$OUT/rl-smoke.tgz" -C "$OUT" rl && rm -rf "$OUT/rl" ;;
-    bf16-cost)  # sac.math bf16 against tf32 in closed loop: the same seeds and turbulence, linear z (no U-Net to train), about 5 min
+    bf16-cost)  # sac.math bf16 against tf32 in closed loop on experiment 4's headline protocol (M 9, r0 0.12, U-Net +
+                # linear z, 12k frames, SEEDS agents each, the same seeds): about 6 min with the U-Net of an earlier
+                # rl-m9 on this warm machine, 3.5 min more without. (Linear z in 8k frames did not learn: rl_exp4_h100.md.)
       for m in tf32 bf16; do
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl train-rl configs/paper/m9_r12.yaml --set control.controller=linear \
-          --seeds ${SEEDS:-2} --baseline --frames ${RL_FRAMES:-8000} --set sac.explore_frames=${RL_EXPLORE:-4000} \
-          --set sac.math=$m --out "$OUT/bf16cost/$m" 2>&1 | grep -v ETA | tail -4
-        rm -rf "$OUT/bf16cost/$m/agents"
+        SEEDS=${SEEDS:-2} SAC_MATH=$m UNET_DIR="$PWD/.devstate/unet-m9" STREHL_CACHE="$PWD/.devstate/cache" \
+          bash profiling/rl_experiments.sh .devbuild/strehl "$OUT/bf16cost/$m" 9 12 ${RL_FRAMES:-12000} ${RL_EXPLORE:-6000} \
+          | grep -E "^train-rl|frame ${RL_FRAMES:-12000}:"
+        rm -rf "$OUT/bf16cost/$m"/*/agents
       done
-      python3 profiling/rl_table.py "TF32=$OUT/bf16cost/tf32/metrics.csv" "bf16=$OUT/bf16cost/bf16/metrics.csv" \
+      python3 profiling/rl_table.py "TF32=$OUT/bf16cost/tf32/m9_r12/metrics.csv" "bf16=$OUT/bf16cost/bf16/m9_r12/metrics.csv" \
         | tee "$OUT/bf16cost/table.md" ;;
     rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh); the U-Net stays in .devstate for later calls
       m=${step#rl-m}
       UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
         .devbuild/strehl .devstate/rl $m "${RL_R0:-12}" ${RL_FRAMES:-20000} ${RL_EXPLORE:-10000}
-      runs=(); for r in ${RL_R0:-12}; do runs+=("M$m, r0 0.$r m=.devstate/rl/m${m}_r$r/metrics.csv"); done
+      runs=(); for r in ${RL_R0:-12}; do runs+=("M$m, r0 $(printf '0.%02d' $((10#$r))) m=.devstate/rl/m${m}_r$r/metrics.csv"); done
       python3 profiling/rl_table.py "${runs[@]}" | tee .devstate/rl/table_m$m.md
       for py in python3 /usr/bin/python3; do  # the learning curves, where a python has matplotlib
         $py profiling/plots/rl_curves.py .devstate/rl/curves_m$m.png "Experiment 4, M $m" "${runs[@]}" 2>/dev/null && break
@@ -149,8 +151,17 @@ for step in $steps; do
           --set sac.math=$1 --runs 200 --warmup 20 --frames 20 2>&1 | grep -E "SAC update|enqueue|frame" \
           | sed "s/^/[$1, GEMM_FILTER_GRAD=$2 SAC_GRAPH=$3] /" | tee -a "$OUT/new_paths.log"
       done ;;
-    next)  # the ninth session's plan in one call (about 6 min): new-paths, conv, then ncu of one bf16 update
-      bash "$0" new-paths conv
+    next)  # the tenth session's plan in one call (about 6 min): the padded bf16 first stages and the 16-byte
+           # bf16 -> fp32 stores (sac_speed.md section 12) through every GPU case, bench sac (the graph now on by
+           # default; bf16 1 and 3 agents, TF32, strict fp32), PyTorch's SAC on the same card, then ncu of one bf16 update
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
+      for m in bf16 tf32 fp32; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 \
+          2>&1 | grep -E "switches|SAC update|enqueue|steps|frame" | sed "s/^/[$m] /" | tee -a "$OUT/bench_sac.log"
+      done
+      STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 30 --warmup 5 \
+        --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents] /" | tee -a "$OUT/bench_sac.log"
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;

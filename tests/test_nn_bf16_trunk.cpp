@@ -87,14 +87,41 @@ TEST(nnBf16Trunk, WeightCopiesPermuteAndRound) {
   std::vector<float> kcrs(K * C * R * S);
   for (size_t i = 0; i < kcrs.size(); ++i) kcrs[i] = 1.f + float(i) * 0x1p-10f;  // not all exact in bf16
   std::vector<bfloat16_bits> krsc(kcrs.size());
-  kcrs_to_krsc_bfloat16(*ctx, K, C, R, S, kcrs.data(), krsc.data());
+  kcrs_to_krsc_bfloat16(*ctx, K, C, R, S, C, kcrs.data(), krsc.data());
   for (int k = 0; k < K; ++k)
     for (int c = 0; c < C; ++c)
       for (int t = 0; t < R * S; ++t)
         EXPECT_EQ(krsc[(k * R * S + t) * C + c], to_bfloat16(kcrs[(k * C + c) * R * S + t])) << k << c << t;
   std::vector<float> sum(kcrs.size(), 0.5f);
-  add_krsc_bfloat16_to_kcrs(*ctx, K, C, R, S, krsc.data(), sum.data());
+  add_krsc_bfloat16_to_kcrs(*ctx, K, C, R, S, C, krsc.data(), sum.data());
   for (size_t i = 0; i < kcrs.size(); ++i) EXPECT_EQ(sum[i], 0.5f + from_bfloat16(to_bfloat16(kcrs[i]))) << i;
+}
+
+// The copies that pad a layer of few input channels to kBf16ChannelMultiple for cuDNN (Conv2d's bf16 GPU
+// path): zero weights and zero channels in the padding, the real values in place, the padding stripped.
+TEST(nnBf16Trunk, PaddedCopiesFillZerosAndStripThem) {
+  auto ctx = strehl::testing::cpu_context();
+  const int K = 2, C = 3, R = 3, S = 3, P = kBf16ChannelMultiple;
+  const std::vector<float> kcrs = random_values(K * C * R * S, 30);
+  std::vector<bfloat16_bits> krsc(K * R * S * P, bfloat16_bits(0x3f80));  // 1.0: must all be overwritten
+  kcrs_to_krsc_bfloat16(*ctx, K, C, R, S, P, kcrs.data(), krsc.data());
+  for (int k = 0; k < K; ++k)
+    for (int t = 0; t < R * S; ++t)
+      for (int c = 0; c < P; ++c)
+        EXPECT_EQ(krsc[(k * R * S + t) * P + c], c < C ? to_bfloat16(kcrs[(k * C + c) * R * S + t]) : 0) << k << t << c;
+  std::vector<float> sum(kcrs.size(), 0.25f);
+  add_krsc_bfloat16_to_kcrs(*ctx, K, C, R, S, P, krsc.data(), sum.data());
+  for (size_t i = 0; i < kcrs.size(); ++i) EXPECT_EQ(sum[i], 0.25f + from_bfloat16(to_bfloat16(kcrs[i]))) << i;
+  EXPECT_THROW(kcrs_to_krsc_bfloat16(*ctx, K, C, R, S, C - 1, kcrs.data(), krsc.data()), Error);
+
+  const int64_t pixels = 7;
+  const std::vector<bfloat16_bits> x = to_bf16(random_values(pixels * C, 31));
+  std::vector<bfloat16_bits> padded(pixels * P, bfloat16_bits(0x3f80)), stripped(pixels * C);
+  copy_channels_bfloat16(*ctx, pixels, C, x.data(), P, padded.data());
+  for (int64_t p = 0; p < pixels; ++p)
+    for (int c = 0; c < P; ++c) EXPECT_EQ(padded[p * P + c], c < C ? x[p * C + c] : 0) << p << c;
+  copy_channels_bfloat16(*ctx, pixels, P, padded.data(), C, stripped.data());
+  EXPECT_EQ(stripped, x);
 }
 
 // One channels-last 3x3 conv + bias + ReLU layer, forward and backward, in fp32 or on bf16 activations.
@@ -156,6 +183,9 @@ TEST(nnParity, Bf16LayerForwardAndBackward) {
   auto cpu = strehl::testing::cpu_context();
   // The same rounded operands; cuDNN sums in another order, so single bf16 roundings may differ by one step.
   expect_close(run_conv(*gpu, true, kConvInput, 16), run_conv(*cpu, true, kConvInput, 16), 1e-2, "GPU vs CPU");
+  // 3 input channels: the GPU pads them to 8 for cuDNN (zero channels, zero weights), the CPU does not
+  const Dims few{3, 3, 6, 5};
+  expect_close(run_conv(*gpu, true, few, 16), run_conv(*cpu, true, few, 16), 1e-2, "GPU vs CPU, 3 -> 16 channels");
 }
 
 // Random integers in [-1, 1] (-1, 0 and 1 with probabilities 1/4, 1/2, 1/4): with these for inputs,

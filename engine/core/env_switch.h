@@ -23,8 +23,9 @@ inline constexpr EnvSwitch kDirectConvolution{"STREHL_DIRECT_CONV", false};
 // strict fp32 NCHW filter gradients of few input channels by im2col + cuBLAS instead of cuDNN (nn/conv2d.h)
 inline constexpr EnvSwitch kGemmFilterGradient{"STREHL_GEMM_FILTER_GRAD", false};
 
-// the SAC update replayed as one CUDA graph (rl/sac_agent.h)
-inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", false};
+// the SAC update replayed as one CUDA graph (rl/sac_agent.h); on since the tenth session's H200 call:
+// the same bits as eager updates, 0.4-0.7 ms faster (profiling/results/sac_speed.md section 12)
+inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
