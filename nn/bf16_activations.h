@@ -41,7 +41,7 @@ void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, i
                                float* out);
 // cuDNN runs a bf16 NHWC convolution on tensor cores only when its input channels are a multiple of 8.
 // With 10 or 11 (the SAC trunks' first stages) it falls back to a generic kernel: 265-287 us a forward
-// at batch 256 on an H200 (ncu), about 30% of the bf16 update. Conv2d pads such layers to this multiple.
+// at batch 256 on an H200 (ncu), a quarter of the bf16 update. Conv2d pads such layers to this multiple.
 inline constexpr int kBf16ChannelMultiple = 8;
 // NHWC, pixel by pixel: out (out_c channels) = in (in_c channels), channels c < in_c copied and the rest
 // zero. Pads a tensor to kBf16ChannelMultiple channels, or strips the padding (out_c < in_c) again.
