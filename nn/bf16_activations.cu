@@ -21,13 +21,44 @@ bool octet_aligned(int64_t count, const void* a, const void* b = nullptr, const 
 }
 }  // namespace
 
-void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16_bits* out) {
+void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, int stored_c, bfloat16_bits* out) {
+  STREHL_REQUIRE(stored_c >= d.c, "nchw_to_nhwc_bfloat16: ", stored_c, " stored channels for ", d.str());
   const int64_t plane = d.plane();
   const int c = d.c;
-  for_each(ctx, d.count(), [=] STREHL_HD(int64_t i) {  // written in order, read with stride `plane`
-    const int ch = int(i % c);
-    const int64_t pixel = i / c, n = pixel / plane, p = pixel % plane;
-    out[i] = to_bfloat16(in[(n * c + ch) * plane + p]);
+  // One pixel a thread: each channel's plane read coalesced across the warp, the pixel written as
+  // 16-byte octets where the stored channels allow (reading in output order, one channel plane per
+  // thread in turn, took 28-31 us for a 10-channel batch of 256 on an H200: ncu).
+  if (stored_c % 8 == 0 && octet_aligned(0, out)) {
+    const int octets = stored_c / 8;
+    for_each(ctx, d.n * plane, [=] STREHL_HD(int64_t pixel) {
+      const float* src = in + pixel / plane * c * plane + pixel % plane;
+      Bf16x8* dst = reinterpret_cast<Bf16x8*>(out) + pixel * octets;
+      for (int o = 0; o < octets; ++o) {
+        Bf16x8 v;
+        for (int k = 0; k < 8; ++k) {
+          const int ch = o * 8 + k;
+          v.v[k] = ch < c ? to_bfloat16(src[ch * plane]) : bfloat16_bits(0);
+        }
+        dst[o] = v;
+      }
+    });
+    return;
+  }
+  for_each(ctx, d.n * plane * stored_c, [=] STREHL_HD(int64_t i) {  // written in order
+    const int ch = int(i % stored_c);
+    const int64_t pixel = i / stored_c;
+    out[i] = ch < c ? to_bfloat16(in[(pixel / plane * c + ch) * plane + pixel % plane]) : bfloat16_bits(0);
+  });
+}
+
+void nhwc_bfloat16_to_nchw(const Context& ctx, Dims d, int stored_c, const bfloat16_bits* in, float* out) {
+  STREHL_REQUIRE(stored_c >= d.c, "nhwc_bfloat16_to_nchw: ", stored_c, " stored channels for ", d.str());
+  const int64_t plane = d.plane();
+  const int c = d.c;
+  for_each(ctx, d.count(), [=] STREHL_HD(int64_t i) {  // written in order (NCHW)
+    const int64_t p = i % plane, n = i / plane / c;
+    const int ch = int(i / plane % c);
+    out[i] = from_bfloat16(in[(n * plane + p) * stored_c + ch]);
   });
 }
 

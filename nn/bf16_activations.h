@@ -27,22 +27,31 @@ struct ConstBf16Tensor {
 // Owning storage of one bf16 activation, regrown only when the shape grows (as TensorStorage).
 using Bf16TensorStorage = BasicTensorStorage<bfloat16_bits, Bf16Tensor, ConstBf16Tensor>;
 
-// d: the logical shape. in NCHW float -> out NHWC bfloat16 (the trunk's input).
-void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, bfloat16_bits* out);
+// cuDNN runs a bf16 NHWC convolution on tensor cores only when its input channels are a multiple of 8.
+// With 10 or 11 (the SAC trunks' first stages) it falls back to a generic kernel: 265-287 us a forward
+// at batch 256 on an H200 (ncu), a quarter of the bf16 update. So a bf16 trunk stores its input with
+// this multiple of channels (zeros beyond the real ones), on both backends, and Conv2d pads its KRSC
+// weight to match.
+inline constexpr int kBf16ChannelMultiple = 8;
+inline int bf16_stored_channels(int channels) {
+  return (channels + kBf16ChannelMultiple - 1) / kBf16ChannelMultiple * kBf16ChannelMultiple;
+}
+
+// d: the logical shape. in NCHW float -> out NHWC bfloat16 stored with stored_c >= d.c channels a
+// pixel, the channels from d.c on zero (the trunk's input, padded to kBf16ChannelMultiple).
+void nchw_to_nhwc_bfloat16(const Context& ctx, Dims d, const float* in, int stored_c, bfloat16_bits* out);
+// Its inverse: in NHWC bfloat16 of stored_c >= d.c channels a pixel -> out NCHW float of d's d.c channels.
+void nhwc_bfloat16_to_nchw(const Context& ctx, Dims d, int stored_c, const bfloat16_bits* in, float* out);
 // The same layout both sides (NHWC): out[i] = float(in[i]) / bf16(in[i]).
 void bfloat16_to_float(const Context& ctx, int64_t n, const bfloat16_bits* in, float* out);
 // w: KCRS float (the slab's) -> KRSC bfloat16 (what cuDNN's NHWC kernels read) of krsc_c >= c channels,
-// the channels from c on zero (a layer padded to kBf16ChannelMultiple, below).
+// the channels from c on zero (a layer padded to kBf16ChannelMultiple).
 void kcrs_to_krsc_bfloat16(const Context& ctx, int k, int c, int r, int s, int krsc_c, const float* in,
                            bfloat16_bits* out);
 // out (KCRS float) += in (KRSC bfloat16 of krsc_c >= c channels, the first c read) permuted: cuDNN's bf16
 // weight gradient into the slab.
 void add_krsc_bfloat16_to_kcrs(const Context& ctx, int k, int c, int r, int s, int krsc_c, const bfloat16_bits* in,
                                float* out);
-// cuDNN runs a bf16 NHWC convolution on tensor cores only when its input channels are a multiple of 8.
-// With 10 or 11 (the SAC trunks' first stages) it falls back to a generic kernel: 265-287 us a forward
-// at batch 256 on an H200 (ncu), a quarter of the bf16 update. Conv2d pads such layers to this multiple.
-inline constexpr int kBf16ChannelMultiple = 8;
 // NHWC, pixel by pixel: out (out_c channels) = in (in_c channels), channels c < in_c copied and the rest
 // zero. Pads a tensor to kBf16ChannelMultiple channels, or strips the padding (out_c < in_c) again.
 void copy_channels_bfloat16(const Context& ctx, int64_t pixels, int in_c, const bfloat16_bits* in, int out_c,

@@ -79,6 +79,10 @@ class Conv2d {
   // weights with fp32 sums, rounded to bf16, then bias and ReLU, rounded again. GPU: cuDNN's bf16
   // tensor-core kernels; CPU: the fp32 GEMM formulation on the same rounded inputs and weights,
   // rounded where the GPU rounds. The output lives in this layer until the next forward.
+  // x holds in_channels channels a pixel, or bf16_input_channels(): in_channels rounded up to
+  // kBf16ChannelMultiple, the extra ones zero (the layout cuDNN's bf16 tensor-core kernels need; a bf16
+  // trunk stores its input so, and an unpadded input is padded in a copy on the GPU). dx has x's layout.
+  int bf16_input_channels() const;
   ConstBf16Tensor forward_bf16(const Context& ctx, ConstBf16Tensor x);
   // The same output written in fp32 into y (the same values, widened, in the epilogue's one pass): the
   // last stage of a bf16 trunk, whose readers are fp32 layers. Its backwards take y and dy in fp32.
@@ -120,10 +124,8 @@ class Conv2d {
   // bf16 (conv2d_bf16.cpp): the checks; the KRSC bfloat16 weights (GPU); the CPU's rounded fp32 KCRS
   // weights; backward_bf16's products behind the ReLU.
   void check_bf16(Dims x) const;
-  // The input channels cuDNN's bf16 kernels see: on the GPU in_channels rounded up to
-  // kBf16ChannelMultiple (zero channels and zero weights), so that they run on tensor cores.
-  int cudnn_channels_bf16(const Context& ctx) const;
-  ConstBf16Tensor cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x);  // x, or its padded copy
+  Dims logical_input(Dims x) const;  // x with in_channels (a stored input may carry padding channels)
+  ConstBf16Tensor cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x);  // x padded to bf16_input_channels()
   const bfloat16_bits* bf16_weight(const Context& ctx);
   const float* rounded_weight(const Context& ctx);
   void bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, bool params, Bf16Tensor dx);
@@ -150,7 +152,7 @@ class Conv2d {
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
   Bf16TensorStorage output_bf16_, relu_grad_bf16_, input_grad_bf16_;  // forward_bf16 and its backward
-  Bf16TensorStorage input_padded_bf16_, input_grad_padded_bf16_;      // (GPU: cudnn_channels_bf16 > in_channels)
+  Bf16TensorStorage input_padded_bf16_, input_grad_padded_bf16_;      // (GPU: an input not stored padded)
   bool bf16_output_ = false;  // output_bf16_ holds the last bf16 forward's output (not an fp32 one's convolution)
   Buffer<bfloat16_bits> weight_krsc_bf16_, weight_grad_krsc_bf16_;     // (GPU: cuDNN's bf16 operands)
   TensorStorage weight_rounded_, weight_grad_staging_, bf16_staging_;  // (CPU: the fp32 twin; dz in fp32)

@@ -11,16 +11,18 @@ void Conv2d::check_bf16(Dims x) const {
   STREHL_REQUIRE(c.channels_last && c.relu && bias_ >= 0 && !tap_shaped() && !c.bf16 && !c.gemm, "conv '",
                  slab_.tensor(weight_).name,
                  "': bf16 activations are for channels-last convolutions with bias and ReLU to several channels");
-  check_input(x);
+  STREHL_REQUIRE(x.c == c.in_channels || x.c == bf16_input_channels(), "conv '", slab_.tensor(weight_).name,
+                 "' expects a bf16 input of ", c.in_channels, " channels, or stored with ", bf16_input_channels(),
+                 ", got ", x.str());
+  check_input({x.n, c.in_channels, x.h, x.w});
 }
 
-int Conv2d::cudnn_channels_bf16(const Context& ctx) const {
-  const int c = config_.in_channels, m = kBf16ChannelMultiple;
-  return ctx.on_gpu() ? (c + m - 1) / m * m : c;
-}
+int Conv2d::bf16_input_channels() const { return bf16_stored_channels(config_.in_channels); }
+
+Dims Conv2d::logical_input(Dims x) const { return {x.n, config_.in_channels, x.h, x.w}; }
 
 ConstBf16Tensor Conv2d::cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x) {
-  const int padded = cudnn_channels_bf16(ctx);
+  const int padded = bf16_input_channels();
   if (padded == x.dims.c) return x;
   const Bf16Tensor p = input_padded_bf16_.resize(ctx, {x.dims.n, padded, x.dims.h, x.dims.w});
   copy_channels_bfloat16(ctx, x.dims.n * x.dims.plane(), x.dims.c, x.data, padded, p.data);
@@ -29,7 +31,7 @@ ConstBf16Tensor Conv2d::cudnn_input_bf16(const Context& ctx, ConstBf16Tensor x) 
 
 const bfloat16_bits* Conv2d::bf16_weight(const Context& ctx) {
   const Conv2dConfig& c = config_;
-  const int channels = cudnn_channels_bf16(ctx);
+  const int channels = bf16_input_channels();
   const int64_t count = int64_t(c.out_channels) * channels * c.kernel * c.kernel;
   if (weight_krsc_bf16_.empty()) weight_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
   // Made again at every use: the fp32 weights change with every optimiser step (a few microseconds).
@@ -58,9 +60,8 @@ Bf16Tensor Conv2d::convolve_bf16(const Context& ctx, ConstBf16Tensor x) {
     cudnn_.forward(ctx, xc.data, bf16_weight(ctx), y.data, 0.f);
     return y;
   }
-  const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
-  bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
-  nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
+  const Tensor xc = cpu_input_.resize(ctx, logical_input(x.dims));  // the real channels
+  nhwc_bfloat16_to_nchw(ctx, xc.dims, x.dims.c, x.data, xc.data);
   const Tensor yc = cpu_output_.resize(ctx, y.dims), yl = bf16_staging_.resize(ctx, y.dims);
   gemm_forward(ctx, xc, yc.data, {}, rounded_weight(ctx));
   nchw_to_nhwc(ctx, y.dims, yc.data, yl.data);
@@ -86,17 +87,17 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
   const Conv2dConfig& c = config_;
   const int K = c.out_channels, C = c.in_channels, k = c.kernel;
   const int64_t weights = int64_t(K) * C * k * k;
-  const int krsc_c = cudnn_channels_bf16(ctx);  // C, or C padded on the GPU
+  const int krsc_c = bf16_input_channels();  // the KRSC weight gradient: cuDNN's padded layout, on both backends
   if (weight_grad_krsc_bf16_.empty()) weight_grad_krsc_bf16_ = Buffer<bfloat16_bits>(ctx, {int64_t(K) * krsc_c * k * k});
   bfloat16_bits* dw_krsc = weight_grad_krsc_bf16_.data();
   if (ctx.on_gpu()) {
-    const ConstBf16Tensor xc = cudnn_input_bf16(ctx, x);  // padded again: a few microseconds, no saved state
+    const ConstBf16Tensor xc = cudnn_input_bf16(ctx, x);  // x, or padded again (a few microseconds)
     ConvolutionShape s = shape(xc.dims);
     s.tf32 = false;
     s.bf16 = true;
     cudnn_.prepare(ctx, s);
     if (params) cudnn_.backward_filter(ctx, xc.data, dz.data, dw_krsc, 0.f);
-    if (dx.data && xc.data == x.data) {
+    if (dx.data && xc.data == x.data) {  // dx in x's layout
       cudnn_.backward_data(ctx, bf16_weight(ctx), dz.data, dx.data, 0.f);
     } else if (dx.data) {  // into the padded layout, then the real channels out of it
       const Bf16Tensor dxc = input_grad_padded_bf16_.resize(ctx, xc.dims);
@@ -104,22 +105,19 @@ void Conv2d::bf16_gradients(const Context& ctx, ConstBf16Tensor x, ConstBf16Tens
       copy_channels_bfloat16(ctx, x.dims.n * x.dims.plane(), krsc_c, dxc.data, C, dx.data);
     }
   } else {
-    const Tensor staged = bf16_staging_.resize(ctx, x.dims), xc = cpu_input_.resize(ctx, x.dims);
-    bfloat16_to_float(ctx, x.dims.count(), x.data, staged.data);
-    nhwc_to_nchw(ctx, x.dims, staged.data, xc.data);
-    const Tensor zl = bf16_staging_.resize(ctx, dz.dims), zc = cpu_output_.resize(ctx, dz.dims);
-    bfloat16_to_float(ctx, dz.dims.count(), dz.data, zl.data);
-    nhwc_to_nchw(ctx, dz.dims, zl.data, zc.data);
+    const Tensor xc = cpu_input_.resize(ctx, logical_input(x.dims)), zc = cpu_output_.resize(ctx, dz.dims);
+    nhwc_bfloat16_to_nchw(ctx, xc.dims, x.dims.c, x.data, xc.data);
+    nhwc_bfloat16_to_nchw(ctx, zc.dims, zc.dims.c, dz.data, zc.data);
     Tensor dw{}, dxc{};
     if (params) {
       dw = weight_grad_staging_.resize(ctx, {K, C, k, k});
       ctx.fill_zero(dw.data, sizeof(float) * weights);
     }
-    if (dx.data) dxc = cpu_input_grad_.resize(ctx, x.dims);
+    if (dx.data) dxc = cpu_input_grad_.resize(ctx, logical_input(x.dims));
     gemm_backward(ctx, xc, zc, dw.data, dxc.data, rounded_weight(ctx));
     // cuDNN writes the weight gradient and dx in bf16: round them here too
     if (params) kcrs_to_krsc_bfloat16(ctx, K, C, k, k, krsc_c, dw.data, dw_krsc);
-    if (dx.data) nchw_to_nhwc_bfloat16(ctx, x.dims, dxc.data, dx.data);
+    if (dx.data) nchw_to_nhwc_bfloat16(ctx, dxc.dims, dxc.data, x.dims.c, dx.data);  // in x's layout
   }
   if (params) add_krsc_bfloat16_to_kcrs(ctx, K, C, k, k, krsc_c, dw_krsc, slab_.grad(weight_));
 }

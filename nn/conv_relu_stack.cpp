@@ -35,8 +35,9 @@ bool ConvReluStack::runs_bf16(Dims x) const {
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   last_bf16_ = runs_bf16(x.dims);
   if (last_bf16_) {
-    Bf16Tensor t = input_bf16_.resize(ctx, x.dims);
-    nchw_to_nhwc_bfloat16(ctx, x.dims, x.data, t.data);
+    const int stored = stages_[0].conv->bf16_input_channels();  // padded for cuDNN's tensor cores
+    Bf16Tensor t = input_bf16_.resize(ctx, {x.dims.n, stored, x.dims.h, x.dims.w});
+    nchw_to_nhwc_bfloat16(ctx, x.dims, x.data, stored, t.data);
     ConstBf16Tensor h = t;
     for (size_t i = 0; i + 1 < stages_.size(); ++i) {
       stages_[i].input_bf16 = h;
@@ -92,9 +93,8 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
             ? first.conv->backward_bf16(ctx, first.input_bf16, first.output, dy, input_grad, param_grad)
             : first.conv->backward_bf16(ctx, first.input_bf16, h, input_grad, param_grad);
     if (!dx.data) return {};
-    Tensor staged = input_grad_nhwc_.resize(ctx, dx.dims), t = input_grad_nchw_.resize(ctx, dx.dims);
-    bfloat16_to_float(ctx, dx.dims.count(), dx.data, staged.data);
-    nhwc_to_nchw(ctx, dx.dims, staged.data, t.data);
+    Tensor t = input_grad_nchw_.resize(ctx, {dx.dims.n, config_.in_channels, dx.dims.h, dx.dims.w});
+    nhwc_bfloat16_to_nchw(ctx, t.dims, dx.dims.c, dx.data, t.data);  // without the padding channels
     return t;
   }
   dy = backward_to_first_stage(ctx, dy, param_grad);

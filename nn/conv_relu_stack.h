@@ -54,7 +54,7 @@ class ConvReluStack {
   ConvReluStackConfig config_;
   bool last_bf16_ = false;  // the last forward ran the bf16 stages
   std::vector<Stage> stages_;
-  TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_, input_grad_nhwc_;
+  TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_;
   Bf16TensorStorage input_bf16_;
 };
 

@@ -128,7 +128,22 @@ TEST(nnBf16Trunk, PaddedCopiesFillZerosAndStripThem) {
 struct ConvRun {
   std::vector<float> y, dx, dw, db;
 };
-ConvRun run_conv(const Context& ctx, bool bf16, Dims xd, int out) {
+// NHWC host values of c channels a pixel <-> stored with `stored` channels, the extra ones zero.
+std::vector<bfloat16_bits> pad_pixels(const std::vector<bfloat16_bits>& v, int c, int stored) {
+  std::vector<bfloat16_bits> out(v.size() / c * stored, 0);
+  for (size_t p = 0; p < v.size() / c; ++p)
+    for (int k = 0; k < c; ++k) out[p * stored + k] = v[p * c + k];
+  return out;
+}
+std::vector<float> strip_pixels(const std::vector<float>& v, int stored, int c) {
+  std::vector<float> out(v.size() / stored * c);
+  for (size_t p = 0; p < v.size() / stored; ++p)
+    for (int k = 0; k < c; ++k) out[p * c + k] = v[p * stored + k];
+  return out;
+}
+
+// stored_padded: the bf16 input (and so dx) stored with bf16_input_channels() channels a pixel.
+ConvRun run_conv(const Context& ctx, bool bf16, Dims xd, int out, bool stored_padded = false) {
   ParameterSlab slab;
   Conv2dConfig c{xd.c, out, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true, false, true};
   Conv2d conv(slab, "conv", c);
@@ -141,12 +156,15 @@ ConvRun run_conv(const Context& ctx, bool bf16, Dims xd, int out) {
   const auto x = random_values(xd.count(), 7), dy = random_values(yd.count(), 8);  // NHWC
   ConvRun r;
   if (bf16) {
-    const auto xb = Buffer<bfloat16_bits>::from_host(ctx, {xd.count()}, to_bf16(x));
+    const int stored = stored_padded ? conv.bf16_input_channels() : xd.c;
+    const Dims sd{xd.n, stored, xd.h, xd.w};
+    const auto xb = Buffer<bfloat16_bits>::from_host(ctx, {sd.count()}, pad_pixels(to_bf16(x), xd.c, stored));
     const auto dyb = Buffer<bfloat16_bits>::from_host(ctx, {yd.count()}, to_bf16(dy));
-    const ConstBf16Tensor y = conv.forward_bf16(ctx, {xb.data(), xd});
+    const ConstBf16Tensor y = conv.forward_bf16(ctx, {xb.data(), sd});
     r.y = download_bf16(ctx, y.data, yd.count());
-    const ConstBf16Tensor dx = conv.backward_bf16(ctx, {xb.data(), xd}, {dyb.data(), yd});
-    r.dx = download_bf16(ctx, dx.data, xd.count());
+    const ConstBf16Tensor dx = conv.backward_bf16(ctx, {xb.data(), sd}, {dyb.data(), yd});
+    EXPECT_EQ(dx.dims, sd) << "dx in x's layout";
+    r.dx = strip_pixels(download_bf16(ctx, dx.data, sd.count()), stored, xd.c);
   } else {
     const auto xf = Buffer<float>::from_host(ctx, {xd.count()}, x), dyf = Buffer<float>::from_host(ctx, {yd.count()}, dy);
     const ConstTensor y = conv.forward(ctx, {xf.data(), xd});
@@ -178,6 +196,37 @@ TEST(nnBf16Trunk, LayerFollowsFp32ToBf16Precision) {
   EXPECT_GT(relative_l2(bf16.dw, fp32.dw), 1e-5);
 }
 
+// A layer of 3 input channels takes its input stored with 8 (zero padding channels, the trunk's layout
+// for cuDNN's tensor cores) and gives the unpadded input's bits; the layout converters pad and strip.
+TEST(nnBf16Trunk, PaddedInputGivesTheUnpaddedResults) {
+  auto ctx = strehl::testing::cpu_context();
+  const Dims few{3, 3, 6, 5};
+  const ConvRun padded = run_conv(*ctx, true, few, 16, true), plain = run_conv(*ctx, true, few, 16, false);
+  EXPECT_EQ(padded.y, plain.y);
+  EXPECT_EQ(padded.dx, plain.dx);
+  EXPECT_EQ(padded.dw, plain.dw);
+  EXPECT_EQ(padded.db, plain.db);
+
+  const std::vector<float> nchw = random_values(few.count(), 40);
+  const auto in = Buffer<float>::from_host(*ctx, {few.count()}, nchw);
+  for (int stored : {3, 8, 10}) {  // as given; 16-byte octets; one value at a time
+    Buffer<bfloat16_bits> nhwc(*ctx, {few.n * few.plane() * stored});
+    nchw_to_nhwc_bfloat16(*ctx, few, in.data(), stored, nhwc.data());
+    const std::vector<bfloat16_bits> h = nhwc.download();
+    for (int n = 0; n < few.n; ++n)
+      for (int64_t p = 0; p < few.plane(); ++p)
+        for (int c = 0; c < stored; ++c)
+          EXPECT_EQ(h[(n * few.plane() + p) * stored + c],
+                    c < few.c ? to_bfloat16(nchw[(n * few.c + c) * few.plane() + p]) : 0) << stored << n << p << c;
+    Buffer<float> back(*ctx, {few.count()});
+    nhwc_bfloat16_to_nchw(*ctx, few, stored, nhwc.data(), back.data());
+    const std::vector<float> b = back.download();
+    for (int64_t i = 0; i < few.count(); ++i) EXPECT_EQ(b[i], from_bfloat16(to_bfloat16(nchw[i]))) << stored << i;
+  }
+  Buffer<bfloat16_bits> small(*ctx, {few.count()});
+  EXPECT_THROW(nchw_to_nhwc_bfloat16(*ctx, few, in.data(), 2, small.data()), Error);
+}
+
 TEST(nnParity, Bf16LayerForwardAndBackward) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
@@ -186,6 +235,8 @@ TEST(nnParity, Bf16LayerForwardAndBackward) {
   // 3 input channels: the GPU pads them to 8 for cuDNN (zero channels, zero weights), the CPU does not
   const Dims few{3, 3, 6, 5};
   expect_close(run_conv(*gpu, true, few, 16), run_conv(*cpu, true, few, 16), 1e-2, "GPU vs CPU, 3 -> 16 channels");
+  expect_close(run_conv(*gpu, true, few, 16, true), run_conv(*cpu, true, few, 16), 1e-2,
+               "GPU vs CPU, 3 -> 16 channels stored as 8");
 }
 
 // Random integers in [-1, 1] (-1, 0 and 1 with probabilities 1/4, 1/2, 1/4): with these for inputs,
