@@ -100,17 +100,22 @@ for step in $steps; do
       done
       python3 profiling/rl_table.py "TF32=$OUT/bf16cost/tf32/m9_r12/metrics.csv" "bf16=$OUT/bf16cost/bf16/m9_r12/metrics.csv" \
         | tee "$OUT/bf16cost/table.md" ;;
-    rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh); the U-Net stays in .devstate for later calls
+    rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh), one r0 at a time; the U-Net stays in
+                  # .devstate for later calls. The archive is rewritten after each r0, so a call that runs out of time
+                  # still brings back the cases it finished.
       m=${step#rl-m}
-      UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
-        .devbuild/strehl .devstate/rl $m "${RL_R0:-12}" ${RL_FRAMES:-20000} ${RL_EXPLORE:-10000}
-      runs=(); for r in ${RL_R0:-12}; do runs+=("M$m, r0 $(printf '0.%02d' $((10#$r))) m=.devstate/rl/m${m}_r$r/metrics.csv"); done
-      python3 profiling/rl_table.py "${runs[@]}" | tee .devstate/rl/table_m$m.md
-      for py in python3 /usr/bin/python3; do  # the learning curves, where a python has matplotlib
-        $py profiling/plots/rl_curves.py .devstate/rl/curves_m$m.png "Experiment 4, M $m" "${runs[@]}" 2>/dev/null && break
-      done
-      # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
-      tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl ;;
+      runs=()
+      for r in ${RL_R0:-12}; do
+        UNET_DIR="$PWD/.devstate/unet-m$m" STREHL_CACHE="$PWD/.devstate/cache" bash profiling/rl_experiments.sh \
+          .devbuild/strehl .devstate/rl $m "$r" ${RL_FRAMES:-20000} ${RL_EXPLORE:-10000}
+        runs+=("M$m, r0 $(printf '0.%02d' $((10#$r))) m=.devstate/rl/m${m}_r$r/metrics.csv")
+        python3 profiling/rl_table.py "${runs[@]}" | tee .devstate/rl/table_m$m.md
+        for py in python3 /usr/bin/python3; do  # the learning curves, where a python has matplotlib
+          $py profiling/plots/rl_curves.py .devstate/rl/curves_m$m.png "Experiment 4, M $m" "${runs[@]}" 2>/dev/null && break
+        done
+        # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
+        tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl
+      done ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
