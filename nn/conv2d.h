@@ -47,6 +47,9 @@ struct Conv2dConfig {
   // (direct_convolution.h; strict fp32, bias and ReLU included). Training batches stay cuDNN's.
   bool small_batch_gemm = false;
   static constexpr int kSmallBatch = 4;
+  // GPU, channels_last layers to one channel (the SAC heads' tap convolutions): their GEMMs on TF32
+  // tensor cores (TapGeometry::tf32). The CPU is unchanged.
+  bool tf32_taps = false;
 };
 
 class Conv2d {
@@ -141,7 +144,7 @@ class Conv2d {
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
   TapGeometry tap_geometry(Dims x) const {
-    return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last};
+    return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};
   }
   ParameterSlab& slab_;
   Conv2dConfig config_;

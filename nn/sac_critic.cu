@@ -14,10 +14,10 @@ TwinCritic::TwinCritic(ParameterSlab& slab, const TwinCriticConfig& config) : sl
     s.trunk = std::make_unique<ConvReluStack>(
         slab, names[k], ConvReluStackConfig{config.state_channels + 1, config.hidden, config.layers, config.tf32,
                                             config.measured, config.channels_last, false, config.bf16});
-    s.out = std::make_unique<Conv2d>(slab, std::string(names[k]) + "." + std::to_string(config.layers),
-                                     Conv2dConfig{config.hidden, 1, 3, 1, 1, true, Initialiser::xavier_uniform(),
-                                                  Initialiser::zeros(), config.tf32, false, config.measured,
-                                                  config.channels_last});
+    Conv2dConfig head{config.hidden, 1, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(),
+                      config.tf32, false, config.measured, config.channels_last};
+    head.tf32_taps = config.tf32_heads;
+    s.out = std::make_unique<Conv2d>(slab, std::string(names[k]) + "." + std::to_string(config.layers), head);
   }
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }

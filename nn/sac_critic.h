@@ -22,6 +22,7 @@ struct TwinCriticConfig {
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
   bool channels_last = false;  // trunks and heads on NHWC activations (Conv2dConfig::channels_last)
   bool bf16 = false;  // the trunks' activations in bfloat16 (ConvReluStackConfig::bf16)
+  bool tf32_heads = false;  // the heads' tap GEMMs on TF32 tensor cores (Conv2dConfig::tf32_taps)
 };
 
 class TwinCritic {

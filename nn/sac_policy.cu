@@ -26,13 +26,12 @@ GaussianPolicy::GaussianPolicy(ParameterSlab& slab, const GaussianPolicyConfig& 
   STREHL_REQUIRE(config.log_std_min < config.log_std_max, "policy: log_std clamp [", config.log_std_min, ", ",
                  config.log_std_max, "] is empty");
   const int h = config.hidden;
-  mean_head_ = std::make_unique<Conv2d>(
-      slab, "mean_out", Conv2dConfig{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::zeros(), config.tf32, false,
-                                   config.measured, config.channels_last});
-  log_std_head_ = std::make_unique<Conv2d>(
-      slab, "log_std_out",
-      Conv2dConfig{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::constant(-1.f), config.tf32, false,
-                   config.measured, config.channels_last});
+  Conv2dConfig head{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::zeros(), config.tf32, false,
+                    config.measured, config.channels_last};
+  head.tf32_taps = config.tf32_heads;
+  mean_head_ = std::make_unique<Conv2d>(slab, "mean_out", head);
+  head.bias_init = Initialiser::constant(-1.f);
+  log_std_head_ = std::make_unique<Conv2d>(slab, "log_std_out", head);
   mask_ = slab.add_state("mask_valid_actuators", {1, config.grid_px, config.grid_px}, Initialiser::constant(1.f));
 }
 

@@ -31,6 +31,7 @@ struct GaussianPolicyConfig {
   bool measured = false;  // cuDNN algorithms by timing (Conv2dConfig::measured)
   bool channels_last = false;  // trunk and heads on NHWC activations (Conv2dConfig::channels_last)
   bool bf16 = false;  // the trunk's activations in bfloat16 while training (ConvReluStackConfig::bf16)
+  bool tf32_heads = false;  // the heads' tap GEMMs on TF32 tensor cores (Conv2dConfig::tf32_taps)
 };
 
 struct PolicyNoise {

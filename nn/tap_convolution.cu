@@ -214,7 +214,8 @@ void tap_conv_forward(const Context& ctx, const TapGeometry& g, const float* x, 
   const int rows = g.n * hw;
   if (g.channels_last) {  // T (n hw x K) = X^T * W^T, X being column-major C x (n hw)
     if (!(ctx.on_gpu() && nhwc_taps(ctx, x, w, rows, g.channels, K, taps)))
-      gemm(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K, 0.f, taps, rows);
+      (g.tf32 ? gemm_tf32 : gemm)(ctx, Transpose::yes, Transpose::yes, rows, K, g.channels, 1.f, x, g.channels, w, K,
+                                  0.f, taps, rows);
   } else  // T_n (hw x K, column-major) = X_n (hw x C) * W^T, W being column-major K x C (w[c, t] at c K + t).
     gemm_batched(ctx, Transpose::no, Transpose::yes, hw, K, g.channels, 1.f, x, hw, int64_t(g.channels) * hw, w, K, 0,
                  0.f, taps, hw, int64_t(K) * hw, g.n);
@@ -257,9 +258,11 @@ void tap_conv_backward(const Context& ctx, const TapGeometry& g, const float* x,
   if (last) {
     // dX (C x n hw) = W^T * S^T;  dw (K x C) += S^T * X^T
     if (dx && !(ctx.on_gpu() && nhwc_tap_input_grad(ctx, shifted, w, rows, g.channels, K, dx)))
-      gemm(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows, 0.f, dx, g.channels);
+      (g.tf32 ? gemm_tf32 : gemm)(ctx, Transpose::yes, Transpose::yes, g.channels, rows, K, 1.f, w, K, shifted, rows,
+                                  0.f, dx, g.channels);
     if (dw && !(ctx.on_gpu() && nhwc_tap_weight_grad(ctx, x, shifted, rows, g.channels, K, dw)))
-      gemm(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x, g.channels, 1.f, dw, K);
+      (g.tf32 ? gemm_tf32 : gemm)(ctx, Transpose::yes, Transpose::yes, K, g.channels, rows, 1.f, shifted, rows, x,
+                                  g.channels, 1.f, dw, K);
     return;
   }
   const int64_t x_stride = int64_t(g.channels) * hw, s_stride = int64_t(K) * hw;

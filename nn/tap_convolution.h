@@ -6,7 +6,8 @@
 //             y[n, o] = b + sum_t T[n, t, o - pad + tap(t)]   (taps outside the input are zero)
 //   backward  S[n, t, p] = dy[n, p + pad - tap(t)]              (zero outside the output)
 //             dx[n, c, p] = sum_t w[c, t] S[n, t, p];  dw[c, t] += sum_n sum_p x[n, c, p] S[n, t, p]
-// w is PyTorch's 1 x C x k x k weight. Strict fp32 on both backends (cuBLAS / Eigen).
+// w is PyTorch's 1 x C x k x k weight. Strict fp32 on both backends (cuBLAS / Eigen), or on the GPU
+// the channels_last GEMMs on TF32 tensor cores (TapGeometry::tf32).
 // channels_last: x and dx stored NHWC; then T and S are (n h w) x taps column-major and each
 // product is one GEMM over the whole batch (dw accumulates in it directly, no partials). On the GPU
 // with STREHL_TAP_KERNELS=1 (off by default, measured slower: env_switch.h), with channels a multiple of 4 and at
@@ -23,6 +24,7 @@ namespace strehl::nn {
 struct TapGeometry {
   int n, channels, h, w, kernel, padding;
   bool channels_last = false;
+  bool tf32 = false;  // GPU, channels_last: the three GEMMs on TF32 tensor cores (gemm_tf32)
   int out_h() const { return h + 2 * padding - kernel + 1; }
   int out_w() const { return w + 2 * padding - kernel + 1; }
   int64_t taps_count() const { return int64_t(n) * kernel * kernel * h * w; }  // floats of T or S

@@ -156,9 +156,9 @@ for step in $steps; do
           --set sac.math=$1 --runs 200 --warmup 20 --frames 20 2>&1 | grep -E "SAC update|enqueue|frame" \
           | sed "s/^/[$1, GEMM_FILTER_GRAD=$2 SAC_GRAPH=$3] /" | tee -a "$OUT/new_paths.log"
       done ;;
-    next)  # the tenth session's plan in one call (about 6 min): the padded bf16 first stages and the 16-byte
-           # bf16 -> fp32 stores (sac_speed.md section 12) through every GPU case, bench sac (the graph now on by
-           # default; bf16 1 and 3 agents, TF32, strict fp32), PyTorch's SAC on the same card, then ncu of one bf16 update
+    next)  # the tenth session's plan in one call (about 7 min): the padded bf16 input layout (sac_speed.md section 12)
+           # through every GPU case, bench sac (the graph on by default; bf16 1 and 3 agents, TF32, strict fp32), the
+           # same with STREHL_TF32_HEADS=1, PyTorch's SAC on the same card, then ncu of one bf16 update
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for m in bf16 tf32 fp32; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 \
@@ -166,6 +166,13 @@ for step in $steps; do
       done
       STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 30 --warmup 5 \
         --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents] /" | tee -a "$OUT/bench_sac.log"
+      # STREHL_TF32_HEADS=1 (off by default, untimed): the heads' tap GEMMs on TF32 tensor cores
+      STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
+        2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
+      for m in bf16 tf32; do
+        STREHL_TF32_HEADS=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m --runs 200 \
+          --warmup 20 --frames 20 2>&1 | grep -E "SAC update|frame" | sed "s/^/[$m, TF32_HEADS=1] /" | tee -a "$OUT/bench_sac.log"
+      done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)

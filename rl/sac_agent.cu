@@ -47,9 +47,13 @@ SacAgent::SacAgent(const Context& ctx, const SacConfig& config, int grid_px, con
   policy.measured = config.measured_algorithms;
   policy.channels_last = config.channels_last;
   policy.bf16 = config.bf16;
+  // STREHL_TF32_HEADS: the heads' products on TF32 tensor cores where the trunks already give up fp32
+  const bool tf32_heads = (config.tf32 || config.bf16) && config.channels_last && env_switch(kTf32Heads);
+  policy.tf32_heads = tf32_heads;
   policy_ = std::make_unique<nn::GaussianPolicy>(policy_slab_, policy);
   const nn::TwinCriticConfig critic{config.state_channels, config.critic_hidden, config.critic_layers, grid_px,
-                                    config.tf32, config.measured_algorithms, config.channels_last, config.bf16};
+                                    config.tf32, config.measured_algorithms, config.channels_last, config.bf16,
+                                    tf32_heads};
   critic_ = std::make_unique<nn::TwinCritic>(critic_slab_, critic);
   target_ = std::make_unique<nn::TwinCritic>(target_slab_, critic);
   log_alpha_ = alpha_slab_.add_parameter("log_alpha", Shape{},

@@ -120,6 +120,9 @@ TEST(Core, GemmMatchesNaiveProduct) {
       for (int l = 0; l < k; ++l) ref += 2.f * a[i + l * m] * b[l + j * k];
       EXPECT_FLOAT_EQ(c[i + j * m], ref);
     }
+  std::vector<float> c_tf32(m * n, 1.f);  // the CPU has no TF32: gemm_tf32 is gemm there, to the bit
+  gemm_tf32(*ctx, Transpose::no, Transpose::no, m, n, k, 2.f, a.data(), m, b.data(), k, 1.f, c_tf32.data(), m);
+  EXPECT_EQ(c_tf32, c);
 }
 
 // ---- CPU vs GPU parity ----
@@ -199,6 +202,17 @@ TEST(CoreParity, FftReductionGemm) {
     return C.download();
   };
   EXPECT_LT(testing::relative_l2(run_gemm(*gpu), run_gemm(*cpu)), testing::kParityFp32);
+  // TF32 tensor cores round the operands to 10-bit mantissas (relative 2^-11 a product): within 1e-3.
+  // (cuBLAS may still pick an fp32 kernel for a shape this small, so no test that TF32 ran.)
+  using Product = decltype(&gemm);
+  auto transposed = [&](const Context& ctx, Product product) {  // C^T = B^T A^T, both operands transposed
+    auto A = Buffer<float>::from_host(ctx, {k, m}, a);
+    auto B = Buffer<float>::from_host(ctx, {cols, k}, b);
+    Buffer<float> C(ctx, {cols, m});
+    product(ctx, Transpose::yes, Transpose::yes, cols, m, k, 1.f, B.data(), k, A.data(), m, 0.f, C.data(), cols);
+    return C.download();
+  };
+  EXPECT_LT(testing::relative_l2(transposed(*gpu, &gemm_tf32), transposed(*cpu, &gemm)), 1e-3);
 }
 
 }  // namespace

@@ -27,6 +27,10 @@ inline constexpr EnvSwitch kGemmFilterGradient{"STREHL_GEMM_FILTER_GRAD", false}
 // the same bits as eager updates, 0.4-0.7 ms faster (profiling/results/sac_speed.md section 12)
 inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
 
+// the SAC heads' tap GEMMs on TF32 tensor cores with sac.math tf32 or bf16, instead of strict fp32
+// (nn/tap_convolution.h; 2.0 ms of the bf16 update ran on FFMA kernels, H200 ncu). Not yet timed: off.
+inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -37,7 +41,8 @@ inline bool env_switch(const EnvSwitch& s) {
 // "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ...": the state of every switch in this process.
 inline std::string describe_env_switches() {
   std::string out;
-  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kGemmFilterGradient, kSacUpdateGraph})
+  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kGemmFilterGradient, kSacUpdateGraph,
+                            kTf32Heads})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }

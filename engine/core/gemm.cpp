@@ -42,6 +42,21 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
   else C.noalias() += alpha * (A * B);
 }
 
+void gemm_tf32(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+               const float* a, int lda, const float* b, int ldb, float beta, float* c, int ldc) {
+  if (m == 0 || n == 0) return;
+  if (!ctx.on_gpu()) {
+    gemm(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    return;
+  }
+#ifdef STREHL_WITH_CUDA
+  auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
+  STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
+                                   &alpha, a, CUDA_R_32F, lda, b, CUDA_R_32F, ldb, &beta, c, CUDA_R_32F, ldc,
+                                   CUBLAS_COMPUTE_32F_FAST_TF32, CUBLAS_GEMM_DEFAULT));
+#endif
+}
+
 void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
                const uint16_t* a, int lda, const uint16_t* b, int ldb, float beta, float* c, int ldc) {
   if (m == 0 || n == 0) return;

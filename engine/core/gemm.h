@@ -14,6 +14,11 @@ enum class Transpose { no, yes };
 void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const float* a,
           int lda, const float* b, int ldb, float beta, float* c, int ldc);
 
+// The same product on TF32 tensor cores (10-bit mantissa products, fp32 sums): cuBLAS GemmEx with
+// CUBLAS_COMPUTE_32F_FAST_TF32 on the GPU; on the CPU exactly gemm().
+void gemm_tf32(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+               const float* a, int lda, const float* b, int ldb, float beta, float* c, int ldc);
+
 // The same with A and B in bfloat16 (kernels/bfloat16.h) and C in fp32, products accumulated in fp32:
 // cuBLAS GemmEx on the GPU; on the CPU A and B widened to float and then Eigen (a product of two
 // bfloat16 values is exact in fp32, so both compute the same sums, in different orders).
