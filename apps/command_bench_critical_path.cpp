@@ -68,7 +68,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
         // profiling/ncu.sh critical-path: the timed runs only (the first warm-up runs time cuDNN's algorithms)
         std::optional<NvtxRange> r;
         if (i >= warmup) r.emplace("critical path");
-        g.run(nullptr, nullptr, [&] { loop.control(); });
+        g.run({}, [&] { loop.control(); });
       }
       const double t = timer.stop_ms();
       if (i >= warmup) us.push_back(1e3 * t);

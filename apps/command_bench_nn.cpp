@@ -107,11 +107,11 @@ void bench_nn(const BenchNnOptions& o) {
   auto time_path = [&](bool graph) {
     CudaGraph g(ctx);
     g.set_enabled(graph);
-    for (int i = 0; i < warmup; ++i) g.run(nullptr, nullptr, critical_path);
+    for (int i = 0; i < warmup; ++i) g.run({}, critical_path);
     std::vector<double> us;
     for (int i = 0; i < runs; ++i) {
       timer.start();
-      g.run(nullptr, nullptr, critical_path);
+      g.run({}, critical_path);
       us.push_back(1e3 * timer.stop_ms());
     }
     return summarise(us);

@@ -59,7 +59,7 @@ void AoEnv::build_residual(const float* hddm_v, const float* tt_v) {
 void AoEnv::step(const float* hddm_v, const float* tt_v) {
   move_atmosphere();
   // The atmosphere stays outside the graph: how many lines it extrudes varies from frame to frame.
-  graph_.run(hddm_v, tt_v, [&] {
+  graph_.run({hddm_v, tt_v}, [&] {
     build_residual(hddm_v, tt_v);
     wfs_.sense_at_device_frame(residual_.data(), frame_on_device_.data(), true);
     science_.expose(residual_.data());
@@ -70,7 +70,7 @@ void AoEnv::step(const float* hddm_v, const float* tt_v) {
 
 void AoEnv::sense(const float* hddm_v, const float* tt_v) {
   move_atmosphere();
-  sense_graph_.run(hddm_v, tt_v, [&] {
+  sense_graph_.run({hddm_v, tt_v}, [&] {
     build_residual(hddm_v, tt_v);
     wfs_.sense_at_device_frame(residual_.data(), frame_on_device_.data(), true);
     increment_counter(ctx_, frame_on_device_.data());
@@ -78,7 +78,7 @@ void AoEnv::sense(const float* hddm_v, const float* tt_v) {
 }
 
 void AoEnv::expose_science(const float* hddm_v, const float* tt_v) {
-  science_graph_.run(hddm_v, tt_v, [&] {
+  science_graph_.run({hddm_v, tt_v}, [&] {
     build_residual(hddm_v, tt_v);
     science_.expose(residual_.data());
   });

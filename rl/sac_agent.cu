@@ -106,13 +106,9 @@ void SacAgent::act(nn::ConstTensor state, bool deterministic, float* action) {
 void SacAgent::update(const SacBatch& batch) {
   NvtxRange range("sac update");
   check_batch(batch);
-  const SacBatch& g = graph_batch_;
-  if (batch.states != g.states || batch.actions != g.actions || batch.rewards != g.rewards ||
-      batch.next_states != g.next_states || batch.size != g.size) {  // another batch: capture again
-    update_graph_.reset();
-    graph_batch_ = batch;
-  }
-  update_graph_.run(nullptr, nullptr, [&] {
+  // another batch (pointers or size) captures again
+  const GraphKey key{batch.states, batch.actions, batch.rewards, batch.next_states, int64_t(batch.size)};
+  update_graph_.run(key, [&] {
     enqueue_critic_step(batch);
     enqueue_actor_step(batch);
     enqueue_alpha_step(batch.size);

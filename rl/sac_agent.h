@@ -136,7 +136,6 @@ class SacAgent {
   nn::TensorStorage td_target_, q1_grad_, q2_grad_, log_prob_grad_, actor_terms_, log_prob_sums_;
   int log_prob_batch_ = 0;  // batch of the last actor_step (0: none since the last alpha_step)
   CudaGraph update_graph_;
-  SacBatch graph_batch_{};  // the batch the graph was captured for
 };
 
 // The kernels (public: tested on hand-worked values; CUDA device lambdas need named enclosing functions).

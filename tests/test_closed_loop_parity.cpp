@@ -67,7 +67,7 @@ void expect_reconstruct_beside_equals_in_order(const Context& ctx) {
   for (int frame = 0; frame < 4; ++frame) {
     in_order.reconstruct(d_signals.data(), source_a.correction(d_camera.data()));
     in_order.integrate();
-    graph.run(d_signals.data(), d_camera.data(), [&] {
+    graph.run({d_signals.data(), d_camera.data()}, [&] {
       beside.reconstruct(d_signals.data(), source_b, d_camera.data());
       beside.integrate();
     });

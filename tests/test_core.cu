@@ -3,6 +3,7 @@
 #include <numeric>
 
 #include "engine/core/buffer.h"
+#include "engine/core/cuda_graph.h"
 #include "engine/core/env_switch.h"
 #include "engine/core/fft.h"
 #include "engine/core/gemm.h"
@@ -123,6 +124,21 @@ TEST(Core, GemmMatchesNaiveProduct) {
   std::vector<float> c_tf32(m * n, 1.f);  // the CPU has no TF32: gemm_tf32 is gemm there, to the bit
   gemm_tf32(*ctx, Transpose::no, Transpose::no, m, n, k, 2.f, a.data(), m, b.data(), k, 1.f, c_tf32.data(), m);
   EXPECT_EQ(c_tf32, c);
+}
+
+// A graph's key: equal only for the same values in the same order and number.
+TEST(Core, GraphKeysCompareEveryValue) {
+  float a = 0, b = 0;
+  EXPECT_EQ(GraphKey(&a, &b, int64_t(256)), GraphKey(&a, &b, int64_t(256)));
+  EXPECT_NE(GraphKey(&a, &b, int64_t(256)), GraphKey(&a, &b, int64_t(128)));
+  EXPECT_NE(GraphKey(&a, &b), GraphKey(&b, &a));
+  EXPECT_NE(GraphKey(&a, &b), GraphKey(&a, &b, nullptr));  // a trailing null still counts
+  EXPECT_EQ(GraphKey(), GraphKey());
+  const GraphKey k{&a, int64_t(3)};
+  GraphKey copy = k, mutable_key{&b};
+  GraphKey copy_of_mutable = mutable_key;  // the copy constructor, not the values constructor
+  EXPECT_EQ(copy, k);
+  EXPECT_EQ(copy_of_mutable, GraphKey(&b));
 }
 
 // ---- CPU vs GPU parity ----

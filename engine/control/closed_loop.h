@@ -43,7 +43,7 @@ class ClosedLoop {
  private:
   void update() {
     NvtxRange range("controller update");
-    update_graph_.run(env_.wfs().measurement(), env_.wfs().noisy_image(), [&] {
+    update_graph_.run({env_.wfs().measurement(), env_.wfs().noisy_image()}, [&] {
       if (nonlinear_)  // the U-Net beside the linear product (integrator.h)
         integrator_->reconstruct(env_.wfs().measurement(), *nonlinear_, env_.wfs().noisy_image());
       else

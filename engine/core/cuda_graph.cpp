@@ -20,13 +20,13 @@ void CudaGraph::reset() {
   calls_ = 0;  // the next call runs directly again: new inputs may need larger scratch, outside a capture
 }
 
-void CudaGraph::run(const void* key_a, const void* key_b, const std::function<void()>& body) {
+void CudaGraph::run(const GraphKey& key, const std::function<void()>& body) {
   if (!ctx_.on_gpu() || !enabled_) {
     body();
     return;
   }
 #ifdef STREHL_WITH_CUDA
-  if (exec_ && (key_a != key_a_ || key_b != key_b_ || ctx_.scratch_generation() != scratch_generation_)) reset();
+  if (exec_ && (key != key_ || ctx_.scratch_generation() != scratch_generation_)) reset();
   if (!exec_) {
     if (calls_++ == 0) {  // warm-up: let scratch buffers grow outside any capture
       body();
@@ -55,8 +55,7 @@ void CudaGraph::run(const void* key_a, const void* key_b, const std::function<vo
     }
     graph_ = graph;
     exec_ = exec;
-    key_a_ = key_a;
-    key_b_ = key_b;
+    key_ = key;
     scratch_generation_ = ctx_.scratch_generation();
   }
   STREHL_CUDA_CHECK(cudaGraphLaunch(static_cast<cudaGraphExec_t>(exec_), static_cast<cudaStream_t>(ctx_.stream())));

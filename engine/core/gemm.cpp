@@ -12,12 +12,26 @@
 
 namespace strehl {
 
+#ifdef STREHL_WITH_CUDA
+namespace {
+cublasOperation_t op(Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; }
+
+// cublasGemmEx with fp32 C: the TF32 and bf16 products differ only in operand type and compute type.
+void gemm_ex(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const void* a,
+             int lda, const void* b, int ldb, cudaDataType_t operands, float beta, float* c, int ldc,
+             cublasComputeType_t compute) {
+  STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
+                                   &alpha, a, operands, lda, b, operands, ldb, &beta, c, CUDA_R_32F, ldc, compute,
+                                   CUBLAS_GEMM_DEFAULT));
+}
+}  // namespace
+#endif
+
 void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const float* a,
           int lda, const float* b, int ldb, float beta, float* c, int ldc) {
   if (m == 0 || n == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
     STREHL_CUBLAS_CHECK(cublasSgemm(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
                                     &alpha, a, lda, b, ldb, &beta, c, ldc));
 #endif
@@ -50,10 +64,7 @@ void gemm_tf32(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
     return;
   }
 #ifdef STREHL_WITH_CUDA
-  auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
-  STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
-                                   &alpha, a, CUDA_R_32F, lda, b, CUDA_R_32F, ldb, &beta, c, CUDA_R_32F, ldc,
-                                   CUBLAS_COMPUTE_32F_FAST_TF32, CUBLAS_GEMM_DEFAULT));
+  gemm_ex(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, CUDA_R_32F, beta, c, ldc, CUBLAS_COMPUTE_32F_FAST_TF32);
 #endif
 }
 
@@ -62,10 +73,7 @@ void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
   if (m == 0 || n == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
-    STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
-                                     &alpha, a, CUDA_R_16BF, lda, b, CUDA_R_16BF, ldb, &beta, c, CUDA_R_32F, ldc,
-                                     CUBLAS_COMPUTE_32F, CUBLAS_GEMM_DEFAULT));
+    gemm_ex(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, CUDA_R_16BF, beta, c, ldc, CUBLAS_COMPUTE_32F);
 #endif
     return;
   }
@@ -90,7 +98,6 @@ void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int 
   if (m == 0 || n == 0 || batch == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
     STREHL_CUBLAS_CHECK(cublasSgemmStridedBatched(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a),
                                                   op(trans_b), m, n, k, &alpha, a, lda, stride_a, b, ldb, stride_b,
                                                   &beta, c, ldc, stride_c, batch));
@@ -108,7 +115,6 @@ void gemm_complex_batched(const Context& ctx, Transpose trans_a, Transpose trans
   if (m == 0 || n == 0 || batch == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    auto op = [](Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; };
     const cuComplex one{1.f, 0.f}, zero{0.f, 0.f};
     STREHL_CUBLAS_CHECK(cublasCgemmStridedBatched(
         static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k, &one,
