@@ -224,15 +224,6 @@ ConstTensor Conv2d::channel_input_gradient(const Context& ctx, Dims x, ConstTens
   return dx;
 }
 
-// cuDNN's strict fp32 NCHW filter gradient of a 10 -> 64 3 x 3 layer at batch 256 takes 0.85-0.96 ms on
-// an H100 (bench conv, every algorithm it offers), about 20x the time of its FLOPs. As one GEMM over
-// the batch (K = n h w) the layer's 90 x 64 gradient is a product of well-shaped operands.
-bool Conv2d::gemm_filter_gradient(const Context& ctx) const {
-  static const bool on = env_switch(kGemmFilterGradient);
-  const Conv2dConfig& c = config_;
-  return on && ctx.on_gpu() && !c.channels_last && !c.tf32 && c.in_channels * c.kernel * c.kernel <= kGemmFilterRows;
-}
-
 void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool params, Tensor dx) {
   const bool last = config_.channels_last;
   float* dw = params ? slab_.grad(weight_) : nullptr;
@@ -246,9 +237,7 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
   }
   if (ctx.on_gpu()) {
     cudnn_.prepare(ctx, shape(x.dims));
-    if (dw && gemm_filter_gradient(ctx)) {
-      gemm_backward(ctx, x, dy, dw, nullptr);
-    } else if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
+    if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
       const Conv2dConfig& c = config_;
       Tensor g = weight_grad_krsc_.resize(ctx, {c.out_channels, c.kernel, c.kernel, c.in_channels});
       cudnn_.backward_filter(ctx, x.data, dy.data, g.data, 0.f);

@@ -116,10 +116,6 @@ class Conv2d {
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
   // The weight gradient (accumulated, when `params`) and dx (when given) of the gradient dz behind the ReLU.
   void gradients(const Context& ctx, ConstTensor x, ConstTensor dz, bool params, Tensor dx);
-  // GPU: this layer's weight gradient by im2col + one cuBLAS GEMM instead of cuDNN (strict fp32 NCHW
-  // layers of few input channels, the SAC trunks' first stages: kGemmFilterGradient)
-  bool gemm_filter_gradient(const Context& ctx) const;
-  static constexpr int kGemmFilterRows = 128;  // in_channels x k x k at most (the first stages: 90 and 99)
   // input_channel_backward's checks of `channel` and the layer's shape
   void check_channel_gradient(int channel) const;
   // The gradient of input `channel` from dz behind the ReLU (fp32, as stored): a tap convolution.

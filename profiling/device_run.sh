@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [new-paths] [next] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -145,17 +145,6 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    new-paths)  # the paths not yet timed on a GPU, off by default (env_switch.h): their GPU cases, then bench sac with each
-                # switch off and on, same binary (about 2 min). STREHL_GEMM_FILTER_GRAD: the first stages' strict fp32
-                # filter gradient on im2col + cuBLAS; STREHL_SAC_GRAPH: the update as one CUDA graph
-      STREHL_GEMM_FILTER_GRAD=1 STREHL_SAC_GRAPH=1 .devbuild/strehl_tests --gtest_brief=1 \
-        --gtest_filter='nnParity.*:SacParity.*:SacTrainingGpu.*' 2>&1 | tee "$OUT/new_paths_tests.log" | tail -4
-      for spec in "fp32 0 0" "fp32 1 0" "fp32 1 1" "tf32 0 0" "tf32 0 1" "bf16 0 0" "bf16 0 1"; do
-        set -- $spec
-        STREHL_GEMM_FILTER_GRAD=$2 STREHL_SAC_GRAPH=$3 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac \
-          --set sac.math=$1 --runs 200 --warmup 20 --frames 20 2>&1 | grep -E "SAC update|enqueue|frame" \
-          | sed "s/^/[$1, GEMM_FILTER_GRAD=$2 SAC_GRAPH=$3] /" | tee -a "$OUT/new_paths.log"
-      done ;;
     next)  # the tenth session's plan in one call (about 7 min): the padded bf16 input layout (sac_speed.md section 12)
            # through every GPU case, bench sac (the graph on by default; bf16 1 and 3 agents, TF32, strict fp32), the
            # same with STREHL_TF32_HEADS=1, PyTorch's SAC on the same card, then ncu of one bf16 update

@@ -20,9 +20,6 @@ inline constexpr EnvSwitch kTapKernels{"STREHL_TAP_KERNELS", false};
 // small-batch convolutions by the direct kernel instead of im2col + GEMM (nn/direct_convolution.h)
 inline constexpr EnvSwitch kDirectConvolution{"STREHL_DIRECT_CONV", false};
 
-// strict fp32 NCHW filter gradients of few input channels by im2col + cuBLAS instead of cuDNN (nn/conv2d.h)
-inline constexpr EnvSwitch kGemmFilterGradient{"STREHL_GEMM_FILTER_GRAD", false};
-
 // the SAC update replayed as one CUDA graph (rl/sac_agent.h); on since the tenth session's H200 call:
 // the same bits as eager updates, 0.4-0.7 ms faster (profiling/results/sac_speed.md section 12)
 inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
@@ -41,7 +38,7 @@ inline bool env_switch(const EnvSwitch& s) {
 // "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ...": the state of every switch in this process.
 inline std::string describe_env_switches() {
   std::string out;
-  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kGemmFilterGradient, kSacUpdateGraph,
+  for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
