@@ -145,23 +145,26 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next)  # the tenth session's plan in one call (about 7 min): the padded bf16 input layout (sac_speed.md section 12)
-           # through every GPU case, bench sac (the graph on by default; bf16 1 and 3 agents, TF32, strict fp32), the
-           # same with STREHL_TF32_HEADS=1, PyTorch's SAC on the same card, then ncu of one bf16 update
+    next)  # the tenth session's plan in one call (about 7 min), most wanted first, so a call cut short still brings back
+           # the parity and the timings: every GPU case (the padded bf16 input layout, GraphKey), bench sac (bf16, TF32,
+           # strict fp32), the same with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, its parity cases,
+           # PyTorch's SAC on the same card, then ncu of one bf16 update
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
-      for m in bf16 tf32 fp32; do
-        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 \
-          2>&1 | grep -E "switches|SAC update|enqueue|steps|frame" | sed "s/^/[$m] /" | tee -a "$OUT/bench_sac.log"
+      for heads in 0 1; do
+        for m in bf16 tf32 fp32; do
+          [ $heads = 1 ] && [ $m = fp32 ] && continue  # the switch acts only in tf32 and bf16
+          STREHL_TF32_HEADS=$heads STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m \
+            --runs 200 --warmup 20 --frames 20 2>&1 | grep -E "switches|SAC update|enqueue|steps|frame" \
+            | sed "s/^/[$m, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
+        done
       done
-      STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 30 --warmup 5 \
-        --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents] /" | tee -a "$OUT/bench_sac.log"
-      # STREHL_TF32_HEADS=1 (off by default, untimed): the heads' tap GEMMs on TF32 tensor cores
+      for heads in 0 1; do
+        STREHL_TF32_HEADS=$heads STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 \
+          --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" \
+          | tee -a "$OUT/bench_sac.log"
+      done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
-      for m in bf16 tf32; do
-        STREHL_TF32_HEADS=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m --runs 200 \
-          --warmup 20 --frames 20 2>&1 | grep -E "SAC update|frame" | sed "s/^/[$m, TF32_HEADS=1] /" | tee -a "$OUT/bench_sac.log"
-      done
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
