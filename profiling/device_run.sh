@@ -145,7 +145,7 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next)  # the tenth session's plan in one call (about 7 min), most wanted first, so a call cut short still brings back
+    next)  # the plan of the tenth session, not yet run (no machine in the eleventh), in one call (about 7 min), most wanted first, so a call cut short still brings back
            # the parity and the timings: every GPU case (the padded bf16 input layout, GraphKey), bench sac (bf16, TF32,
            # strict fp32), the same with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, its parity cases,
            # PyTorch's SAC on the same card, then ncu of one bf16 update
