@@ -145,10 +145,10 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next)  # the plan of the tenth session, not yet run (no machine in the eleventh), in one call (about 7 min), most wanted first, so a call cut short still brings back
-           # the parity and the timings: every GPU case (the padded bf16 input layout, GraphKey), bench sac (bf16, TF32,
-           # strict fp32), the same with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, its parity cases,
-           # PyTorch's SAC on the same card, then ncu of one bf16 update
+    next)  # the tenth session's plan (not yet run: no machine in the eleventh), about 7 min in one call, most wanted
+           # first, so a call cut short still brings back the parity and the timings: every GPU case (the padded bf16
+           # input layout, GraphKey), bench sac (bf16, TF32, strict fp32), the same with STREHL_TF32_HEADS=1, 3 agents
+           # in bf16 with and without it, its parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for heads in 0 1; do
         for m in bf16 tf32 fp32; do
