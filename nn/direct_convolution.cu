@@ -12,65 +12,41 @@
 namespace strehl::nn {
 
 namespace {
-constexpr int kOutputsPerThread = 4;
-// The input channels are split into this many slices, c = s, s + kSlices, ...: a batch-1 layer has
-// only n oh ow x out / 4 (25,600) thread-sized outputs, too few to hide the loads' latency alone.
-constexpr int kSlices = 8;
-constexpr int kPixelsPerBlock = 32;  // one warp of pixels per slice (GPU block: 32 x kSlices threads)
+constexpr int kTile = 8;     // a block's output tile: kTile x kTile pixels of one sample, one thread each
+constexpr int kOutputs = 8;  // output channels per block (registers per thread)
+constexpr int kChunk = 8;    // input channels staged in shared memory at a time
+static_assert(kOutputs == 8, "a thread reads its weights of a tap as two float4");
 
-// One slice's partial sums of output pixel `pixel` (n, oy, ox), output channels o0 .. o0 + 3: over the
-// channels c = slice, slice + kSlices, ... and the k x k taps, in that order. Kernel (compile time
-// where it is 3, else k) so that the tap loops unroll.
-template <int Kernel>
-STREHL_HD void slice_partial_sums(const DirectConvGeometry& g, int oh, int ow, const float* x, const float* w,
-                                  int64_t pixel, int o0, int slice, float acc[kOutputsPerThread]) {
-  const int k = Kernel > 0 ? Kernel : g.kernel;
-  const int ox = int(pixel % ow), oy = int(pixel / ow % oh), n = int(pixel / (int64_t(ow) * oh));
-  // strides of x in (channel, row, column)
-  const int64_t sc = g.channels_last ? 1 : int64_t(g.h) * g.w;
-  const int64_t sy = g.channels_last ? int64_t(g.w) * g.channels : g.w;
-  const int64_t sx = g.channels_last ? g.channels : 1;
-  const float* xn = x + int64_t(n) * g.channels * g.h * g.w;
-  const int64_t per_output = int64_t(g.channels) * k * k;
-  const int outputs = g.out_channels - o0 < kOutputsPerThread ? g.out_channels - o0 : kOutputsPerThread;
-  const int iy0 = oy * g.stride - g.padding, ix0 = ox * g.stride - g.padding;
-  for (int c = slice; c < g.channels; c += kSlices) {
-    const float* xc = xn + c * sc;
-    const float* wc = w + int64_t(o0) * per_output + int64_t(c) * k * k;
-STREHL_DEVICE_UNROLL
-    for (int ky = 0; ky < k; ++ky) {
-      const int iy = iy0 + ky;
-      if (iy < 0 || iy >= g.h) continue;
-STREHL_DEVICE_UNROLL
-      for (int kx = 0; kx < k; ++kx) {
-        const int ix = ix0 + kx;
-        if (ix < 0 || ix >= g.w) continue;
-        const float v = xc[iy * sy + ix * sx];
-STREHL_DEVICE_UNROLL
-        for (int j = 0; j < kOutputsPerThread; ++j)
-          if (j < outputs) acc[j] += wc[j * per_output + ky * k + kx] * v;
-      }
-    }
-  }
+// The shared-memory patch of one chunk: the input pixels under a tile's taps.
+STREHL_HD inline int patch_side(int kernel, int stride) { return (kTile - 1) * stride + kernel; }
+STREHL_HD inline int patch_floats(int kernel, int stride) {
+  const int side = patch_side(kernel, stride);
+  return (kChunk * side * side + 3) / 4 * 4;  // the weights that follow start 16-byte aligned
 }
 
-// Output pixel `pixel`, channels o0 .. o0 + 3: the slices' sums (added in slice order), bias, ReLU.
-STREHL_HD inline void store_outputs(const DirectConvGeometry& g, int oh, int ow, const float* bias, bool relu,
-                                    int64_t pixel, int o0, const float acc[kOutputsPerThread], float* y) {
-  const int ox = int(pixel % ow), oy = int(pixel / ow % oh), n = int(pixel / (int64_t(ow) * oh));
-  const int outputs = g.out_channels - o0 < kOutputsPerThread ? g.out_channels - o0 : kOutputsPerThread;
-  for (int j = 0; j < outputs; ++j) {
-    const int o = o0 + j;
-    float r = acc[j] + (bias ? bias[o] : 0.f);
-    if (relu) r = r > 0.f ? r : 0.f;
-    const int64_t at = g.channels_last ? ((int64_t(n) * oh + oy) * ow + ox) * g.out_channels + o
-                                       : ((int64_t(n) * g.out_channels + o) * oh + oy) * ow + ox;
-    y[at] = r;
-  }
+// x's strides in (channel, row, column) and the offset of sample n.
+struct InputStrides {
+  int64_t c, y, x, n;
+  STREHL_HD explicit InputStrides(const DirectConvGeometry& g)
+      : c(g.channels_last ? 1 : int64_t(g.h) * g.w),
+        y(g.channels_last ? int64_t(g.w) * g.channels : g.w),
+        x(g.channels_last ? g.channels : 1),
+        n(int64_t(g.channels) * g.h * g.w) {}
+};
+
+// Bias, ReLU and the store of output (n, o, oy, ox) in the layout of x.
+STREHL_HD inline void store_output(const DirectConvGeometry& g, int oh, int ow, const float* bias, bool relu, int n,
+                                   int o, int oy, int ox, float sum, float* y) {
+  float r = sum + (bias ? bias[o] : 0.f);
+  if (relu) r = r > 0.f ? r : 0.f;
+  const int64_t at = g.channels_last ? ((int64_t(n) * oh + oy) * ow + ox) * g.out_channels + o
+                                     : ((int64_t(n) * g.out_channels + o) * oh + oy) * ow + ox;
+  y[at] = r;
 }
 
-// The CPU's loop body: output i (pixel fastest, then the group of four channels), every slice in order.
-struct DirectConvOutputs {
+// The CPU's loop body, output i = (n, o, oy, ox) in NCHW order: the sum over c, then ky, then kx (the
+// GPU's order; the padding's taps add 0 there and are skipped here: the same value).
+struct DirectConvOutput {
   DirectConvGeometry g;
   int oh, ow;  // g.out_h(), g.out_w() (host functions)
   const float* x;
@@ -80,42 +56,81 @@ struct DirectConvOutputs {
   float* y;
 
   STREHL_HD void operator()(int64_t i) const {
-    const int64_t pixels = int64_t(g.n) * oh * ow;
-    const int64_t pixel = i % pixels;
-    const int o0 = int(i / pixels) * kOutputsPerThread;
-    float total[kOutputsPerThread] = {};
-    for (int s = 0; s < kSlices; ++s) {
-      float acc[kOutputsPerThread] = {};
-      slice_partial_sums<0>(g, oh, ow, x, w, pixel, o0, s, acc);
-      for (int j = 0; j < kOutputsPerThread; ++j) total[j] += acc[j];
+    const int ox = int(i % ow), oy = int(i / ow % oh), o = int(i / (int64_t(ow) * oh) % g.out_channels);
+    const int n = int(i / (int64_t(ow) * oh * g.out_channels));
+    const InputStrides s(g);
+    const int k = g.kernel, iy0 = oy * g.stride - g.padding, ix0 = ox * g.stride - g.padding;
+    float sum = 0.f;
+    for (int c = 0; c < g.channels; ++c) {
+      const float* xc = x + n * s.n + c * s.c;
+      const float* wc = w + (int64_t(o) * g.channels + c) * k * k;
+      for (int ky = 0; ky < k; ++ky) {
+        const int iy = iy0 + ky;
+        if (iy < 0 || iy >= g.h) continue;
+        for (int kx = 0; kx < k; ++kx) {
+          const int ix = ix0 + kx;
+          if (ix >= 0 && ix < g.w) sum += wc[ky * k + kx] * xc[iy * s.y + ix * s.x];
+        }
+      }
     }
-    store_outputs(g, oh, ow, bias, relu, pixel, o0, total, y);
+    store_output(g, oh, ow, bias, relu, n, o, oy, ox, sum, y);
   }
 };
 
 #if defined(__CUDACC__)
-// Block (pixel tile, output group): thread (lane, slice) sums its slice for pixel tile * 32 + lane, the
-// block adds the slices in order through shared memory (the CPU's order: the same sums).
+// Block (tile, group of kOutputs output channels, sample): each thread one output pixel of the tile.
+// Per chunk of input channels the block stages the tile's input patch (zero outside the image) and the
+// group's weights, laid out [channel][tap][output] so that a thread reads its kOutputs weights of a tap
+// as two 16-byte broadcasts, then every thread adds kOutputs x kChunk x k x k products from shared memory.
+// Kernel: compile time where it is 3 (the taps unroll), else 0 (g.kernel).
 template <int Kernel>
-__global__ void direct_conv_kernel(DirectConvGeometry g, int oh, int ow, const float* __restrict__ x,
-                                   const float* __restrict__ w, const float* __restrict__ bias, bool relu,
-                                   float* __restrict__ y) {
-  __shared__ float partial[kSlices][kOutputsPerThread][kPixelsPerBlock];
-  const int lane = threadIdx.x % kPixelsPerBlock, slice = threadIdx.x / kPixelsPerBlock;
-  const int64_t pixels = int64_t(g.n) * oh * ow;
-  const int64_t pixel = int64_t(blockIdx.x) * kPixelsPerBlock + lane;
-  const int o0 = int(blockIdx.y) * kOutputsPerThread;
-  float acc[kOutputsPerThread] = {};
-  if (pixel < pixels) slice_partial_sums<Kernel>(g, oh, ow, x, w, pixel, o0, slice, acc);
+__global__ void __launch_bounds__(kTile* kTile)
+    direct_conv_kernel(DirectConvGeometry g, int oh, int ow, int tiles_x, const float* __restrict__ x,
+                       const float* __restrict__ w, const float* __restrict__ bias, bool relu, float* __restrict__ y) {
+  extern __shared__ float4 shared4[];
+  float* patch = reinterpret_cast<float*>(shared4);
+  const int k = Kernel > 0 ? Kernel : g.kernel, taps = k * k;
+  const int side = patch_side(k, g.stride), plane = side * side;
+  float* weights = patch + patch_floats(k, g.stride);
+  const int t = threadIdx.x, ty = t / kTile, tx = t % kTile;
+  const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
+  const int oy = tile_y * kTile + ty, ox = tile_x * kTile + tx, o0 = int(blockIdx.y) * kOutputs, n = int(blockIdx.z);
+  const int iy0 = tile_y * kTile * g.stride - g.padding, ix0 = tile_x * kTile * g.stride - g.padding;
+  const InputStrides s(g);
+  const float* xn = x + n * s.n;
+  float acc[kOutputs] = {};
+  for (int c0 = 0; c0 < g.channels; c0 += kChunk) {
+    const int chunk = g.channels - c0 < kChunk ? g.channels - c0 : kChunk;
+    for (int i = t; i < chunk * plane; i += kTile * kTile) {
+      const int cl = i / plane, py = i % plane / side, px = i % side, iy = iy0 + py, ix = ix0 + px;
+      patch[i] = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[(c0 + cl) * s.c + iy * s.y + ix * s.x] : 0.f;
+    }
+    for (int i = t; i < chunk * taps * kOutputs; i += kTile * kTile) {
+      const int j = i % kOutputs, tap = i / kOutputs % taps, cl = i / (kOutputs * taps), o = o0 + j;
+      weights[i] = o < g.out_channels ? w[(int64_t(o) * g.channels + c0 + cl) * taps + tap] : 0.f;
+    }
+    __syncthreads();
 STREHL_DEVICE_UNROLL
-  for (int j = 0; j < kOutputsPerThread; ++j) partial[slice][j][lane] = acc[j];
-  __syncthreads();
-  if (slice != 0 || pixel >= pixels) return;
-  float total[kOutputsPerThread] = {};
-  for (int s = 0; s < kSlices; ++s)
+    for (int cl = 0; cl < kChunk; ++cl) {
+      if (cl >= chunk) break;
+      const float* pc = patch + cl * plane + ty * g.stride * side + tx * g.stride;
+      const float4* wc = reinterpret_cast<const float4*>(weights + cl * taps * kOutputs);
 STREHL_DEVICE_UNROLL
-    for (int j = 0; j < kOutputsPerThread; ++j) total[j] += partial[s][j][lane];
-  store_outputs(g, oh, ow, bias, relu, pixel, o0, total, y);
+      for (int ky = 0; ky < k; ++ky)
+STREHL_DEVICE_UNROLL
+        for (int kx = 0; kx < k; ++kx) {
+          const float v = pc[ky * side + kx];
+          const float4 a = wc[(ky * k + kx) * 2], b = wc[(ky * k + kx) * 2 + 1];
+          acc[0] += a.x * v, acc[1] += a.y * v, acc[2] += a.z * v, acc[3] += a.w * v;
+          acc[4] += b.x * v, acc[5] += b.y * v, acc[6] += b.z * v, acc[7] += b.w * v;
+        }
+    }
+    __syncthreads();
+  }
+  if (oy >= oh || ox >= ow) return;
+STREHL_DEVICE_UNROLL
+  for (int j = 0; j < kOutputs; ++j)
+    if (o0 + j < g.out_channels) store_output(g, oh, ow, bias, relu, n, o0 + j, oy, ox, acc[j], y);
 }
 #endif
 }  // namespace
@@ -126,28 +141,28 @@ void direct_conv_forward(const Context& ctx, const DirectConvGeometry& g, const 
                      g.padding >= 0 && g.out_h() >= 1 && g.out_w() >= 1,
                  "direct convolution: input ", g.n, " x ", g.channels, " x ", g.h, " x ", g.w, ", ", g.out_channels,
                  " outputs, kernel ", g.kernel, ", stride ", g.stride, ", padding ", g.padding, " is not a convolution");
-  const int64_t groups = (g.out_channels + kOutputsPerThread - 1) / kOutputsPerThread;
-  const int64_t pixels = int64_t(g.n) * g.out_h() * g.out_w();
+  const int oh = g.out_h(), ow = g.out_w();
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
-    const int64_t tiles = (pixels + kPixelsPerBlock - 1) / kPixelsPerBlock;
-    STREHL_REQUIRE(tiles < (int64_t(1) << 31) && groups < 65536, "direct convolution: ", pixels, " pixels x ",
-                   g.out_channels, " outputs are too many");
-    const dim3 blocks{unsigned(tiles), unsigned(groups)};
+    const int tiles_x = (ow + kTile - 1) / kTile, tiles = tiles_x * ((oh + kTile - 1) / kTile);
+    const int groups = (g.out_channels + kOutputs - 1) / kOutputs;
+    const size_t shared_bytes = sizeof(float) * (patch_floats(g.kernel, g.stride) + kChunk * g.kernel * g.kernel * kOutputs);
+    STREHL_REQUIRE(g.n < 65536 && groups < 65536 && shared_bytes <= 48 * 1024, "direct convolution: ", g.n,
+                   " samples x ", g.out_channels, " outputs, kernel ", g.kernel, ", stride ", g.stride,
+                   " do not fit its grid or its 48 KB of shared memory");
+    const dim3 blocks{unsigned(tiles), unsigned(groups), unsigned(g.n)};
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     if (g.kernel == 3)
-      direct_conv_kernel<3><<<blocks, kPixelsPerBlock * kSlices, 0, stream>>>(g, g.out_h(), g.out_w(), x, w, bias,
-                                                                               relu, y);
+      direct_conv_kernel<3><<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
     else
-      direct_conv_kernel<0><<<blocks, kPixelsPerBlock * kSlices, 0, stream>>>(g, g.out_h(), g.out_w(), x, w, bias,
-                                                                               relu, y);
+      direct_conv_kernel<0><<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
     STREHL_LAUNCH_CHECK();
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif
     return;
   }
-  for_each(ctx, pixels * groups, DirectConvOutputs{g, g.out_h(), g.out_w(), x, w, bias, relu, y});
+  for_each(ctx, int64_t(g.n) * g.out_channels * oh * ow, DirectConvOutput{g, oh, ow, x, w, bias, relu, y});
 }
 
 }  // namespace strehl::nn

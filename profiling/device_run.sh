@@ -145,10 +145,11 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next)  # the tenth session's plan (not yet run: no machine in the eleventh), about 7 min in one call, most wanted
-           # first, so a call cut short still brings back the parity and the timings: every GPU case (the padded bf16
-           # input layout, GraphKey), bench sac (bf16, TF32, strict fp32), the same with STREHL_TF32_HEADS=1, 3 agents
-           # in bf16 with and without it, its parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
+    next)  # the tenth session's plan plus the twelfth's direct convolution (not yet run), about 8 min in one call,
+           # most wanted first, so a call cut short still brings back the parity and the timings: every GPU case (the
+           # padded bf16 input layout, GraphKey, the direct convolution), bench sac (bf16, TF32, strict fp32), the same
+           # with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, the critical path with and without
+           # STREHL_DIRECT_CONV, the TF32-heads parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for heads in 0 1; do
         for m in bf16 tf32 fp32; do
@@ -162,6 +163,12 @@ for step in $steps; do
         STREHL_TF32_HEADS=$heads STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 \
           --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" \
           | tee -a "$OUT/bench_sac.log"
+      done
+      # the policy acting through the shared-memory direct convolution (nnDirectConvGpu above) or im2col + GEMM
+      for d in 0 1; do
+        STREHL_DIRECT_CONV=$d STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
+          --warmup 100 2>&1 | grep graph | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /" \
+          | tee -a "$OUT/critical_path.log"
       done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4

@@ -150,6 +150,36 @@ TEST(nnLayers, DirectConvolutionEqualsTheGemmForward) {
   }
 }
 
+// The direct kernel on the GPU (its shared-memory tiles) against its CPU loop on the same inputs: the
+// policy's batch-1 shapes, partial tiles and output groups, a batch of 3, stride 2, both layouts.
+std::vector<float> direct_conv_output(const Context& ctx, const DirectConvGeometry& g, const std::vector<float>& x,
+                                      const std::vector<float>& w, const std::vector<float>& bias, bool relu) {
+  auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x), bw = Buffer<float>::from_host(ctx, {int64_t(w.size())}, w);
+  auto bb = Buffer<float>::from_host(ctx, {int64_t(bias.size())}, bias);
+  Buffer<float> y(ctx, {int64_t(g.n) * g.out_channels * g.out_h() * g.out_w()});
+  direct_conv_forward(ctx, g, bx.data(), bw.data(), bb.data(), relu, y.data());
+  return y.download();
+}
+
+TEST(nnDirectConvGpu, KernelFollowsTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  const DirectConvGeometry cases[] = {{1, 64, 40, 40, 64, 3, 1, 1, false}, {1, 10, 40, 40, 64, 3, 1, 1, false},
+                                      {1, 64, 40, 40, 64, 3, 1, 1, true},  {3, 5, 7, 6, 13, 3, 1, 1, false},
+                                      {2, 12, 9, 11, 6, 4, 2, 1, true},    {1, 3, 16, 16, 1, 5, 1, 2, false}};
+  for (const DirectConvGeometry& g : cases) {
+    const auto x = testing::random_values(int64_t(g.n) * g.channels * g.h * g.w, 7);
+    const auto w = testing::random_values(int64_t(g.out_channels) * g.channels * g.kernel * g.kernel, 8);
+    const auto bias = testing::random_values(g.out_channels, 9);
+    for (bool relu : {false, true}) {
+      const auto want = direct_conv_output(*cpu, g, x, w, bias, relu), got = direct_conv_output(*gpu, g, x, w, bias, relu);
+      EXPECT_LT(strehl::testing::relative_l2(got, want), 1e-6)
+          << g.n << " x " << g.channels << " x " << g.h << " x " << g.w << " -> " << g.out_channels << ", kernel "
+          << g.kernel << ", stride " << g.stride << (g.channels_last ? ", NHWC" : ", NCHW") << (relu ? ", ReLU" : "");
+    }
+  }
+}
+
 TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
   testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
 }
