@@ -173,6 +173,8 @@ for step in $steps; do
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
+      STREHL_DIRECT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacParity.*:SacTrainingGpu.*:ClosedLoopParity.*' \
+        2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
