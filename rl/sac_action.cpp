@@ -23,9 +23,10 @@ SacActionMap::SacActionMap(const Context& ctx, const Calibration& calibration, d
 void SacActionMap::apply(const float* policy_action, float* stored_action, float* increment_v) {
   const int n = actuators_;
   grid_.gather(policy_action, agents_, values_.data());
+  gemm_row_major(ctx_, n + 2, agents_, n, 1.0f, increment_.data(), values_.data(), n, 0.0f, increment_v, n + 2);
+  if (!stored_action) return;
   gemm_row_major(ctx_, n, agents_, n, 1.0f, filter_.data(), values_.data(), n, 0.0f, filtered_.data(), n);
   grid_.scatter(filtered_.data(), agents_, stored_action);
-  gemm_row_major(ctx_, n + 2, agents_, n, 1.0f, increment_.data(), values_.data(), n, 0.0f, increment_v, n + 2);
 }
 
 }  // namespace strehl

@@ -15,8 +15,9 @@ class SacActionMap {
  public:
   SacActionMap(const Context& ctx, const Calibration& calibration, double freedom_v, int agents);
 
-  // policy_action: agents x G x G (device). Writes the filtered map a_f (agents x G x G) that the
-  // replay stores, and the command increment (agents x (n + 2) volts, HDDM then TT).
+  // policy_action: agents x G x G (device). Writes the command increment (agents x (n + 2) volts, HDDM
+  // then TT) and, unless stored_action is null (acting without a replay), the filtered map a_f
+  // (agents x G x G) that the replay stores.
   void apply(const float* policy_action, float* stored_action, float* increment_v);
 
   int agents() const { return agents_; }

@@ -179,7 +179,8 @@ void SacTraining::control() {
       for (int a = 0; a < A; ++a)
         l->agents[a]->act({l->states.data() + a * C * plane, {1, C, G, G}}, deterministic, l->policy_action.data() + a * plane);
       l->join(env_.context());
-      action_map_.apply(l->policy_action.data(), l->stored_action.data(),
+      // (evaluation stores nothing: the deployed controller's path, bench critical-path)
+      action_map_.apply(l->policy_action.data(), spec_.evaluate ? nullptr : l->stored_action.data(),
                         increment_.data() + int64_t(l->first_env) * command_size_);
     }
     integrator_.integrate(increment_.data());
