@@ -111,7 +111,7 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   static const bool direct_on = env_switch(kDirectConvolution);
   const bool small_batch = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
-  if (ctx.on_gpu() && small_batch && direct_on && !uses_taps(ctx)) {
+  if (ctx.on_gpu() && small_batch && direct_on) {
     const Conv2dConfig& c = config_;
     const DirectConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, c.out_channels, c.kernel, c.stride, c.padding,
                                last};

@@ -44,7 +44,8 @@ struct Conv2dConfig {
   // GPU: the forward of a batch of at most kSmallBatch as im2col + GEMM (33 us in four kernels per
   // 64 -> 64 layer at batch 1) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s (the SAC
   // policy acting: 41 us a layer on an H100, ncu); with STREHL_DIRECT_CONV=1 by the direct kernel
-  // (direct_convolution.h; strict fp32, bias and ReLU included). Training batches stay cuDNN's.
+  // (direct_convolution.h; strict fp32, bias and ReLU included). One-channel layers (the heads) take the
+  // tap convolution without the switch. Training batches stay cuDNN's.
   bool small_batch_gemm = false;
   static constexpr int kSmallBatch = 4;
   // GPU, channels_last layers to one channel (the SAC heads' tap convolutions): their GEMMs on TF32

@@ -13,9 +13,8 @@ namespace strehl::nn {
 
 namespace {
 constexpr int kTile = 8;     // a block's output tile: kTile x kTile pixels of one sample, one thread each
-constexpr int kOutputs = 8;  // output channels per block (registers per thread)
+constexpr int kOutputs = 8;  // output channels per block (registers per thread); 1 for one-channel layers
 constexpr int kChunk = 8;    // input channels staged in shared memory at a time
-static_assert(kOutputs == 8, "a thread reads its weights of a tap as two float4");
 
 // The shared-memory patch of one chunk: the input pixels under a tile's taps.
 STREHL_HD inline int patch_side(int kernel, int stride) { return (kTile - 1) * stride + kernel; }
@@ -78,12 +77,13 @@ struct DirectConvOutput {
 };
 
 #if defined(__CUDACC__)
-// Block (tile, group of kOutputs output channels, sample): each thread one output pixel of the tile.
+// Block (tile, group of Outputs output channels, sample): each thread one output pixel of the tile.
 // Per chunk of input channels the block stages the tile's input patch (zero outside the image) and the
-// group's weights, laid out [channel][tap][output] so that a thread reads its kOutputs weights of a tap
-// as two 16-byte broadcasts, then every thread adds kOutputs x kChunk x k x k products from shared memory.
-// Kernel: compile time where it is 3 (the taps unroll), else 0 (g.kernel).
-template <int Kernel>
+// group's weights, laid out [channel][tap][output] so that a thread reads its 8 weights of a tap as two
+// 16-byte broadcasts, then every thread adds Outputs x kChunk x k x k products from shared memory.
+// Kernel: compile time where it is 3 (the taps unroll), else 0 (g.kernel). Outputs: 8, or 1 for a layer
+// of one output channel (the policy's heads).
+template <int Kernel, int Outputs>
 __global__ void __launch_bounds__(kTile* kTile)
     direct_conv_kernel(DirectConvGeometry g, int oh, int ow, int tiles_x, const float* __restrict__ x,
                        const float* __restrict__ w, const float* __restrict__ bias, bool relu, float* __restrict__ y) {
@@ -94,19 +94,19 @@ __global__ void __launch_bounds__(kTile* kTile)
   float* weights = patch + patch_floats(k, g.stride);
   const int t = threadIdx.x, ty = t / kTile, tx = t % kTile;
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
-  const int oy = tile_y * kTile + ty, ox = tile_x * kTile + tx, o0 = int(blockIdx.y) * kOutputs, n = int(blockIdx.z);
+  const int oy = tile_y * kTile + ty, ox = tile_x * kTile + tx, o0 = int(blockIdx.y) * Outputs, n = int(blockIdx.z);
   const int iy0 = tile_y * kTile * g.stride - g.padding, ix0 = tile_x * kTile * g.stride - g.padding;
   const InputStrides s(g);
   const float* xn = x + n * s.n;
-  float acc[kOutputs] = {};
+  float acc[Outputs] = {};
   for (int c0 = 0; c0 < g.channels; c0 += kChunk) {
     const int chunk = g.channels - c0 < kChunk ? g.channels - c0 : kChunk;
     for (int i = t; i < chunk * plane; i += kTile * kTile) {
       const int cl = i / plane, py = i % plane / side, px = i % side, iy = iy0 + py, ix = ix0 + px;
       patch[i] = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[(c0 + cl) * s.c + iy * s.y + ix * s.x] : 0.f;
     }
-    for (int i = t; i < chunk * taps * kOutputs; i += kTile * kTile) {
-      const int j = i % kOutputs, tap = i / kOutputs % taps, cl = i / (kOutputs * taps), o = o0 + j;
+    for (int i = t; i < chunk * taps * Outputs; i += kTile * kTile) {
+      const int j = i % Outputs, tap = i / Outputs % taps, cl = i / (Outputs * taps), o = o0 + j;
       weights[i] = o < g.out_channels ? w[(int64_t(o) * g.channels + c0 + cl) * taps + tap] : 0.f;
     }
     __syncthreads();
@@ -114,22 +114,28 @@ STREHL_DEVICE_UNROLL
     for (int cl = 0; cl < kChunk; ++cl) {
       if (cl >= chunk) break;
       const float* pc = patch + cl * plane + ty * g.stride * side + tx * g.stride;
-      const float4* wc = reinterpret_cast<const float4*>(weights + cl * taps * kOutputs);
+      const float* wc = weights + cl * taps * Outputs;
 STREHL_DEVICE_UNROLL
       for (int ky = 0; ky < k; ++ky)
 STREHL_DEVICE_UNROLL
         for (int kx = 0; kx < k; ++kx) {
           const float v = pc[ky * side + kx];
-          const float4 a = wc[(ky * k + kx) * 2], b = wc[(ky * k + kx) * 2 + 1];
-          acc[0] += a.x * v, acc[1] += a.y * v, acc[2] += a.z * v, acc[3] += a.w * v;
-          acc[4] += b.x * v, acc[5] += b.y * v, acc[6] += b.z * v, acc[7] += b.w * v;
+          if constexpr (Outputs == 8) {
+            const float4* w4 = reinterpret_cast<const float4*>(wc) + (ky * k + kx) * 2;
+            const float4 a = w4[0], b = w4[1];
+            acc[0] += a.x * v, acc[1] += a.y * v, acc[2] += a.z * v, acc[3] += a.w * v;
+            acc[4] += b.x * v, acc[5] += b.y * v, acc[6] += b.z * v, acc[7] += b.w * v;
+          } else {
+            static_assert(Outputs == 1, "8 or 1 outputs a block");
+            acc[0] += wc[ky * k + kx] * v;
+          }
         }
     }
     __syncthreads();
   }
   if (oy >= oh || ox >= ow) return;
 STREHL_DEVICE_UNROLL
-  for (int j = 0; j < kOutputs; ++j)
+  for (int j = 0; j < Outputs; ++j)
     if (o0 + j < g.out_channels) store_output(g, oh, ow, bias, relu, n, o0 + j, oy, ox, acc[j], y);
 }
 #endif
@@ -145,17 +151,21 @@ void direct_conv_forward(const Context& ctx, const DirectConvGeometry& g, const 
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     const int tiles_x = (ow + kTile - 1) / kTile, tiles = tiles_x * ((oh + kTile - 1) / kTile);
-    const int groups = (g.out_channels + kOutputs - 1) / kOutputs;
-    const size_t shared_bytes = sizeof(float) * (patch_floats(g.kernel, g.stride) + kChunk * g.kernel * g.kernel * kOutputs);
+    const int outputs = g.out_channels == 1 ? 1 : kOutputs, groups = (g.out_channels + outputs - 1) / outputs;
+    const size_t shared_bytes =
+        sizeof(float) * (patch_floats(g.kernel, g.stride) + kChunk * g.kernel * g.kernel * outputs);
     STREHL_REQUIRE(g.n < 65536 && groups < 65536 && shared_bytes <= 48 * 1024, "direct convolution: ", g.n,
                    " samples x ", g.out_channels, " outputs, kernel ", g.kernel, ", stride ", g.stride,
                    " do not fit its grid or its 48 KB of shared memory");
     const dim3 blocks{unsigned(tiles), unsigned(groups), unsigned(g.n)};
     auto stream = static_cast<cudaStream_t>(ctx.stream());
+    auto launch = [&](auto kernel) {
+      kernel<<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
+    };
     if (g.kernel == 3)
-      direct_conv_kernel<3><<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
+      outputs == 1 ? launch(direct_conv_kernel<3, 1>) : launch(direct_conv_kernel<3, kOutputs>);
     else
-      direct_conv_kernel<0><<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
+      outputs == 1 ? launch(direct_conv_kernel<0, 1>) : launch(direct_conv_kernel<0, kOutputs>);
     STREHL_LAUNCH_CHECK();
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");

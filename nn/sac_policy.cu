@@ -29,6 +29,7 @@ GaussianPolicy::GaussianPolicy(ParameterSlab& slab, const GaussianPolicyConfig& 
   Conv2dConfig head{h, 1, 3, 1, 1, true, config.head_weight_init, Initialiser::zeros(), config.tf32, false,
                     config.measured, config.channels_last};
   head.tf32_taps = config.tf32_heads;
+  head.small_batch_gemm = true;  // acting: the direct kernel with STREHL_DIRECT_CONV=1, else the tap convolution
   mean_head_ = std::make_unique<Conv2d>(slab, "mean_out", head);
   head.bias_init = Initialiser::constant(-1.f);
   log_std_head_ = std::make_unique<Conv2d>(slab, "log_std_out", head);

@@ -151,7 +151,8 @@ TEST(nnLayers, DirectConvolutionEqualsTheGemmForward) {
 }
 
 // The direct kernel on the GPU (its shared-memory tiles) against its CPU loop on the same inputs: the
-// policy's batch-1 shapes, partial tiles and output groups, a batch of 3, stride 2, both layouts.
+// policy's batch-1 shapes (trunk and heads), partial tiles and output groups, a batch of 3, stride 2,
+// one output channel, both layouts.
 std::vector<float> direct_conv_output(const Context& ctx, const DirectConvGeometry& g, const std::vector<float>& x,
                                       const std::vector<float>& w, const std::vector<float>& bias, bool relu) {
   auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x), bw = Buffer<float>::from_host(ctx, {int64_t(w.size())}, w);
@@ -166,7 +167,8 @@ TEST(nnDirectConvGpu, KernelFollowsTheCpu) {
   auto cpu = strehl::testing::cpu_context();
   const DirectConvGeometry cases[] = {{1, 64, 40, 40, 64, 3, 1, 1, false}, {1, 10, 40, 40, 64, 3, 1, 1, false},
                                       {1, 64, 40, 40, 64, 3, 1, 1, true},  {3, 5, 7, 6, 13, 3, 1, 1, false},
-                                      {2, 12, 9, 11, 6, 4, 2, 1, true},    {1, 3, 16, 16, 1, 5, 1, 2, false}};
+                                      {2, 12, 9, 11, 6, 4, 2, 1, true},    {1, 3, 16, 16, 1, 5, 1, 2, false},
+                                      {1, 64, 40, 40, 1, 3, 1, 1, false},  {2, 64, 40, 40, 1, 3, 1, 1, true}};
   for (const DirectConvGeometry& g : cases) {
     const auto x = testing::random_values(int64_t(g.n) * g.channels * g.h * g.w, 7);
     const auto w = testing::random_values(int64_t(g.out_channels) * g.channels * g.kernel * g.kernel, 8);
