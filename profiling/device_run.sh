@@ -150,7 +150,8 @@ for step in $steps; do
            # padded bf16 input layout, GraphKey, the direct convolution), bench sac (bf16, TF32, strict fp32), the same
            # with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, the critical path with and without
            # STREHL_DIRECT_CONV, the TF32-heads parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
+      # (the new direct convolution in a process of its own: a fault there would end every case after it)
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for heads in 0 1; do
         for m in bf16 tf32 fp32; do
           [ $heads = 1 ] && [ $m = fp32 ] && continue  # the switch acts only in tf32 and bf16
@@ -164,17 +165,23 @@ for step in $steps; do
           --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" \
           | tee -a "$OUT/bench_sac.log"
       done
-      # the policy acting through the shared-memory direct convolution (nnDirectConvGpu above) or im2col + GEMM
+      # the policy acting through the shared-memory direct convolution or im2col + GEMM
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
       for d in 0 1; do
         STREHL_DIRECT_CONV=$d STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
           --warmup 100 2>&1 | grep graph | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /" \
+          | tee -a "$OUT/critical_path.log"
+      done
+      for u in "unet_conv=streamed" "unet_math=bf16"; do
+        STREHL_DIRECT_CONV=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
+          --warmup 100 --set control.$u 2>&1 | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=1] /" \
           | tee -a "$OUT/critical_path.log"
       done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | grep figure | tee "$OUT/torch_sac.log"
       STREHL_DIRECT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacParity.*:SacTrainingGpu.*:ClosedLoopParity.*' \
-        2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
+        2>&1 | tee -a "$OUT/gpu_tests_direct_conv.log" | tail -4
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
