@@ -167,15 +167,12 @@ for step in $steps; do
       done
       # the policy acting through the shared-memory direct convolution or im2col + GEMM
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
-      for d in 0 1; do
-        STREHL_DIRECT_CONV=$d STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
-          --warmup 100 2>&1 | grep graph | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /" \
-          | tee -a "$OUT/critical_path.log"
-      done
-      for u in "unet_conv=streamed" "unet_math=bf16"; do
-        STREHL_DIRECT_CONV=1 STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
-          --warmup 100 --set control.$u 2>&1 | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=1] /" \
-          | tee -a "$OUT/critical_path.log"
+      for u in "unet_conv=gemm" "unet_conv=streamed" "unet_math=bf16"; do
+        for d in 0 1; do
+          STREHL_DIRECT_CONV=$d STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
+            --warmup 100 --set control.$u 2>&1 | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=$d] /" \
+            | tee -a "$OUT/critical_path.log"
+        done
       done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
