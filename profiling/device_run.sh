@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -145,6 +145,19 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
+    next-lean)  # next's most wanted part for a short call (about 4 min): the direct convolution's GPU case, the
+                # critical path with and without it, bf16 bench sac with and without STREHL_TF32_HEADS, then every GPU case
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
+      for d in 0 1; do
+        STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
+          | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /" | tee -a "$OUT/critical_path.log"
+      done
+      for heads in 0 1; do
+        STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --runs 100 --warmup 10 --frames 10 2>&1 \
+          | grep -E "switches|SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
+      done
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6 ;;
     next)  # the tenth session's plan plus the twelfth's direct convolution (not yet run), about 8 min in one call,
            # most wanted first, so a call cut short still brings back the parity and the timings: every GPU case (the
            # padded bf16 input layout, GraphKey, the direct convolution), bench sac (bf16, TF32, strict fp32), the same
