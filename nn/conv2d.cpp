@@ -106,8 +106,9 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const bool last = config_.channels_last;
-  // A small batch on the GPU: im2col + GEMM, or with STREHL_DIRECT_CONV=1 the direct kernel (off by default:
-  // both its versions were slower on the H100, the second by 47 us a critical path; profiling/results/critical_path_h100.md).
+  // A small batch on the GPU: im2col + GEMM (one-channel layers: the tap convolution), or with STREHL_DIRECT_CONV=1
+  // the direct kernel (off by default: its first two versions were slower on the H100, the second by 47 us a
+  // critical path; the third is not yet timed; profiling/results/critical_path_h100.md).
   static const bool direct_on = env_switch(kDirectConvolution);
   const bool small_batch = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;

@@ -2,13 +2,6 @@
 
 #include "kernels/launch.h"
 
-// Unrolling in device code (the host compiler does not know the pragma).
-#if defined(__CUDA_ARCH__)
-#define STREHL_DEVICE_UNROLL _Pragma("unroll")
-#else
-#define STREHL_DEVICE_UNROLL
-#endif
-
 namespace strehl::nn {
 
 namespace {
@@ -110,14 +103,14 @@ __global__ void __launch_bounds__(kTile* kTile)
       weights[i] = o < g.out_channels ? w[(int64_t(o) * g.channels + c0 + cl) * taps + tap] : 0.f;
     }
     __syncthreads();
-STREHL_DEVICE_UNROLL
+#pragma unroll
     for (int cl = 0; cl < kChunk; ++cl) {
       if (cl >= chunk) break;
       const float* pc = patch + cl * plane + ty * g.stride * side + tx * g.stride;
       const float* wc = weights + cl * taps * Outputs;
-STREHL_DEVICE_UNROLL
+#pragma unroll
       for (int ky = 0; ky < k; ++ky)
-STREHL_DEVICE_UNROLL
+#pragma unroll
         for (int kx = 0; kx < k; ++kx) {
           const float v = pc[ky * side + kx];
           if constexpr (Outputs == 8) {
@@ -134,7 +127,7 @@ STREHL_DEVICE_UNROLL
     __syncthreads();
   }
   if (oy >= oh || ox >= ow) return;
-STREHL_DEVICE_UNROLL
+#pragma unroll
   for (int j = 0; j < Outputs; ++j)
     if (o0 + j < g.out_channels) store_output(g, oh, ow, bias, relu, n, o0 + j, oy, ox, acc[j], y);
 }
