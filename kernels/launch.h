@@ -11,6 +11,7 @@
 #include <cuda_runtime.h>
 
 #include "engine/core/cuda_check.h"
+#include "kernels/dependent_launch.h"
 #define STREHL_HD __host__ __device__
 #else
 #define STREHL_HD
@@ -21,6 +22,7 @@ namespace strehl {
 #if defined(__CUDACC__)
 template <class F>
 __global__ void for_each_kernel(int64_t n, F f) {
+  dependent_kernel_prologue();
   for (int64_t i = blockIdx.x * int64_t(blockDim.x) + threadIdx.x; i < n; i += int64_t(gridDim.x) * blockDim.x) f(i);
 }
 #endif
@@ -33,8 +35,8 @@ void for_each(const Context& ctx, int64_t n, F f) {
     constexpr int threads = 256;
     int64_t blocks = (n + threads - 1) / threads;
     if (blocks > 65535 * 8) blocks = 65535 * 8;
-    for_each_kernel<<<static_cast<unsigned>(blocks), threads, 0, static_cast<cudaStream_t>(ctx.stream())>>>(n, f);
-    STREHL_LAUNCH_CHECK();
+    launch_dependent(for_each_kernel<F>, dim3(static_cast<unsigned>(blocks)), dim3(threads), 0,
+                     static_cast<cudaStream_t>(ctx.stream()), n, f);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

@@ -81,6 +81,7 @@ __global__ void __launch_bounds__(kTile* kTile)
     direct_conv_kernel(DirectConvGeometry g, int oh, int ow, int tiles_x, const float* __restrict__ x,
                        const float* __restrict__ w, const float* __restrict__ bias, bool relu, float* __restrict__ y) {
   extern __shared__ float4 shared4[];
+  dependent_kernel_prologue();
   float* patch = reinterpret_cast<float*>(shared4);
   const int k = Kernel > 0 ? Kernel : g.kernel, taps = k * k;
   const int side = patch_side(k, g.stride), plane = side * side;
@@ -153,13 +154,12 @@ void direct_conv_forward(const Context& ctx, const DirectConvGeometry& g, const 
     const dim3 blocks{unsigned(tiles), unsigned(groups), unsigned(g.n)};
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     auto launch = [&](auto kernel) {
-      kernel<<<blocks, kTile * kTile, shared_bytes, stream>>>(g, oh, ow, tiles_x, x, w, bias, relu, y);
+      launch_dependent(kernel, blocks, dim3(kTile * kTile), shared_bytes, stream, g, oh, ow, tiles_x, x, w, bias, relu, y);
     };
     if (g.kernel == 3)
       outputs == 1 ? launch(direct_conv_kernel<3, 1>) : launch(direct_conv_kernel<3, kOutputs>);
     else
       outputs == 1 ? launch(direct_conv_kernel<0, 1>) : launch(direct_conv_kernel<0, kOutputs>);
-    STREHL_LAUNCH_CHECK();
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

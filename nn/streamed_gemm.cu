@@ -87,6 +87,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
                                                                   const T* __restrict__ w, const T* __restrict__ x,
                                                                   float* __restrict__ out) {
   extern __shared__ float4 shared_x4[];
+  dependent_kernel_prologue();
   float* xs = reinterpret_cast<float*>(shared_x4);
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
   for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = load1(x + int64_t(k0) * n + i);
@@ -133,8 +134,8 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
 template <class T, int N>
 void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x, float* out) {
   const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
-  streamed_gemm_kernel<T, N><<<grid, kThreads, shared, static_cast<cudaStream_t>(ctx.stream())>>>(m, n, k, chunk, w, x, out);
-  STREHL_LAUNCH_CHECK();
+  launch_dependent(streamed_gemm_kernel<T, N>, grid, dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n,
+                   k, chunk, w, x, out);
 }
 
 template <class T>

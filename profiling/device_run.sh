@@ -145,46 +145,46 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next-lean)  # next's most wanted part for a short call (about 4 min): the direct convolution's GPU case, the
-                # critical path with and without it, bf16 bench sac with and without STREHL_TF32_HEADS, then every GPU case
+    next-lean)  # the most wanted part of next for a short call (about 5 min): the direct convolution's GPU case, the
+                # critical path (gemm fp32) with and without it and with and without STREHL_PDL, the bf16 update with and
+                # without STREHL_TF32_HEADS and STREHL_PDL, then every GPU case with STREHL_PDL=1
       export STREHL_CACHE="$PWD/.devstate/cache"
+      # (the direct convolution in a process of its own: a fault there would end every case after it)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
-      for d in 0 1; do
-        STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
-          | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /" | tee -a "$OUT/critical_path.log"
-      done
-      for heads in 0 1; do
-        STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --runs 100 --warmup 10 --frames 10 2>&1 \
-          | grep -E "switches|SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
-      done
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6 ;;
-    next)  # the tenth session's plan plus the twelfth's direct convolution (not yet run), about 8 min in one call,
-           # most wanted first, so a call cut short still brings back the parity and the timings: every GPU case (the
-           # padded bf16 input layout, GraphKey, the direct convolution), bench sac (bf16, TF32, strict fp32), the same
-           # with STREHL_TF32_HEADS=1, 3 agents in bf16 with and without it, the critical path with and without
-           # STREHL_DIRECT_CONV, the TF32-heads parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
-      # (the new direct convolution in a process of its own: a fault there would end every case after it)
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
-      for heads in 0 1; do
-        for m in bf16 tf32 fp32; do
-          [ $heads = 1 ] && [ $m = fp32 ] && continue  # the switch acts only in tf32 and bf16
-          STREHL_TF32_HEADS=$heads STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=$m \
-            --runs 200 --warmup 20 --frames 20 2>&1 | grep -E "switches|SAC update|enqueue|steps|frame" \
-            | sed "s/^/[$m, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
+      for pdl in 0 1; do
+        for d in 0 1; do
+          STREHL_PDL=$pdl STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
+            | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d STREHL_PDL=$pdl] /" | tee -a "$OUT/critical_path.log"
+        done
+        for heads in 0 1; do
+          STREHL_PDL=$pdl STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --runs 100 --warmup 10 \
+            --frames 10 2>&1 | grep -E "switches|SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads PDL=$pdl] /" \
+            | tee -a "$OUT/bench_sac.log"
         done
       done
+      STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 \
+        | tee "$OUT/gpu_tests_pdl.log" | tail -6 ;;
+    next)  # next-lean, then the rest of the plan (about 10 min in one call, most wanted first, so a call cut short still
+           # brings back the parity and the timings): every GPU case with the defaults, bench sac in TF32 and strict fp32
+           # (with STREHL_TF32_HEADS=1 for TF32), 3 agents in bf16, the critical path of the streamed and bf16 U-Nets with
+           # and without STREHL_DIRECT_CONV (STREHL_PDL=1), the TF32-heads and direct-convolution parity cases, PyTorch's
+           # SAC on the same card, then ncu of one bf16 update
+      bash "$0" next-lean
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for heads in 0 1; do
-        STREHL_TF32_HEADS=$heads STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=bf16 \
-          --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" \
-          | tee -a "$OUT/bench_sac.log"
+        for m in tf32 fp32; do
+          [ $heads = 1 ] && [ $m = fp32 ] && continue  # the switch acts only in tf32 and bf16
+          STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
+            | grep -E "switches|SAC update|enqueue|steps|frame" | sed "s/^/[$m, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
+        done
+        STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 30 --warmup 5 --frames 30 2>&1 \
+          | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
       done
-      # the policy acting through the shared-memory direct convolution or im2col + GEMM
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
-      for u in "unet_conv=gemm" "unet_conv=streamed" "unet_math=bf16"; do
+      for u in "unet_conv=streamed" "unet_math=bf16"; do
         for d in 0 1; do
-          STREHL_DIRECT_CONV=$d STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --runs 1000 \
-            --warmup 100 --set control.$u 2>&1 | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=$d] /" \
-            | tee -a "$OUT/critical_path.log"
+          STREHL_PDL=1 STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 --set control.$u 2>&1 \
+            | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=$d STREHL_PDL=1] /" | tee -a "$OUT/critical_path.log"
         done
       done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \

@@ -28,6 +28,10 @@ inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
 // (nn/tap_convolution.h; 2.0 ms of the bf16 update ran on FFMA kernels, H200 ncu). Not yet timed: off.
 inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", false};
 
+// our kernels as programmatic dependent launches (kernels/dependent_launch.h): each may be scheduled
+// while the one before it drains. Not yet timed: off.
+inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -39,7 +43,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads})
+                            kTf32Heads, kDependentLaunch})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
