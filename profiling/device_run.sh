@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -164,12 +164,12 @@ for step in $steps; do
       done
       STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 \
         | tee "$OUT/gpu_tests_pdl.log" | tail -6 ;;
-    next)  # next-lean, then the rest of the plan (about 10 min in one call, most wanted first, so a call cut short still
-           # brings back the parity and the timings): every GPU case with the defaults, bench sac in TF32 and strict fp32
-           # (with STREHL_TF32_HEADS=1 for TF32), 3 agents in bf16, the critical path of the streamed and bf16 U-Nets with
-           # and without STREHL_DIRECT_CONV (STREHL_PDL=1), the TF32-heads and direct-convolution parity cases, PyTorch's
-           # SAC on the same card, then ncu of one bf16 update
-      bash "$0" next-lean
+    next)  # next-lean then next-rest, about 12 min: more than one call may take, so better as two calls on the warm machine
+      bash "$0" next-lean next-rest ;;
+    next-rest)  # the rest of the plan after next-lean (about 7 min, most wanted first): every GPU case with the defaults,
+                # bench sac in TF32 and strict fp32 (with STREHL_TF32_HEADS=1 for TF32), 3 agents in bf16, the critical
+                # path of the streamed and bf16 U-Nets with and without STREHL_DIRECT_CONV (STREHL_PDL=1), the TF32-heads
+                # and direct-convolution parity cases, PyTorch's SAC on the same card, then ncu of one bf16 update
       export STREHL_CACHE="$PWD/.devstate/cache"
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
       for heads in 0 1; do
