@@ -191,6 +191,7 @@ constexpr int kSumThreads = 256;
 template <class T>
 __global__ void relu_bfloat16_partials_kernel(const T* dy, const T* y, bfloat16_bits* dz, int64_t rows, int channels,
                                               int rpb, float* partials) {
+  dependent_kernel_prologue();
   const int octets = channels / 8, lanes = kSumThreads / octets, k = blockIdx.x, chunks = gridDim.x;
   const int q = threadIdx.x % octets, lane = threadIdx.x / octets;
   float acc[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
@@ -240,9 +241,8 @@ void relu_gradient_to_bfloat16(const Context& ctx, const T* y, const T* dy, Dims
     STREHL_REQUIRE(chunks < (int64_t(1) << 31), "bf16 ReLU backward: ", rows, " rows are too many");
     float* partials = db ? static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c)) : nullptr;
     const size_t shared = sizeof(float) * size_t(lanes) * d.c;
-    relu_bfloat16_partials_kernel<T><<<int(chunks), kSumThreads, shared, static_cast<cudaStream_t>(ctx.stream())>>>(
-        dy, y, dz, rows, d.c, rpb, partials);
-    STREHL_LAUNCH_CHECK();
+    launch_dependent(relu_bfloat16_partials_kernel<T>, dim3(unsigned(chunks)), dim3(kSumThreads), shared,
+                     static_cast<cudaStream_t>(ctx.stream()), dy, y, dz, rows, d.c, rpb, partials);
     if (db) accumulate_partial_sums(ctx, partials, d.c, int(chunks), db);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");

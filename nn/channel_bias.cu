@@ -96,6 +96,7 @@ __device__ inline float relu_masked(const float* dy, const float* y, float* dz, 
 template <bool Relu>
 __global__ void channel_partials_kernel(const float* dy, const float* y, float* dz, int n, int channels, int plane,
                                         int spb, float* partials) {
+  dependent_kernel_prologue();
   const int k = blockIdx.x, c = blockIdx.y, chunks = gridDim.x;
   float acc[4] = {0.f, 0.f, 0.f, 0.f};
   const int last = min(n, (k + 1) * spb);
@@ -116,6 +117,7 @@ __global__ void channel_partials_kernel(const float* dy, const float* y, float* 
 // along the row), then the lanes' sums are added per channel in lane order.
 __global__ void relu_channel_partials_nhwc_kernel(const float* dy, const float* y, float* dz, int64_t rows,
                                                   int channels, int rpb, float* partials) {
+  dependent_kernel_prologue();
   const int quads = channels / 4, lanes = kSumThreads / quads, k = blockIdx.x, chunks = gridDim.x;
   const int q = threadIdx.x % quads, lane = threadIdx.x / quads;
   float acc[4] = {0.f, 0.f, 0.f, 0.f};
@@ -145,6 +147,7 @@ __global__ void relu_channel_partials_nhwc_kernel(const float* dy, const float* 
 
 // Pass 2: block e adds its chunks' partial sums, in a fixed order, to out[e].
 __global__ void partial_totals_kernel(const float* partials, int chunks, float* out) {
+  dependent_kernel_prologue();
   const int e = blockIdx.x;
   float acc = 0.f;
   for (int i = threadIdx.x; i < chunks; i += kSumThreads) acc += partials[int64_t(e) * chunks + i];
@@ -164,11 +167,8 @@ void gpu_channel_sums(const Context& ctx, ConstTensor dy, const float* y, float*
   float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
   auto stream = static_cast<cudaStream_t>(ctx.stream());
   const dim3 grid(chunks, d.c);
-  if (y)
-    channel_partials_kernel<true><<<grid, kSumThreads, 0, stream>>>(dy.data, y, dz, d.n, d.c, plane, spb, partials);
-  else
-    channel_partials_kernel<false><<<grid, kSumThreads, 0, stream>>>(dy.data, y, dz, d.n, d.c, plane, spb, partials);
-  STREHL_LAUNCH_CHECK();
+  launch_dependent(y ? channel_partials_kernel<true> : channel_partials_kernel<false>, grid, dim3(kSumThreads), 0, stream,
+                   dy.data, y, dz, d.n, d.c, plane, spb, partials);
   accumulate_partial_sums(ctx, partials, d.c, chunks, db);
 }
 }  // namespace
@@ -177,8 +177,8 @@ void gpu_channel_sums(const Context& ctx, ConstTensor dy, const float* y, float*
 void accumulate_partial_sums(const Context& ctx, const float* partials, int entries, int chunks, float* out) {
   if (entries <= 0) return;
 #if defined(__CUDACC__)
-  partial_totals_kernel<<<entries, kSumThreads, 0, static_cast<cudaStream_t>(ctx.stream())>>>(partials, chunks, out);
-  STREHL_LAUNCH_CHECK();
+  launch_dependent(partial_totals_kernel, dim3(entries), dim3(kSumThreads), 0, static_cast<cudaStream_t>(ctx.stream()),
+                   partials, chunks, out);
 #else
   fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif
@@ -204,9 +204,8 @@ bool relu_gradient_with_channel_sums(const Context& ctx, ConstTensor y, ConstTen
   STREHL_REQUIRE(chunks < (int64_t(1) << 31), "ReLU backward with bias sums: ", rows, " rows are too many");
   float* partials = static_cast<float*>(ctx.scratch(sizeof(float) * std::size_t(chunks) * d.c));
   auto stream = static_cast<cudaStream_t>(ctx.stream());
-  relu_channel_partials_nhwc_kernel<<<int(chunks), kSumThreads, 0, stream>>>(dy.data, y.data, dz.data, rows, d.c, rpb,
-                                                                             partials);
-  STREHL_LAUNCH_CHECK();
+  launch_dependent(relu_channel_partials_nhwc_kernel, dim3(unsigned(chunks)), dim3(kSumThreads), 0, stream, dy.data, y.data,
+                   dz.data, rows, d.c, rpb, partials);
   accumulate_partial_sums(ctx, partials, d.c, int(chunks), db);
   return true;
 #else
