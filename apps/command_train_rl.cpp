@@ -4,8 +4,10 @@
 // in one batch on one device (rl/sac_training.h). --baseline adds the integrator alone on the same
 // seeds, so every window row of metrics.csv has RL and baseline side by side. Per window: LE and
 // mean SE Strehl, reward and its HDDM / TT / penalty parts, the losses, alpha and the update time;
-// checkpoints of every agent (agents/agent_<a>.safetensors) after every window. --resume DIR loads
-// the agents of an earlier run and trains on (the replay ring starts empty); --evaluate DIR runs
+// checkpoints of every agent (agents/agent_<a>.safetensors) after every window, with the frame they
+// hold in agents/progress.json. --resume DIR goes on from DIR's last checkpoint (SacTraining::
+// resume_at: the frame count, the schedule, the turbulence and the noise continue; the replay rings
+// and the loop's state start afresh) up to the run's frames, into a new --out; --evaluate DIR runs
 // trained policies deterministically with no updates. sac.change.* (experiment 7) changes the wind
 // or r0 of every environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
 // A agents that start from scratch at the change (role "scratch", agents/scratch_<a>.safetensors);
@@ -13,6 +15,8 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+
+#include <yaml-cpp/yaml.h>
 
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
@@ -52,12 +56,42 @@ void save_atomically(SacAgent& agent, const std::string& path) {
   std::filesystem::rename(path + ".tmp", path);
 }
 
+// agents/progress.json: the frame the checkpoints beside it hold (written after them).
+void save_progress(const std::string& checkpoints, int64_t frame, int64_t frames) {
+  const std::string path = checkpoints + "/progress.json";
+  JsonObject progress;
+  progress.set("frame", (long long)frame).set("frames", (long long)frames);
+  progress.save(path + ".tmp");
+  std::filesystem::rename(path + ".tmp", path);
+}
+
+// The frame of a train-rl folder's last checkpoint, for --resume.
+int64_t checkpoint_frame(const std::string& run) {
+  const std::string path = run + "/agents/progress.json";
+  STREHL_REQUIRE(std::filesystem::exists(path), "--resume ", run, ": no ", path,
+                 " (the frame its checkpoints hold; train-rl writes it beside every checkpoint)");
+  try {
+    const int64_t frame = YAML::LoadFile(path)["frame"].as<int64_t>();
+    STREHL_REQUIRE(frame > 0, "--resume ", run, ": ", path, " gives frame ", frame, ", expected > 0");
+    return frame;
+  } catch (const YAML::Exception& e) {
+    fail("--resume ", run, ": cannot read the frame from ", path, " (", e.what(), ")");
+  }
+}
+
 void run_train_rl(const TrainRlOptions& o) {
   Session s = open_session(o.common);
   SystemConfig& config = s.config;
   const Context& ctx = *s.context;
   STREHL_REQUIRE(o.resume.empty() || o.evaluate.empty(), "--resume and --evaluate exclude each other");
   if (o.frames > 0) config.sac.frames = o.frames;
+  const int64_t start = o.resume.empty() ? 0 : checkpoint_frame(o.resume);
+  STREHL_REQUIRE(start < config.sac.frames, "--resume ", o.resume, ": its checkpoints hold frame ", start,
+                 " and this run ends at frame ", config.sac.frames, " (--frames or sac.frames): nothing is left to train");
+  STREHL_REQUIRE(o.resume.empty() || !std::filesystem::exists(o.common.out) ||
+                     !std::filesystem::equivalent(o.resume, o.common.out),
+                 "--out ", o.common.out, " is the --resume folder: a resumed run writes its own metrics.csv (frames ",
+                 start + 1, " on) and checkpoints into a new folder");
   prepare_output_dir(o.common.out);
   const std::string checkpoints = o.common.out + "/agents";
   std::filesystem::create_directories(checkpoints);
@@ -83,12 +117,21 @@ void run_train_rl(const TrainRlOptions& o) {
   for (int a = 0; a < o.seeds && !load_dir.empty(); ++a) training.agent(a).load(agent_file(load_dir + "/agents", a));
   const int64_t change_frame = training.change_frame();  // 0: no change
   const bool scratch = training.scratch_agents() > 0;
+  if (start > 0) {
+    for (int a = 0; a < training.scratch_agents() && start > change_frame; ++a)
+      training.scratch_agent(a).load(o.resume + "/agents/scratch_" + std::to_string(a) + ".safetensors");
+    std::cerr << "strehl: resuming " << o.resume << " at frame " << start << " (skipping the environments " << start
+              << " frames on; the replay rings start empty)\n";
+    training.resume_at(start);
+  }
 
   JsonObject meta;
   meta.set("calibration", cal.dir.empty() ? std::string("(not cached)") : cal.dir)
       .set("agents", o.seeds)
       .set("baseline", o.baseline ? "env A + a: the integrator alone on agent a's seed" : "none")
-      .set("mode", spec.evaluate ? "evaluate " + o.evaluate : (o.resume.empty() ? "train" : "resume " + o.resume))
+      .set("mode", spec.evaluate ? "evaluate " + o.evaluate
+                                 : (o.resume.empty() ? "train" : "resume " + o.resume + " at frame " + std::to_string(start)))
+      .set("first_frame", (long long)(start + 1))
       .set("controller", config.control.controller)
       .set("valid_actuators", env.hddm().actuator_count())
       .set("grid_px", cal.calibration.vdm.size);
@@ -117,11 +160,11 @@ void run_train_rl(const TrainRlOptions& o) {
             << ", " << frames << " frames";
   if (change_frame > 0) std::cerr << ", " << change.kind << " change at frame " << change_frame;
   std::cerr << ", writing to " << o.common.out << "\n";
-  Progress progress(spec.evaluate ? "evaluate-rl" : "train-rl", frames);
+  Progress progress(spec.evaluate ? "evaluate-rl" : "train-rl", frames - start);
   progress.set_unit(E > 1 ? "frames (x" + std::to_string(E) + " envs)" : "frames");
   std::string extra;
   bool saved = false;
-  for (int64_t f = 1; f <= frames; ++f) {
+  for (int64_t f = start + 1; f <= frames; ++f) {
     const bool exploring = training.exploring(), scratch_exploring = training.scratch_exploring();
     training.step();
     // A window always ends at the change, so that no row mixes the two conditions.
@@ -165,12 +208,16 @@ void run_train_rl(const TrainRlOptions& o) {
         for (int a = 0; a < o.seeds; ++a) save_atomically(training.agent(a), agent_file(checkpoints, a));
         for (int a = 0; a < training.scratch_agents() && after; ++a)
           save_atomically(training.scratch_agent(a), checkpoints + "/scratch_" + std::to_string(a) + ".safetensors");
+        save_progress(checkpoints, f, frames);
       }
     }
-    progress.update(f, extra);
+    progress.update(f - start, extra);
   }
   progress.finish();
-  std::cout << "train-rl: " << frames << " frames; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors")
+  std::cout << "train-rl: "
+            << (start > 0 ? "frames " + std::to_string(start + 1) + "-" + std::to_string(frames)
+                          : std::to_string(frames) + " frames")
+            << "; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/progress.json")
             << (scratch ? ", agents/scratch_<a>.safetensors" : "") << " to " << o.common.out << "\n";
 }
 
@@ -185,7 +232,7 @@ void register_train_rl(CLI::App& app) {
   cmd->add_option("--seeds", o->seeds, "independent agents, seeds loop.seed + a (default 1)")->check(CLI::Range(1, 64));
   cmd->add_option("--frames", o->frames, "frames (default sac.frames)")->check(CLI::PositiveNumber);
   cmd->add_flag("--baseline", o->baseline, "also step the integrator alone on the same seeds");
-  cmd->add_option("--resume", o->resume, "a train-rl folder: load its agents and train on");
+  cmd->add_option("--resume", o->resume, "a train-rl folder: go on from its last checkpoint up to the run's frames (new --out)");
   cmd->add_option("--evaluate", o->evaluate, "a train-rl folder: run its agents deterministically, no updates");
   cmd->callback([o] { run_train_rl(*o); });
 }

@@ -68,6 +68,13 @@ void AoEnv::step(const float* hddm_v, const float* tt_v) {
   ++frame_;
 }
 
+void AoEnv::skip_frames(int64_t frames) {
+  STREHL_REQUIRE(frames >= 0, "AoEnv::skip_frames: ", frames, " frames");
+  for (int64_t f = 0; f < frames; ++f) atmosphere_.advance();
+  add_to_counter(ctx_, frame_on_device_.data(), uint64_t(frames));
+  frame_ += uint64_t(frames);
+}
+
 void AoEnv::sense(const float* hddm_v, const float* tt_v) {
   move_atmosphere();
   sense_graph_.run({hddm_v, tt_v}, [&] {

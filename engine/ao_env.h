@@ -34,6 +34,11 @@ class AoEnv {
   void sense(const float* hddm_v, const float* tt_v);
   void expose_science(const float* hddm_v, const float* tt_v);
 
+  // The environment `frames` frames on without sensing or exposing: the atmosphere moves and the WFS
+  // noise key advances as step() would move them, so the next step() sees the turbulence and noise
+  // of frame frame() + frames + 1 of an uninterrupted run (a resumed training run continues them).
+  void skip_frames(int64_t frames);
+
   // On the GPU everything after the atmosphere is replayed as one CUDA graph (default on).
   void set_use_graphs(bool enabled) {
     graph_.set_enabled(enabled);

@@ -8,5 +8,6 @@
 namespace strehl {
 
 void increment_counter(const Context& ctx, uint64_t* counter);
+void add_to_counter(const Context& ctx, uint64_t* counter, uint64_t count);
 
 }  // namespace strehl

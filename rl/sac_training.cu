@@ -121,7 +121,29 @@ bool SacTraining::updating(const Learners& l) const {
 bool SacTraining::exploring() const { return sampling(*learners_); }
 bool SacTraining::scratch_exploring() const { return scratch_ && sampling(*scratch_); }
 
+void SacTraining::resume_at(int64_t frame) {
+  STREHL_REQUIRE(frame_ == 0 && frame >= 0, "SAC training: resume_at(", frame, ") after ", frame_, " frames");
+  STREHL_REQUIRE(frame < spec_.schedule.frames, "SAC training: resuming at frame ", frame, " leaves nothing of the run's ",
+                 spec_.schedule.frames, " frames");
+  if (change_frame_ > 0 && frame > change_frame_) {
+    env_.skip_frames(change_frame_);
+    change_conditions();
+    env_.skip_frames(frame - change_frame_);
+  } else {
+    env_.skip_frames(frame);  // (resuming at the change frame itself: step() applies it)
+  }
+  frame_ = frame;
+}
+
 void SacTraining::apply_change() {
+  change_conditions();
+  if (spec_.evaluate) return;
+  reset_replay();
+  if (spec_.schedule.change.reset_optimisers)
+    for (auto& agent : learners_->agents) agent->reset_optimisers();
+}
+
+void SacTraining::change_conditions() {
   const SacChangeConfig& change = spec_.schedule.change;
   Atmosphere& atmosphere = env_.atmosphere();
   if (change.kind == "r0") {
@@ -135,10 +157,6 @@ void SacTraining::apply_change() {
     }
     atmosphere.set_wind(speeds, directions);
   }
-  if (spec_.evaluate) return;
-  reset_replay();
-  if (change.reset_optimisers)
-    for (auto& agent : learners_->agents) agent->reset_optimisers();
 }
 
 void SacTraining::step() {

@@ -83,6 +83,13 @@ class SacTraining {
   void control();
   void learn();
   int64_t frame() const { return frame_; }
+  // Before the first step(): go on from frame `frame` of a run whose agents (and, past the change,
+  // scratch agents) the caller has loaded. The frame count, and with it the schedule (exploration,
+  // updates, the change, replay sampling), goes on from there; the environments skip that many frames,
+  // so the turbulence and the WFS noise are the uninterrupted run's (the change applied at its frame).
+  // Not kept across a resume: the replay rings (they fill again; updates wait for a batch), the
+  // loop's commands and the state histories (the loop closes again from flat mirrors).
+  void resume_at(int64_t frame);
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();
   // Whether the next step() samples the agents' (the scratch agents') actions.
@@ -131,6 +138,7 @@ class SacTraining {
   bool sampling(const Learners& learners) const;
   bool updating(const Learners& learners) const;
   void apply_change();
+  void change_conditions();  // the new wind or r0 in every environment (apply_change's first part)
 
   AoEnv& env_;
   SacTrainingSpec spec_;

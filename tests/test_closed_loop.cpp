@@ -181,5 +181,28 @@ TEST(ClosedLoop, BatchEqualsSingleRunsBitwiseOnCpu) {
   }
 }
 
+// A resumed training run skips its environments ahead (SacTraining::resume_at): after skip_frames(n),
+// the next frame's turbulence and WFS measurement (photon noise included) are bit for bit those of
+// frame n + 1 of environments that stepped n frames (flat mirrors in both), and not those of frame 1.
+TEST(ClosedLoop, SkippedFramesContinueTheTurbulenceAndTheNoise) {
+  auto ctx = testing::cpu_context();
+  const SystemConfig c = testing::small_config();
+  const int envs = 2, skip = 7;
+  AoEnv stepped(*ctx, c, envs), skipped(*ctx, c, envs), fresh(*ctx, c, envs);
+  for (int f = 0; f < skip; ++f) stepped.step(nullptr, nullptr);
+  skipped.skip_frames(skip);
+  EXPECT_EQ(skipped.frame(), stepped.frame());
+  for (AoEnv* env : {&stepped, &skipped, &fresh}) env->step(nullptr, nullptr);
+  auto download = [&](const float* data, int64_t count) {
+    std::vector<float> host(size_t(count), 0.f);
+    ctx->copy_to_host(host.data(), data, host.size() * sizeof(float));
+    return host;
+  };
+  const int64_t opd = int64_t(envs) * c.pupil.pixels * c.pupil.pixels, slopes = int64_t(envs) * stepped.wfs().measurement_count();
+  EXPECT_EQ(download(skipped.turbulence_opd(), opd), download(stepped.turbulence_opd(), opd));
+  EXPECT_EQ(download(skipped.wfs().measurement(), slopes), download(stepped.wfs().measurement(), slopes));
+  EXPECT_NE(download(skipped.wfs().measurement(), slopes), download(fresh.wfs().measurement(), slopes));
+}
+
 }  // namespace
 }  // namespace strehl

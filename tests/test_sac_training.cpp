@@ -129,7 +129,7 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   auto evaluate = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --frames 20 --evaluate " + out + "/a --out " +
                              out + "/b");
   EXPECT_EQ(evaluate.code, 0) << evaluate.output;
-  auto wider = testing::run_strehl("train-rl " + small + "--set sac.hidden=8 --seeds 1 --frames 20 --resume " + out + "/a --out " +
+  auto wider = testing::run_strehl("train-rl " + small + "--set sac.hidden=8 --seeds 1 --frames 60 --resume " + out + "/a --out " +
                           out + "/c");
   EXPECT_NE(wider.code, 0);
   EXPECT_NE(wider.output.find("weight"), std::string::npos) << wider.output;
@@ -365,6 +365,54 @@ TEST(SacTrainingChange, CommandLineRefusesBadChangeValues) {
     EXPECT_NE(run.code, 0) << flags;
     EXPECT_NE(run.output.find(message), std::string::npos) << flags << "\n" << run.output;
   }
+}
+
+// --resume goes on from the last checkpoint (frame 40 of 80, windows of 20) into a new folder: rows
+// for frames 60 and 80 only, on the original schedule (sampling to frame 70), the turbulence and noise
+// continued: the baseline's LE Strehl in the last window is the uninterrupted run's but for the loop's
+// restart 20 frames before (a restart on frame 1's turbulence would not be). Past a change of r0 at
+// frame 30, the new r0 holds and the scratch agent is loaded and updates. The --resume folder as --out,
+// and a run that ends at the checkpoint, are refused.
+TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
+  const std::string out = ::testing::TempDir() + "/strehl_train_rl_resume";
+  const std::string small = small_train_rl_arguments(out, "--set sac.hidden=4 --set sac.explore_frames=70 --seeds 1 --baseline ");
+  const std::string change = "--set sac.change.kind=r0 --set sac.change.r0_m=0.16 --set sac.change.frame=30 ";
+  for (const std::string& extra : {std::string(), change}) {
+    SCOPED_TRACE(extra.empty() ? "no change" : "r0 change at frame 30");
+    for (const auto& [frames, dir] : {std::pair{"80", "/full"}, std::pair{"40", "/first"}}) {
+      auto r = testing::run_strehl("train-rl " + small + extra + "--frames " + frames + " --out " + out + dir);
+      ASSERT_EQ(r.code, 0) << r.output;
+    }
+    EXPECT_NE(testing::read_text(out + "/first/agents/progress.json").find("\"frame\": 40"), std::string::npos);
+    auto resumed = testing::run_strehl("train-rl " + small + extra + "--frames 80 --resume " + out + "/first --out " + out +
+                                       "/second");
+    ASSERT_EQ(resumed.code, 0) << resumed.output;
+    EXPECT_NE(resumed.output.find("frames 41-80"), std::string::npos) << resumed.output;
+    const std::vector<MetricsRow> full = read_metrics(out + "/full/metrics.csv"), second = read_metrics(out + "/second/metrics.csv");
+    const size_t roles = extra.empty() ? 2 : 3;
+    ASSERT_EQ(second.size(), 2 * roles);
+    std::map<std::pair<std::string, std::string>, MetricsRow> uninterrupted;  // (frame, role) -> row
+    for (const MetricsRow& f : full) uninterrupted[{f["frame"], f["role"]}] = f;
+    for (const MetricsRow& r : second) {
+      ASSERT_TRUE(uninterrupted.count({r["frame"], r["role"]})) << r["role"] << " frame " << r["frame"];
+      const MetricsRow& f = uninterrupted[{r["frame"], r["role"]}];
+      EXPECT_EQ(r["exploring"], f["exploring"]) << r["role"] << " frame " << r["frame"];
+      EXPECT_EQ(r["r0_m"], f["r0_m"]) << r["role"] << " frame " << r["frame"];
+      if (r["role"] != "baseline" && r["frame"] == "80") EXPECT_GT(std::stoi(r["updates"]), 0) << r["role"];
+      if (r["role"] == "baseline" && r["frame"] == "80")
+        EXPECT_NEAR(std::stod(r["sr_le"]), std::stod(f["sr_le"]), 2e-3) << "the baseline's last window";
+    }
+    if (extra.empty()) {  // (a change samples all run long: sac.change.explore_always)
+      EXPECT_EQ(second[0]["exploring"], "1");  // frame 60's row: still sampling
+      EXPECT_EQ(second[roles]["exploring"], "0");
+    }
+  }
+  auto same = testing::run_strehl("train-rl " + small + "--frames 80 --resume " + out + "/first --out " + out + "/first");
+  EXPECT_NE(same.code, 0);
+  EXPECT_NE(same.output.find("is the --resume folder"), std::string::npos) << same.output;
+  auto done = testing::run_strehl("train-rl " + small + "--frames 40 --resume " + out + "/first --out " + out + "/third");
+  EXPECT_NE(done.code, 0);
+  EXPECT_NE(done.output.find("nothing is left to train"), std::string::npos) << done.output;
 }
 
 // The learning test of issue 5: on the small system the agent, trained 2000 frames with sampled
