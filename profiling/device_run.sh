@@ -102,7 +102,9 @@ for step in $steps; do
         | tee "$OUT/bf16cost/table.md" ;;
     rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh), one r0 at a time; the U-Net stays in
                   # .devstate for later calls. The archive is rewritten after each r0, so a call that runs out of time
-                  # still brings back the cases it finished.
+                  # still brings back the cases it finished. With CHUNK_FRAMES (e.g. the paper's 60k frames of 3 seeds,
+                  # 21 min, over 10-min calls): each case in parts that go on by --resume; calling again on the warm
+                  # machine goes on from the last checkpoint.
       m=${step#rl-m}
       runs=()
       for r in ${RL_R0:-12}; do

@@ -7,7 +7,10 @@
 # Usage: bash profiling/rl_experiments.sh STREHL_BINARY OUT_DIR MAGNITUDE "R0_LIST" [FRAMES] [EXPLORE]
 #        e.g. rl_experiments.sh .devbuild/strehl out 9 "12" 20000 10000   (r0 0.12 m only)
 # Env: UNET_DIR (default /tmp/strehl-rl-unet-m$M), SAMPLES (100000), UNET_MINUTES (4), SEEDS (3), SAC_MATH
-# (fp32, the default; tf32 halves the update: PyTorch's cuDNN convolutions allow TF32 by default too).
+# (fp32, the default; tf32 halves the update: PyTorch's cuDNN convolutions allow TF32 by default too),
+# CHUNK_FRAMES (0: each case in one train-rl run; N: in parts of N frames, each going on from the last
+# checkpoint with --resume into OUT_DIR/mM_rR/part_<end frame>, metrics.csv merged after each part; run
+# again after a cut (a device call's time limit), it goes on from the last checkpoint it finds).
 set -euo pipefail
 BIN=$1
 OUT=$2
@@ -33,10 +36,30 @@ gains() {
     0_8) echo "0.3 0.99" ;; 0_12) echo "0.3 0.8" ;; 0_16) echo "0.3 0.8" ;;
   esac
 }
+# One case: train-rl ARGS... up to FRAMES into DIR, whole or in parts of CHUNK_FRAMES.
+run_case() {
+  local dir=$1 log=$2; shift 2
+  if [ "${CHUNK_FRAMES:-0}" -le 0 ]; then
+    "$BIN" train-rl "$@" --frames "$FRAMES" --out "$dir" 2>&1 | quiet | tee "$log"
+    return
+  fi
+  mkdir -p "$dir"
+  while :; do
+    local last="" at=0 p
+    for p in $(ls -d "$dir"/part_* 2>/dev/null | sort); do  # part_<end frame, 6 digits>; a part cut before its
+      if [ -f "$p/agents/progress.json" ]; then last=$p; else rm -rf "$p"; fi  # first checkpoint is dropped
+    done
+    [ -n "$last" ] && at=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame'])" "$last/agents/progress.json")
+    [ "$at" -ge "$FRAMES" ] && break
+    local end=$((at + CHUNK_FRAMES < FRAMES ? at + CHUNK_FRAMES : FRAMES))
+    "$BIN" train-rl "$@" --frames "$end" ${last:+--resume "$last"} --out "$dir/part_$(printf %06d "$end")" 2>&1 | quiet \
+      | tee -a "$log"
+    python3 profiling/merge_resumed_metrics.py $(ls -d "$dir"/part_* | sort) > "$dir/metrics.csv"
+  done
+}
 for r in $R0_LIST; do
   read -r g_nl g_lin <<< "$(gains ${m}_$r)"
-  "$BIN" train-rl configs/paper/m${m}_r$r.yaml --set control.controller=unet+linear --set control.unet="$UNET" \
-    --set control.gain_nl=$g_nl --set control.gain_hddm=$g_lin --set control.gain_tt=$g_lin \
-    --seeds "${SEEDS:-3}" --baseline --frames "$FRAMES" --set sac.explore_frames="$EXPLORE" --set sac.math="${SAC_MATH:-fp32}" \
-    --out "$OUT/m${m}_r$r" 2>&1 | quiet | tee "$OUT/m${m}_r$r.log"
+  run_case "$OUT/m${m}_r$r" "$OUT/m${m}_r$r.log" configs/paper/m${m}_r$r.yaml --set control.controller=unet+linear \
+    --set control.unet="$UNET" --set control.gain_nl=$g_nl --set control.gain_hddm=$g_lin --set control.gain_tt=$g_lin \
+    --seeds "${SEEDS:-3}" --baseline --set sac.explore_frames="$EXPLORE" --set sac.math="${SAC_MATH:-fp32}"
 done
