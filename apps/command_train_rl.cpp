@@ -5,11 +5,12 @@
 // seeds, so every window row of metrics.csv has RL and baseline side by side. Per window: LE and
 // mean SE Strehl, reward and its HDDM / TT / penalty parts, the losses, alpha and the update time;
 // checkpoints of every agent (agents/agent_<a>.safetensors) after every window, with the frame they
-// hold in agents/progress.json. --resume DIR goes on from DIR's last checkpoint (SacTraining::
-// resume_at: the frame count, the schedule, the turbulence and the noise continue; the replay rings
-// and the loop's state start afresh) up to the run's frames, into a new --out; --evaluate DIR runs
-// trained policies deterministically with no updates. sac.change.* (experiment 7) changes the wind
-// or r0 of every environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
+// hold in agents/progress.json; at the end learning_curves.png (profiling/plots/rl_curves.py).
+// --resume DIR goes on from DIR's last checkpoint (SacTraining::resume_at: the frame count, the
+// schedule, the turbulence and the noise continue; the replay rings and the loop's state start
+// afresh) up to the run's frames, into a new --out; --evaluate DIR runs trained policies
+// deterministically with no updates. sac.change.* (experiment 7) changes the wind or r0 of every
+// environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
 // A agents that start from scratch at the change (role "scratch", agents/scratch_<a>.safetensors);
 // a window always ends at the change, and the column `phase` says before / after (none: no change).
 #include <cmath>
@@ -20,6 +21,7 @@
 
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
+#include "apps/plot_script.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/progress.h"
 #include "rl/sac_training.h"
@@ -214,11 +216,17 @@ void run_train_rl(const TrainRlOptions& o) {
     progress.update(f - start, extra);
   }
   progress.finish();
+  // The curves of this run (a resumed one: its own frames; merge_resumed_metrics.py joins the parts).
+  const std::string title = config.name + (spec.evaluate ? ", evaluation" : "") + ", r0 " + csv_value(config.atmosphere.r0_m) +
+                            " m, M " + csv_value(config.wfs.magnitude);
+  const bool plotted = draw_plot("rl_curves.py", {o.common.out + "/learning_curves.png", title,
+                                                  std::filesystem::path(o.common.out).filename().string() + "=" + o.common.out + "/metrics.csv"});
   std::cout << "train-rl: "
             << (start > 0 ? "frames " + std::to_string(start + 1) + "-" + std::to_string(frames)
                           : std::to_string(frames) + " frames")
             << "; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/progress.json")
-            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << " to " << o.common.out << "\n";
+            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (plotted ? ", learning_curves.png" : "") << " to "
+            << o.common.out << "\n";
 }
 
 }  // namespace

@@ -24,10 +24,6 @@ size_t count(const std::string& text, const std::string& what) {
   return n;
 }
 
-bool have_matplotlib() {
-  return std::system("python3 -c 'import matplotlib' 2>/dev/null || /usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
-}
-
 TEST(Reproduce, SmokeRunsEveryExperimentThenSkipsEveryStep) {
   const std::string out = ::testing::TempDir() + "/strehl_reproduce_smoke";
   fs::remove_all(out);
@@ -77,7 +73,7 @@ TEST(Reproduce, SmokeRunsEveryExperimentThenSkipsEveryStep) {
     EXPECT_NE(summary.find("\n" + std::to_string(e) + ",verdict,overall,claim,"), std::string::npos) << e;
   EXPECT_NE(summary.find("\n4,value,m9_r12,sr_le_rl_final,"), std::string::npos);
   EXPECT_NE(summary.find("\n5,value,rl_delay2,mean_l1_to_delay0,"), std::string::npos);
-  if (have_matplotlib())
+  if (testing::have_matplotlib())
     for (const char* png : {"exp1_reconstruction", "exp2_closed_loop", "exp3_dataset_size", "exp4_rl_curves",
                             "exp5_predictive_check", "exp6_rl_tt_curves", "exp7_changing_conditions", "exp8_timing"})
       EXPECT_TRUE(fs::exists(out + "/figures/" + png + ".png")) << png << "\n" << first.output;

@@ -55,6 +55,11 @@ inline std::string read_text(const std::string& path) {
   return s.str();
 }
 
+// Whether a python3 with matplotlib is there to draw the commands' PNGs (apps/plot_script.h).
+inline bool have_matplotlib() {
+  return std::system("python3 -c 'import matplotlib' 2>/dev/null || /usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0;
+}
+
 inline std::unique_ptr<Context> cpu_context() { return std::make_unique<Context>(Device::cpu); }
 
 // The GPU context, or nullptr after marking the test skipped (no GPU / CPU-only build).

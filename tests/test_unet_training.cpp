@@ -108,7 +108,7 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   const std::string summary = testing::read_text(out + "/acc/summary.csv");
   EXPECT_EQ(std::count(summary.begin(), summary.end(), '\n'), 1 + 2 * 8);
   EXPECT_NE(summary.find("\nunet,6,7,2.56,128,2,"), std::string::npos) << summary;
-  if (std::system("python3 -c 'import matplotlib' 2>/dev/null || /usr/bin/python3 -c 'import matplotlib' 2>/dev/null") == 0)
+  if (testing::have_matplotlib())
     EXPECT_TRUE(std::filesystem::exists(out + "/acc/reconstruction.png")) << accuracy.output;
   auto missing = run("run " + small + " --controller unet --frames 5 --out " + out + "/missing");
   EXPECT_NE(missing.code, 0);
