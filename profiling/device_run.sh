@@ -10,6 +10,13 @@ mkdir -p "$OUT"
 export LD_LIBRARY_PATH="$PWD/.devbuild/lib:/usr/local/cuda/lib64:${LD_LIBRARY_PATH:-}"
 export STREHL_SOURCE_DIR="$PWD" STREHL_BINARY="$PWD/.devbuild/strehl"
 steps=${*:-tests bench torch}
+# One `bench critical-path` (1000 runs after 100), its CUDA-graph median line labelled with the switches it ran
+# under, into critical_path.log. Usage: time_critical_path "STREHL_X=1 ..." [bench arguments]
+time_critical_path() {
+  local switches=$1; shift
+  env $switches .devbuild/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
+    | sed "s|^|[critical path ${*:-gemm fp32}, $switches] |" | tee -a "$OUT/critical_path.log"
+}
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu --format=csv > "$OUT/gpu.txt" 2>&1
 cat "$OUT/gpu.txt"
 for step in $steps; do
@@ -154,10 +161,7 @@ for step in $steps; do
       # (the direct convolution in a process of its own: a fault there would end every case after it)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
       for pdl in 0 1; do
-        for d in 0 1; do
-          STREHL_PDL=$pdl STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
-            | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d STREHL_PDL=$pdl] /" | tee -a "$OUT/critical_path.log"
-        done
+        for d in 0 1; do time_critical_path "STREHL_DIRECT_CONV=$d STREHL_PDL=$pdl"; done
         for heads in 0 1; do
           STREHL_PDL=$pdl STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --runs 100 --warmup 10 \
             --frames 10 2>&1 | grep -E "switches|SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads PDL=$pdl] /" \
@@ -184,10 +188,7 @@ for step in $steps; do
           | tail -1 | sed "s/^/[bf16, 3 agents, TF32_HEADS=$heads] /" | tee -a "$OUT/bench_sac.log"
       done
       for u in "unet_conv=streamed" "unet_math=bf16"; do
-        for d in 0 1; do
-          STREHL_PDL=1 STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 --set control.$u 2>&1 \
-            | grep graph | sed "s/^/[critical path $u, STREHL_DIRECT_CONV=$d STREHL_PDL=1] /" | tee -a "$OUT/critical_path.log"
-        done
+        for d in 0 1; do time_critical_path "STREHL_DIRECT_CONV=$d STREHL_PDL=1" --set control.$u; done
       done
       STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.*:SacParity.*:nnParity.Bf16*' \
         2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
@@ -251,10 +252,7 @@ for step in $steps; do
       .devbuild/strehl bench sac --set sac.math=bf16 --agents 3 --runs 10 --warmup 3 --frames 20 2>&1 | tail -1 | sed "s/^/[bf16, 3 agents] /"
       STREHL_TAP_KERNELS=1 .devbuild/strehl bench sac --set sac.math=tf32 --runs 100 --warmup 10 --frames 5 2>&1 \
         | grep -E "SAC update" | sed "s/^/[tf32, STREHL_TAP_KERNELS=1] /"
-      for d in 0 1; do
-        STREHL_DIRECT_CONV=$d .devbuild/strehl bench critical-path --runs 1000 --warmup 100 2>&1 | grep graph \
-          | sed "s/^/[critical path gemm fp32, STREHL_DIRECT_CONV=$d] /"
-      done
+      for d in 0 1; do time_critical_path "STREHL_DIRECT_CONV=$d"; done
       unset STREHL_CACHE
       (cd "$OUT" && tar czf check.tgz sac_* && rm -rf sac_*) ;;
     verify)  # after a change to the GPU paths (about 5 min): GPU tests, bench sac and critical-path at the defaults, PyTorch's SAC, a short train-rl
