@@ -78,7 +78,7 @@ void bench_nn(const BenchNnOptions& o) {
   loop_slab.allocate(ctx);
   loop_slab.initialise(1);
   loop_net.set_training(false);
-  loop_net.prepare_inference(ctx);
+  loop_net.prepare_inference(ctx, px);
   auto one = Buffer<float>::from_host(ctx, {1, 4, px, px}, uniform(size_t(4) * px * px, 3));
   for (int i = 0; i < warmup; ++i) loop_net.forward(ctx, {one.data(), {1, 4, px, px}});
   std::vector<double> infer_us;

@@ -77,6 +77,7 @@ class Conv2d {
   ConstTensor forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input);
   // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
   void prepare_inference(const Context& ctx);
+  const float* weight_values() const { return slab_.value(weight_); }  // out x in x k x k, in the slab
 
   // Mixed precision (the SAC trunks with sac.math: bf16; channels_last layers with bias and fused
   // ReLU, conv2d_bf16.cpp): the forward on bfloat16 NHWC activations and a bfloat16 copy of the

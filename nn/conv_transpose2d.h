@@ -27,6 +27,7 @@ class ConvTranspose2d {
   // bf16 and streamed layers (Conv2dConfig): the weights as those forwards read them (bfloat16; laid out
   // as (out k k) x in); again after every change to the weights.
   void prepare_inference(const Context& ctx);
+  const float* weight_values() const { return slab_.value(weight_); }  // in x out x k x k, in the slab
 
  private:
   void check_input(Dims x) const;

@@ -2,6 +2,7 @@
 
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
+#include "kernels/warp_reduce.h"
 
 namespace strehl::nn {
 #if defined(__CUDACC__)
@@ -56,29 +57,6 @@ __device__ inline void load4(const bfloat16_bits* p, float v[4]) {
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 
-// Sums each of a lane's V values over the warp by halving exchanges (a reduce-scatter: 62 shuffles
-// for V = 64 instead of 320), over lane bits 16, 8, ... With V >= 32 lane l ends with the sums of
-// values l V / 32 .. (l + 1) V / 32 - 1 in v[0 ..); with fewer the last steps are plain butterflies,
-// and the lanes that agree in their top log2(V) bits hold the same sum.
-template <int Count, int Offset, int V>
-__device__ inline void warp_reduce_scatter(float (&v)[V], int lane) {
-  if constexpr (Offset > 0) {
-    if constexpr (Count > 1) {
-      constexpr int half = Count / 2;
-      const bool upper = lane & Offset;
-#pragma unroll
-      for (int i = 0; i < half; ++i) {
-        const float send = upper ? v[i] : v[i + half], keep = upper ? v[i + half] : v[i];
-        v[i] = keep + __shfl_xor_sync(0xffffffffu, send, Offset);
-      }
-      warp_reduce_scatter<half, Offset / 2>(v, lane);
-    } else {
-      v[0] += __shfl_xor_sync(0xffffffffu, v[0], Offset);
-      warp_reduce_scatter<1, Offset / 2>(v, lane);
-    }
-  }
-}
-
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
 // column as one conflict-free 16-byte load. The block writes its partial sums to out + by * m * n.
@@ -119,10 +97,12 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
       }
     }
   }
-  constexpr int V = kRowsPerWarp * N, held = V >= 32 ? V / 32 : 1, replicas = V >= 32 ? 1 : 32 / V;
+  constexpr int V = kRowsPerWarp * N;
+  using Sums = ScatteredSums<V>;
+  constexpr int held = Sums::held;
   warp_reduce_scatter<V, 16>(acc, lane);
-  if (lane % replicas != 0) return;
-  const int first = (lane / replicas) * held;  // the lane's values: first .. first + held - 1
+  if (!Sums::holds(lane)) return;
+  const int first = Sums::first(lane);  // the lane's values: first .. first + held - 1
   float* block_out = out + int64_t(blockIdx.y) * m * n;
 #pragma unroll
   for (int j = 0; j < held; ++j) {

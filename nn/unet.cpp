@@ -41,10 +41,40 @@ void UNet::set_training(bool training) {
     if (u.bn) u.bn->set_training(training);
 }
 
-void UNet::prepare_inference(const Context& ctx) {
-  if (!config_.bf16 && !config_.streamed) return;
-  for (Down& d : down_) d.conv->prepare_inference(ctx);
-  for (Up& u : up_) u.conv->prepare_inference(ctx);
+void UNet::prepare_inference(const Context& ctx, int input_size) {
+  if (config_.bf16 || config_.streamed) {
+    for (Down& d : down_) d.conv->prepare_inference(ctx);
+    for (Up& u : up_) u.conv->prepare_inference(ctx);
+  }
+  for (Down& d : down_) d.implicit.reset();
+  for (Up& u : up_) u.implicit.reset();
+  if (!config_.implicit || input_size <= 0) return;
+  const int levels = config_.levels;
+  STREHL_REQUIRE(input_size % (1 << levels) == 0, "U-Net implicit levels: input size ", input_size,
+                 " is not a multiple of 2^levels = ", 1 << levels);
+  for (int i = 1; i < levels; ++i) {  // level 0 reads the raw input: 4 channels, the im2col path
+    const Conv2dConfig& c = down_[i].conv->config();
+    const ImplicitLayer layer{false, c.in_channels, c.out_channels, input_size >> i};
+    if (!layer.size_supported()) continue;
+    down_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
+    down_[i].implicit->prepare(ctx, down_[i].conv->weight_values(), config_.bf16);
+  }
+  for (int i = 1; i < levels; ++i) {  // up.0 has a bias and tanh, and 4096 output pixels
+    const Conv2dConfig& c = up_[i].conv->config();
+    const ImplicitLayer layer{true, c.in_channels, c.out_channels, input_size >> (i + 1)};
+    if (!layer.size_supported()) continue;
+    up_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
+    up_[i].implicit->prepare(ctx, up_[i].conv->weight_values(), config_.bf16);
+  }
+}
+
+std::string UNet::implicit_levels() const {
+  std::string out;
+  for (size_t i = 0; i < down_.size(); ++i)
+    if (down_[i].ran_implicit) out += (out.empty() ? "down." : " down.") + std::to_string(i);
+  for (size_t i = up_.size(); i-- > 0;)
+    if (up_[i].ran_implicit) out += (out.empty() ? "up." : " up.") + std::to_string(i);
+  return out;
 }
 
 ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
@@ -54,6 +84,8 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
                  "U-Net input ", x.dims.str(), ": expected (n x ", config_.in_channels, " x h x w) with h and w multiples of ",
                  multiple);
   input_ = x;
+  for (Down& d : down_) d.ran_implicit = false;
+  for (Up& u : up_) u.ran_implicit = false;
   last_was_fused_ = fused_inference();
   if (last_was_fused_) return fused_forward(ctx, x);
   ConstTensor t = x;
@@ -85,7 +117,15 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   for (int i = 0; i < levels; ++i) {
     Down& d = down_[i];
     const ChannelTransform in = i == 0 ? ChannelTransform{} : skip_norm(i - 1).with_op(PointwiseOp::leaky_relu, kLeakySlope);
-    d.conv_out = d.conv->forward_inference(ctx, t, in);
+    d.ran_implicit = d.implicit && d.implicit->takes(t.dims);
+    if (d.ran_implicit) {
+      const ImplicitLayer& l = d.implicit->layer();
+      Tensor y = d.implicit_out.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
+      d.implicit->forward(ctx, {t.data, t.dims.c, in, nullptr, {}}, ChannelTransform{}, y.data);
+      d.conv_out = y;
+    } else {
+      d.conv_out = d.conv->forward_inference(ctx, t, in);
+    }
     d.input = d.out = {};  // not materialised
     t = d.conv_out;
   }
@@ -96,6 +136,16 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     const Dims in{a.dims.n, a.dims.c + (b.data ? b.dims.c : 0), a.dims.h, a.dims.w};
     const ChannelTransform ta = skip_norm(i).with_op(PointwiseOp::relu);
     const int cb = b.data ? b.dims.c : 0;
+    const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
+    u.ran_implicit = u.implicit && u.implicit->takes(in);
+    if (u.ran_implicit) {
+      const ImplicitLayer& l = u.implicit->layer();
+      Tensor y = u.implicit_out.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
+      u.implicit->forward(ctx, {a.data, a.dims.c, ta, b.data, relu}, out, y.data);
+      u.out = y;
+      u.input = u.relu_out = u.conv_out = {};
+      continue;
+    }
     const float* x_float = nullptr;
     const bfloat16_bits* x_bf16 = nullptr;
     if (config_.bf16) {
@@ -107,7 +157,6 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
       concat_transformed_cnhw(ctx, in.n, in.plane(), a.data, a.dims.c, ta, b.data, cb, relu, operand.data);
       x_float = operand.data;
     }
-    const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
     u.out = u.conv->forward_inference(ctx, in, x_float, x_bf16, out);
     u.input = u.relu_out = u.conv_out = {};
   }

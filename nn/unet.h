@@ -14,6 +14,7 @@
 #include "nn/conv2d.h"
 #include "nn/conv_transpose2d.h"
 #include "nn/elementwise.h"
+#include "nn/implicit_convolution.h"
 
 namespace strehl::nn {
 
@@ -32,6 +33,11 @@ struct UNetConfig {
   // as the transposed convolution's operand. That is 2-3 kernels a level instead of 6-8, with the
   // same bits as the layer-by-layer forward (which backward() needs).
   bool fused = true;
+  // With fused, at batch 1: the deep levels (the implicit kernel's sizes) each in one kernel, input
+  // transforms, concat and output BatchNorm included, without the dead taps' weights
+  // (implicit_convolution.h). Prepared for one input size (prepare_inference); other inputs and the
+  // other levels run the fused forward.
+  bool implicit = false;
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };
 
@@ -44,8 +50,11 @@ class UNet {
   static Initialiser batch_norm_init() { return Initialiser::normal(1.f, 0.02f); }
 
   void set_training(bool training);
-  // bf16 and streamed networks: the layers' weight copies; call after loading or changing the weights.
-  void prepare_inference(const Context& ctx);
+  // bf16 and streamed networks: the layers' weight copies; with implicit also the implicit levels' for
+  // a batch-1 input of input_size x input_size (0: none). Call after loading or changing the weights.
+  void prepare_inference(const Context& ctx, int input_size = 0);
+  // The levels the last forward ran by the implicit kernel ("down.3 down.4 ... up.3"; empty: none).
+  std::string implicit_levels() const;
   // x: (n, in_channels, h, w) with h and w multiples of 2^levels. Output (n, out_channels, h, w) in
   // [-1, 1], valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);  // the fused one when fused_inference()
@@ -63,6 +72,9 @@ class UNet {
     std::unique_ptr<Conv2d> conv;
     std::unique_ptr<BatchNorm2d> bn;  // absent on level 0 and the innermost level
     ConstTensor input, conv_out, out;  // of the last forward
+    std::unique_ptr<ImplicitConvolution> implicit;  // prepared for this level's batch-1 input size
+    TensorStorage implicit_out;
+    bool ran_implicit = false;
   };
   struct Up {
     std::unique_ptr<ChannelConcat> concat;  // absent on the innermost level
@@ -73,6 +85,9 @@ class UNet {
     ConstTensor input, relu_out, conv_out, out;
     TensorStorage fused_input;                 // the fused forward's transposed-convolution operand
     Buffer<bfloat16_bits> fused_input_bf16;    // the same for bf16 layers
+    std::unique_ptr<ImplicitConvolution> implicit;
+    TensorStorage implicit_out;
+    bool ran_implicit = false;
   };
   UNetConfig config_;
   std::vector<Down> down_;

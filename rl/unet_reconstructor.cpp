@@ -12,14 +12,15 @@
 namespace strehl {
 
 void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
-  net.gemm = loop.unet_conv == "gemm" || loop.unet_conv == "streamed";
+  net.gemm = loop.unet_conv == "gemm" || loop.unet_conv == "streamed" || loop.unet_conv == "implicit";
   if (loop.unet_math == "bf16" && !net.gemm)
-    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: gemm or streamed), not '",
+    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: gemm, streamed or implicit), not '",
          loop.unet_conv, "'");
   net.tf32 = loop.unet_math == "tf32";
   net.bf16 = loop.unet_math == "bf16";
   net.measured = loop.unet_conv == "measured";
   net.streamed = loop.unet_conv == "streamed";
+  net.implicit = loop.unet_conv == "implicit";
   net.fused = loop.unet_fused;
 }
 
@@ -66,7 +67,7 @@ UNetReconstructor::UNetReconstructor(const Context& ctx, const Calibration& cali
   else
     nn::load_checkpoint(slab_, trained.checkpoint);
   net_->set_training(false);
-  net_->prepare_inference(ctx);
+  net_->prepare_inference(ctx, envs == 1 ? crops_.out_px : 0);  // the implicit levels run at batch 1
   const int n = actuators_, total = n + 2, px = crops_.out_px;
   const Eigen::MatrixXd split = negative_split_matrix(calibration);
   split_ = Buffer<float>::from_host(ctx, {total, n}, row_major_floats(split));

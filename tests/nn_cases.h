@@ -64,9 +64,11 @@ struct UNetUnderTest : LayerUnderTest {
 // The U-Net's eval-mode output on ctx for x (input), weights of seed 9, prepared for inference (the
 // bf16 and streamed formulations' weight copies). With random_statistics the BatchNorms' running
 // statistics are set to random values (mean in [-0.3, 0.3], var in [0.5, 2]) so that each shifts and
-// scales. `fused`, when given, receives whether the forward was the fused one (UNet::fused_inference).
+// scales. `fused`, when given, receives whether the forward was the fused one (UNet::fused_inference);
+// `implicit_levels` the levels it ran by the implicit kernel (UNet::implicit_levels).
 inline std::vector<float> unet_eval_output(const Context& ctx, const UNetConfig& config, Dims input, const std::vector<float>& x,
-                                           bool random_statistics = false, bool* fused = nullptr) {
+                                           bool random_statistics = false, bool* fused = nullptr,
+                                           std::string* implicit_levels = nullptr) {
   ParameterSlab slab;
   UNet net(slab, config);
   slab.allocate(ctx);
@@ -79,10 +81,11 @@ inline std::vector<float> unet_eval_output(const Context& ctx, const UNetConfig&
     ctx.copy_to_device(slab.value(slab.find(t.name)), v.data(), v.size() * sizeof(float));
   }
   net.set_training(false);
-  net.prepare_inference(ctx);
+  net.prepare_inference(ctx, input.n == 1 ? input.h : 0);
   if (fused) *fused = net.fused_inference();
   auto bx = Buffer<float>::from_host(ctx, {input.count()}, x);
   ConstTensor y = net.forward(ctx, {bx.data(), input});
+  if (implicit_levels) *implicit_levels = net.implicit_levels();
   std::vector<float> out(size_t(y.dims.count()));
   ctx.copy_to_host(out.data(), y.data, out.size() * sizeof(float));
   return out;

@@ -127,7 +127,8 @@ struct ControlConfig {
   // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
   // measured ones (timed once per shape), im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only), or
   // streamed: gemm with the deep layers' products by our weight-streaming kernel (nn/streamed_gemm.h).
-  // gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
+  // implicit: gemm with the deep levels at batch 1 each in one kernel (nn/implicit_convolution.h; the
+  // GPU's formulation: the CPU runs its sums serially, slowly). gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
   std::string unet_conv = "gemm";
   // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
   // next to it (nn/unet.h, UNetConfig::fused; the same bits). false: layer by layer, for comparison.
@@ -145,8 +146,8 @@ struct ControlConfig {
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
     v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop",
-            v.one_of({"heuristic", "measured", "gemm", "streamed"}));
-    v.field("unet_fused", unet_fused, "U-Net eval forward with fused BatchNorm and activations (gemm, streamed)", v.any());
+            v.one_of({"heuristic", "measured", "gemm", "streamed", "implicit"}));
+    v.field("unet_fused", unet_fused, "U-Net eval forward with fused BatchNorm and activations (gemm, streamed, implicit)", v.any());
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
     v.field("filtered_modes", filtered_modes, "HDDM modes dropped from the command matrix", v.range(0, 100000));

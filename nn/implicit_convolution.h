@@ -1,0 +1,83 @@
+// A deep U-Net level at batch 1 in one kernel: the 4x4 stride-2 convolution (padding 1) or transposed
+// convolution, its input's BatchNorm and activation applied as the input is read (the skip and the
+// deeper level's output read in place of their concat), and its own BatchNorm applied as it is
+// written. The fused forward (unet.h) spends three to four kernels on such a level (im2col or the
+// concat, the GEMM, the split-K sum, col2im), and the GEMM reads the weights of taps that only ever
+// meet the zero padding (three quarters of them on the 2 x 2 and 1 x 1 levels: 25 MB of the paper
+// U-Net's 117 MB in fp32).
+//
+// How it runs on the GPU. A block computes 8 R output channels (R a warp, R = 8, 4 or 1 as the level
+// has <= 4, 16 or 64 output pixels) against one chunk of 32 L input channels, one channel a lane.
+// It stages the chunk's transformed input in shared memory; each lane reads its channel's 16 weights
+// of each row (laid out so that a warp's loads are 512 contiguous bytes: ImplicitConvolution::prepare)
+// and adds every product into the row's output pixels, all indices known at compile time; the warp
+// then sums over its lanes. The chunks' partial sums go to a workspace, and the last block of a row
+// group to arrive adds them in chunk order and writes the output: one kernel, deterministic.
+// On the CPU the same per-channel sums run serially: the reference of the kernel's arithmetic and
+// layout (slow; the CPU U-Net uses the GEMM formulation unless asked).
+#pragma once
+#include <cstdint>
+
+#include "engine/core/buffer.h"
+#include "engine/core/context.h"
+#include "kernels/bfloat16.h"
+#include "nn/channel_transform.h"
+#include "nn/tensor.h"
+
+namespace strehl::nn {
+
+struct ImplicitLayer {
+  bool transposed = false;  // ConvTranspose2d (in x out x 4 x 4 weights) or Conv2d (out x in x 4 x 4)
+  int in_channels = 0, out_channels = 0;
+  int size = 0;  // input size x size
+  int out_size() const { return transposed ? 2 * size : size / 2; }
+  // The input sizes the kernel is built for: a convolution from 2, 4, 8 or 16 pixels, a transposed
+  // convolution from 1, 2 or 4 (at most 64 output pixels).
+  bool size_supported() const;
+};
+
+// The input: channels [0, a_channels) from a through ta, the rest from b through tb (b may be null
+// when a has them all), each size x size, at batch 1.
+struct ImplicitInput {
+  const float* a = nullptr;
+  int a_channels = 0;
+  ChannelTransform ta;
+  const float* b = nullptr;
+  ChannelTransform tb;
+};
+
+// How the kernel splits a layer (a function of the layer and the card's SM count only).
+struct ImplicitPlan {
+  int rows_per_warp = 1, rows_per_block = 8, row_groups = 1;
+  int padded_in = 32;        // in_channels rounded up to 32 (zero weights beyond)
+  int chunk_channels = 32;   // input channels a block sums over (a multiple of 32)
+  int chunks = 1;
+  static ImplicitPlan of(const ImplicitLayer& layer, int sm_count);
+};
+
+class ImplicitConvolution {
+ public:
+  explicit ImplicitConvolution(const ImplicitLayer& layer);
+  // Whether forward() takes this input: batch 1, a supported square size, the layer's channels.
+  bool takes(Dims input) const;
+  // Packs `weight` (PyTorch's layout, on ctx's side) as the kernel reads it, in bfloat16 with bf16
+  // (then the staged input is rounded to bfloat16 too, as the bf16 GEMM's operand); allocates the
+  // workspace. Again after every change to the weights. sm_count 0: the card's (132 on the CPU);
+  // tests pass a small one to split the channels into several chunks.
+  void prepare(const Context& ctx, const float* weight, bool bf16, int sm_count = 0);
+  // y (out_channels x out_size x out_size) = out(conv(input)). On ctx's stream; graph-capturable.
+  void forward(const Context& ctx, const ImplicitInput& input, const ChannelTransform& out, float* y);
+  const ImplicitLayer& layer() const { return layer_; }
+  const ImplicitPlan& plan() const { return plan_; }
+
+ private:
+  ImplicitLayer layer_;
+  ImplicitPlan plan_;
+  bool bf16_ = false, prepared_ = false;
+  Buffer<float> weight_;                // packed fp32
+  Buffer<bfloat16_bits> weight_bf16_;   // packed bf16
+  Buffer<float> partials_;              // chunks x out_channels x out pixels (chunks > 1)
+  Buffer<unsigned> arrivals_;           // per row group: blocks done (reset by the last one)
+};
+
+}  // namespace strehl::nn

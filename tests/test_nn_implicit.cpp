@@ -1,0 +1,214 @@
+// The implicit convolution (nn/implicit_convolution.h): for every size it is built for, a convolution
+// and a transposed convolution from two input sources through their transforms, with an output
+// transform, equal the Conv2d / ConvTranspose2d forward of the transformed concat (fp32, and bf16 on
+// rounded operands), with the input channels in one chunk or several and partial row groups; the
+// U-Net with implicit levels follows its fused forward and reports which levels ran so. On the GPU:
+// the kernel follows the CPU, on the paper's shapes too, and repeats its bits (GPU cases skip
+// without a GPU).
+#include <cmath>
+
+#include "nn/implicit_convolution.h"
+#include "tests/nn_cases.h"
+
+namespace strehl::nn {
+namespace {
+
+using strehl::testing::relative_l2;
+using testing::random_values;
+
+// A layer's operands on the host: input sources a (a_channels) and b (the rest), the BatchNorm of a
+// (then LeakyReLU), ReLU on b, and the output's bias then tanh.
+struct Operands {
+  ImplicitLayer layer;
+  int a_channels;
+  std::vector<float> weight, a, b, mean, var, gamma, beta, bias;
+};
+
+Operands operands(const ImplicitLayer& layer, int a_channels, uint32_t seed) {
+  const int pixels = layer.size * layer.size, cb = layer.in_channels - a_channels;
+  Operands o{layer, a_channels};
+  o.weight = random_values(int64_t(layer.in_channels) * layer.out_channels * 16, seed, -0.1f, 0.1f);
+  o.a = random_values(int64_t(a_channels) * pixels, seed + 1);
+  o.b = random_values(int64_t(cb > 0 ? cb : 1) * pixels, seed + 2);
+  o.mean = random_values(a_channels, seed + 3, -0.3f, 0.3f);
+  o.var = random_values(a_channels, seed + 4, 0.5f, 2.f);
+  o.gamma = random_values(a_channels, seed + 5, 0.5f, 1.5f);
+  o.beta = random_values(a_channels, seed + 6, -0.2f, 0.2f);
+  o.bias = random_values(layer.out_channels, seed + 7, -0.2f, 0.2f);
+  return o;
+}
+
+struct Transforms {
+  ChannelTransform ta, tb, out;
+};
+
+Transforms transforms(const float* mean, const float* var, const float* gamma, const float* beta, const float* bias) {
+  Transforms t;
+  t.ta = ChannelTransform{mean, var, gamma, beta, 1e-5f}.with_op(PointwiseOp::leaky_relu, 0.2f);
+  t.tb = ChannelTransform{}.with_op(PointwiseOp::relu);
+  t.out.bias = bias;
+  t.out.op = PointwiseOp::tanh;
+  return t;
+}
+
+float round_bf16(float v) { return from_bfloat16(to_bfloat16(v)); }
+
+// The implicit convolution on ctx.
+std::vector<float> implicit_output(const Context& ctx, const Operands& o, bool bf16, int sm_count = 0, int repeats = 1) {
+  auto upload = [&](const std::vector<float>& v) { return Buffer<float>::from_host(ctx, {int64_t(v.size())}, v); };
+  auto w = upload(o.weight), a = upload(o.a), b = upload(o.b), mean = upload(o.mean), var = upload(o.var),
+       gamma = upload(o.gamma), beta = upload(o.beta), bias = upload(o.bias);
+  const Transforms t = transforms(mean.data(), var.data(), gamma.data(), beta.data(), bias.data());
+  ImplicitConvolution conv(o.layer);
+  conv.prepare(ctx, w.data(), bf16, sm_count);
+  const int out_pixels = o.layer.out_size() * o.layer.out_size();
+  Buffer<float> y(ctx, {int64_t(o.layer.out_channels) * out_pixels});
+  const bool two = o.a_channels < o.layer.in_channels;
+  for (int i = 0; i < repeats; ++i)
+    conv.forward(ctx, {a.data(), o.a_channels, t.ta, two ? b.data() : nullptr, t.tb}, t.out, y.data());
+  return y.download();
+}
+
+// The same by the layer on the CPU: the transformed concat (rounded with bf16, as the weights) in.
+std::vector<float> layer_output(const Operands& o, bool bf16) {
+  auto cpu = strehl::testing::cpu_context();
+  const ImplicitLayer& l = o.layer;
+  const int pixels = l.size * l.size;
+  const Transforms t = transforms(o.mean.data(), o.var.data(), o.gamma.data(), o.beta.data(), o.bias.data());
+  std::vector<float> x(size_t(l.in_channels) * pixels);
+  for (int c = 0; c < l.in_channels; ++c)
+    for (int p = 0; p < pixels; ++p) {
+      float v = c < o.a_channels ? t.ta(c, o.a[size_t(c) * pixels + p]) : t.tb(c - o.a_channels, o.b[size_t(c - o.a_channels) * pixels + p]);
+      x[size_t(c) * pixels + p] = bf16 ? round_bf16(v) : v;
+    }
+  std::vector<float> w = o.weight;
+  if (bf16)
+    for (float& v : w) v = round_bf16(v);
+  ParameterSlab slab;
+  const Conv2dConfig config{l.in_channels, l.out_channels, 4, 2, 1, false};
+  std::unique_ptr<Conv2d> conv;
+  std::unique_ptr<ConvTranspose2d> deconv;
+  if (l.transposed) deconv = std::make_unique<ConvTranspose2d>(slab, "layer", config);
+  else conv = std::make_unique<Conv2d>(slab, "layer", config);
+  slab.allocate(*cpu);
+  std::copy(w.begin(), w.end(), slab.value(slab.find("layer.weight")));
+  auto bx = Buffer<float>::from_host(*cpu, {int64_t(x.size())}, x);
+  const ConstTensor in{bx.data(), {1, l.in_channels, l.size, l.size}};
+  const ConstTensor y = l.transposed ? deconv->forward(*cpu, in) : conv->forward(*cpu, in);
+  std::vector<float> out(y.data, y.data + y.dims.count());
+  const int out_pixels = l.out_size() * l.out_size();
+  for (size_t i = 0; i < out.size(); ++i) out[i] = t.out(int(i / out_pixels), out[i]);
+  return out;
+}
+
+// Every built size: 40 input channels (two chunks of 32 after padding to 64, or one with a single
+// SM), 100 output channels (row groups of 64, 32 or 8 rows, the last one partial), two sources for
+// the transposed layers.
+std::vector<Operands> built_cases() {
+  std::vector<Operands> cases;
+  uint32_t seed = 10;
+  for (int size : {2, 4, 8, 16}) cases.push_back(operands({false, 40, 100, size}, 40, seed += 10));
+  for (int size : {1, 2, 4}) cases.push_back(operands({true, 40, 100, size}, 24, seed += 10));
+  return cases;
+}
+
+std::string name(const Operands& o, bool bf16) {
+  return std::string(o.layer.transposed ? "transposed" : "conv") + " from " + std::to_string(o.layer.size) + ", " +
+         std::to_string(o.layer.in_channels) + " -> " + std::to_string(o.layer.out_channels) + (bf16 ? ", bf16" : ", fp32");
+}
+
+TEST(nnImplicit, EveryBuiltSizeEqualsTheLayerOnTheTransformedConcat) {
+  auto cpu = strehl::testing::cpu_context();
+  for (const Operands& o : built_cases())
+    for (bool bf16 : {false, true}) {
+      const auto reference = layer_output(o, bf16);
+      for (int sms : {0, 1}) {
+        ImplicitConvolution probe(o.layer);
+        probe.prepare(*cpu, Buffer<float>::from_host(*cpu, {int64_t(o.weight.size())}, o.weight).data(), bf16, sms);
+        const auto got = implicit_output(*cpu, o, bf16, sms);
+        EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, bf16) << ", " << probe.plan().chunks << " chunks";
+        EXPECT_GT(relative_l2(got, std::vector<float>(got.size(), 0.f)), 0.1) << "a non-trivial output";
+      }
+    }
+  // The chunking the cases rely on: 64 padded channels in 2 chunks by default, 1 with one SM.
+  const ImplicitLayer l{false, 40, 100, 8};
+  EXPECT_EQ(ImplicitPlan::of(l, 132).chunks, 2);
+  EXPECT_EQ(ImplicitPlan::of(l, 1).chunks, 1);
+  EXPECT_EQ(ImplicitPlan::of(l, 132).padded_in, 64);
+}
+
+TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
+  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 32}), Error);
+  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 8}), Error);
+  EXPECT_THROW(ImplicitConvolution({false, 0, 8, 4}), Error);
+  auto cpu = strehl::testing::cpu_context();
+  ImplicitConvolution conv({false, 8, 4, 4});
+  Buffer<float> any(*cpu, {8 * 4 * 16});
+  EXPECT_THROW(conv.forward(*cpu, {any.data(), 8}, {}, any.data()), Error) << "before prepare()";
+  conv.prepare(*cpu, any.data(), false);
+  EXPECT_THROW(conv.forward(*cpu, {any.data(), 5}, {}, any.data()), Error) << "3 channels with no source";
+  EXPECT_TRUE(conv.takes({1, 8, 4, 4}));
+  EXPECT_FALSE(conv.takes({2, 8, 4, 4}));
+  EXPECT_FALSE(conv.takes({1, 8, 8, 8}));
+}
+
+std::vector<float> unet_output(const Context& ctx, bool implicit, bool bf16, int batch, std::string* levels) {
+  UNetConfig config;
+  config.base_width = 8;
+  config.gemm = true;
+  config.implicit = implicit;
+  config.bf16 = bf16;
+  const Dims input{batch, 4, 64, 64};
+  return testing::unet_eval_output(ctx, config, input, random_values(input.count(), 12, 0.f, 1.f), true, nullptr, levels);
+}
+
+TEST(nnImplicit, UNetLevelsFollowTheFusedForward) {
+  auto cpu = strehl::testing::cpu_context();
+  for (bool bf16 : {false, true}) {
+    std::string levels, none;
+    const auto implicit = unet_output(*cpu, true, bf16, 1, &levels);
+    // bf16: a different sum order can round a deeper level's operand to the neighbouring bfloat16
+    EXPECT_LT(relative_l2(implicit, unet_output(*cpu, false, bf16, 1, &none)), bf16 ? testing::kLayerParity : 1e-5)
+        << (bf16 ? "bf16" : "fp32");
+    EXPECT_EQ(levels, "down.2 down.3 down.4 down.5 up.5 up.4 up.3");
+    EXPECT_EQ(none, "");
+  }
+  std::string levels = "?";
+  unet_output(*cpu, true, false, 2, &levels);
+  EXPECT_EQ(levels, "") << "batch 2 runs the fused forward";
+}
+
+TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  std::vector<Operands> cases = built_cases();
+  // The paper's deep levels (width 64): chunks over many blocks, the centre-only levels, 64-pixel outputs.
+  cases.push_back(operands({false, 256, 512, 8}, 256, 200));
+  cases.push_back(operands({false, 512, 512, 2}, 512, 210));
+  cases.push_back(operands({true, 512, 512, 1}, 512, 220));
+  cases.push_back(operands({true, 1024, 512, 2}, 512, 230));
+  cases.push_back(operands({true, 1024, 256, 4}, 512, 240));
+  cases.push_back(operands({false, 128, 256, 16}, 128, 250));
+  for (const Operands& o : cases)
+    for (bool bf16 : {false, true}) {
+      const auto once = implicit_output(*gpu, o, bf16);
+      EXPECT_LT(relative_l2(once, implicit_output(*cpu, o, bf16)), 1e-5) << name(o, bf16);
+      EXPECT_EQ(implicit_output(*gpu, o, bf16, 0, 3), once) << name(o, bf16) << ": three forwards, the same bits";
+    }
+}
+
+TEST(nnImplicitGpu, UNetLevelsFollowTheFusedForwardAndTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  for (bool bf16 : {false, true}) {
+    std::string levels;
+    const auto implicit = unet_output(*gpu, true, bf16, 1, &levels);
+    EXPECT_EQ(levels, "down.2 down.3 down.4 down.5 up.5 up.4 up.3");
+    EXPECT_LT(relative_l2(implicit, unet_output(*gpu, false, bf16, 1, nullptr)), bf16 ? testing::kLayerParity : 1e-5)
+        << (bf16 ? "bf16" : "fp32");
+    EXPECT_LT(relative_l2(implicit, unet_output(*cpu, true, bf16, 1, nullptr)), testing::kLayerParity) << (bf16 ? "bf16" : "fp32");
+  }
+}
+
+}  // namespace
+}  // namespace strehl::nn
