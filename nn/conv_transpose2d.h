@@ -28,6 +28,7 @@ class ConvTranspose2d {
   // as (out k k) x in); again after every change to the weights.
   void prepare_inference(const Context& ctx);
   const float* weight_values() const { return slab_.value(weight_); }  // in x out x k x k, in the slab
+  const float* bias_values() const { return bias_ >= 0 ? slab_.value(bias_) : nullptr; }  // null without a bias
 
  private:
   void check_input(Dims x) const;

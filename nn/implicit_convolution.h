@@ -1,18 +1,20 @@
-// A deep U-Net level at batch 1 in one kernel: the 4x4 stride-2 convolution (padding 1) or transposed
+// A U-Net level at batch 1 in one kernel: the 4x4 stride-2 convolution (padding 1) or transposed
 // convolution, its input's BatchNorm and activation applied as the input is read (the skip and the
-// deeper level's output read in place of their concat), and its own BatchNorm applied as it is
-// written. The fused forward (unet.h) spends three to four kernels on such a level (im2col or the
-// concat, the GEMM, the split-K sum, col2im), and the GEMM reads the weights of taps that only ever
-// meet the zero padding (three quarters of them on the 2 x 2 and 1 x 1 levels: 25 MB of the paper
-// U-Net's 117 MB in fp32).
+// deeper level's output read in place of their concat), and its own BatchNorm (or bias and tanh)
+// applied as it is written. The fused forward (unet.h) spends two to four kernels on a level (im2col
+// or the concat, the GEMM, the split-K sum, col2im), and its GEMMs read the weights of taps that only
+// ever meet the zero padding (three quarters of them on the 2 x 2 and 1 x 1 levels: 25 MB of the
+// paper U-Net's 117 MB in fp32).
 //
-// How it runs on the GPU. A block computes 8 R output channels (R a warp, R = 8, 4 or 1 as the level
-// has <= 4, 16 or 64 output pixels) against one chunk of 32 L input channels, one channel a lane.
-// It stages the chunk's transformed input in shared memory; each lane reads its channel's 16 weights
-// of each row (laid out so that a warp's loads are 512 contiguous bytes: ImplicitConvolution::prepare)
-// and adds every product into the row's output pixels, all indices known at compile time; the warp
-// then sums over its lanes. The chunks' partial sums go to a workspace, and the last block of a row
-// group to arrive adds them in chunk order and writes the output: one kernel, deterministic.
+// How it runs on the GPU. A block computes 8 R output channels (R a warp: 8, 4 or 1 as a band has
+// <= 4, 16 or more output pixels) for one band of at most 64 output pixels (128 for the 64-wide
+// output; the whole image on the deep levels) against one chunk of 32 L input channels, one channel a
+// lane. It stages the chunk's transformed input rows that the band reads in shared memory; each lane
+// reads its channel's 16 weights of each row (laid out so that a warp's loads are 512 contiguous
+// bytes: ImplicitConvolution::prepare) and adds every product into the row's output pixels, all
+// indices known at compile time; the warp then sums over its lanes. The chunks' partial sums go to a
+// workspace, and the last block of a row group and band to arrive adds them in chunk order and writes
+// the output: one kernel, deterministic.
 // On the CPU the same per-channel sums run serially: the reference of the kernel's arithmetic and
 // layout (slow; the CPU U-Net uses the GEMM formulation unless asked).
 #pragma once
@@ -31,8 +33,8 @@ struct ImplicitLayer {
   int in_channels = 0, out_channels = 0;
   int size = 0;  // input size x size
   int out_size() const { return transposed ? 2 * size : size / 2; }
-  // The input sizes the kernel is built for: a convolution from 2, 4, 8 or 16 pixels, a transposed
-  // convolution from 1, 2 or 4 (at most 64 output pixels).
+  // The input sizes the kernel is built for: a convolution from 2 to 64 pixels, a transposed one from
+  // 1 to 32 (powers of 2): every level of a 6-level U-Net on 64 x 64.
   bool size_supported() const;
 };
 
@@ -49,6 +51,7 @@ struct ImplicitInput {
 // How the kernel splits a layer (a function of the layer and the card's SM count only).
 struct ImplicitPlan {
   int rows_per_warp = 1, rows_per_block = 8, row_groups = 1;
+  int band_rows = 1, bands = 1;  // output rows a block computes (all of them up to 64 pixels)
   int padded_in = 32;        // in_channels rounded up to 32 (zero weights beyond)
   int chunk_channels = 32;   // input channels a block sums over (a multiple of 32)
   int chunks = 1;

@@ -52,14 +52,14 @@ void UNet::prepare_inference(const Context& ctx, int input_size) {
   const int levels = config_.levels;
   STREHL_REQUIRE(input_size % (1 << levels) == 0, "U-Net implicit levels: input size ", input_size,
                  " is not a multiple of 2^levels = ", 1 << levels);
-  for (int i = 1; i < levels; ++i) {  // level 0 reads the raw input: 4 channels, the im2col path
+  for (int i = 0; i < levels; ++i) {
     const Conv2dConfig& c = down_[i].conv->config();
     const ImplicitLayer layer{false, c.in_channels, c.out_channels, input_size >> i};
     if (!layer.size_supported()) continue;
     down_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
     down_[i].implicit->prepare(ctx, down_[i].conv->weight_values(), config_.bf16);
   }
-  for (int i = 1; i < levels; ++i) {  // up.0 has a bias and tanh, and 4096 output pixels
+  for (int i = 0; i < levels; ++i) {
     const Conv2dConfig& c = up_[i].conv->config();
     const ImplicitLayer layer{true, c.in_channels, c.out_channels, input_size >> (i + 1)};
     if (!layer.size_supported()) continue;
@@ -141,7 +141,9 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     if (u.ran_implicit) {
       const ImplicitLayer& l = u.implicit->layer();
       Tensor y = u.implicit_out.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
-      u.implicit->forward(ctx, {a.data, a.dims.c, ta, b.data, relu}, out, y.data);
+      ChannelTransform written = out;
+      if (!u.bn) written.bias = u.conv->bias_values();  // the output layer: bias, then tanh
+      u.implicit->forward(ctx, {a.data, a.dims.c, ta, b.data, relu}, written, y.data);
       u.out = y;
       u.input = u.relu_out = u.conv_out = {};
       continue;

@@ -33,10 +33,10 @@ struct UNetConfig {
   // as the transposed convolution's operand. That is 2-3 kernels a level instead of 6-8, with the
   // same bits as the layer-by-layer forward (which backward() needs).
   bool fused = true;
-  // With fused, at batch 1: the deep levels (the implicit kernel's sizes) each in one kernel, input
+  // With fused, at batch 1: each level (of the implicit kernel's sizes) in one kernel, input
   // transforms, concat and output BatchNorm included, without the dead taps' weights
-  // (implicit_convolution.h). Prepared for one input size (prepare_inference); other inputs and the
-  // other levels run the fused forward.
+  // (implicit_convolution.h). Prepared for one input size (prepare_inference); other inputs run the
+  // fused forward.
   bool implicit = false;
   int width(int level) const { return base_width << (level < 3 ? level : 3); }
 };

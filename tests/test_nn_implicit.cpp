@@ -107,8 +107,8 @@ std::vector<float> layer_output(const Operands& o, bool bf16) {
 std::vector<Operands> built_cases() {
   std::vector<Operands> cases;
   uint32_t seed = 10;
-  for (int size : {2, 4, 8, 16}) cases.push_back(operands({false, 40, 100, size}, 40, seed += 10));
-  for (int size : {1, 2, 4}) cases.push_back(operands({true, 40, 100, size}, 24, seed += 10));
+  for (int size : {2, 4, 8, 16, 32, 64}) cases.push_back(operands({false, 40, 100, size}, 40, seed += 10));
+  for (int size : {1, 2, 4, 8, 16, 32}) cases.push_back(operands({true, 40, 100, size}, 24, seed += 10));
   return cases;
 }
 
@@ -138,8 +138,10 @@ TEST(nnImplicit, EveryBuiltSizeEqualsTheLayerOnTheTransformedConcat) {
 }
 
 TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
-  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 32}), Error);
-  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 8}), Error);
+  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 128}), Error);
+  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 1}), Error);
+  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 64}), Error);
+  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 3}), Error);
   EXPECT_THROW(ImplicitConvolution({false, 0, 8, 4}), Error);
   auto cpu = strehl::testing::cpu_context();
   ImplicitConvolution conv({false, 8, 4, 4});
@@ -170,7 +172,7 @@ TEST(nnImplicit, UNetLevelsFollowTheFusedForward) {
     // bf16: a different sum order can round a deeper level's operand to the neighbouring bfloat16
     EXPECT_LT(relative_l2(implicit, unet_output(*cpu, false, bf16, 1, &none)), bf16 ? testing::kLayerParity : 1e-5)
         << (bf16 ? "bf16" : "fp32");
-    EXPECT_EQ(levels, "down.2 down.3 down.4 down.5 up.5 up.4 up.3");
+    EXPECT_EQ(levels, "down.0 down.1 down.2 down.3 down.4 down.5 up.5 up.4 up.3 up.2 up.1 up.0");
     EXPECT_EQ(none, "");
   }
   std::string levels = "?";
@@ -182,13 +184,18 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
   std::vector<Operands> cases = built_cases();
-  // The paper's deep levels (width 64): chunks over many blocks, the centre-only levels, 64-pixel outputs.
+  // The paper's levels (width 64): chunks over many blocks, the centre-only levels, bands.
+  cases.push_back(operands({false, 4, 64, 64}, 4, 190));
+  cases.push_back(operands({false, 64, 128, 32}, 64, 195));
   cases.push_back(operands({false, 256, 512, 8}, 256, 200));
   cases.push_back(operands({false, 512, 512, 2}, 512, 210));
   cases.push_back(operands({true, 512, 512, 1}, 512, 220));
   cases.push_back(operands({true, 1024, 512, 2}, 512, 230));
   cases.push_back(operands({true, 1024, 256, 4}, 512, 240));
   cases.push_back(operands({false, 128, 256, 16}, 128, 250));
+  cases.push_back(operands({true, 512, 128, 8}, 256, 260));
+  cases.push_back(operands({true, 256, 64, 16}, 128, 270));
+  cases.push_back(operands({true, 128, 1, 32}, 64, 280));
   for (const Operands& o : cases)
     for (bool bf16 : {false, true}) {
       const auto once = implicit_output(*gpu, o, bf16);
@@ -203,7 +210,7 @@ TEST(nnImplicitGpu, UNetLevelsFollowTheFusedForwardAndTheCpu) {
   for (bool bf16 : {false, true}) {
     std::string levels;
     const auto implicit = unet_output(*gpu, true, bf16, 1, &levels);
-    EXPECT_EQ(levels, "down.2 down.3 down.4 down.5 up.5 up.4 up.3");
+    EXPECT_EQ(levels, "down.0 down.1 down.2 down.3 down.4 down.5 up.5 up.4 up.3 up.2 up.1 up.0");
     EXPECT_LT(relative_l2(implicit, unet_output(*gpu, false, bf16, 1, nullptr)), bf16 ? testing::kLayerParity : 1e-5)
         << (bf16 ? "bf16" : "fp32");
     EXPECT_LT(relative_l2(implicit, unet_output(*cpu, true, bf16, 1, nullptr)), testing::kLayerParity) << (bf16 ? "bf16" : "fp32");
