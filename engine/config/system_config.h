@@ -127,7 +127,7 @@ struct ControlConfig {
   // How the U-Net's GPU convolutions run in the loop: cuDNN with its heuristic algorithms, cuDNN with
   // measured ones (timed once per shape), im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only), or
   // streamed: gemm with the deep layers' products by our weight-streaming kernel (nn/streamed_gemm.h).
-  // implicit: gemm with the deep levels at batch 1 each in one kernel (nn/implicit_convolution.h; the
+  // implicit: gemm with each level at batch 1 in one kernel (nn/implicit_convolution.h; the
   // GPU's formulation: the CPU runs its sums serially, slowly). gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
   std::string unet_conv = "gemm";
   // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
