@@ -1,6 +1,8 @@
 #include "nn/implicit_convolution.h"
 
 #include <cmath>
+#include <string>
+#include <type_traits>
 #include <vector>
 
 #include "engine/core/error.h"
@@ -24,55 +26,75 @@ constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks
 constexpr int kSharedBytes = 48 * 1024;   // the staged chunk, without the opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
 
-// Tap slot s -> tap ky * 4 + kx: the four centre taps first (the only ones a 2 x 2 input's
-// convolution and a 1 x 1 input's transposed convolution reach), then the other twelve in order.
+// Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
+// input's convolution and a 1 x 1 input's transposed convolution reach), then the other twelve.
 STREHL_HD constexpr int slot_tap(int s) {
   if (s < 4) return (1 + s / 2) * 4 + 1 + s % 2;
   const int r = s - 4;  // ring taps 0 1 2 3 4 7 8 11 12 13 14 15
   return r < 4 ? r : r < 8 ? 4 + (r - 4) / 2 * 4 + (r - 4) % 2 * 3 : r + 4;
 }
 
-// A row's weights, per 32 input channels: 4 groups of 4 slots, each group lane-major, so that a
-// warp reading one group of 32 consecutive channels reads 128 consecutive values.
+// A 4x4 layer's row of weights, per 32 input channels: 4 groups of 4 slots, each group lane-major,
+// so that a warp reading one group of 32 consecutive channels reads 128 consecutive values.
 STREHL_HD inline int64_t packed_index(int row, int channel, int slot, int padded_in) {
   return (int64_t(row) * (padded_in / 32) + channel / 32) * 512 + (slot / 4) * 128 + (channel % 32) * 4 + slot % 4;
 }
 
-// The compile-time shape of a supported layer, computed Band output rows at a time (a band of the
-// image when the whole would have more than 64 pixels, else Band = out_size: the exact case). A band
-// stages the input rows it reads (the window, zero outside the image); in the exact case that is
-// the image itself and the taps that only meet the padding are skipped at compile time.
-template <bool Transposed, int Hi, int Band>
-struct Shape {
-  static constexpr int out_size = Transposed ? 2 * Hi : Hi / 2;
-  static constexpr bool exact = Band == out_size;
-  static constexpr int window = exact ? Hi : Transposed ? Band / 2 + 2 : 2 * Band + 2;  // staged input rows
-  static constexpr int in_pixels = window * Hi, out_pixels = Band * out_size;          // per band
-  static constexpr int rows = out_pixels <= 4 ? 8 : out_pixels <= 16 ? 4 : 1;  // rows a warp: <= 128 sums a lane
-  static constexpr int sums = rows * out_pixels;
-  static constexpr bool centre_only = (!Transposed && Hi == 2) || (Transposed && Hi == 1);
-  static constexpr int slots = centre_only ? 4 : 16;
-  static constexpr int stride = in_pixels | 1;  // staged channels: an odd stride, no bank conflicts
-  // The image row of the window's first row for band b (exact: 0).
-  STREHL_HD static int window_base(int b) { return exact ? 0 : Transposed ? b * Band / 2 - 1 : 2 * b * Band - 1; }
-};
-
-// Output rows a band of this layer: all of them up to 64 output pixels; else 64 pixels' worth (even,
-// for a transposed layer, so that a band starts on an even row; smaller for the 64-wide input).
-STREHL_HD constexpr int band_rows_of(bool transposed, int size) {
-  const int out = transposed ? 2 * size : size / 2;
-  if (out * out <= 64) return out;
-  if (transposed) return 64 / out >= 2 ? 64 / out : 2;
-  return size == 64 ? 1 : 64 / out;
+STREHL_HD constexpr int output_size(ImplicitKind kind, int size) {
+  return kind == ImplicitKind::up ? 2 * size : kind == ImplicitKind::down ? size / 2 : size;
 }
+
+// Output rows a band: all of them up to 64 output pixels; else 64 pixels' worth (even for a transposed
+// layer, so that a band starts on an even row; one row of the 64-wide convolution's 32).
+STREHL_HD constexpr int band_rows_of(ImplicitKind kind, int size) {
+  const int out = output_size(kind, size);
+  if (out * out <= 64) return out;
+  if (kind == ImplicitKind::up) return 64 / out >= 2 ? 64 / out : 2;
+  if (kind == ImplicitKind::down && size == 64) return 1;
+  return 64 / out >= 1 ? 64 / out : 1;
+}
+
+// Input rows a band stages: the image itself when there is one band, else the rows the band reads.
+STREHL_HD constexpr int window_rows(ImplicitKind kind, int size, int band) {
+  if (band == output_size(kind, size)) return size;
+  return kind == ImplicitKind::up ? band / 2 + 2 : kind == ImplicitKind::down ? 2 * band + 2 : band + 2;
+}
+
+STREHL_HD constexpr int warp_rows(int band_pixels) { return band_pixels <= 4 ? 8 : band_pixels <= 16 ? 4 : 1; }
+
+STREHL_HD constexpr int power_of_two_at_least(int n) { return n <= 1 ? 1 : 2 * power_of_two_at_least((n + 1) / 2); }
+
+// The compile-time shape of a supported layer, computed Band output rows at a time. In the exact case
+// (one band) the window is the image and the taps that only meet the padding are skipped at compile
+// time; a band's window is zero outside the image.
+template <ImplicitKind K, int Hi, int Band>
+struct Shape {
+  static constexpr bool four = K != ImplicitKind::same;  // 4x4 stride 2, else 3x3 stride 1
+  static constexpr int kernel = four ? 4 : 3;
+  static constexpr int out_size = output_size(K, Hi);
+  static constexpr bool exact = Band == out_size;
+  static constexpr int window = window_rows(K, Hi, Band);
+  static constexpr int in_pixels = window * Hi, out_pixels = Band * out_size;  // per band
+  static constexpr int rows = warp_rows(out_pixels);                      // a lane: <= 128 sums
+  static constexpr int sums = power_of_two_at_least(rows * out_pixels);       // (the warp sum's count)
+  static constexpr bool centre_only = (K == ImplicitKind::down && Hi == 2) || (K == ImplicitKind::up && Hi == 1);
+  static constexpr int slots = four ? (centre_only ? 4 : 16) : 9;
+  static constexpr int stride = in_pixels | 1;  // staged channels: an odd stride, no bank conflicts
+  STREHL_HD static constexpr int tap(int s) { return four ? slot_tap(s) : s; }
+  // The image row of the window's first row for band b.
+  STREHL_HD static int window_base(int b) {
+    if (exact) return 0;
+    return K == ImplicitKind::up ? b * Band / 2 - 1 : K == ImplicitKind::down ? 2 * b * Band - 1 : b * Band - 1;
+  }
+};
 
 // The products of one input channel (x: its staged window, window x Hi values) with R rows'
 // weights (w[r][slot]), added into each row's output pixels of the band; every index is a
 // compile-time constant once unrolled.
-template <bool Transposed, int Hi, int Band, int R>
+template <ImplicitKind K, int Hi, int Band, int R>
 STREHL_HD inline void accumulate_channel(const float* x, const float (&w)[R][16],
-                                         float (&acc)[R * Shape<Transposed, Hi, Band>::out_pixels]) {
-  using S = Shape<Transposed, Hi, Band>;
+                                         float (&acc)[power_of_two_at_least(R * Band * output_size(K, Hi))]) {
+  using S = Shape<K, Hi, Band>;
   constexpr int Wo = S::out_size, P = S::out_pixels;
 STREHL_UNROLL
   for (int ly = 0; ly < S::window; ++ly)
@@ -81,14 +103,16 @@ STREHL_UNROLL
       const float xv = x[ly * Hi + ix];
 STREHL_UNROLL
       for (int s = 0; s < S::slots; ++s) {
-        const int tap = slot_tap(s), ky = tap / 4, kx = tap % 4;
+        const int tap = S::tap(s), ky = tap / S::kernel, kx = tap % S::kernel;
         int oy, ox;
-        if (Transposed) {  // output 2 i - 1 + k; the window starts at row b0 / 2 - 1 (banded)
+        if (K == ImplicitKind::up) {  // output 2 i - 1 + k; a band's window starts at row b0 / 2 - 1
           oy = 2 * ly + (S::exact ? -1 : -3) + ky, ox = 2 * ix - 1 + kx;
-        } else {  // input 2 o - 1 + k; the window starts at row 2 b0 - 1 (banded)
+        } else if (K == ImplicitKind::down) {  // input 2 o - 1 + k; a band's window starts at row 2 b0 - 1
           const int ny = ly + (S::exact ? 1 : 0) - ky, nx = ix + 1 - kx;
           if ((ny & 1) || (nx & 1)) continue;
           oy = ny / 2, ox = nx / 2;
+        } else {  // input o - 1 + k; a band's window starts at row b0 - 1
+          oy = ly + (S::exact ? 1 : 0) - ky, ox = ix + 1 - kx;
         }
         if (oy < 0 || oy >= Band || ox < 0 || ox >= Wo) continue;
 STREHL_UNROLL
@@ -99,12 +123,17 @@ STREHL_UNROLL
 
 struct Args {
   int in_channels, out_channels, padded_in, chunk_channels, chunks;
+  bool channels_last;  // NHWC input and output
   ImplicitInput input;
   ChannelTransform out;
   bool round_input;
   float* y;
   float* partials;
   unsigned* arrivals;
+  // The output index of channel `row` at pixel p of an image of `pixels`.
+  STREHL_HD int64_t out_index(int row, int p, int pixels) const {
+    return channels_last ? int64_t(p) * out_channels + row : int64_t(row) * pixels + p;
+  }
 };
 
 // Input channel c at row iy, column ix (size x size) as the convolution reads it: transformed, zero
@@ -113,10 +142,20 @@ STREHL_HD inline float staged_value(const Args& a, int c, int iy, int ix, int si
   if (iy < 0 || iy >= size) return 0.f;
   const ImplicitInput& in = a.input;
   const int64_t p = int64_t(iy) * size + ix, plane = int64_t(size) * size;
+  const int cb = a.in_channels - in.a_channels;
   float v = 0.f;
-  if (c < in.a_channels) v = in.ta(c, in.a[c * plane + p]);
-  else if (c < a.in_channels) v = in.tb(c - in.a_channels, in.b[(c - in.a_channels) * plane + p]);
+  if (c < in.a_channels)
+    v = in.ta(c, in.a[a.channels_last ? p * in.a_channels + c : c * plane + p]);
+  else if (c < a.in_channels)
+    v = in.tb(c - in.a_channels, in.b[a.channels_last ? p * cb + c - in.a_channels : (c - in.a_channels) * plane + p]);
   return a.round_input ? from_bfloat16(to_bfloat16(v)) : v;
+}
+
+// Weight `slot` of row `row` and input channel c: packed (4x4 layers) or PyTorch's KCRS (3x3).
+template <ImplicitKind K>
+STREHL_HD inline int64_t weight_index(const Args& a, int row, int c, int slot) {
+  if (K != ImplicitKind::same) return packed_index(row, c, slot, a.padded_in);
+  return (int64_t(row) * a.in_channels + c) * 9 + slot;
 }
 
 STREHL_HD inline float weight_value(const float* w, int64_t i) { return w[i]; }
@@ -134,9 +173,9 @@ __device__ inline void load_group(const bfloat16_bits* p, float* v) {
 }
 
 // Block (row group bx, chunk by, band bz); see the header.
-template <class T, bool Transposed, int Hi, int Band>
+template <class T, ImplicitKind K, int Hi, int Band>
 __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, const T* __restrict__ w) {
-  using S = Shape<Transposed, Hi, Band>;
+  using S = Shape<K, Hi, Band>;
   constexpr int R = S::rows, P = S::out_pixels, V = S::sums, image_pixels = S::out_size * S::out_size;
   extern __shared__ float staged[];
   __shared__ bool finishing;
@@ -144,7 +183,8 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
   const int base = S::window_base(blockIdx.z), first_pixel = blockIdx.z * P;  // the band's window row, output pixel
   for (int i = threadIdx.x; i < channels * S::in_pixels; i += kThreads) {
-    const int cl = i / S::in_pixels, p = i % S::in_pixels;
+    // consecutive threads read consecutive addresses: pixels of a channel (NCHW) or channels of a pixel (NHWC)
+    const int cl = a.channels_last ? i % channels : i / S::in_pixels, p = a.channels_last ? i / channels : i % S::in_pixels;
     staged[cl * S::stride + p] = staged_value(a, c0 + cl, base + p / Hi, p % Hi, Hi);
   }
   __syncthreads();
@@ -155,15 +195,23 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
 #pragma unroll
   for (int i = 0; i < V; ++i) acc[i] = 0.f;
   for (int cl = lane; cl < channels; cl += 32) {  // channels is a multiple of 32: no lane leaves early
+    const int c = c0 + cl;
     float wv[R][16];
 #pragma unroll
-    for (int r = 0; r < R; ++r)
+    for (int r = 0; r < R; ++r) {
+      const bool real = row0 + r < a.out_channels && (S::four || c < a.in_channels);
+      if constexpr (S::four) {
 #pragma unroll
-      for (int g = 0; g < S::slots / 4; ++g) {
-        if (row0 + r < a.out_channels) load_group(w + packed_index(row0 + r, c0 + cl, 4 * g, a.padded_in), &wv[r][4 * g]);
-        else wv[r][4 * g] = wv[r][4 * g + 1] = wv[r][4 * g + 2] = wv[r][4 * g + 3] = 0.f;
+        for (int g = 0; g < S::slots / 4; ++g) {
+          if (real) load_group(w + packed_index(row0 + r, c, 4 * g, a.padded_in), &wv[r][4 * g]);
+          else wv[r][4 * g] = wv[r][4 * g + 1] = wv[r][4 * g + 2] = wv[r][4 * g + 3] = 0.f;
+        }
+      } else {
+#pragma unroll
+        for (int t = 0; t < S::slots; ++t) wv[r][t] = real ? weight_value(w, weight_index<K>(a, row0 + r, c, t)) : 0.f;
       }
-    accumulate_channel<Transposed, Hi, Band, R>(staged + cl * S::stride, wv, acc);
+    }
+    accumulate_channel<K, Hi, Band, R>(staged + cl * S::stride, wv, acc);
   }
   using Sums = ScatteredSums<V>;
   warp_reduce_scatter<V, 16>(acc, lane);
@@ -171,9 +219,10 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
     const int first = Sums::first(lane);
 #pragma unroll
     for (int j = 0; j < Sums::held; ++j) {
+      if (first + j >= R * P) continue;  // (the sums past R P are the power of two's padding)
       const int row = row0 + (first + j) / P, p = first_pixel + (first + j) % P;
-      if (row >= a.out_channels) continue;
-      if (a.chunks == 1) a.y[int64_t(row) * image_pixels + p] = a.out(row, acc[j]);
+      if (row >= a.out_channels || p >= image_pixels) continue;
+      if (a.chunks == 1) a.y[a.out_index(row, p, image_pixels)] = a.out(row, acc[j]);
       else a.partials[(int64_t(blockIdx.y) * a.out_channels + row) * image_pixels + p] = acc[j];
     }
   }
@@ -189,19 +238,19 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
   const int first_row = blockIdx.x * kWarps * R;
   for (int i = threadIdx.x; i < kWarps * R * P; i += kThreads) {
     const int row = first_row + i / P, p = first_pixel + i % P;
-    if (row >= a.out_channels) continue;
+    if (row >= a.out_channels || p >= image_pixels) continue;
     float sum = 0.f;
     for (int c = 0; c < a.chunks; ++c) sum += __ldcg(a.partials + (int64_t(c) * a.out_channels + row) * image_pixels + p);
-    a.y[int64_t(row) * image_pixels + p] = a.out(row, sum);
+    a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
   }
   if (threadIdx.x == 0) *arrivals = 0u;  // for the next launch (stream-ordered after this grid)
 }
 
-template <bool Transposed, int Hi, int Band, class T>
+template <ImplicitKind K, int Hi, int Band, class T>
 void launch_shape(const Context& ctx, const ImplicitPlan& plan, const Args& a, const T* w) {
-  using S = Shape<Transposed, Hi, Band>;
+  using S = Shape<K, Hi, Band>;
   const size_t shared = sizeof(float) * size_t(plan.chunk_channels) * S::stride;
-  launch_dependent(implicit_convolution_kernel<T, Transposed, Hi, Band>, dim3(plan.row_groups, plan.chunks, plan.bands),
+  launch_dependent(implicit_convolution_kernel<T, K, Hi, Band>, dim3(plan.row_groups, plan.chunks, plan.bands),
                    dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), a, w);
 }
 
@@ -215,10 +264,10 @@ int device_sm_count() {
 
 // The CPU's twin of the blocks' work: per band, row and chunk, each lane's channels in order, the
 // lanes added in order, then the chunks in order (the GPU adds its lanes by a butterfly instead).
-template <bool Transposed, int Hi, int Band, class T>
+template <ImplicitKind K, int Hi, int Band, class T>
 void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
-  using S = Shape<Transposed, Hi, Band>;
-  constexpr int P = S::out_pixels, image_pixels = S::out_size * S::out_size;
+  using S = Shape<K, Hi, Band>;
+  constexpr int P = S::out_pixels, V = S::sums, image_pixels = S::out_size * S::out_size;
   std::vector<float> staged(size_t(a.padded_in) * S::in_pixels);
   for (int band = 0; band < plan.bands; ++band) {
     const int base = S::window_base(band);
@@ -227,7 +276,7 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
         staged[size_t(c) * S::in_pixels + p] = staged_value(a, c, base + p / Hi, p % Hi, Hi);
 #pragma omp parallel for schedule(static)
     for (int row = 0; row < a.out_channels; ++row) {
-      float total[P] = {}, chunk[P], lane_acc[P];
+      float total[P] = {}, chunk[P], lane_acc[power_of_two_at_least(P)];
       for (int c0 = 0; c0 < a.padded_in; c0 += plan.chunk_channels) {
         const int end = std::min(c0 + plan.chunk_channels, a.padded_in);
         for (float& v : chunk) v = 0.f;
@@ -235,43 +284,60 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
           for (float& v : lane_acc) v = 0.f;
           for (int c = c0 + lane; c < end; c += 32) {
             float wv[1][16] = {};
-            for (int s = 0; s < S::slots; ++s) wv[0][s] = weight_value(w, packed_index(row, c, s, a.padded_in));
-            accumulate_channel<Transposed, Hi, Band, 1>(staged.data() + size_t(c) * S::in_pixels, wv, lane_acc);
+            if (S::four || c < a.in_channels)
+              for (int t = 0; t < S::slots; ++t) wv[0][t] = weight_value(w, weight_index<K>(a, row, c, t));
+            accumulate_channel<K, Hi, Band, 1>(staged.data() + size_t(c) * S::in_pixels, wv, lane_acc);
           }
           for (int p = 0; p < P; ++p) chunk[p] += lane_acc[p];
         }
         for (int p = 0; p < P; ++p) total[p] += chunk[p];
       }
-      for (int p = 0; p < P; ++p) a.y[int64_t(row) * image_pixels + band * P + p] = a.out(row, total[p]);
+      for (int p = 0; p < P && band * P + p < image_pixels; ++p)
+        a.y[a.out_index(row, band * P + p, image_pixels)] = a.out(row, total[p]);
     }
+    (void)V;
   }
 }
 
-// f.template operator()<Transposed, Hi, Band>() for the layer's built shape.
+// f.template operator()<K, Hi, Band>() for the layer's built shape.
 template <class F>
 void dispatch_shape(const ImplicitLayer& layer, F&& f) {
-  if (layer.transposed) {
-    switch (layer.size) {
-      case 1: return f.template operator()<true, 1, band_rows_of(true, 1)>();
-      case 2: return f.template operator()<true, 2, band_rows_of(true, 2)>();
-      case 4: return f.template operator()<true, 4, band_rows_of(true, 4)>();
-      case 8: return f.template operator()<true, 8, band_rows_of(true, 8)>();
-      case 16: return f.template operator()<true, 16, band_rows_of(true, 16)>();
-      case 32: return f.template operator()<true, 32, band_rows_of(true, 32)>();
-    }
-  } else {
-    switch (layer.size) {
-      case 2: return f.template operator()<false, 2, band_rows_of(false, 2)>();
-      case 4: return f.template operator()<false, 4, band_rows_of(false, 4)>();
-      case 8: return f.template operator()<false, 8, band_rows_of(false, 8)>();
-      case 16: return f.template operator()<false, 16, band_rows_of(false, 16)>();
-      case 32: return f.template operator()<false, 32, band_rows_of(false, 32)>();
-      case 64: return f.template operator()<false, 64, band_rows_of(false, 64)>();
-    }
+  constexpr ImplicitKind down = ImplicitKind::down, up = ImplicitKind::up, same = ImplicitKind::same;
+  switch (layer.kind) {
+    case ImplicitKind::up:
+      switch (layer.size) {
+        case 1: return f.template operator()<up, 1, band_rows_of(up, 1)>();
+        case 2: return f.template operator()<up, 2, band_rows_of(up, 2)>();
+        case 4: return f.template operator()<up, 4, band_rows_of(up, 4)>();
+        case 8: return f.template operator()<up, 8, band_rows_of(up, 8)>();
+        case 16: return f.template operator()<up, 16, band_rows_of(up, 16)>();
+        case 32: return f.template operator()<up, 32, band_rows_of(up, 32)>();
+      }
+      break;
+    case ImplicitKind::down:
+      switch (layer.size) {
+        case 2: return f.template operator()<down, 2, band_rows_of(down, 2)>();
+        case 4: return f.template operator()<down, 4, band_rows_of(down, 4)>();
+        case 8: return f.template operator()<down, 8, band_rows_of(down, 8)>();
+        case 16: return f.template operator()<down, 16, band_rows_of(down, 16)>();
+        case 32: return f.template operator()<down, 32, band_rows_of(down, 32)>();
+        case 64: return f.template operator()<down, 64, band_rows_of(down, 64)>();
+      }
+      break;
+    case ImplicitKind::same:
+      switch (layer.size) {
+        case 8: return f.template operator()<same, 8, band_rows_of(same, 8)>();
+        case 16: return f.template operator()<same, 16, band_rows_of(same, 16)>();
+        case 32: return f.template operator()<same, 32, band_rows_of(same, 32)>();
+        case 40: return f.template operator()<same, 40, band_rows_of(same, 40)>();
+        case 64: return f.template operator()<same, 64, band_rows_of(same, 64)>();
+      }
+      break;
   }
   fail("internal: implicit convolution of an unsupported size ", layer.size);
 }
 
+// The 3x3 layers read fp32 KCRS weights only (prepare refuses bf16 for them): no bf16 instances.
 #if defined(__CUDACC__)
 template <class T>
 struct GpuLaunch {
@@ -279,8 +345,11 @@ struct GpuLaunch {
   const ImplicitPlan& plan;
   const Args& a;
   const T* w;
-  template <bool Transposed, int Hi, int Band>
-  void operator()() const { launch_shape<Transposed, Hi, Band>(ctx, plan, a, w); }
+  template <ImplicitKind K, int Hi, int Band>
+  void operator()() const {
+    if constexpr (K == ImplicitKind::same && !std::is_same_v<T, float>) fail("internal: a bf16 3x3 implicit convolution");
+    else launch_shape<K, Hi, Band>(ctx, plan, a, w);
+  }
 };
 #endif
 
@@ -289,33 +358,45 @@ struct CpuForward {
   const ImplicitPlan& plan;
   const Args& a;
   const T* w;
-  template <bool Transposed, int Hi, int Band>
-  void operator()() const { forward_shape_cpu<Transposed, Hi, Band>(plan, a, w); }
+  template <ImplicitKind K, int Hi, int Band>
+  void operator()() const {
+    if constexpr (K == ImplicitKind::same && !std::is_same_v<T, float>) fail("internal: a bf16 3x3 implicit convolution");
+    else forward_shape_cpu<K, Hi, Band>(plan, a, w);
+  }
 };
 
 int out_pixels_of(const ImplicitLayer& layer) { return layer.out_size() * layer.out_size(); }
 
 }  // namespace
 
+int ImplicitLayer::out_size() const { return output_size(kind, size); }
+
 bool ImplicitLayer::size_supported() const {
-  for (int built : {1, 2, 4, 8, 16, 32})
-    if (size == (transposed ? built : 2 * built)) return true;
+  switch (kind) {
+    case ImplicitKind::down: return size == 2 || size == 4 || size == 8 || size == 16 || size == 32 || size == 64;
+    case ImplicitKind::up: return size == 1 || size == 2 || size == 4 || size == 8 || size == 16 || size == 32;
+    case ImplicitKind::same: return size == 8 || size == 16 || size == 32 || size == 40 || size == 64;
+  }
   return false;
+}
+
+std::string ImplicitLayer::describe() const {
+  const char* what = kind == ImplicitKind::down ? "4x4 stride-2 convolution" : kind == ImplicitKind::up
+                                                      ? "4x4 stride-2 transposed convolution" : "3x3 convolution";
+  return std::string(what) + " from " + std::to_string(size) + " x " + std::to_string(size) + ", " +
+         std::to_string(in_channels) + " -> " + std::to_string(out_channels) + " channels";
 }
 
 ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count) {
   ImplicitPlan plan;
   const int out = layer.out_size();
-  plan.band_rows = band_rows_of(layer.transposed, layer.size);
-  plan.bands = out / plan.band_rows;
-  const int pixels = plan.band_rows * out;                      // Shape::out_pixels
-  plan.rows_per_warp = pixels <= 4 ? 8 : pixels <= 16 ? 4 : 1;  // Shape::rows
+  plan.band_rows = band_rows_of(layer.kind, layer.size);
+  plan.bands = (out + plan.band_rows - 1) / plan.band_rows;
+  plan.rows_per_warp = warp_rows(plan.band_rows * out);
   plan.rows_per_block = kWarps * plan.rows_per_warp;
   plan.row_groups = (layer.out_channels + plan.rows_per_block - 1) / plan.rows_per_block;
   plan.padded_in = (layer.in_channels + 31) / 32 * 32;
-  const bool exact = plan.bands == 1;
-  const int window = exact ? layer.size : layer.transposed ? plan.band_rows / 2 + 2 : 2 * plan.band_rows + 2;
-  const int stride = (window * layer.size) | 1;  // Shape::stride
+  const int stride = (window_rows(layer.kind, layer.size, plan.band_rows) * layer.size) | 1;  // Shape::stride
   const int groups = plan.padded_in / 32, others = plan.row_groups * plan.bands;
   int per_chunk = 1;  // groups of 32 channels a block: double while the blocks outnumber kBlocksPerSm an SM
   while (per_chunk < groups && others * ((groups + per_chunk - 1) / per_chunk) > kBlocksPerSm * sm_count &&
@@ -328,9 +409,9 @@ ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count) {
 
 ImplicitConvolution::ImplicitConvolution(const ImplicitLayer& layer) : layer_(layer) {
   STREHL_REQUIRE(layer.in_channels > 0 && layer.out_channels > 0, "implicit convolution: channels must be > 0");
-  STREHL_REQUIRE(layer.size_supported(), "implicit convolution: a ", layer.transposed ? "transposed " : "",
-                 "convolution from ", layer.size, " x ", layer.size, " pixels is not built (",
-                 layer.transposed ? "1, 2 or 4" : "2, 4, 8 or 16", ")");
+  STREHL_REQUIRE(layer.size_supported(), "implicit convolution: no kernel is built for a ", layer.describe(),
+                 " (sizes: 4x4 convolutions from 2 to 64, transposed from 1 to 32, powers of 2; 3x3 from 8, 16, 32, 40 "
+                 "or 64)");
 }
 
 bool ImplicitConvolution::takes(Dims input) const {
@@ -338,6 +419,8 @@ bool ImplicitConvolution::takes(Dims input) const {
 }
 
 void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool bf16, int sm_count) {
+  STREHL_REQUIRE(!(bf16 && layer_.kind == ImplicitKind::same), "implicit convolution: a ", layer_.describe(),
+                 " reads its fp32 weights in place; bf16 is for the 4x4 layers");
   int sms = sm_count;
 #if defined(__CUDACC__)
   if (sms <= 0 && ctx.on_gpu()) sms = device_sm_count();
@@ -347,23 +430,28 @@ void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool 
   bf16_ = bf16;
   const ImplicitLayer l = layer_;
   const int padded_in = plan_.padded_in;
-  const int64_t count = int64_t(l.out_channels) * padded_in * 16;
-  auto value = [=] STREHL_HD(int64_t i) {  // packed element i from PyTorch's layout
-    const int within = int(i % 512), row = int(i / 512 / (padded_in / 32));
-    const int channel = int(i / 512 % (padded_in / 32)) * 32 + within % 128 / 4;
-    const int tap = slot_tap(within / 128 * 4 + within % 4);
-    if (channel >= l.in_channels) return 0.f;
-    return l.transposed ? weight[(int64_t(channel) * l.out_channels + row) * 16 + tap]
-                        : weight[(int64_t(row) * l.in_channels + channel) * 16 + tap];
-  };
-  if (bf16) {
-    if (weight_bf16_.size() != count) weight_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
-    bfloat16_bits* out = weight_bf16_.data();
-    for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = to_bfloat16(value(i)); });
+  if (l.kind == ImplicitKind::same) {
+    weight_in_place_ = weight;  // KCRS, as the slab keeps it: every update is seen
   } else {
-    if (weight_.size() != count) weight_ = Buffer<float>(ctx, {count});
-    float* out = weight_.data();
-    for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = value(i); });
+    const bool transposed = l.kind == ImplicitKind::up;
+    const int64_t count = int64_t(l.out_channels) * padded_in * 16;
+    auto value = [=] STREHL_HD(int64_t i) {  // packed element i from PyTorch's layout
+      const int within = int(i % 512), row = int(i / 512 / (padded_in / 32));
+      const int channel = int(i / 512 % (padded_in / 32)) * 32 + within % 128 / 4;
+      const int tap = slot_tap(within / 128 * 4 + within % 4);
+      if (channel >= l.in_channels) return 0.f;
+      return transposed ? weight[(int64_t(channel) * l.out_channels + row) * 16 + tap]
+                        : weight[(int64_t(row) * l.in_channels + channel) * 16 + tap];
+    };
+    if (bf16) {
+      if (weight_bf16_.size() != count) weight_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
+      bfloat16_bits* out = weight_bf16_.data();
+      for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = to_bfloat16(value(i)); });
+    } else {
+      if (weight_.size() != count) weight_ = Buffer<float>(ctx, {count});
+      float* out = weight_.data();
+      for_each(ctx, count, [=] STREHL_HD(int64_t i) { out[i] = value(i); });
+    }
   }
   const int64_t partial_count = plan_.chunks > 1 ? int64_t(plan_.chunks) * l.out_channels * out_pixels_of(l) : 1;
   if (partials_.size() != partial_count) partials_ = Buffer<float>(ctx, {partial_count});
@@ -379,15 +467,16 @@ void ImplicitConvolution::forward(const Context& ctx, const ImplicitInput& input
                  "implicit convolution: the input gives ", input.a_channels, " of ", layer_.in_channels,
                  " channels and no second source");
   const Args a{layer_.in_channels, layer_.out_channels, plan_.padded_in, plan_.chunk_channels, plan_.chunks,
-               input, out, bf16_, y, partials_.data(), arrivals_.data()};
+               layer_.channels_last, input, out, bf16_, y, partials_.data(), arrivals_.data()};
+  const float* fp32 = layer_.kind == ImplicitKind::same ? weight_in_place_ : weight_.data();
   if (!ctx.on_gpu()) {
     if (bf16_) dispatch_shape(layer_, CpuForward<bfloat16_bits>{plan_, a, weight_bf16_.data()});
-    else dispatch_shape(layer_, CpuForward<float>{plan_, a, weight_.data()});
+    else dispatch_shape(layer_, CpuForward<float>{plan_, a, fp32});
     return;
   }
 #if defined(__CUDACC__)
   if (bf16_) dispatch_shape(layer_, GpuLaunch<bfloat16_bits>{ctx, plan_, a, weight_bf16_.data()});
-  else dispatch_shape(layer_, GpuLaunch<float>{ctx, plan_, a, weight_.data()});
+  else dispatch_shape(layer_, GpuLaunch<float>{ctx, plan_, a, fp32});
 #else
   fail("internal: a GPU implicit convolution from a translation unit compiled without CUDA");
 #endif

@@ -19,6 +19,7 @@
 // layout (slow; the CPU U-Net uses the GEMM formulation unless asked).
 #pragma once
 #include <cstdint>
+#include <string>
 
 #include "engine/core/buffer.h"
 #include "engine/core/context.h"
@@ -28,14 +29,21 @@
 
 namespace strehl::nn {
 
+// down: a 4x4 stride-2 convolution (padding 1, Conv2d's out x in x 4 x 4 weights); up: its transposed
+// convolution (ConvTranspose2d's in x out x 4 x 4); same: a 3x3 stride-1 convolution with padding 1
+// (the SAC policy's layers, KCRS weights read in place, fp32).
+enum class ImplicitKind { down, up, same };
+
 struct ImplicitLayer {
-  bool transposed = false;  // ConvTranspose2d (in x out x 4 x 4 weights) or Conv2d (out x in x 4 x 4)
+  ImplicitKind kind = ImplicitKind::down;
   int in_channels = 0, out_channels = 0;
-  int size = 0;  // input size x size
-  int out_size() const { return transposed ? 2 * size : size / 2; }
-  // The input sizes the kernel is built for: a convolution from 2 to 64 pixels, a transposed one from
-  // 1 to 32 (powers of 2): every level of a 6-level U-Net on 64 x 64.
+  int size = 0;                // input size x size
+  bool channels_last = false;  // NHWC input and output (else NCHW)
+  int out_size() const;
+  // The sizes a kernel is built for: 4x4 convolutions from 2 to 64 pixels, transposed ones from 1 to
+  // 32 (powers of 2: every level of a 6-level U-Net on 64 x 64); 3x3 ones on 8, 16, 32, 40 or 64.
   bool size_supported() const;
+  std::string describe() const;  // "3x3 convolution from 40 x 40, 64 -> 64 channels"
 };
 
 // The input: channels [0, a_channels) from a through ta, the rest from b through tb (b may be null
@@ -65,8 +73,9 @@ class ImplicitConvolution {
   bool takes(Dims input) const;
   // Packs `weight` (PyTorch's layout, on ctx's side) as the kernel reads it, in bfloat16 with bf16
   // (then the staged input is rounded to bfloat16 too, as the bf16 GEMM's operand); allocates the
-  // workspace. Again after every change to the weights. sm_count 0: the card's (132 on the CPU);
-  // tests pass a small one to split the channels into several chunks.
+  // workspace. Again after every change to the weights, except for `same` layers, which read `weight`
+  // in place (it must outlive this object). sm_count 0: the card's (132 on the CPU); tests pass one
+  // SM to put the channels into fewer chunks.
   void prepare(const Context& ctx, const float* weight, bool bf16, int sm_count = 0);
   // y (out_channels x out_size x out_size) = out(conv(input)). On ctx's stream; graph-capturable.
   void forward(const Context& ctx, const ImplicitInput& input, const ChannelTransform& out, float* y);
@@ -77,6 +86,7 @@ class ImplicitConvolution {
   ImplicitLayer layer_;
   ImplicitPlan plan_;
   bool bf16_ = false, prepared_ = false;
+  const float* weight_in_place_ = nullptr;  // same: the caller's KCRS weights
   Buffer<float> weight_;                // packed fp32
   Buffer<bfloat16_bits> weight_bf16_;   // packed bf16
   Buffer<float> partials_;              // chunks x out_channels x out pixels (chunks > 1)

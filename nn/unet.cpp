@@ -54,14 +54,14 @@ void UNet::prepare_inference(const Context& ctx, int input_size) {
                  " is not a multiple of 2^levels = ", 1 << levels);
   for (int i = 0; i < levels; ++i) {
     const Conv2dConfig& c = down_[i].conv->config();
-    const ImplicitLayer layer{false, c.in_channels, c.out_channels, input_size >> i};
+    const ImplicitLayer layer{ImplicitKind::down, c.in_channels, c.out_channels, input_size >> i};
     if (!layer.size_supported()) continue;
     down_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
     down_[i].implicit->prepare(ctx, down_[i].conv->weight_values(), config_.bf16);
   }
   for (int i = 0; i < levels; ++i) {
     const Conv2dConfig& c = up_[i].conv->config();
-    const ImplicitLayer layer{true, c.in_channels, c.out_channels, input_size >> (i + 1)};
+    const ImplicitLayer layer{ImplicitKind::up, c.in_channels, c.out_channels, input_size >> (i + 1)};
     if (!layer.size_supported()) continue;
     up_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
     up_[i].implicit->prepare(ctx, up_[i].conv->weight_values(), config_.bf16);

@@ -1,5 +1,6 @@
-// The implicit convolution (nn/implicit_convolution.h): for every size it is built for, a convolution
-// and a transposed convolution from two input sources through their transforms, with an output
+// The implicit convolution (nn/implicit_convolution.h): for every size it is built for, a 4x4
+// convolution, its transposed convolution and a 3x3 convolution (NCHW and NHWC), from one or two
+// input sources through their transforms, with an output
 // transform, equal the Conv2d / ConvTranspose2d forward of the transformed concat (fp32, and bf16 on
 // rounded operands), with the input channels in one chunk or several and partial row groups; the
 // U-Net with implicit levels follows its fused forward and reports which levels ran so. On the GPU:
@@ -73,31 +74,36 @@ std::vector<float> implicit_output(const Context& ctx, const Operands& o, bool b
 std::vector<float> layer_output(const Operands& o, bool bf16) {
   auto cpu = strehl::testing::cpu_context();
   const ImplicitLayer& l = o.layer;
-  const int pixels = l.size * l.size;
+  const bool nhwc = l.channels_last;
+  const int pixels = l.size * l.size, cb = l.in_channels - o.a_channels;
   const Transforms t = transforms(o.mean.data(), o.var.data(), o.gamma.data(), o.beta.data(), o.bias.data());
   std::vector<float> x(size_t(l.in_channels) * pixels);
   for (int c = 0; c < l.in_channels; ++c)
     for (int p = 0; p < pixels; ++p) {
-      float v = c < o.a_channels ? t.ta(c, o.a[size_t(c) * pixels + p]) : t.tb(c - o.a_channels, o.b[size_t(c - o.a_channels) * pixels + p]);
-      x[size_t(c) * pixels + p] = bf16 ? round_bf16(v) : v;
+      const float v = c < o.a_channels ? t.ta(c, o.a[nhwc ? size_t(p) * o.a_channels + c : size_t(c) * pixels + p])
+                                       : t.tb(c - o.a_channels, o.b[nhwc ? size_t(p) * cb + c - o.a_channels
+                                                                         : size_t(c - o.a_channels) * pixels + p]);
+      x[nhwc ? size_t(p) * l.in_channels + c : size_t(c) * pixels + p] = bf16 ? round_bf16(v) : v;
     }
   std::vector<float> w = o.weight;
   if (bf16)
     for (float& v : w) v = round_bf16(v);
   ParameterSlab slab;
-  const Conv2dConfig config{l.in_channels, l.out_channels, 4, 2, 1, false};
+  const bool same = l.kind == ImplicitKind::same;
+  Conv2dConfig config{l.in_channels, l.out_channels, same ? 3 : 4, same ? 1 : 2, 1, false};
+  config.channels_last = nhwc;
   std::unique_ptr<Conv2d> conv;
   std::unique_ptr<ConvTranspose2d> deconv;
-  if (l.transposed) deconv = std::make_unique<ConvTranspose2d>(slab, "layer", config);
+  if (l.kind == ImplicitKind::up) deconv = std::make_unique<ConvTranspose2d>(slab, "layer", config);
   else conv = std::make_unique<Conv2d>(slab, "layer", config);
   slab.allocate(*cpu);
   std::copy(w.begin(), w.end(), slab.value(slab.find("layer.weight")));
   auto bx = Buffer<float>::from_host(*cpu, {int64_t(x.size())}, x);
   const ConstTensor in{bx.data(), {1, l.in_channels, l.size, l.size}};
-  const ConstTensor y = l.transposed ? deconv->forward(*cpu, in) : conv->forward(*cpu, in);
+  const ConstTensor y = l.kind == ImplicitKind::up ? deconv->forward(*cpu, in) : conv->forward(*cpu, in);
   std::vector<float> out(y.data, y.data + y.dims.count());
   const int out_pixels = l.out_size() * l.out_size();
-  for (size_t i = 0; i < out.size(); ++i) out[i] = t.out(int(i / out_pixels), out[i]);
+  for (size_t i = 0; i < out.size(); ++i) out[i] = t.out(nhwc ? int(i % l.out_channels) : int(i / out_pixels), out[i]);
   return out;
 }
 
@@ -107,20 +113,24 @@ std::vector<float> layer_output(const Operands& o, bool bf16) {
 std::vector<Operands> built_cases() {
   std::vector<Operands> cases;
   uint32_t seed = 10;
-  for (int size : {2, 4, 8, 16, 32, 64}) cases.push_back(operands({false, 40, 100, size}, 40, seed += 10));
-  for (int size : {1, 2, 4, 8, 16, 32}) cases.push_back(operands({true, 40, 100, size}, 24, seed += 10));
+  for (int size : {2, 4, 8, 16, 32, 64}) cases.push_back(operands({ImplicitKind::down, 40, 100, size}, 40, seed += 10));
+  for (int size : {1, 2, 4, 8, 16, 32}) cases.push_back(operands({ImplicitKind::up, 40, 100, size}, 24, seed += 10));
+  for (int size : {8, 16, 32, 40, 64})
+    for (bool nhwc : {false, true}) cases.push_back(operands({ImplicitKind::same, 40, 100, size, nhwc}, 40, seed += 10));
+  cases.push_back(operands({ImplicitKind::same, 40, 100, 16, true}, 24, seed += 10));  // NHWC, two sources
   return cases;
 }
 
 std::string name(const Operands& o, bool bf16) {
-  return std::string(o.layer.transposed ? "transposed" : "conv") + " from " + std::to_string(o.layer.size) + ", " +
-         std::to_string(o.layer.in_channels) + " -> " + std::to_string(o.layer.out_channels) + (bf16 ? ", bf16" : ", fp32");
+  return o.layer.describe() + (o.layer.channels_last ? ", NHWC" : "") +
+         (o.a_channels < o.layer.in_channels ? ", two sources" : "") + (bf16 ? ", bf16" : ", fp32");
 }
 
 TEST(nnImplicit, EveryBuiltSizeEqualsTheLayerOnTheTransformedConcat) {
   auto cpu = strehl::testing::cpu_context();
   for (const Operands& o : built_cases())
     for (bool bf16 : {false, true}) {
+      if (bf16 && o.layer.kind == ImplicitKind::same) continue;  // fp32 only
       const auto reference = layer_output(o, bf16);
       for (int sms : {0, 1}) {
         ImplicitConvolution probe(o.layer);
@@ -131,23 +141,31 @@ TEST(nnImplicit, EveryBuiltSizeEqualsTheLayerOnTheTransformedConcat) {
       }
     }
   // The chunking the cases rely on: 64 padded channels in 2 chunks by default, 1 with one SM.
-  const ImplicitLayer l{false, 40, 100, 8};
+  const ImplicitLayer l{ImplicitKind::down, 40, 100, 8};
   EXPECT_EQ(ImplicitPlan::of(l, 132).chunks, 2);
   EXPECT_EQ(ImplicitPlan::of(l, 1).chunks, 1);
   EXPECT_EQ(ImplicitPlan::of(l, 132).padded_in, 64);
 }
 
 TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
-  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 128}), Error);
-  EXPECT_THROW(ImplicitConvolution({false, 8, 8, 1}), Error);
-  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 64}), Error);
-  EXPECT_THROW(ImplicitConvolution({true, 8, 8, 3}), Error);
-  EXPECT_THROW(ImplicitConvolution({false, 0, 8, 4}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::down, 8, 8, 128}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::down, 8, 8, 1}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::up, 8, 8, 64}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::up, 8, 8, 3}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::down, 0, 8, 4}), Error);
+  EXPECT_THROW(ImplicitConvolution({ImplicitKind::same, 8, 8, 12}), Error);
+  try {
+    ImplicitConvolution({ImplicitKind::same, 8, 8, 12});
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("3x3 convolution from 12 x 12"), std::string::npos) << e.what();
+  }
   auto cpu = strehl::testing::cpu_context();
-  ImplicitConvolution conv({false, 8, 4, 4});
+  ImplicitConvolution conv({ImplicitKind::down, 8, 4, 4});
   Buffer<float> any(*cpu, {8 * 4 * 16});
   EXPECT_THROW(conv.forward(*cpu, {any.data(), 8}, {}, any.data()), Error) << "before prepare()";
   conv.prepare(*cpu, any.data(), false);
+  ImplicitConvolution same({ImplicitKind::same, 8, 4, 8});
+  EXPECT_THROW(same.prepare(*cpu, any.data(), true), Error) << "bf16 3x3";
   EXPECT_THROW(conv.forward(*cpu, {any.data(), 5}, {}, any.data()), Error) << "3 channels with no source";
   EXPECT_TRUE(conv.takes({1, 8, 4, 4}));
   EXPECT_FALSE(conv.takes({2, 8, 4, 4}));
@@ -185,19 +203,24 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
   auto cpu = strehl::testing::cpu_context();
   std::vector<Operands> cases = built_cases();
   // The paper's levels (width 64): chunks over many blocks, the centre-only levels, bands.
-  cases.push_back(operands({false, 4, 64, 64}, 4, 190));
-  cases.push_back(operands({false, 64, 128, 32}, 64, 195));
-  cases.push_back(operands({false, 256, 512, 8}, 256, 200));
-  cases.push_back(operands({false, 512, 512, 2}, 512, 210));
-  cases.push_back(operands({true, 512, 512, 1}, 512, 220));
-  cases.push_back(operands({true, 1024, 512, 2}, 512, 230));
-  cases.push_back(operands({true, 1024, 256, 4}, 512, 240));
-  cases.push_back(operands({false, 128, 256, 16}, 128, 250));
-  cases.push_back(operands({true, 512, 128, 8}, 256, 260));
-  cases.push_back(operands({true, 256, 64, 16}, 128, 270));
-  cases.push_back(operands({true, 128, 1, 32}, 64, 280));
+  cases.push_back(operands({ImplicitKind::down, 4, 64, 64}, 4, 190));
+  cases.push_back(operands({ImplicitKind::down, 64, 128, 32}, 64, 195));
+  cases.push_back(operands({ImplicitKind::down, 256, 512, 8}, 256, 200));
+  cases.push_back(operands({ImplicitKind::down, 512, 512, 2}, 512, 210));
+  cases.push_back(operands({ImplicitKind::up, 512, 512, 1}, 512, 220));
+  cases.push_back(operands({ImplicitKind::up, 1024, 512, 2}, 512, 230));
+  cases.push_back(operands({ImplicitKind::up, 1024, 256, 4}, 512, 240));
+  cases.push_back(operands({ImplicitKind::down, 128, 256, 16}, 128, 250));
+  cases.push_back(operands({ImplicitKind::up, 512, 128, 8}, 256, 260));
+  cases.push_back(operands({ImplicitKind::up, 256, 64, 16}, 128, 270));
+  cases.push_back(operands({ImplicitKind::up, 128, 1, 32}, 64, 280));
+  // The SAC policy acting on the 40 x 40 grid (NHWC): the first layer, the trunk, a head.
+  cases.push_back(operands({ImplicitKind::same, 10, 64, 40, true}, 10, 290));
+  cases.push_back(operands({ImplicitKind::same, 64, 64, 40, true}, 64, 300));
+  cases.push_back(operands({ImplicitKind::same, 64, 1, 40, true}, 64, 310));
   for (const Operands& o : cases)
     for (bool bf16 : {false, true}) {
+      if (bf16 && o.layer.kind == ImplicitKind::same) continue;  // fp32 only
       const auto once = implicit_output(*gpu, o, bf16);
       EXPECT_LT(relative_l2(once, implicit_output(*cpu, o, bf16)), 1e-5) << name(o, bf16);
       EXPECT_EQ(implicit_output(*gpu, o, bf16, 0, 3), once) << name(o, bf16) << ": three forwards, the same bits";
