@@ -112,6 +112,8 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   static const bool direct_on = env_switch(kDirectConvolution);
   const bool small_batch = config_.small_batch_gemm && x.dims.n <= Conv2dConfig::kSmallBatch;
   const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
+  static const bool implicit_on = env_switch(kImplicitConvolution);
+  if (ctx.on_gpu() && small_batch && implicit_on && implicit_forward(ctx, x, bias, y)) return y;
   if (ctx.on_gpu() && small_batch && direct_on) {
     const Conv2dConfig& c = config_;
     const DirectConvGeometry g{x.dims.n, x.dims.c, x.dims.h, x.dims.w, c.out_channels, c.kernel, c.stride, c.padding,
@@ -146,6 +148,23 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   else if (bias)
     add_channel_bias(ctx, y, bias, last);
   return y;
+}
+
+bool Conv2d::implicit_forward(const Context& ctx, ConstTensor x, const float* bias, Tensor y) {
+  const Conv2dConfig& c = config_;
+  const ImplicitLayer layer{ImplicitKind::same, c.in_channels, c.out_channels, x.dims.h, c.channels_last};
+  if (x.dims.n != 1 || c.kernel != 3 || c.stride != 1 || c.padding != 1 || x.dims.h != x.dims.w ||
+      !layer.size_supported())
+    return false;
+  if (!implicit_ || !implicit_->takes(x.dims)) {  // the weights are read in place: no copy to refresh
+    implicit_ = std::make_unique<ImplicitConvolution>(layer);
+    implicit_->prepare(ctx, slab_.value(weight_), false);
+  }
+  ChannelTransform out;
+  out.bias = bias;
+  if (c.relu) out.op = PointwiseOp::relu;
+  implicit_->forward(ctx, {x.data, c.in_channels, {}, nullptr, {}}, out, y.data);
+  return true;
 }
 
 ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input) {

@@ -6,6 +6,7 @@
 // With `relu`, the layer is y = max(conv + b, 0) with bias and ReLU in one pass (the SAC trunks),
 // and backward takes the gradient of that output (the mask comes from the saved output).
 #pragma once
+#include <memory>
 #include <string>
 
 #include "kernels/bfloat16.h"
@@ -13,6 +14,7 @@
 #include "nn/channel_transform.h"
 #include "nn/cudnn_convolution.h"
 #include "nn/direct_convolution.h"
+#include "nn/implicit_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
 #include "nn/tap_convolution.h"
@@ -44,8 +46,9 @@ struct Conv2dConfig {
   // GPU: the forward of a batch of at most kSmallBatch as im2col + GEMM (33 us in four kernels per
   // 64 -> 64 layer at batch 1) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s (the SAC
   // policy acting: 41 us a layer on an H100, ncu); with STREHL_DIRECT_CONV=1 by the direct kernel
-  // (direct_convolution.h; strict fp32, bias and ReLU included). One-channel layers (the heads) take the
-  // tap convolution without the switch. Training batches stay cuDNN's.
+  // (direct_convolution.h; strict fp32, bias and ReLU included); with STREHL_IMPLICIT_CONV=1 a batch of
+  // one 3x3 layer by the implicit kernel (implicit_convolution.h; the same). One-channel layers (the
+  // heads) take the tap convolution without a switch. Training batches stay cuDNN's.
   bool small_batch_gemm = false;
   static constexpr int kSmallBatch = 4;
   // GPU, channels_last layers to one channel (the SAC heads' tap convolutions): their GEMMs on TF32
@@ -139,6 +142,9 @@ class Conv2d {
   ConstTensor bf16_channel_gradient_from(const Context& ctx, ConstBf16Tensor x, ConstBf16Tensor dz, int channel,
                                          bool params);
   const float* cudnn_weight(const Context& ctx);  // the slab's KCRS weight, or its KRSC copy when channels_last
+  // A batch-1 3x3 'same' layer by the implicit kernel, bias and ReLU included; false (nothing done)
+  // for another shape.
+  bool implicit_forward(const Context& ctx, ConstTensor x, const float* bias, Tensor y);
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
   TapGeometry tap_geometry(Dims x) const {
@@ -160,6 +166,7 @@ class Conv2d {
   bool prepared_ = false;                                        // prepare_inference() has run
   const float* fused_output_ = nullptr;  // the output buffer cuDNN's fused bias + ReLU last wrote (zeroed once)
   CudnnConvolution cudnn_;
+  std::unique_ptr<ImplicitConvolution> implicit_;  // implicit_forward's, for the last input size
 };
 
 }  // namespace strehl::nn

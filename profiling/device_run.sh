@@ -154,16 +154,23 @@ for step in $steps; do
         "critical path" "$OUT/ncu_ours_cp" 2>&1 | tail -1
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_ours.tgz ncu_ours_* && rm -rf ncu_ours_*) ;;
-    next-lean)  # the most wanted part of next for a short call (about 6 min): the implicit convolution's GPU cases and
-                # the critical path with it and without it (fp32, bf16); the direct convolution's GPU case, the
+    next-lean)  # the most wanted part of next for a short call (about 7 min): the implicit convolution's GPU cases and
+                # the critical path with it (U-Net; U-Net and policy with STREHL_IMPLICIT_CONV, STREHL_PDL 0 and 1) and
+                # without it, fp32 and bf16; the policy's parity cases with it; the direct convolution's GPU case, the
                 # critical path (gemm fp32) with and without it and with and without STREHL_PDL, the bf16 update with and
                 # without STREHL_TF32_HEADS and STREHL_PDL, then every GPU case with STREHL_PDL=1
       export STREHL_CACHE="$PWD/.devstate/cache"
       # (the implicit and direct convolutions each in a process of its own: a fault there would end every case after it)
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.*' 2>&1 | tee "$OUT/gpu_tests_implicit.log" | tail -4
+      STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.*' 2>&1 \
+        | tee "$OUT/gpu_tests_implicit.log" | tail -4
       for m in fp32 bf16; do
         for f in gemm implicit; do time_critical_path "STREHL_PDL=0" --set control.unet_conv=$f --set control.unet_math=$m; done
+        for pdl in 0 1; do
+          time_critical_path "STREHL_PDL=$pdl STREHL_IMPLICIT_CONV=1" --set control.unet_conv=implicit --set control.unet_math=$m
+        done
       done
+      STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacParity.*:ClosedLoopParity.*:UNetLoopParity.*' \
+        2>&1 | tee "$OUT/gpu_tests_implicit_policy.log" | tail -4
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnDirectConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_direct_conv.log" | tail -4
       for pdl in 0 1; do
         for d in 0 1; do time_critical_path "STREHL_DIRECT_CONV=$d STREHL_PDL=$pdl"; done

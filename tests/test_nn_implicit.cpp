@@ -8,7 +8,9 @@
 // without a GPU).
 #include <cmath>
 
+#include "engine/core/env_switch.h"
 #include "nn/implicit_convolution.h"
+#include "nn/sac_policy.h"
 #include "tests/nn_cases.h"
 
 namespace strehl::nn {
@@ -237,6 +239,39 @@ TEST(nnImplicitGpu, UNetLevelsFollowTheFusedForwardAndTheCpu) {
     EXPECT_LT(relative_l2(implicit, unet_output(*gpu, false, bf16, 1, nullptr)), bf16 ? testing::kLayerParity : 1e-5)
         << (bf16 ? "bf16" : "fp32");
     EXPECT_LT(relative_l2(implicit, unet_output(*cpu, true, bf16, 1, nullptr)), testing::kLayerParity) << (bf16 ? "bf16" : "fp32");
+  }
+}
+
+// The paper's policy acting at batch 1 (40 x 40, NCHW and NHWC): its mean action and a sample. With
+// STREHL_IMPLICIT_CONV=1 (device_run.sh) every layer, heads included, runs by the implicit kernel.
+std::vector<float> policy_actions(const Context& ctx, bool channels_last) {
+  GaussianPolicyConfig config;
+  config.channels_last = channels_last;
+  config.head_weight_init = Initialiser::xavier_uniform();  // (the paper's zero heads would give zero actions)
+  ParameterSlab slab;
+  GaussianPolicy policy(slab, config);
+  slab.allocate(ctx);
+  slab.initialise(21);
+  const int G = config.grid_px;
+  auto mask = Buffer<float>::from_host(ctx, {G * G}, std::vector<float>(size_t(G) * G, 1.f));
+  policy.set_mask(mask.data());
+  const Dims s{1, config.state_channels, G, G};
+  auto state = Buffer<float>::from_host(ctx, {s.count()}, random_values(s.count(), 22));
+  std::vector<float> out(size_t(2) * G * G);
+  ctx.copy_to_host(out.data(), policy.deterministic_action(ctx, {state.data(), s}).data, sizeof(float) * G * G);
+  ctx.copy_to_host(out.data() + G * G, policy.sample(ctx, {state.data(), s}, PolicyNoise{5, 3}).action.data,
+                   sizeof(float) * G * G);
+  return out;
+}
+
+TEST(nnImplicitGpu, PolicyActsAtBatchOneAsOnTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  std::cout << "STREHL_IMPLICIT_CONV=" << env_switch(kImplicitConvolution) << "\n";
+  for (bool nhwc : {false, true}) {
+    const auto on_gpu = policy_actions(*gpu, nhwc), on_cpu = policy_actions(*cpu, nhwc);
+    EXPECT_LT(relative_l2(on_gpu, on_cpu), testing::kLayerParity) << (nhwc ? "NHWC" : "NCHW");
+    EXPECT_GT(relative_l2(on_cpu, std::vector<float>(on_cpu.size(), 0.f)), 0.1) << "non-trivial actions";
   }
 }
 

@@ -30,8 +30,8 @@ TrainedUNet narrow_random_unet() {
 }
 
 std::vector<float> unet_loop(const Context& ctx, const SystemConfig& c, const Calibration& cal, const TrainedUNet& t,
-                             int frames, bool graphs) {
-  auto grid = expand_grid(c, 2, {});
+                             int frames, bool graphs, int envs = 2) {
+  auto grid = expand_grid(c, envs, {});
   AoEnv env(ctx, c, conditions_of(grid));
   env.hddm().select(cal.valid_actuators);
   Integrator integrator(ctx, c.control, cal.command, cal.basis, env.hddm().actuator_count(), env.envs());
@@ -58,6 +58,25 @@ TEST(UNetLoopParity, GraphReplayEqualsDirectLaunchesAndFollowsCpu) {
     const auto oracle = unet_loop(*cpu, c, cal, t, 30, false);
     for (int e = 0; e < 2; ++e) EXPECT_NEAR(graph[e], oracle[e], 0.02 * oracle[e]) << "delay " << delay << ", env " << e;
   }
+}
+
+// One env (batch 1) with control.unet_conv: implicit, every U-Net level one kernel of ours: graph
+// replays (the kernels' arrival counters reset in each) equal direct launches, which follow the gemm
+// formulation and the CPU.
+TEST(UNetLoopParity, ImplicitUNetGraphReplayEqualsDirectLaunches) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c = testing::small_config();
+  Calibration cal = testing::calibrate(*cpu, c);
+  TrainedUNet gemm = narrow_random_unet(), implicit = gemm;
+  c.control.unet_conv = "implicit";
+  set_loop_inference(implicit.net, c.control);
+  ASSERT_TRUE(implicit.net.implicit);
+  const auto graph = unet_loop(*gpu, c, cal, implicit, 30, true, 1), direct = unet_loop(*gpu, c, cal, implicit, 30, false, 1);
+  EXPECT_EQ(graph, direct);
+  const auto reference = unet_loop(*gpu, c, cal, gemm, 30, false, 1), oracle = unet_loop(*cpu, c, cal, implicit, 30, false, 1);
+  EXPECT_NEAR(graph[0], reference[0], 1e-4 * reference[0]);
+  EXPECT_NEAR(graph[0], oracle[0], 0.02 * oracle[0]);
 }
 
 }  // namespace

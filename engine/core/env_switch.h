@@ -32,6 +32,10 @@ inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", false};
 // while the one before it drains. Not yet timed: off.
 inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
 
+// batch-1 3x3 convolutions (the SAC policy acting: trunk and heads) by the implicit kernel, bias and
+// ReLU in its epilogue (nn/implicit_convolution.h), instead of im2col + GEMM. Not yet timed: off.
+inline constexpr EnvSwitch kImplicitConvolution{"STREHL_IMPLICIT_CONV", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -43,7 +47,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
