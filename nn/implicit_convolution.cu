@@ -23,7 +23,7 @@ namespace {
 
 constexpr int kWarps = 8, kThreads = 32 * kWarps;
 constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks than this, per SM
-constexpr int kSharedBytes = 48 * 1024;   // the staged chunk, without the opt-in
+constexpr int kSharedBytes = 46 * 1024;   // the staged chunk: under 48 KB with the static bytes, no opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
 
 // Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
