@@ -267,7 +267,7 @@ int device_sm_count() {
 template <ImplicitKind K, int Hi, int Band, class T>
 void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
   using S = Shape<K, Hi, Band>;
-  constexpr int P = S::out_pixels, V = S::sums, image_pixels = S::out_size * S::out_size;
+  constexpr int P = S::out_pixels, image_pixels = S::out_size * S::out_size;
   std::vector<float> staged(size_t(a.padded_in) * S::in_pixels);
   for (int band = 0; band < plan.bands; ++band) {
     const int base = S::window_base(band);
@@ -295,7 +295,6 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
       for (int p = 0; p < P && band * P + p < image_pixels; ++p)
         a.y[a.out_index(row, band * P + p, image_pixels)] = a.out(row, total[p]);
     }
-    (void)V;
   }
 }
 
