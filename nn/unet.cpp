@@ -52,21 +52,29 @@ void UNet::prepare_inference(const Context& ctx, int input_size) {
   const int levels = config_.levels;
   STREHL_REQUIRE(input_size % (1 << levels) == 0, "U-Net implicit levels: input size ", input_size,
                  " is not a multiple of 2^levels = ", 1 << levels);
+  auto prepare = [&](std::unique_ptr<ImplicitConvolution>& slot, ImplicitKind kind, const Conv2dConfig& c, int size,
+                     const float* weight) {
+    const ImplicitLayer layer{kind, c.in_channels, c.out_channels, size};
+    if (!layer.size_supported()) return;
+    slot = std::make_unique<ImplicitConvolution>(layer);
+    slot->prepare(ctx, weight, config_.bf16);
+  };
   for (int i = 0; i < levels; ++i) {
-    const Conv2dConfig& c = down_[i].conv->config();
-    const ImplicitLayer layer{ImplicitKind::down, c.in_channels, c.out_channels, input_size >> i};
-    if (!layer.size_supported()) continue;
-    down_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
-    down_[i].implicit->prepare(ctx, down_[i].conv->weight_values(), config_.bf16);
-  }
-  for (int i = 0; i < levels; ++i) {
-    const Conv2dConfig& c = up_[i].conv->config();
-    const ImplicitLayer layer{ImplicitKind::up, c.in_channels, c.out_channels, input_size >> (i + 1)};
-    if (!layer.size_supported()) continue;
-    up_[i].implicit = std::make_unique<ImplicitConvolution>(layer);
-    up_[i].implicit->prepare(ctx, up_[i].conv->weight_values(), config_.bf16);
+    prepare(down_[i].implicit, ImplicitKind::down, down_[i].conv->config(), input_size >> i, down_[i].conv->weight_values());
+    prepare(up_[i].implicit, ImplicitKind::up, up_[i].conv->config(), input_size >> (i + 1), up_[i].conv->weight_values());
   }
 }
+
+namespace {
+// A level by its implicit kernel into `storage`.
+Tensor implicit_level(const Context& ctx, ImplicitConvolution& conv, TensorStorage& storage, const ImplicitInput& in,
+                      const ChannelTransform& out) {
+  const ImplicitLayer& l = conv.layer();
+  Tensor y = storage.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
+  conv.forward(ctx, in, out, y.data);
+  return y;
+}
+}  // namespace
 
 std::string UNet::implicit_levels() const {
   std::string out;
@@ -118,14 +126,8 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     Down& d = down_[i];
     const ChannelTransform in = i == 0 ? ChannelTransform{} : skip_norm(i - 1).with_op(PointwiseOp::leaky_relu, kLeakySlope);
     d.ran_implicit = d.implicit && d.implicit->takes(t.dims);
-    if (d.ran_implicit) {
-      const ImplicitLayer& l = d.implicit->layer();
-      Tensor y = d.implicit_out.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
-      d.implicit->forward(ctx, {t.data, t.dims.c, in, nullptr, {}}, ChannelTransform{}, y.data);
-      d.conv_out = y;
-    } else {
-      d.conv_out = d.conv->forward_inference(ctx, t, in);
-    }
+    d.conv_out = d.ran_implicit ? implicit_level(ctx, *d.implicit, d.implicit_out, {t.data, t.dims.c, in, nullptr, {}}, {})
+                                : d.conv->forward_inference(ctx, t, in);
     d.input = d.out = {};  // not materialised
     t = d.conv_out;
   }
@@ -139,12 +141,9 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
     u.ran_implicit = u.implicit && u.implicit->takes(in);
     if (u.ran_implicit) {
-      const ImplicitLayer& l = u.implicit->layer();
-      Tensor y = u.implicit_out.resize(ctx, {1, l.out_channels, l.out_size(), l.out_size()});
       ChannelTransform written = out;
       if (!u.bn) written.bias = u.conv->bias_values();  // the output layer: bias, then tanh
-      u.implicit->forward(ctx, {a.data, a.dims.c, ta, b.data, relu}, written, y.data);
-      u.out = y;
+      u.out = implicit_level(ctx, *u.implicit, u.implicit_out, {a.data, a.dims.c, ta, b.data, relu}, written);
       u.input = u.relu_out = u.conv_out = {};
       continue;
     }
