@@ -134,11 +134,9 @@ TEST(nnImplicit, EveryBuiltSizeEqualsTheLayerOnTheTransformedConcat) {
     for (bool bf16 : {false, true}) {
       if (bf16 && o.layer.kind == ImplicitKind::same) continue;  // fp32 only
       const auto reference = layer_output(o, bf16);
-      for (int sms : {0, 1}) {
-        ImplicitConvolution probe(o.layer);
-        probe.prepare(*cpu, Buffer<float>::from_host(*cpu, {int64_t(o.weight.size())}, o.weight).data(), bf16, sms);
+      for (int sms : {132, 1}) {
         const auto got = implicit_output(*cpu, o, bf16, sms);
-        EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, bf16) << ", " << probe.plan().chunks << " chunks";
+        EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, bf16) << ", " << ImplicitPlan::of(o.layer, sms).chunks << " chunks";
         EXPECT_GT(relative_l2(got, std::vector<float>(got.size(), 0.f)), 0.1) << "a non-trivial output";
       }
     }
