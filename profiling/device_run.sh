@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -182,6 +182,16 @@ for step in $steps; do
       done
       STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 \
         | tee "$OUT/gpu_tests_pdl.log" | tail -6 ;;
+    implicit-check)  # the shortest check of the implicit convolution (about 3 min): its GPU cases, then the critical path
+                     # (gemm; implicit U-Net; implicit U-Net and policy, fp32 and bf16) in one call
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.*:UNetLoopParity.Implicit*' \
+        2>&1 | tee "$OUT/gpu_tests_implicit.log" | tail -4
+      time_critical_path "STREHL_PDL=0"
+      time_critical_path "STREHL_PDL=0" --set control.unet_conv=implicit
+      for m in fp32 bf16; do
+        time_critical_path "STREHL_PDL=0 STREHL_IMPLICIT_CONV=1" --set control.unet_conv=implicit --set control.unet_math=$m
+      done ;;
     next)  # next-lean then next-rest, about 12 min: more than one call may take, so better as two calls on the warm machine
       bash "$0" next-lean next-rest ;;
     next-rest)  # the rest of the plan after next-lean (about 7 min, most wanted first): every GPU case with the defaults,
