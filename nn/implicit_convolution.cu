@@ -298,42 +298,26 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
   }
 }
 
-// f.template operator()<K, Hi, Band>() for the layer's built shape.
+// The sizes a kernel is built for, per kind: one list for ImplicitLayer::size_supported and the dispatch.
+template <ImplicitKind K, int... Sizes>
+struct BuiltSizes {
+  static bool contains(int size) { return ((size == Sizes) || ...); }
+  // f.template operator()<K, size, its band rows>() when size is one of them; false when not.
+  template <class F>
+  static bool dispatch(int size, F& f) {
+    return ((size == Sizes && (f.template operator()<K, Sizes, band_rows_of(K, Sizes)>(), true)) || ...);
+  }
+};
+using DownSizes = BuiltSizes<ImplicitKind::down, 2, 4, 8, 16, 32, 64>;
+using UpSizes = BuiltSizes<ImplicitKind::up, 1, 2, 4, 8, 16, 32>;
+using SameSizes = BuiltSizes<ImplicitKind::same, 8, 16, 32, 40, 64>;
+
 template <class F>
 void dispatch_shape(const ImplicitLayer& layer, F&& f) {
-  constexpr ImplicitKind down = ImplicitKind::down, up = ImplicitKind::up, same = ImplicitKind::same;
-  switch (layer.kind) {
-    case ImplicitKind::up:
-      switch (layer.size) {
-        case 1: return f.template operator()<up, 1, band_rows_of(up, 1)>();
-        case 2: return f.template operator()<up, 2, band_rows_of(up, 2)>();
-        case 4: return f.template operator()<up, 4, band_rows_of(up, 4)>();
-        case 8: return f.template operator()<up, 8, band_rows_of(up, 8)>();
-        case 16: return f.template operator()<up, 16, band_rows_of(up, 16)>();
-        case 32: return f.template operator()<up, 32, band_rows_of(up, 32)>();
-      }
-      break;
-    case ImplicitKind::down:
-      switch (layer.size) {
-        case 2: return f.template operator()<down, 2, band_rows_of(down, 2)>();
-        case 4: return f.template operator()<down, 4, band_rows_of(down, 4)>();
-        case 8: return f.template operator()<down, 8, band_rows_of(down, 8)>();
-        case 16: return f.template operator()<down, 16, band_rows_of(down, 16)>();
-        case 32: return f.template operator()<down, 32, band_rows_of(down, 32)>();
-        case 64: return f.template operator()<down, 64, band_rows_of(down, 64)>();
-      }
-      break;
-    case ImplicitKind::same:
-      switch (layer.size) {
-        case 8: return f.template operator()<same, 8, band_rows_of(same, 8)>();
-        case 16: return f.template operator()<same, 16, band_rows_of(same, 16)>();
-        case 32: return f.template operator()<same, 32, band_rows_of(same, 32)>();
-        case 40: return f.template operator()<same, 40, band_rows_of(same, 40)>();
-        case 64: return f.template operator()<same, 64, band_rows_of(same, 64)>();
-      }
-      break;
-  }
-  fail("internal: implicit convolution of an unsupported size ", layer.size);
+  const bool done = layer.kind == ImplicitKind::down ? DownSizes::dispatch(layer.size, f)
+                    : layer.kind == ImplicitKind::up ? UpSizes::dispatch(layer.size, f)
+                                                     : SameSizes::dispatch(layer.size, f);
+  if (!done) fail("internal: implicit convolution of an unsupported size ", layer.size);
 }
 
 // The 3x3 layers read fp32 KCRS weights only (prepare refuses bf16 for them): no bf16 instances.
@@ -372,9 +356,9 @@ int ImplicitLayer::out_size() const { return output_size(kind, size); }
 
 bool ImplicitLayer::size_supported() const {
   switch (kind) {
-    case ImplicitKind::down: return size == 2 || size == 4 || size == 8 || size == 16 || size == 32 || size == 64;
-    case ImplicitKind::up: return size == 1 || size == 2 || size == 4 || size == 8 || size == 16 || size == 32;
-    case ImplicitKind::same: return size == 8 || size == 16 || size == 32 || size == 40 || size == 64;
+    case ImplicitKind::down: return DownSizes::contains(size);
+    case ImplicitKind::up: return UpSizes::contains(size);
+    case ImplicitKind::same: return SameSizes::contains(size);
   }
   return false;
 }
