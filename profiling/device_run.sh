@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -146,6 +146,16 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
+    ncu-implicit)  # per-kernel times of the critical path with the implicit U-Net and policy (STREHL_IMPLICIT_CONV=1),
+                   # fp32 and bf16, with the per-class table of one repetition (about 2 min)
+      for m in fp32 bf16; do
+        STREHL_IMPLICIT_CONV=1 STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" \
+          "$OUT/ncu_implicit_$m" -- --set control.unet_conv=implicit --set control.unet_math=$m 2>&1 | tail -1
+        python3 profiling/ncu_breakdown.py "$OUT/ncu_implicit_$m/critical-path.csv" --kernels --over-us 3 \
+          --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_implicit_$m.md"
+      done
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_implicit.tgz ncu_implicit_*/ && rm -rf ncu_implicit_*/) ;;
     ncu-ours)  # Nsight Compute of our own SAC kernels only (heads' NHWC products, direct convolution): TF32 update, critical path
       export STREHL_TAP_KERNELS=1 STREHL_DIRECT_CONV=1
       NCU_FILTER="regex:nhwc_|direct_conv|partial_totals" NCU_LAUNCHES=${NCU_LAUNCHES:-80} bash profiling/ncu.sh sac "sac update" \

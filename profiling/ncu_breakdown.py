@@ -25,6 +25,7 @@ CLASSES = [
     ("ReLU backward", ["activation_backward"]),
     ("bias gradient (channel sums)", ["channel_sums", "channel_partials", "channel_totals"]),
     ("tap convolution shifts and sums", ["tap_conv"]),
+    ("implicit convolution (ours)", ["implicit_convolution_kernel"]),
     ("weight-streaming GEMM (ours)", ["streamed_gemm_kernel", "launch<"]),
     ("im2col / col2im / concat", ["im2col", "col2im", "concat"]),
     ("cuBLAS GEMM / GEMV", ["gemm", "Gemv", "gemv", "splitKreduce", "internal::kernel"]),
