@@ -2,7 +2,7 @@
 // and its inference latency at batch 1 in eval mode with the paper's protocol (timed runs after a
 // warm-up; median, mean, std, p99), each run timed with CUDA events; then the critical path's networks,
 // U-Net (4 x 64 x 64) + SAC policy (10 x 40 x 40, deterministic action) at batch 1, eager and
-// replayed as one CUDA graph. The training step runs in unet.math; the batch-1 runs as the loop's
+// replayed as one CUDA graph. The training step runs in unet.math and unet.conv; the batch-1 runs as the loop's
 // U-Net does (control.unet_math, control.unet_conv), on a copy of the same initial weights.
 // A benchmark, never a test.
 #include <algorithm>
@@ -37,10 +37,7 @@ void bench_nn(const BenchNnOptions& o) {
   const bool gpu = ctx.on_gpu();
   const int runs = o.runs > 0 ? o.runs : (gpu ? 9000 : 20), warmup = o.warmup > 0 ? o.warmup : (gpu ? 1000 : 2);
   const int steps = o.train_steps > 0 ? o.train_steps : (gpu ? 200 : 3), B = s.config.unet.batch;
-  nn::UNetConfig config;
-  config.base_width = s.config.unet.base_width;
-  config.levels = s.config.unet.levels;
-  config.tf32 = s.config.unet.math == "tf32";
+  const nn::UNetConfig config = unet_training_config(s.config.unet);
   const int px = 1 << config.levels;
   nn::ParameterSlab slab;
   nn::UNet net(slab, config);
@@ -117,9 +114,9 @@ void bench_nn(const BenchNnOptions& o) {
     return summarise(us);
   };
   const Summary path_eager = time_path(false), path_graph = gpu ? time_path(true) : path_eager;
-  std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), %s convolutions, %s\n", config.base_width,
-              config.levels, static_cast<long long>(slab.parameter_count()), s.config.unet.math.c_str(),
-              describe_device(ctx.device()).c_str());
+  std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), training: %s %s convolutions, %s\n",
+              config.base_width, config.levels, static_cast<long long>(slab.parameter_count()),
+              s.config.unet.math.c_str(), s.config.unet.conv.c_str(), describe_device(ctx.device()).c_str());
   if (gpu)
     std::printf("  clocks: %s\n  switches: %s\n", describe_gpu_clocks(ctx.device()).c_str(), describe_env_switches().c_str());
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
@@ -135,7 +132,8 @@ void bench_nn(const BenchNnOptions& o) {
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
-    csv.row({"unet_train_step_batch" + std::to_string(B) + "_" + s.config.unet.math, device_name(ctx.device()), csv_value(train.median),
+    const std::string training = "_" + s.config.unet.math + (s.config.unet.conv == "cudnn" ? "" : "_" + s.config.unet.conv);
+    csv.row({"unet_train_step_batch" + std::to_string(B) + training, device_name(ctx.device()), csv_value(train.median),
              csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
     const std::string loop = "_" + s.config.control.unet_math + "_" + s.config.control.unet_conv;
     csv.row({"unet_inference_batch1" + loop, device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),

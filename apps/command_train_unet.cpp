@@ -7,6 +7,7 @@
 #include "engine/core/progress.h"
 #include "nn/checkpoint.h"
 #include "nn/unet_trainer.h"
+#include "rl/unet_reconstructor.h"
 
 namespace strehl::cli {
 
@@ -31,11 +32,7 @@ void run_train_unet(const TrainUNetOptions& o) {
   std::cerr << "strehl: dataset " << o.data << ": " << data.train << " train + " << data.eval << " eval samples ("
             << (data.samples() * (data.channels + 1) * data.px * data.px * 4 >> 20) << " MiB on the device)\n";
 
-  nn::UNetConfig net_config;
-  net_config.in_channels = data.channels;
-  net_config.base_width = u.base_width;
-  net_config.levels = u.levels;
-  net_config.tf32 = u.math == "tf32";
+  const nn::UNetConfig net_config = unet_training_config(u, data.channels);
   nn::ParameterSlab slab;
   nn::UNet net(slab, net_config);
   slab.allocate(ctx);

@@ -67,7 +67,7 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns, input);
     weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
-                   result, partials);
+                   result, partials, config_.tf32);
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }
@@ -84,13 +84,13 @@ void Conv2d::gemm_backward(const Context& ctx, ConstTensor x, ConstTensor dy, fl
   if (dw) {
     im2col(ctx, g, x.data, columns);
     // dw (out x rows) += dy (out x cols) * columns^T
-    gemm(ctx, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols), dy_cnhw, int(cols),
-         1.f, dw, int(rows));
+    gemm_in_math(ctx, config_.tf32, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols),
+                 dy_cnhw, int(cols), 1.f, dw, int(rows));
   }
   if (!dx) return;
   // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
-  gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols),
-       weight ? weight : slab_.value(weight_), int(rows), 0.f, columns, int(cols));
+  gemm_in_math(ctx, config_.tf32, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols),
+               weight ? weight : slab_.value(weight_), int(rows), 0.f, columns, int(cols));
   col2im(ctx, g, columns, dx);
 }
 
@@ -255,7 +255,7 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     tap_conv_backward(ctx, g, x.data, slab_.value(weight_), dy.data, shifted, partials, dw, dx.data);
     return;
   }
-  if (ctx.on_gpu()) {
+  if (ctx.on_gpu() && !(config_.gemm && !last)) {  // (gemm: the GEMM formulation below, as the CPU's)
     cudnn_.prepare(ctx, shape(x.dims));
     if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
       const Conv2dConfig& c = config_;

@@ -1,6 +1,6 @@
 // 2-D convolution (PyTorch nn.Conv2d, NCHW, cross-correlation, square kernel, symmetric padding).
 // y[n,o] = sum_c w[o,c] * x[n,c] + b[o].  Gradients: dx = conv^T(dy, w); dw[o,c] += x[n,c] (*) dy[n,o];
-// db[o] += sum dy[n,o]. GPU: cuDNN. CPU (and GPU forward with `gemm`): im2col of the whole batch, one GEMM, a permute to NCHW.
+// db[o] += sum dy[n,o]. GPU: cuDNN. CPU (and the GPU with `gemm`): im2col of the whole batch, one GEMM, a permute to NCHW.
 // GPU layers to one output channel at stride 1 (the SAC heads) run as a batched GEMM and a tap sum
 // instead (tap_convolution.h): cuDNN is slow on that shape.
 // With `relu`, the layer is y = max(conv + b, 0) with bias and ReLU in one pass (the SAC trunks),
@@ -34,8 +34,9 @@ struct Conv2dConfig {
   // GPU cuDNN's NHWC kernels (TF32 tensor cores' layout) run on a KRSC copy of the weights; the CPU
   // computes in NCHW between layout copies.
   bool channels_last = false;
-  // GPU, NCHW: forward as im2col + one cuBLAS GEMM (the CPU's formulation, strict fp32) instead of cuDNN. At
-  // batch 1 a layer is then a weight-streaming matrix product (the U-Net in the loop). Backward stays cuDNN.
+  // GPU, NCHW: forward and backward as im2col + cuBLAS GEMMs (the CPU's formulation; with tf32 on TF32
+  // tensor cores) instead of cuDNN. At batch 1 a layer is then a weight-streaming matrix product (the U-Net
+  // in the loop); at a training batch the U-Net's wide GEMMs (unet.conv: gemm).
   bool gemm = false;
   // With gemm (and on the CPU): forward on bfloat16 weights and inputs, fp32 accumulation and output
   // (the reduced-precision U-Net in the loop, control.unet_math: bf16). Needs prepare_inference().

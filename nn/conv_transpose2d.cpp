@@ -73,8 +73,8 @@ void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cn
     gemm_bf16(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(),
               int(rows), 0.f, columns, int(cols));
   } else {
-    gemm(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols), slab_.value(weight_),
-         int(rows), 0.f, columns, int(cols));
+    gemm_in_math(ctx, config_.tf32, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_cnhw, int(cols),
+                 slab_.value(weight_), int(rows), 0.f, columns, int(cols));
   }
 }
 
@@ -143,7 +143,7 @@ ConstTensor ConvTranspose2d::backward(const Context& ctx, ConstTensor x, ConstTe
   if (bias_ >= 0) accumulate_channel_sums(ctx, dy, slab_.grad(bias_));
   Tensor dx{};
   if (input_grad == InputGrad::compute) dx = input_grad_.resize(ctx, x.dims);
-  if (ctx.on_gpu()) {
+  if (ctx.on_gpu() && !config_.gemm) {
     cudnn_.prepare(ctx, adjoint_shape(x.dims));
     // The adjoint convolution reads dy (its input) and x (its output gradient).
     cudnn_.backward_filter(ctx, dy.data, x.data, dw, 1.f);
@@ -159,12 +159,12 @@ ConstTensor ConvTranspose2d::backward(const Context& ctx, ConstTensor x, ConstTe
   im2col(ctx, g, dy.data, columns);
   nchw_to_cnhw(ctx, x.dims.n, in, x.dims.plane(), x.data, x_cnhw);
   // dw (in x rows) += x (in x cols) * columns^T
-  gemm(ctx, Transpose::yes, Transpose::no, int(rows), in, int(cols), 1.f, columns, int(cols), x_cnhw, int(cols), 1.f,
-       dw, int(rows));
+  gemm_in_math(ctx, config_.tf32, Transpose::yes, Transpose::no, int(rows), in, int(cols), 1.f, columns, int(cols),
+               x_cnhw, int(cols), 1.f, dw, int(rows));
   if (!dx.data) return dx;
   // dx (in x cols) = w (in x rows) * columns
-  gemm(ctx, Transpose::no, Transpose::no, int(cols), in, int(rows), 1.f, columns, int(cols), w, int(rows), 0.f,
-       dx_cnhw, int(cols));
+  gemm_in_math(ctx, config_.tf32, Transpose::no, Transpose::no, int(cols), in, int(rows), 1.f, columns, int(cols), w,
+               int(rows), 0.f, dx_cnhw, int(cols));
   cnhw_to_nchw(ctx, x.dims.n, in, x.dims.plane(), dx_cnhw, dx.data);
   return dx;
 }

@@ -1,7 +1,8 @@
 // 2-D transposed convolution (PyTorch nn.ConvTranspose2d): the adjoint of a Conv2d from the output
 // back to the input. Weight (in x out x k x k); output size (in - 1) * stride - 2 * padding + k.
 // y = conv^T(x, w) + b.  Gradients: dx = conv(dy, w); dw[c,o] += x[n,c] (*) dy[n,o]; db[o] += sum dy.
-// GPU: cuDNN's backward-data as the forward. CPU (and GPU forward with `gemm`): one GEMM into columns, then col2im.
+// GPU: cuDNN's backward-data as the forward. CPU (and the GPU with `gemm`): one GEMM into columns, then col2im;
+// backward as im2col of dy and two GEMMs.
 #pragma once
 #include <string>
 

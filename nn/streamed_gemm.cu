@@ -168,9 +168,9 @@ bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bf
 
 // Row-major y = w x is column-major y^T = x^T w^T: the GEMM's first operand is x.
 void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
-                    void* workspace) {
+                    void* workspace, bool tf32) {
   if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace)))
-    gemm(ctx, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
+    gemm_in_math(ctx, tf32, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
 }
 
 void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,

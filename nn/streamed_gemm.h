@@ -25,9 +25,10 @@ bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits*
                    void* workspace);
 
 // y (m x n) = w (m x k) x (k x n), the layouts above: by the streaming kernel when `streamed` and it
-// takes the shape, else by gemm() / gemm_bf16() (the CPU, wide products). The convolutions' forward.
+// takes the shape, else by gemm() / gemm_bf16() (the CPU, wide products; gemm_tf32() with tf32). The
+// convolutions' forward.
 void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
-                    void* workspace);
+                    void* workspace, bool tf32 = false);
 void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,
                     const bfloat16_bits* x, float* y, void* workspace);
 

@@ -25,7 +25,7 @@ struct UNetConfig {
   int levels = 6;       // 64 x 64 down to 1 x 1
   bool tf32 = false;    // GPU convolutions on TF32 tensor cores (default strict fp32)
   bool measured = false;  // GPU: cuDNN algorithms by timing (Conv2dConfig::measured)
-  bool gemm = false;      // GPU forward as im2col + cuBLAS GEMM (Conv2dConfig::gemm): batch-1 inference
+  bool gemm = false;      // GPU convolutions as im2col + cuBLAS GEMMs (Conv2dConfig::gemm): batch-1 inference, unet.conv: gemm
   bool bf16 = false;      // with gemm: bfloat16 weights and GEMM inputs, fp32 sums (Conv2dConfig::bf16)
   bool streamed = false;  // with gemm: <= 16-column products by the weight-streaming kernel (Conv2dConfig::streamed)
   // With gemm, in eval mode: the fused inference forward. Each BatchNorm, bias and activation runs

@@ -24,6 +24,16 @@ void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
   net.fused = loop.unet_fused;
 }
 
+nn::UNetConfig unet_training_config(const UNetConfigSection& unet, int in_channels) {
+  nn::UNetConfig net;
+  net.in_channels = in_channels;
+  net.base_width = unet.base_width;
+  net.levels = unet.levels;
+  net.tf32 = unet.math == "tf32";
+  net.gemm = unet.conv == "gemm";
+  return net;
+}
+
 TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop) {
   TrainedUNet t;
   set_loop_inference(t.net, loop);

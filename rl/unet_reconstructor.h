@@ -27,6 +27,9 @@ struct TrainedUNet {
 TrainedUNet read_trained_unet(const std::string& dir, const ControlConfig& loop = {});
 // control.unet_math and control.unet_conv onto a network's configuration.
 void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop);
+// The network train-unet (and bench nn's training step) builds: the unet section's shape, math and
+// conv, on `in_channels` input channels.
+nn::UNetConfig unet_training_config(const UNetConfigSection& unet, int in_channels = 4);
 
 // -split as a matrix ((n + 2) x n): -[F_hh ; pzt2tt], F_hh the HDDM block of the modal filter (the
 // filter is block-diagonal, so [v; 0] keeps no TT part through it) and pzt2tt the TT equivalent of v.

@@ -42,10 +42,11 @@ TEST(nnParity, UNetTrainingAndEvalPasses) {
   UNetConfig config;
   config.base_width = 8;
   const Dims input{4, 4, 64, 64};
-  for (bool training : {true, false}) {
-    // The eval pass with im2col + GEMM forwards (control.unet_conv: gemm), layer by layer: backward
-    // needs its tensors (the fused forward's cases: test_nn_unet_fused.cpp).
-    if (!training) config.gemm = true, config.fused = false;
+  // Training on cuDNN, training on im2col + cuBLAS GEMMs (unet.conv: gemm), then the eval pass with
+  // GEMM forwards (control.unet_conv: gemm), layer by layer: backward needs its tensors (the fused
+  // forward's cases: test_nn_unet_fused.cpp).
+  for (const auto& [training, gemm] : {std::pair{true, false}, {true, true}, {false, true}}) {
+    config.gemm = gemm, config.fused = training;
     testing::LayerFactory factory = [config, training](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
       auto net = std::make_unique<testing::UNetUnderTest>(slab, config);
       net->net.set_training(training);
@@ -55,27 +56,60 @@ TEST(nnParity, UNetTrainingAndEvalPasses) {
     auto dy = testing::random_values(input.count() / 4, 6);
     auto on_cpu = testing::run_layer(*cpu, factory, input, x, dy);
     auto on_gpu = testing::run_layer(*gpu, factory, input, x, dy);
-    expect_runs_agree(on_gpu, on_cpu, training ? "U-Net train" : "U-Net eval");
+    expect_runs_agree(on_gpu, on_cpu, std::string(training ? "U-Net train" : "U-Net eval") + (gemm ? ", gemm" : ", cuDNN"));
   }
 }
 
-// Every cuDNN algorithm chosen is deterministic: two training passes of the same U-Net on the same
-// data give the same bits (outputs, every gradient, running statistics).
+// The GEMM formulation on TF32 tensor cores (Conv2dConfig::gemm with tf32: unet.conv gemm, unet.math
+// tf32): a convolution and a transposed convolution of U-Net shape at a training batch, forward and
+// backward, within TF32's rounding (10-bit mantissas: 5e-3 relative) of the CPU's fp32.
+TEST(nnParity, Tf32GemmLayersFollowTheCpu) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  Conv2dConfig c{32, 16, 4, 2, 1, false, UNet::conv_init()};
+  c.gemm = c.tf32 = true;
+  const testing::LayerFactory conv = [c](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+    return std::make_unique<testing::Adapted<Conv2d>>(slab, "conv", c);
+  };
+  Conv2dConfig t = c;
+  t.in_channels = 16, t.out_channels = 8, t.bias = true;
+  const testing::LayerFactory deconv = [t](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+    return std::make_unique<testing::Adapted<ConvTranspose2d>>(slab, "deconv", t);
+  };
+  for (const auto& [name, factory, input] :
+       {std::tuple{"conv", conv, Dims{8, 32, 16, 16}}, std::tuple{"deconv", deconv, Dims{8, 16, 8, 8}}}) {
+    auto x = testing::random_values(input.count(), 3);
+    auto dy = testing::random_values(testing::run_layer(*cpu, factory, input, x, {}).output.size(), 4);
+    auto on_cpu = testing::run_layer(*cpu, factory, input, x, dy), on_gpu = testing::run_layer(*gpu, factory, input, x, dy);
+    EXPECT_LT(relative_l2(on_gpu.output, on_cpu.output), 5e-3) << name;
+    EXPECT_LT(relative_l2(on_gpu.input_grad, on_cpu.input_grad), 5e-3) << name;
+    EXPECT_LT(relative_l2(on_gpu.parameter_grads, on_cpu.parameter_grads), 5e-3) << name;
+    EXPECT_GT(relative_l2(on_gpu.output, on_cpu.output), 0.0) << name << ": no TF32 rounding at all";
+  }
+}
+
+// Every cuDNN algorithm chosen is deterministic, and so are cuBLAS's GEMMs (unet.conv: gemm): two
+// training passes of the same U-Net on the same data give the same bits (outputs, every gradient,
+// running statistics).
 TEST(nnParity, GpuTrainingPassIsBitwiseRepeatable) {
   STREHL_GPU_OR_SKIP(gpu);
   UNetConfig config;
   config.base_width = 8;
   const Dims input{8, 4, 64, 64};
-  testing::LayerFactory factory = [config](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
-    return std::make_unique<testing::UNetUnderTest>(slab, config);
-  };
-  auto x = testing::random_values(input.count(), 7, 0.f, 1.f);
-  auto dy = testing::random_values(input.count() / 4, 8);
-  auto first = testing::run_layer(*gpu, factory, input, x, dy), second = testing::run_layer(*gpu, factory, input, x, dy);
-  EXPECT_EQ(first.output, second.output);
-  EXPECT_EQ(first.input_grad, second.input_grad);
-  EXPECT_EQ(first.parameter_grads, second.parameter_grads);
-  EXPECT_EQ(first.states, second.states);
+  for (bool gemm : {false, true}) {
+    config.gemm = gemm;
+    testing::LayerFactory factory = [config](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+      return std::make_unique<testing::UNetUnderTest>(slab, config);
+    };
+    auto x = testing::random_values(input.count(), 7, 0.f, 1.f);
+    auto dy = testing::random_values(input.count() / 4, 8);
+    auto first = testing::run_layer(*gpu, factory, input, x, dy), second = testing::run_layer(*gpu, factory, input, x, dy);
+    SCOPED_TRACE(gemm ? "gemm" : "cuDNN");
+    EXPECT_EQ(first.output, second.output);
+    EXPECT_EQ(first.input_grad, second.input_grad);
+    EXPECT_EQ(first.parameter_grads, second.parameter_grads);
+    EXPECT_EQ(first.states, second.states);
+  }
 }
 
 // The bf16 GEMM forwards (control.unet_math: bf16) on the GPU against the CPU's: both are fp32 sums of

@@ -133,6 +133,25 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
   }
 }
 
+// unet.math and unet.conv reach the network train-unet and bench nn build; another conv is refused by name.
+TEST(nnTrainUNet, TrainingNetworkTakesTheMathAndTheConvolutions) {
+  UNetConfigSection u;
+  nn::UNetConfig net = unet_training_config(u);
+  EXPECT_TRUE(!net.gemm && !net.tf32 && net.in_channels == 4 && net.base_width == 64 && net.levels == 6);
+  u.base_width = 8, u.levels = 5, u.math = "tf32", u.conv = "gemm";
+  net = unet_training_config(u, 3);
+  EXPECT_TRUE(net.gemm && net.tf32 && !net.bf16 && !net.streamed && !net.implicit);
+  EXPECT_EQ(net.in_channels, 3);
+  EXPECT_EQ(net.base_width, 8);
+  EXPECT_EQ(net.levels, 5);
+  const auto bad = testing::run_strehl("train-unet " + std::string(STREHL_SOURCE_DIR) +
+                                       "/configs/small.yaml --device cpu --set unet.conv=cublas --data /nonexistent --out " +
+                                       ::testing::TempDir() + "/strehl_unet_bad_conv");
+  EXPECT_NE(bad.code, 0);
+  EXPECT_NE(bad.output.find("unet.conv"), std::string::npos) << bad.output;
+  EXPECT_NE(bad.output.find("gemm"), std::string::npos) << bad.output;
+}
+
 }  // namespace
 }  // namespace strehl
 

@@ -166,6 +166,9 @@ struct UNetConfigSection {
   int early_stop = 20;          // epochs without improvement before stopping
   int max_epochs = 1000;
   std::string math = "fp32";   // training convolutions: strict fp32, or tf32 tensor cores (GPU)
+  // How the GPU runs the training convolutions: cuDNN (deterministic algorithms), or gemm: im2col +
+  // cuBLAS GEMMs forward and backward, the CPU's formulation (in `math`). Not yet timed on a GPU.
+  std::string conv = "cudnn";
   template <class V> void visit(V& v) {
     v.field("base_width", base_width, "U-Net base width (channels of the first level)", v.range(1, 1024));
     v.field("levels", levels, "U-Net levels (the input is 2^levels px)", v.range(1, 10));
@@ -177,6 +180,7 @@ struct UNetConfigSection {
     v.field("early_stop", early_stop, "epochs without improvement before training stops", v.range(1, 100000));
     v.field("max_epochs", max_epochs, "most epochs", v.range(1, 1000000));
     v.field("math", math, "training math (GPU convolutions; the loop always runs fp32)", v.one_of({"fp32", "tf32"}));
+    v.field("conv", conv, "training convolutions on the GPU", v.one_of({"cudnn", "gemm"}));
   }
 };
 

@@ -19,6 +19,12 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
 void gemm_tf32(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
                const float* a, int lda, const float* b, int ldb, float beta, float* c, int ldc);
 
+// gemm_tf32 when tf32, else gemm: the products of a layer whose math is a switch (Conv2dConfig::tf32).
+inline void gemm_in_math(const Context& ctx, bool tf32, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                         float alpha, const float* a, int lda, const float* b, int ldb, float beta, float* c, int ldc) {
+  (tf32 ? gemm_tf32 : gemm)(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+}
+
 // The same with A and B in bfloat16 (kernels/bfloat16.h) and C in fp32, products accumulated in fp32:
 // cuBLAS GemmEx on the GPU; on the CPU A and B widened to float and then Eigen (a product of two
 // bfloat16 values is exact in fp32, so both compute the same sums, in different orders).
