@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -125,6 +125,16 @@ for step in $steps; do
         # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
         tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl
       done ;;
+    unet-gemm)  # U-Net training on cuBLAS GEMMs (unet.conv: gemm) against cuDNN, fp32 and TF32, with its parity cases
+                # and PyTorch's strict-fp32 training step in the same call (about 2 min)
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity.*' 2>&1 | tee "$OUT/gpu_tests_unet_gemm.log" | tail -4
+      for m in fp32 tf32; do
+        for c in cudnn gemm; do
+          .devbuild/strehl bench nn --set unet.math=$m --set unet.conv=$c --train-steps 100 --runs 10 --warmup 2 2>&1 \
+            | grep -E "bench nn|training step" | sed "s/^/[unet.math=$m unet.conv=$c] /" | tee -a "$OUT/bench_unet_gemm.log"
+        done
+      done
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py unet 2>&1 | tee -a "$OUT/bench_unet_gemm.log" ;;
     bench-nn)  # U-Net training step (fp32 and TF32) and batch-1 latency, with PyTorch's figures in the same call
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log"
       .devbuild/strehl bench nn --set unet.math=tf32 --runs 100 --warmup 10 2>&1 | tee -a "$OUT/bench_nn.log"
