@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -156,6 +156,17 @@ for step in $steps; do
       find "$OUT" -name "*.ncu-rep" -delete
       # Only a few files come back from a call: the CSVs as one archive.
       (cd "$OUT" && tar czf ncu.tgz ncu_sac_tf32 ncu_cp_* && rm -rf ncu_sac_tf32 ncu_cp_*) ;;
+    sac-switches)  # the bf16 update with and without STREHL_TF32_HEADS and STREHL_PDL, after the heads' parity cases
+                   # with the switch on (about 2 min; the same runs as in next-lean, for a call that has room for little)
+      STREHL_TF32_HEADS=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='CoreParity.FftReductionGemm:SacParity.*' \
+        2>&1 | tee "$OUT/gpu_tests_tf32_heads.log" | tail -4
+      for pdl in 0 1; do
+        for heads in 0 1; do
+          STREHL_PDL=$pdl STREHL_TF32_HEADS=$heads .devbuild/strehl bench sac --set sac.math=bf16 --runs 100 --warmup 10 \
+            --frames 10 2>&1 | grep -E "SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads PDL=$pdl] /" \
+            | tee -a "$OUT/bench_sac.log"
+        done
+      done ;;
     ncu-implicit)  # per-kernel times of the critical path with the implicit U-Net and policy (STREHL_IMPLICIT_CONV=1),
                    # fp32 and bf16, with the per-class table of one repetition (about 2 min)
       for m in fp32 bf16; do
