@@ -67,7 +67,7 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns, input);
     weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
-                   result, partials, config_.tf32);
+                   result, partials, gemm_on_tf32());
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }
@@ -84,12 +84,12 @@ void Conv2d::gemm_backward(const Context& ctx, ConstTensor x, ConstTensor dy, fl
   if (dw) {
     im2col(ctx, g, x.data, columns);
     // dw (out x rows) += dy (out x cols) * columns^T
-    gemm_in_math(ctx, config_.tf32, Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols),
+    gemm_in_math(ctx, gemm_on_tf32(), Transpose::yes, Transpose::no, int(rows), out, int(cols), 1.f, columns, int(cols),
                  dy_cnhw, int(cols), 1.f, dw, int(rows));
   }
   if (!dx) return;
   // d columns (rows x cols) = w^T (rows x out) * dy (out x cols), into the columns' space
-  gemm_in_math(ctx, config_.tf32, Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols),
+  gemm_in_math(ctx, gemm_on_tf32(), Transpose::no, Transpose::yes, int(cols), int(rows), out, 1.f, dy_cnhw, int(cols),
                weight ? weight : slab_.value(weight_), int(rows), 0.f, columns, int(cols));
   col2im(ctx, g, columns, dx);
 }

@@ -117,6 +117,9 @@ class Conv2d {
   // NCHW, im2col + GEMM, CPU or GPU; dw, dx nullable; weight as gemm_forward's
   void gemm_backward(const Context& ctx, ConstTensor x, ConstTensor dy, float* dw, float* dx,
                     const float* weight = nullptr);
+  // The GEMMs above on TF32 tensor cores: tf32 layers of the GEMM formulation (gemm). A small batch's
+  // forward (small_batch_gemm, the SAC policy acting) stays strict fp32, as it was timed.
+  bool gemm_on_tf32() const { return config_.tf32 && config_.gemm; }
   // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
   // accumulates the bias gradient (on the GPU in the ReLU's pass).
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
