@@ -62,29 +62,32 @@ TEST(nnParity, UNetTrainingAndEvalPasses) {
 
 // The GEMM formulation on TF32 tensor cores (Conv2dConfig::gemm with tf32: unet.conv gemm, unet.math
 // tf32): a convolution and a transposed convolution of U-Net shape at a training batch, forward and
-// backward, within TF32's rounding (10-bit mantissas: 5e-3 relative) of the CPU's fp32.
+// backward, within TF32's rounding (10-bit mantissas: 5e-3 relative) of the CPU's fp32, and further
+// from the GPU's strict-fp32 GEMMs than fp32 sums in another order are (1e-5): TF32 did run.
 TEST(nnParity, Tf32GemmLayersFollowTheCpu) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
-  Conv2dConfig c{32, 16, 4, 2, 1, false, UNet::conv_init()};
-  c.gemm = c.tf32 = true;
-  const testing::LayerFactory conv = [c](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
-    return std::make_unique<testing::Adapted<Conv2d>>(slab, "conv", c);
+  auto layer = [](bool transposed, bool tf32) -> testing::LayerFactory {
+    Conv2dConfig c{transposed ? 16 : 32, transposed ? 8 : 16, 4, 2, 1, transposed, UNet::conv_init()};
+    c.gemm = true, c.tf32 = tf32;
+    return [c, transposed](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
+      if (transposed) return std::make_unique<testing::Adapted<ConvTranspose2d>>(slab, "deconv", c);
+      return std::make_unique<testing::Adapted<Conv2d>>(slab, "conv", c);
+    };
   };
-  Conv2dConfig t = c;
-  t.in_channels = 16, t.out_channels = 8, t.bias = true;
-  const testing::LayerFactory deconv = [t](ParameterSlab& slab) -> std::unique_ptr<testing::LayerUnderTest> {
-    return std::make_unique<testing::Adapted<ConvTranspose2d>>(slab, "deconv", t);
-  };
-  for (const auto& [name, factory, input] :
-       {std::tuple{"conv", conv, Dims{8, 32, 16, 16}}, std::tuple{"deconv", deconv, Dims{8, 16, 8, 8}}}) {
+  for (bool transposed : {false, true}) {
+    const std::string name = transposed ? "deconv" : "conv";
+    const Dims input = transposed ? Dims{8, 16, 8, 8} : Dims{8, 32, 16, 16};
+    const testing::LayerFactory tf32 = layer(transposed, true), strict = layer(transposed, false);
     auto x = testing::random_values(input.count(), 3);
-    auto dy = testing::random_values(testing::run_layer(*cpu, factory, input, x, {}).output.size(), 4);
-    auto on_cpu = testing::run_layer(*cpu, factory, input, x, dy), on_gpu = testing::run_layer(*gpu, factory, input, x, dy);
+    auto dy = testing::random_values(testing::run_layer(*cpu, tf32, input, x, {}).output.size(), 4);
+    auto on_cpu = testing::run_layer(*cpu, tf32, input, x, dy), on_gpu = testing::run_layer(*gpu, tf32, input, x, dy);
     EXPECT_LT(relative_l2(on_gpu.output, on_cpu.output), 5e-3) << name;
     EXPECT_LT(relative_l2(on_gpu.input_grad, on_cpu.input_grad), 5e-3) << name;
     EXPECT_LT(relative_l2(on_gpu.parameter_grads, on_cpu.parameter_grads), 5e-3) << name;
-    EXPECT_GT(relative_l2(on_gpu.output, on_cpu.output), 0.0) << name << ": no TF32 rounding at all";
+    auto fp32 = testing::run_layer(*gpu, strict, input, x, dy);
+    EXPECT_LT(relative_l2(fp32.output, on_cpu.output), kLayerParity) << name << ": strict fp32";
+    EXPECT_GT(relative_l2(on_gpu.output, fp32.output), 1e-5) << name << ": the TF32 output is the strict one";
   }
 }
 
