@@ -125,7 +125,7 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
                      taps_.resize(ctx, {g.n, g.kernel * g.kernel, g.h, g.w}).data, y.data);
-  } else if (ctx.on_gpu() && (!config_.gemm || last) && !small_batch) {  // (`gemm` is NCHW only)
+  } else if (ctx.on_gpu() && !gemm_formulation() && !small_batch) {
     cudnn_.prepare(ctx, shape(x.dims));
     const float* w = cudnn_weight(ctx);
     if (config_.relu && bias) {
@@ -255,7 +255,7 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     tap_conv_backward(ctx, g, x.data, slab_.value(weight_), dy.data, shifted, partials, dw, dx.data);
     return;
   }
-  if (ctx.on_gpu() && !(config_.gemm && !last)) {  // (gemm: the GEMM formulation below, as the CPU's)
+  if (ctx.on_gpu() && !gemm_formulation()) {
     cudnn_.prepare(ctx, shape(x.dims));
     if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
       const Conv2dConfig& c = config_;

@@ -120,6 +120,8 @@ class Conv2d {
   // The GEMMs above on TF32 tensor cores: tf32 layers of the GEMM formulation (gemm). A small batch's
   // forward (small_batch_gemm, the SAC policy acting) stays strict fp32, as it was timed.
   bool gemm_on_tf32() const { return config_.tf32 && config_.gemm; }
+  // Whether the GPU runs this layer's forward and gradients as GEMMs, not cuDNN (`gemm` is NCHW only).
+  bool gemm_formulation() const { return config_.gemm && !config_.channels_last; }
   // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
   // accumulates the bias gradient (on the GPU in the ReLU's pass).
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
