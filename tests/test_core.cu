@@ -36,6 +36,10 @@ TEST(Core, BufferRoundTripAndMove) {
   auto b = Buffer<float>::from_host(*ctx, {10, 10}, host);
   Buffer<float> moved = std::move(b);
   EXPECT_TRUE(b.empty());
+  EXPECT_EQ(b.size(), 0) << "a moved-from buffer holds nothing";
+  EXPECT_EQ(Buffer<unsigned>().size(), 0) << "a default buffer is no one-element buffer (the implicit convolution "
+                                             "allocated its arrivals on size() != 1 and launched with a null pointer)";
+  EXPECT_EQ(Buffer<unsigned>::zeros(*ctx, {1}).size(), 1);
   EXPECT_EQ(moved.download(), host);
   EXPECT_THROW(moved.upload(std::vector<float>(3)), Error);
 }

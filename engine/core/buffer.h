@@ -64,7 +64,9 @@ class Buffer {
   T* data() { return data_; }
   const T* data() const { return data_; }
   const Shape& shape() const { return shape_; }
-  int64_t size() const { return shape_.count(); }
+  // 0 when nothing is held: a default Buffer's empty Shape counts 1 (a scalar), and a caller that
+  // (re)allocates on `size() != n` must not take it for one allocated element.
+  int64_t size() const { return data_ ? shape_.count() : 0; }
   std::size_t bytes() const { return static_cast<std::size_t>(size()) * sizeof(T); }
   bool empty() const { return data_ == nullptr; }
   const Context& context() const { return *ctx_; }
