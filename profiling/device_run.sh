@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -213,6 +213,27 @@ for step in $steps; do
       done
       STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 \
         | tee "$OUT/gpu_tests_pdl.log" | tail -6 ;;
+    fix-check)  # after the twenty-ninth session's fixes (about 3 min): every GPU case at the defaults and with
+                # STREHL_PDL=1; the implicit convolution's cases (the policy's too) plain and under compute-sanitizer;
+                # the critical path of the implicit U-Net and policy beside gemm and streamed; the bf16 and tf32
+                # updates at the defaults
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
+      STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests_pdl.log" | tail -4
+      STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.*:UNetLoopParity.Implicit*' \
+        2>&1 | tee "$OUT/gpu_tests_implicit.log" | grep -vE "Host Frame" | tail -12
+      STREHL_IMPLICIT_CONV=1 timeout 240 /usr/local/cuda/bin/compute-sanitizer --print-limit 4 .devbuild/strehl_tests \
+        --gtest_brief=1 --gtest_filter='nnImplicitGpu.UNet*:nnImplicitGpu.Policy*:UNetLoopParity.Implicit*' 2>&1 \
+        | grep -vE "Host Frame" | tee "$OUT/sanitizer_implicit.log" | tail -8
+      time_critical_path "STREHL_PDL=0" --set control.unet_conv=gemm --set control.unet_math=bf16
+      time_critical_path "STREHL_PDL=0" --set control.unet_conv=streamed
+      for m in fp32 bf16; do
+        time_critical_path "STREHL_PDL=0 STREHL_IMPLICIT_CONV=1" --set control.unet_conv=implicit --set control.unet_math=$m
+      done
+      for m in bf16 tf32; do
+        .devbuild/strehl bench sac --set sac.math=$m --runs 100 --warmup 10 --frames 10 2>&1 | grep -E "switches|SAC update|frame" \
+          | sed "s/^/[$m, defaults] /" | tee -a "$OUT/bench_sac.log"
+      done ;;
     implicit-check)  # the shortest check of the implicit convolution (about 3 min): its GPU cases, then the critical path
                      # (gemm; implicit U-Net; implicit U-Net and policy, fp32 and bf16) in one call
       export STREHL_CACHE="$PWD/.devstate/cache"

@@ -221,8 +221,13 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
   for (const Operands& o : cases)
     for (bool bf16 : {false, true}) {
       if (bf16 && o.layer.kind == ImplicitKind::same) continue;  // fp32 only
-      const auto once = implicit_output(*gpu, o, bf16);
-      EXPECT_LT(relative_l2(once, implicit_output(*cpu, o, bf16)), 1e-5) << name(o, bf16);
+      const auto once = implicit_output(*gpu, o, bf16), on_cpu = implicit_output(*cpu, o, bf16);
+      // (on failure: where, and the GPU against the layer itself and in one chunk, to tell the kernel's
+      // fault from the input's bf16 rounding)
+      EXPECT_LT(relative_l2(once, on_cpu), 1e-5)
+          << name(o, bf16) << strehl::testing::worst_difference(once, on_cpu) << "; GPU vs the layer "
+          << relative_l2(once, layer_output(o, bf16)) << "; in one chunk, GPU vs CPU "
+          << relative_l2(implicit_output(*gpu, o, bf16, 1), implicit_output(*cpu, o, bf16, 1));
       EXPECT_EQ(implicit_output(*gpu, o, bf16, 0, 3), once) << name(o, bf16) << ": three forwards, the same bits";
     }
 }

@@ -81,4 +81,19 @@ inline double relative_l2(const std::vector<float>& a, const std::vector<float>&
   return den > 0 ? std::sqrt(num / den) : std::sqrt(num);
 }
 
+// Where a and ref differ most, and how many elements differ by more than `over`: for failure messages.
+inline std::string worst_difference(const std::vector<float>& a, const std::vector<float>& ref, double over = 1e-3) {
+  size_t worst = 0, count = 0;
+  double largest = -1;
+  for (size_t i = 0; i < ref.size() && i < a.size(); ++i) {
+    const double d = std::fabs(double(a[i]) - double(ref[i]));
+    if (d > largest) largest = d, worst = i;
+    if (d > over) ++count;
+  }
+  if (largest < 0) return "; nothing to compare";
+  return "; largest difference " + std::to_string(largest) + " at element " + std::to_string(worst) + " (" +
+         std::to_string(a[worst]) + " vs " + std::to_string(ref[worst]) + "), " + std::to_string(count) + " of " +
+         std::to_string(ref.size()) + " elements differ by more than " + std::to_string(over);
+}
+
 }  // namespace strehl::testing
