@@ -166,9 +166,11 @@ struct UNetConfigSection {
   int early_stop = 20;          // epochs without improvement before stopping
   int max_epochs = 1000;
   std::string math = "fp32";   // training convolutions: strict fp32, or tf32 tensor cores (GPU)
-  // How the GPU runs the training convolutions: cuDNN (deterministic algorithms), or gemm: im2col +
-  // cuBLAS GEMMs forward and backward, the CPU's formulation (in `math`). Not yet timed on a GPU.
-  std::string conv = "cudnn";
+  // How the GPU runs the training convolutions: gemm (the default): im2col + cuBLAS GEMMs forward and
+  // backward, the CPU's formulation (in `math`); or cuDNN's deterministic algorithms. On an H100 the
+  // batch-32 step takes 4.21 ms by gemm, 11.26 ms by cuDNN, 7.82 ms in PyTorch (strict fp32, the
+  // twenty-ninth session; profiling/results/nn_h100.md).
+  std::string conv = "gemm";
   template <class V> void visit(V& v) {
     v.field("base_width", base_width, "U-Net base width (channels of the first level)", v.range(1, 1024));
     v.field("levels", levels, "U-Net levels (the input is 2^levels px)", v.range(1, 10));

@@ -25,8 +25,10 @@ inline constexpr EnvSwitch kDirectConvolution{"STREHL_DIRECT_CONV", false};
 inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
 
 // the SAC heads' tap GEMMs on TF32 tensor cores with sac.math tf32 or bf16, instead of strict fp32
-// (nn/tap_convolution.h; 2.0 ms of the bf16 update ran on FFMA kernels, H200 ncu). Not yet timed: off.
-inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", false};
+// (nn/tap_convolution.h; 2.0 ms of the bf16 update ran on FFMA kernels, H200 ncu). On since the
+// twenty-ninth session's H100 call: its parity cases pass, the bf16 update 6.90 -> 6.70 ms, the tf32
+// one 9.85 -> 9.66 ms (profiling/results/sac_speed.md section 14). Strict fp32 never uses it.
+inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", true};
 
 // our kernels as programmatic dependent launches (kernels/dependent_launch.h): each may be scheduled
 // while the one before it drains. Not yet timed: off.
