@@ -37,7 +37,7 @@ class Buffer {
  public:
   Buffer() = default;
   Buffer(const Context& ctx, Shape shape) : ctx_(&ctx), shape_(std::move(shape)) {
-    data_ = static_cast<T*>(ctx.allocate(bytes()));
+    data_ = static_cast<T*>(ctx.allocate(static_cast<std::size_t>(shape_.count()) * sizeof(T)));  // (size() is 0 until then)
   }
   static Buffer zeros(const Context& ctx, Shape shape) {
     Buffer b(ctx, std::move(shape));
