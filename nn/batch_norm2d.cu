@@ -76,7 +76,9 @@ void eval_forward(const Context& ctx, Dims d, const float* x, const float* gamma
   const float eps = float(BatchNorm2d::kEpsilon);
   for_each(ctx, d.count(), [=] STREHL_HD(int64_t i) {
     int c = int(i / plane % channels);
-    y[i] = (x[i] - running_mean[c]) / sqrtf(running_var[c] + eps) * gamma[c] + beta[c];
+    // one explicit fused multiply-add: nvcc would contract `* gamma + beta` and the host compiler not
+    // (the same bits on both, as ChannelTransform's)
+    y[i] = fmaf((x[i] - running_mean[c]) / sqrtf(running_var[c] + eps), gamma[c], beta[c]);
   });
 }
 

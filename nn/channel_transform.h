@@ -32,7 +32,10 @@ struct ChannelTransform {
   bool is_identity() const { return !mean && !bias && op == PointwiseOp::identity; }
 
   STREHL_TRANSFORM_HD float operator()(int c, float v) const {
-    if (mean) v = (v - mean[c]) / sqrtf(var[c] + eps) * gamma[c] + beta[c];
+    // The multiply-add fused explicitly, so that CPU and GPU give the same bits: nvcc contracts
+    // `* gamma + beta` into an FMA and the host compiler does not, and a one-ulp difference here became
+    // a bf16 rounding step of the implicit convolution's inputs (1e-4 on an H100, nnImplicitGpu).
+    if (mean) v = fmaf((v - mean[c]) / sqrtf(var[c] + eps), gamma[c], beta[c]);
     if (bias) v += bias[c];
     switch (op) {
       case PointwiseOp::identity: return v;

@@ -57,11 +57,14 @@ Transforms transforms(const float* mean, const float* var, const float* gamma, c
 float round_bf16(float v) { return from_bfloat16(to_bfloat16(v)); }
 
 // The implicit convolution on ctx.
-std::vector<float> implicit_output(const Context& ctx, const Operands& o, bool bf16, int sm_count = 0, int repeats = 1) {
+// (plain_inputs: the sources read without their transforms, to tell a transform's rounding from the sums')
+std::vector<float> implicit_output(const Context& ctx, const Operands& o, bool bf16, int sm_count = 0, int repeats = 1,
+                                   bool plain_inputs = false) {
   auto upload = [&](const std::vector<float>& v) { return Buffer<float>::from_host(ctx, {int64_t(v.size())}, v); };
   auto w = upload(o.weight), a = upload(o.a), b = upload(o.b), mean = upload(o.mean), var = upload(o.var),
        gamma = upload(o.gamma), beta = upload(o.beta), bias = upload(o.bias);
-  const Transforms t = transforms(mean.data(), var.data(), gamma.data(), beta.data(), bias.data());
+  Transforms t = transforms(mean.data(), var.data(), gamma.data(), beta.data(), bias.data());
+  if (plain_inputs) t.ta = t.tb = ChannelTransform{};
   ImplicitConvolution conv(o.layer);
   conv.prepare(ctx, w.data(), bf16, sm_count);
   const int out_pixels = o.layer.out_size() * o.layer.out_size();
@@ -227,7 +230,10 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
       EXPECT_LT(relative_l2(once, on_cpu), 1e-5)
           << name(o, bf16) << strehl::testing::worst_difference(once, on_cpu) << "; GPU vs the layer "
           << relative_l2(once, layer_output(o, bf16)) << "; in one chunk, GPU vs CPU "
-          << relative_l2(implicit_output(*gpu, o, bf16, 1), implicit_output(*cpu, o, bf16, 1));
+          << relative_l2(implicit_output(*gpu, o, bf16, 1), implicit_output(*cpu, o, bf16, 1))
+          << "; without the input transforms, GPU vs CPU "
+          << relative_l2(implicit_output(*gpu, o, bf16, 0, 1, true), implicit_output(*cpu, o, bf16, 0, 1, true))
+          << "; the same case in fp32, GPU vs CPU " << relative_l2(implicit_output(*gpu, o, false), implicit_output(*cpu, o, false));
       EXPECT_EQ(implicit_output(*gpu, o, bf16, 0, 3), once) << name(o, bf16) << ": three forwards, the same bits";
     }
 }
