@@ -137,7 +137,10 @@ TEST(nnTrainUNet, CommandLineTrainsAndKeepsTheBestCheckpoint) {
 TEST(nnTrainUNet, TrainingNetworkTakesTheMathAndTheConvolutions) {
   UNetConfigSection u;
   nn::UNetConfig net = unet_training_config(u);
-  EXPECT_TRUE(!net.gemm && !net.tf32 && net.in_channels == 4 && net.base_width == 64 && net.levels == 6);
+  EXPECT_TRUE(net.gemm && !net.tf32 && net.in_channels == 4 && net.base_width == 64 && net.levels == 6)
+      << "the default: strict fp32 on cuBLAS GEMMs";
+  u.conv = "cudnn";
+  EXPECT_FALSE(unet_training_config(u).gemm) << "unet.conv: cudnn";
   u.base_width = 8, u.levels = 5, u.math = "tf32", u.conv = "gemm";
   net = unet_training_config(u, 3);
   EXPECT_TRUE(net.gemm && net.tf32 && !net.bf16 && !net.streamed && !net.implicit);
