@@ -99,14 +99,19 @@ for step in $steps; do
     bf16-cost)  # sac.math bf16 against tf32 in closed loop on experiment 4's headline protocol (M 9, r0 0.12, U-Net +
                 # linear z, 12k frames, SEEDS agents each, the same seeds): about 6 min with the U-Net of an earlier
                 # rl-m9 on this warm machine, 3.5 min more without. (Linear z in 8k frames did not learn: rl_exp4_h100.md.)
-      for m in tf32 bf16; do
+                # COST_MATHS="tf32" then COST_MATHS="bf16" splits it over two calls on one warm machine (the runs stay
+                # in .devstate; the table is made once both are there).
+      for m in ${COST_MATHS:-tf32 bf16}; do
         SEEDS=${SEEDS:-2} SAC_MATH=$m UNET_DIR="$PWD/.devstate/unet-m9" STREHL_CACHE="$PWD/.devstate/cache" \
-          bash profiling/rl_experiments.sh .devbuild/strehl "$OUT/bf16cost/$m" 9 12 ${RL_FRAMES:-12000} ${RL_EXPLORE:-6000} \
+          bash profiling/rl_experiments.sh .devbuild/strehl ".devstate/bf16cost/$m" 9 12 ${RL_FRAMES:-12000} ${RL_EXPLORE:-6000} \
           | grep -E "^train-rl|frame ${RL_FRAMES:-12000}:"
-        rm -rf "$OUT/bf16cost/$m"/*/agents
+        rm -rf ".devstate/bf16cost/$m"/*/agents
       done
-      python3 profiling/rl_table.py "TF32=$OUT/bf16cost/tf32/m9_r12/metrics.csv" "bf16=$OUT/bf16cost/bf16/m9_r12/metrics.csv" \
-        | tee "$OUT/bf16cost/table.md" ;;
+      if [ -f .devstate/bf16cost/tf32/m9_r12/metrics.csv ] && [ -f .devstate/bf16cost/bf16/m9_r12/metrics.csv ]; then
+        python3 profiling/rl_table.py "TF32=.devstate/bf16cost/tf32/m9_r12/metrics.csv" \
+          "bf16=.devstate/bf16cost/bf16/m9_r12/metrics.csv" | tee .devstate/bf16cost/table.md
+      fi
+      tar czf "$OUT/bf16cost.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate bf16cost ;;
     rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh), one r0 at a time; the U-Net stays in
                   # .devstate for later calls. The archive is rewritten after each r0, so a call that runs out of time
                   # still brings back the cases it finished. With CHUNK_FRAMES (e.g. the paper's 60k frames of 3 seeds,
