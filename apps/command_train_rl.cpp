@@ -7,12 +7,14 @@
 // checkpoints of every agent (agents/agent_<a>.safetensors) after every window, with the frame they
 // hold in agents/progress.json; at the end learning_curves.png (profiling/plots/rl_curves.py).
 // --resume DIR goes on from DIR's last checkpoint (SacTraining::resume_at: the frame count, the
-// schedule, the turbulence and the noise continue; the replay rings and the loop's state start
-// afresh) up to the run's frames, into a new --out; --evaluate DIR runs trained policies
+// schedule, the turbulence and the noise continue; the loop's state starts afresh, and the replay
+// rings too unless DIR was written with --save-replay: rl/replay_checkpoint.h) up to the run's frames,
+// into a new --out; --evaluate DIR runs trained policies
 // deterministically with no updates. sac.change.* (experiment 7) changes the wind or r0 of every
 // environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
 // A agents that start from scratch at the change (role "scratch", agents/scratch_<a>.safetensors);
 // a window always ends at the change, and the column `phase` says before / after (none: no change).
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -24,6 +26,7 @@
 #include "apps/plot_script.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/progress.h"
+#include "rl/replay_checkpoint.h"
 #include "rl/sac_training.h"
 
 namespace strehl::cli {
@@ -36,6 +39,7 @@ struct TrainRlOptions {
   int seeds = 1;
   int frames = 0;
   bool baseline = false;
+  bool save_replay = false;
   std::string resume, evaluate;
 };
 
@@ -86,6 +90,7 @@ void run_train_rl(const TrainRlOptions& o) {
   SystemConfig& config = s.config;
   const Context& ctx = *s.context;
   STREHL_REQUIRE(o.resume.empty() || o.evaluate.empty(), "--resume and --evaluate exclude each other");
+  STREHL_REQUIRE(!o.save_replay || o.evaluate.empty(), "--save-replay and --evaluate exclude each other (an evaluation keeps no replay)");
   if (o.frames > 0) config.sac.frames = o.frames;
   const int64_t start = o.resume.empty() ? 0 : checkpoint_frame(o.resume);
   STREHL_REQUIRE(start < config.sac.frames, "--resume ", o.resume, ": its checkpoints hold frame ", start,
@@ -119,11 +124,13 @@ void run_train_rl(const TrainRlOptions& o) {
   for (int a = 0; a < o.seeds && !load_dir.empty(); ++a) training.agent(a).load(agent_file(load_dir + "/agents", a));
   const int64_t change_frame = training.change_frame();  // 0: no change
   const bool scratch = training.scratch_agents() > 0;
+  std::string replay_resumed;
   if (start > 0) {
     for (int a = 0; a < training.scratch_agents() && start > change_frame; ++a)
       training.scratch_agent(a).load(o.resume + "/agents/scratch_" + std::to_string(a) + ".safetensors");
+    replay_resumed = restore_replay_checkpoint(training, o.resume + "/agents", start);
     std::cerr << "strehl: resuming " << o.resume << " at frame " << start << " (skipping the environments " << start
-              << " frames on; the replay rings start empty)\n";
+              << " frames on; " << replay_resumed << ")\n";
     training.resume_at(start);
   }
 
@@ -133,6 +140,7 @@ void run_train_rl(const TrainRlOptions& o) {
       .set("baseline", o.baseline ? "env A + a: the integrator alone on agent a's seed" : "none")
       .set("mode", spec.evaluate ? "evaluate " + o.evaluate
                                  : (o.resume.empty() ? "train" : "resume " + o.resume + " at frame " + std::to_string(start)))
+      .set("replay", o.resume.empty() ? std::string(spec.evaluate ? "none (evaluation)" : "from empty rings") : replay_resumed)
       .set("first_frame", (long long)(start + 1))
       .set("controller", config.control.controller)
       .set("valid_actuators", env.hddm().actuator_count())
@@ -216,6 +224,13 @@ void run_train_rl(const TrainRlOptions& o) {
     progress.update(f - start, extra);
   }
   progress.finish();
+  if (o.save_replay) {
+    const auto begin = std::chrono::steady_clock::now();
+    const int64_t bytes = save_replay_checkpoint(training, checkpoints, frames);
+    const std::chrono::duration<double> took = std::chrono::steady_clock::now() - begin;
+    std::cerr << "strehl: wrote the replay rings (" << training.replay_size() << " transitions per agent, "
+              << double(bytes) / 1e9 << " GB) to " << checkpoints << " in " << took.count() << " s\n";
+  }
   // The curves of this run (a resumed one: its own frames; merge_resumed_metrics.py joins the parts).
   const std::string title = config.name + (spec.evaluate ? ", evaluation" : "") + ", r0 " + csv_value(config.atmosphere.r0_m) +
                             " m, M " + csv_value(config.wfs.magnitude);
@@ -225,7 +240,7 @@ void run_train_rl(const TrainRlOptions& o) {
             << (start > 0 ? "frames " + std::to_string(start + 1) + "-" + std::to_string(frames)
                           : std::to_string(frames) + " frames")
             << "; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/progress.json")
-            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (plotted ? ", learning_curves.png" : "") << " to "
+            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (o.save_replay ? ", agents/replay_<a>.npy, agents/replay.json" : "") << (plotted ? ", learning_curves.png" : "") << " to "
             << o.common.out << "\n";
 }
 
@@ -241,6 +256,8 @@ void register_train_rl(CLI::App& app) {
   cmd->add_option("--frames", o->frames, "frames (default sac.frames)")->check(CLI::PositiveNumber);
   cmd->add_flag("--baseline", o->baseline, "also step the integrator alone on the same seeds");
   cmd->add_option("--resume", o->resume, "a train-rl folder: go on from its last checkpoint up to the run's frames (new --out)");
+  cmd->add_flag("--save-replay", o->save_replay,
+               "at the end, also write the replay rings (7 GB an agent at 50k transitions) for an exact --resume");
   cmd->add_option("--evaluate", o->evaluate, "a train-rl folder: run its agents deterministically, no updates");
   cmd->callback([o] { run_train_rl(*o); });
 }

@@ -10,7 +10,9 @@
 # (fp32, the default; tf32 halves the update: PyTorch's cuDNN convolutions allow TF32 by default too),
 # CHUNK_FRAMES (0: each case in one train-rl run; N: in parts of N frames, each going on from the last
 # checkpoint with --resume into OUT_DIR/mM_rR/part_<end frame>, metrics.csv merged after each part; run
-# again after a cut (a device call's time limit), it goes on from the last checkpoint it finds).
+# again after a cut (a device call's time limit), it goes on from the last checkpoint it finds). Each
+# part ends with --save-replay, so the next one samples the same replay as an uninterrupted run would
+# (up to 7 GB an agent; only the last part's rings are kept on disk).
 set -euo pipefail
 BIN=$1
 OUT=$2
@@ -52,8 +54,9 @@ run_case() {
     [ -n "$last" ] && at=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame'])" "$last/agents/progress.json")
     [ "$at" -ge "$FRAMES" ] && break
     local end=$((at + CHUNK_FRAMES < FRAMES ? at + CHUNK_FRAMES : FRAMES))
-    "$BIN" train-rl "$@" --frames "$end" ${last:+--resume "$last"} --out "$dir/part_$(printf %06d "$end")" 2>&1 | quiet \
-      | tee -a "$log"
+    "$BIN" train-rl "$@" --frames "$end" --save-replay ${last:+--resume "$last"} --out "$dir/part_$(printf %06d "$end")" \
+      2>&1 | quiet | tee -a "$log"
+    [ -n "$last" ] && [ -f "$dir/part_$(printf %06d "$end")/agents/replay.json" ] && rm -f "$last"/agents/*replay_*.npy
     python3 profiling/merge_resumed_metrics.py $(ls -d "$dir"/part_* | sort) > "$dir/metrics.csv"
   done
 }

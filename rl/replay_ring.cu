@@ -1,5 +1,8 @@
 #include "rl/replay_ring.h"
 
+#include <algorithm>
+
+#include "engine/core/npy.h"
 #include "kernels/counter.h"
 #include "kernels/launch.h"
 #include "kernels/random.h"
@@ -53,6 +56,51 @@ void ReplayRing::sample_with(int batch, uint64_t step, const uint64_t* step_on_d
 void ReplayRing::reset() {
   device_pushes_.fill_zero();
   pushes_ = 0;
+}
+
+namespace {
+constexpr int64_t kReplayIoFloats = int64_t(8) << 20;  // 32 MB through the host at a time
+}
+
+void ReplayRing::save_env(int e, const std::string& path) const {
+  STREHL_REQUIRE(e >= 0 && e < envs_, "replay ring: env ", e, " of ", envs_);
+  const int64_t T = transition_floats(), total = size() * T;
+  NpyFloatWriter out(path, {size(), T});
+  std::vector<float> piece(size_t(std::min(total, kReplayIoFloats)));
+  const float* env_slots = storage_.data() + int64_t(e) * capacity_ * T;
+  for (int64_t done = 0; done < total;) {
+    const int64_t n = std::min(total - done, kReplayIoFloats);
+    ctx_.copy_to_host(piece.data(), env_slots + done, size_t(n) * sizeof(float));
+    out.append(piece.data(), n);
+    done += n;
+  }
+  out.close();
+}
+
+void ReplayRing::restore(const std::vector<std::string>& paths, int64_t pushes) {
+  STREHL_REQUIRE(int(paths.size()) == envs_, "replay ring: ", paths.size(), " files for ", envs_, " envs");
+  STREHL_REQUIRE(pushes >= 0, "replay ring: restoring ", pushes, " pushes");
+  const int64_t T = transition_floats(), rows = std::min(pushes, capacity_), total = rows * T;
+  std::vector<float> piece(size_t(std::min(total, kReplayIoFloats)));
+  for (int e = 0; e < envs_; ++e) {
+    NpyFloatReader in(paths[e]);
+    const std::vector<int64_t> expected{rows, T};
+    STREHL_REQUIRE(in.shape() == expected, "replay ring: ", paths[e], " holds ",
+                   in.shape().size() == 2 ? std::to_string(in.shape()[0]) + " x " + std::to_string(in.shape()[1])
+                                          : std::string("an array of another rank"),
+                   " floats, expected ", rows, " transitions (", pushes, " pushes, capacity ", capacity_, ") x ", T,
+                   " floats (another sac.replay, grid or state?)");
+    float* env_slots = storage_.data() + int64_t(e) * capacity_ * T;
+    for (int64_t done = 0; done < total;) {
+      const int64_t n = std::min(total - done, kReplayIoFloats);
+      in.read(piece.data(), n);
+      ctx_.copy_to_device(env_slots + done, piece.data(), size_t(n) * sizeof(float));
+      done += n;
+    }
+  }
+  const uint64_t count = uint64_t(pushes);
+  ctx_.copy_to_device(device_pushes_.data(), &count, sizeof(count));
+  pushes_ = pushes;
 }
 
 // One thread per float of the E transitions: 141 KB per env at G = 40, written once.

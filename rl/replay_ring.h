@@ -9,6 +9,7 @@
 // counter can be captured in a CUDA graph; the host keeps its own count for size().
 #pragma once
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "engine/core/buffer.h"
@@ -35,6 +36,13 @@ class ReplayRing {
   // Empties the ring (changed conditions): size 0, the next push writes slot 0. The data stays but is
   // never sampled again.
   void reset();
+  // Env e's written slots, in slot order, as one float32 .npy of shape size() x transition_floats(),
+  // streamed through the host in pieces (a full ring is 7 GB an agent on the paper system).
+  void save_env(int e, const std::string& path) const;
+  // The inverse, for every env at once: paths[e] holds env e's slots as save_env() wrote them after
+  // `pushes` pushes; the ring then samples and pushes exactly as the saved one would. A file of
+  // another shape (capacity, grid, an older push count) is refused, naming the file.
+  void restore(const std::vector<std::string>& paths, int64_t pushes);
 
   int envs() const { return envs_; }
   int64_t capacity() const { return capacity_; }

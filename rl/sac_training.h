@@ -87,8 +87,9 @@ class SacTraining {
   // scratch agents) the caller has loaded. The frame count, and with it the schedule (exploration,
   // updates, the change, replay sampling), goes on from there; the environments skip that many frames,
   // so the turbulence and the WFS noise are the uninterrupted run's (the change applied at its frame).
-  // Not kept across a resume: the replay rings (they fill again; updates wait for a batch), the
-  // loop's commands and the state histories (the loop closes again from flat mirrors).
+  // Not kept across a resume: the loop's commands and the state histories (the loop closes again
+  // from flat mirrors), and the replay rings unless the caller restores them (rl/replay_checkpoint.h;
+  // empty rings fill again, and the updates wait for a batch).
   void resume_at(int64_t frame);
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();
@@ -104,6 +105,8 @@ class SacTraining {
   SacAgent& scratch_agent(int a) { return *scratch_->agents[a]; }
   int scratch_agents() const { return scratch_ ? int(scratch_->agents.size()) : 0; }
   int64_t replay_size() const { return learners_->ring.size(); }  // transitions per agent
+  ReplayRing& replay() { return learners_->ring; }                  // the agents' rings, env-major
+  ReplayRing* scratch_replay() { return scratch_ ? &scratch_->ring : nullptr; }
   int64_t scratch_replay_size() const { return scratch_ ? scratch_->ring.size() : 0; }
   Integrator& integrator() { return integrator_; }
   const SacTrainingSpec& spec() const { return spec_; }

@@ -285,6 +285,49 @@ TEST_F(IoNpy, ErrorsNameTheFileAndTheProblem) {
   expect_error([&] { write_npy(unwritable, v.data(), {12}); }, {unwritable, "cannot open for writing"});
 }
 
+// The streamed writer gives the bytes write_npy gives; the streamed reader reads them back in other
+// pieces; a short or long stream and a non-float32 file are errors that name the file.
+TEST_F(IoNpy, StreamedFloatsRoundTripAndCheckTheirCount) {
+  std::vector<float> v(30);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = 0.5f * float(i) - 4.f;
+  write_npy(file("whole.npy"), v.data(), {5, 6});
+  NpyFloatWriter out(file("streamed.npy"), {5, 6});
+  out.append(v.data(), 7);
+  out.append(v.data() + 7, 0);
+  out.append(v.data() + 7, 23);
+  out.close();
+  EXPECT_EQ(read_bytes(file("streamed.npy")), read_bytes(file("whole.npy")));
+  NpyFloatReader in(file("streamed.npy"));
+  EXPECT_EQ(in.shape(), (std::vector<int64_t>{5, 6}));
+  std::vector<float> back(30);
+  in.read(back.data(), 11);
+  in.read(back.data() + 11, 19);
+  EXPECT_EQ(back, v);
+  expect_error([&] { in.read(back.data(), 1); }, {file("streamed.npy"), "reading 31 values of an array of 30"});
+
+  const std::string short_path = file("short.npy");
+  expect_error(
+      [&] {
+        NpyFloatWriter w(short_path, {5, 6});
+        w.append(v.data(), 29);
+        w.close();
+      },
+      {short_path, "29 of the array's 30 values"});
+  expect_error(
+      [&] {
+        NpyFloatWriter w(short_path, {2});
+        w.append(v.data(), 3);
+      },
+      {short_path, "3 values appended to an array of 2"});
+  const std::vector<int32_t> ints = {1, 2};
+  write_npy(file("ints.npy"), ints.data(), {2});
+  expect_error([&] { NpyFloatReader r(file("ints.npy")); }, {file("ints.npy"), "dtype '<i4', expected <f4"});
+  const std::string cut = file("cut.npy");
+  write_bytes(cut, read_bytes(file("whole.npy")).substr(0, 128 + 4 * 20));
+  NpyFloatReader partial(cut);
+  expect_error([&] { partial.read(back.data(), 30); }, {cut, "truncated data", "ends after 80"});
+}
+
 // --- FITS ---
 
 using IoFits = IoTest;

@@ -6,6 +6,7 @@
 #include <set>
 
 #include "engine/core/error.h"
+#include "engine/core/npy.h"
 #include "kernels/random.h"
 #include "rl/delayed_transition.h"
 #include "rl/replay_ring.h"
@@ -107,6 +108,58 @@ TEST(ReplayRing, SizeCountsPushesAndWrapsAtCapacity) {
   EXPECT_EQ(seen, (std::set<int64_t>{0, 1, 2}));
 }
 
+// A ring saved after wrapping (7 pushes into 5 slots) on `saving` and restored into a new one on
+// `restoring` samples the same draws and, pushed on, overwrites the same slot as the original; a
+// file of another shape (the capacity or an older push count) is refused, naming the file.
+void expect_save_and_restore_continue_the_ring(const Context& saving, const Context& restoring, const std::string& name) {
+  const int envs = 2, batch = 16;
+  const std::string dir = ::testing::TempDir();
+  ReplayRing ring(saving, consecutive_seeds(3, envs), 5, kPx);
+  std::vector<int> slot_holds(5, -1);
+  for (int t = 0; t < 7; ++t) push(saving, ring, t, slot_holds);
+  std::vector<std::string> paths;
+  for (int e = 0; e < envs; ++e) {
+    paths.push_back(dir + "/" + name + "_replay_" + std::to_string(e) + ".npy");
+    ring.save_env(e, paths[e]);
+  }
+  const NpyArray saved = read_npy(paths[1]);
+  EXPECT_EQ(saved.shape, (std::vector<int64_t>{5, ring.transition_floats()}));
+  EXPECT_EQ(saved.data[0], code(1, 5, 0, 0));  // slot 0 holds transition 5 after the wrap
+
+  ReplayRing restored(restoring, consecutive_seeds(3, envs), 5, kPx);
+  restored.restore(paths, ring.pushes());
+  EXPECT_EQ(restored.pushes(), 7);
+  EXPECT_EQ(restored.size(), 5);
+  auto same_draws = [&](uint64_t step) {
+    const Sample a = sample(saving, ring, batch, step), b = sample(restoring, restored, batch, step);
+    EXPECT_EQ(a.slots, b.slots) << "step " << step;
+    EXPECT_EQ(a.states, b.states) << "step " << step;
+    EXPECT_EQ(a.next_states, b.next_states) << "step " << step;
+    EXPECT_EQ(a.actions, b.actions) << "step " << step;
+    EXPECT_EQ(a.rewards, b.rewards) << "step " << step;
+  };
+  same_draws(11);
+  std::vector<int> ignored(5, -1);
+  push(saving, ring, 7, slot_holds);  // both write slot 2
+  push(restoring, restored, 7, ignored);
+  same_draws(12);
+  expect_gathered_from_slots(sample(restoring, restored, batch, 13), envs, batch, slot_holds);
+
+  ReplayRing larger(restoring, consecutive_seeds(3, envs), 6, kPx);
+  try {
+    larger.restore(paths, 7);  // 6 rows expected, the files hold 5
+    ADD_FAILURE() << "a file of another shape was restored";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(paths[0]), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("expected 6 transitions"), std::string::npos) << e.what();
+  }
+}
+
+TEST(ReplayRing, SaveAndRestoreContinueTheRingExactly) {
+  auto ctx = testing::cpu_context();
+  expect_save_and_restore_continue_the_ring(*ctx, *ctx, "cpu");
+}
+
 TEST(ReplayRing, SamplesOnlyWrittenSlotsAndCoversThemEvenly) {
   auto ctx = testing::cpu_context();
   const int envs = 2, batch = 30;
@@ -201,6 +254,14 @@ TEST(ReplayRing, RejectsBadArguments) {
   std::vector<int> holds(4, -1);
   push(*ctx, ring, 0, holds);
   EXPECT_THROW(sample(*ctx, ring, 0, 0), Error);
+}
+
+// On the GPU, and across devices: a ring saved on the GPU goes on on the CPU, draw for draw.
+TEST(ReplayRingParity, GpuSaveAndRestoreContinueTheRing) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  expect_save_and_restore_continue_the_ring(*gpu, *gpu, "gpu");
+  expect_save_and_restore_continue_the_ring(*gpu, *cpu, "gpu_to_cpu");
 }
 
 TEST(ReplayRingParity, GpuMatchesCpu) {

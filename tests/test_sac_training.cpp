@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "engine/control/closed_loop.h"
+#include "engine/core/npy.h"
 #include "rl/sac_action.h"
 #include "rl/sac_training.h"
 #include "tests/test_inputs.h"
@@ -414,6 +415,51 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
   auto done = testing::run_strehl("train-rl " + small + "--frames 40 --resume " + out + "/first --out " + out + "/third");
   EXPECT_NE(done.code, 0);
   EXPECT_NE(done.output.find("nothing is left to train"), std::string::npos) << done.output;
+}
+
+// --save-replay writes the rings at the run's end (replay_<a>.npy, replay.json), and --resume from
+// there samples them: the first resumed window updates on every frame, where a resume from a run
+// without them waits for the emptied ring to hold a batch. Another sac.replay, and --save-replay with
+// --evaluate, are refused.
+TEST(SacTraining, ResumeFromASavedReplayUpdatesAtOnce) {
+  const std::string out = ::testing::TempDir() + "/strehl_train_rl_replay";
+  const std::string small = small_train_rl_arguments(out, "--set sac.hidden=4 --seeds 2 ");
+  for (const char* save : {"--save-replay ", ""}) {
+    auto first = testing::run_strehl("train-rl " + small + save + "--frames 40 --out " + out + (*save ? "/saved" : "/unsaved"));
+    ASSERT_EQ(first.code, 0) << first.output;
+  }
+  const std::string info = testing::read_text(out + "/saved/agents/replay.json");
+  EXPECT_NE(info.find("\"frame\": 40"), std::string::npos) << info;
+  EXPECT_NE(info.find("\"capacity\": 64"), std::string::npos) << info;
+  const NpyArray ring = read_npy(out + "/saved/agents/replay_1.npy");
+  ASSERT_EQ(ring.shape.size(), 2u);
+  EXPECT_GE(ring.shape[0], 36);  // a transition a frame from the third one on (delayed assignment)
+  EXPECT_LE(ring.shape[0], 40);
+  EXPECT_FALSE(std::filesystem::exists(out + "/unsaved/agents/replay.json"));
+
+  std::map<std::string, std::string> first_updates;  // saved / unsaved -> updates in window 41-60
+  for (const char* from : {"saved", "unsaved"}) {
+    auto resumed = testing::run_strehl("train-rl " + small + "--frames 60 --resume " + out + "/" + from + " --out " + out +
+                                       "/resumed_" + from);
+    ASSERT_EQ(resumed.code, 0) << resumed.output;
+    const bool saved = std::string(from) == "saved";
+    EXPECT_NE(resumed.output.find(saved ? "replay rings restored" : "replay rings start empty"), std::string::npos)
+        << resumed.output;
+    EXPECT_NE(testing::read_text(out + "/resumed_" + from + "/meta.json").find(saved ? "restored" : "start empty"),
+              std::string::npos);
+    first_updates[from] = read_metrics(out + "/resumed_" + from + "/metrics.csv").at(0)["updates"];
+  }
+  EXPECT_EQ(first_updates["saved"], "20");
+  EXPECT_LT(std::stoi(first_updates["unsaved"]), 20);
+
+  auto other = testing::run_strehl("train-rl " + small + "--set sac.replay=32 --frames 60 --resume " + out +
+                                   "/saved --out " + out + "/other");
+  EXPECT_NE(other.code, 0);
+  EXPECT_NE(other.output.find("capacity 64, this run's sac.replay is 32"), std::string::npos) << other.output;
+  auto evaluate = testing::run_strehl("train-rl " + small + "--save-replay --frames 20 --evaluate " + out + "/saved --out " +
+                                      out + "/evaluated");
+  EXPECT_NE(evaluate.code, 0);
+  EXPECT_NE(evaluate.output.find("--save-replay and --evaluate exclude each other"), std::string::npos) << evaluate.output;
 }
 
 // The learning test of issue 5: on the small system the agent, trained 2000 frames with sampled

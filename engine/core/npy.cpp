@@ -41,9 +41,8 @@ std::string shape_tuple(const std::vector<int64_t>& shape) {
   return s + ")";
 }
 
-void write_raw(const std::string& path, const char* descr, const void* data, size_t item_size,
-               const std::vector<int64_t>& shape) {
-  const int64_t count = element_count(path, shape);
+// The 1.0 preamble and header of an array of `descr` and `shape`, padded as numpy pads.
+std::string npy_header(const std::string& path, const char* descr, const std::vector<int64_t>& shape) {
   std::string header = std::string("{'descr': '") + descr + "', 'fortran_order': False, 'shape': " +
                        shape_tuple(shape) + ", }";
   // numpy pads so that magic + version + length + header is a multiple of 64 (aligned data).
@@ -52,15 +51,18 @@ void write_raw(const std::string& path, const char* descr, const void* data, siz
   header += '\n';
   STREHL_REQUIRE(header.size() <= 65535, "write_npy: ", path, ": header of ", header.size(),
                  " bytes does not fit format 1.0");
+  const char prelude[4] = {1, 0, static_cast<char>(header.size() & 0xff), static_cast<char>(header.size() >> 8)};
+  return std::string(kMagic, kMagicSize) + std::string(prelude, 4) + header;
+}
 
+void write_raw(const std::string& path, const char* descr, const void* data, size_t item_size,
+               const std::vector<int64_t>& shape) {
+  const int64_t count = element_count(path, shape);
+  const std::string header = npy_header(path, descr, shape);
   File f(std::fopen(path.c_str(), "wb"));
   if (!f) fail("write_npy: ", path, ": cannot open for writing (", std::strerror(errno), ")");
-  const unsigned char prelude[4] = {1, 0, static_cast<unsigned char>(header.size() & 0xff),
-                                    static_cast<unsigned char>(header.size() >> 8)};
   const size_t data_bytes = static_cast<size_t>(count) * item_size;
-  bool ok = std::fwrite(kMagic, 1, kMagicSize, f.get()) == kMagicSize &&
-            std::fwrite(prelude, 1, 4, f.get()) == 4 &&
-            std::fwrite(header.data(), 1, header.size(), f.get()) == header.size() &&
+  bool ok = std::fwrite(header.data(), 1, header.size(), f.get()) == header.size() &&
             (data_bytes == 0 || std::fwrite(data, 1, data_bytes, f.get()) == data_bytes);
   ok = (std::fclose(f.release()) == 0) && ok;
   if (!ok) fail("write_npy: ", path, ": write failed (", std::strerror(errno), ")");
@@ -247,13 +249,18 @@ void write_npy_float16(const std::string& path, const float* data, const std::ve
   write_raw(path, "<f2", half.data(), sizeof(uint16_t), shape);
 }
 
-NpyArray read_npy(const std::string& path) {
-  File f(std::fopen(path.c_str(), "rb"));
-  if (!f) fail("read_npy: ", path, ": cannot open (", std::strerror(errno), ")");
+namespace {
 
+struct NpyHeader {
+  std::string descr;
+  bool fortran_order = false;
+  std::vector<int64_t> shape;
+};
+
+// Reads the preamble and header of an open .npy file, leaving it at the first data byte.
+NpyHeader read_header(std::FILE* f, const std::string& path) {
   unsigned char prelude[kMagicSize + 2];
-  if (std::fread(prelude, 1, sizeof(prelude), f.get()) != sizeof(prelude) ||
-      std::memcmp(prelude, kMagic, kMagicSize) != 0)
+  if (std::fread(prelude, 1, sizeof(prelude), f) != sizeof(prelude) || std::memcmp(prelude, kMagic, kMagicSize) != 0)
     fail("read_npy: ", path, ": not an .npy file (no \\x93NUMPY magic)");
   const int major = prelude[kMagicSize];
   // Versions 2.0 and 3.0 differ from 1.0 only in a 4-byte header length (3.0: utf-8 header).
@@ -261,30 +268,41 @@ NpyArray read_npy(const std::string& path) {
   if (length_bytes == 0)
     fail("read_npy: ", path, ": unsupported .npy format version ", major, ".", int(prelude[kMagicSize + 1]));
   unsigned char length_le[4] = {0, 0, 0, 0};
-  if (std::fread(length_le, 1, length_bytes, f.get()) != length_bytes)
-    fail("read_npy: ", path, ": truncated header");
+  if (std::fread(length_le, 1, length_bytes, f) != length_bytes) fail("read_npy: ", path, ": truncated header");
   const size_t header_size = length_le[0] | (length_le[1] << 8) | (size_t(length_le[2]) << 16) |
                              (size_t(length_le[3]) << 24);
   if (header_size > (1u << 20)) fail("read_npy: ", path, ": implausible header length ", header_size);
-  std::string header(header_size, '\0');
-  if (std::fread(&header[0], 1, header_size, f.get()) != header_size)
+  std::string text(header_size, '\0');
+  if (std::fread(&text[0], 1, header_size, f) != header_size)
     fail("read_npy: ", path, ": truncated header (", header_size, " bytes announced)");
+  NpyHeader h;
+  HeaderParser(path, text).parse(h.descr, h.fortran_order, h.shape);
+  if (h.fortran_order) fail("read_npy: ", path, ": Fortran-order arrays are not supported (write with C order)");
+  return h;
+}
 
+int64_t checked_count(const std::string& path, const std::vector<int64_t>& shape) {
+  int64_t count = 1;
+  for (int64_t d : shape) {
+    if (d > 0 && count > (int64_t(1) << 56) / d) fail("read_npy: ", path, ": shape ", shape_tuple(shape), " is too large");
+    count *= d;
+  }
+  return count;
+}
+
+}  // namespace
+
+NpyArray read_npy(const std::string& path) {
+  File f(std::fopen(path.c_str(), "rb"));
+  if (!f) fail("read_npy: ", path, ": cannot open (", std::strerror(errno), ")");
+  const NpyHeader h = read_header(f.get(), path);
   NpyArray out;
-  bool fortran_order = false;
-  HeaderParser(path, header).parse(out.dtype, fortran_order, out.shape);
+  out.dtype = h.descr;
+  out.shape = h.shape;
   const size_t item_size = item_size_of(out.dtype);
   if (item_size == 0)
     fail("read_npy: ", path, ": unsupported dtype '", out.dtype, "' (expected <f4, <f8, <f2, <i4, <i8 or |u1)");
-  if (fortran_order)
-    fail("read_npy: ", path, ": Fortran-order arrays are not supported (write with C order)");
-
-  int64_t count = 1;
-  for (int64_t d : out.shape) {
-    if (d > 0 && count > (int64_t(1) << 56) / d)
-      fail("read_npy: ", path, ": shape ", shape_tuple(out.shape), " is too large");
-    count *= d;
-  }
+  const int64_t count = checked_count(path, out.shape);
   out.data.resize(static_cast<size_t>(count));
   const size_t data_bytes = static_cast<size_t>(count) * item_size;
   std::vector<unsigned char> bytes;
@@ -313,6 +331,63 @@ NpyArray read_npy(const std::string& path) {
       out.data[i] = half_to_float(h);
     }
   return out;
+}
+
+NpyFloatWriter::NpyFloatWriter(const std::string& path, const std::vector<int64_t>& shape)
+    : path_(path), expected_(element_count(path, shape)) {
+  const std::string header = npy_header(path, "<f4", shape);
+  file_ = std::fopen(path.c_str(), "wb");
+  if (!file_) fail("write_npy: ", path, ": cannot open for writing (", std::strerror(errno), ")");
+  if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
+    fail("write_npy: ", path, ": write failed (", std::strerror(errno), ")");
+}
+
+NpyFloatWriter::~NpyFloatWriter() {
+  if (file_) std::fclose(file_);  // an unclosed writer (an error on the way) leaves a short file
+}
+
+void NpyFloatWriter::append(const float* data, int64_t count) {
+  STREHL_REQUIRE(file_, "write_npy: ", path_, ": append after close");
+  STREHL_REQUIRE(count >= 0 && written_ + count <= expected_, "write_npy: ", path_, ": ", written_ + count,
+                 " values appended to an array of ", expected_);
+  if (count && std::fwrite(data, sizeof(float), size_t(count), file_) != size_t(count))
+    fail("write_npy: ", path_, ": write failed (", std::strerror(errno), ")");
+  written_ += count;
+}
+
+void NpyFloatWriter::close() {
+  STREHL_REQUIRE(file_, "write_npy: ", path_, ": closed twice");
+  STREHL_REQUIRE(written_ == expected_, "write_npy: ", path_, ": ", written_, " of the array's ", expected_,
+                 " values were written");
+  const bool ok = std::fclose(file_) == 0;
+  file_ = nullptr;
+  if (!ok) fail("write_npy: ", path_, ": write failed (", std::strerror(errno), ")");
+}
+
+NpyFloatReader::NpyFloatReader(const std::string& path) : path_(path) {
+  file_ = std::fopen(path.c_str(), "rb");
+  if (!file_) fail("read_npy: ", path, ": cannot open (", std::strerror(errno), ")");
+  try {
+    const NpyHeader h = read_header(file_, path);
+    if (h.descr != "<f4") fail("read_npy: ", path, ": dtype '", h.descr, "', expected <f4 (float32)");
+    shape_ = h.shape;
+    count_ = checked_count(path, shape_);
+  } catch (...) {
+    std::fclose(file_);
+    throw;
+  }
+}
+
+NpyFloatReader::~NpyFloatReader() { std::fclose(file_); }
+
+void NpyFloatReader::read(float* data, int64_t count) {
+  STREHL_REQUIRE(count >= 0 && read_ + count <= count_, "read_npy: ", path_, ": reading ", read_ + count,
+                 " values of an array of ", count_);
+  const size_t got = count ? std::fread(data, sizeof(float), size_t(count), file_) : 0;
+  if (got != size_t(count))
+    fail("read_npy: ", path_, ": truncated data: shape ", shape_tuple(shape_), " needs ", count_ * 4,
+         " bytes, the file ends after ", (read_ + int64_t(got)) * 4);
+  read_ += count;
 }
 
 }  // namespace strehl

@@ -2,6 +2,7 @@
 // every array the engine writes opens with np.load. Host-side only: callers download first.
 #pragma once
 #include <cstdint>
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,36 @@ void write_npy_float16(const std::string& path, const float* data, const std::ve
 // Reads '<f4', '<f8', '<f2', '<i4', '<i8' and '|u1' arrays in C order. Throws strehl::Error naming
 // the file and the problem: missing file, not an .npy, Fortran order, unsupported dtype, truncated data.
 NpyArray read_npy(const std::string& path);
+
+// A float32 array too large to hold in host memory at once (a replay ring of gigabytes), written or
+// read in pieces. The writer puts the header first; close() checks that exactly the announced count
+// arrived (a short file is an error, not a silent truncation). The reader takes '<f4' in C order only.
+class NpyFloatWriter {
+ public:
+  NpyFloatWriter(const std::string& path, const std::vector<int64_t>& shape);
+  ~NpyFloatWriter();
+  void append(const float* data, int64_t count);
+  void close();
+
+ private:
+  std::string path_;
+  std::FILE* file_ = nullptr;
+  int64_t expected_ = 0, written_ = 0;
+};
+
+class NpyFloatReader {
+ public:
+  explicit NpyFloatReader(const std::string& path);
+  ~NpyFloatReader();
+  const std::vector<int64_t>& shape() const { return shape_; }
+  void read(float* data, int64_t count);  // the next `count` values
+
+ private:
+  std::string path_;
+  std::FILE* file_ = nullptr;
+  std::vector<int64_t> shape_;
+  int64_t count_ = 0, read_ = 0;
+};
 
 // IEEE binary16 conversions (round to nearest even; NaN stays NaN, keeping the sign).
 uint16_t float_to_half(float value);
