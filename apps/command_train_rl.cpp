@@ -7,9 +7,9 @@
 // checkpoints of every agent (agents/agent_<a>.safetensors) after every window, with the frame they
 // hold in agents/progress.json; at the end learning_curves.png (profiling/plots/rl_curves.py).
 // --resume DIR goes on from DIR's last checkpoint (SacTraining::resume_at: the frame count, the
-// schedule, the turbulence and the noise continue; the loop's state starts afresh, and the replay
-// rings too unless DIR was written with --save-replay: rl/replay_checkpoint.h) up to the run's frames,
-// into a new --out; --evaluate DIR runs trained policies
+// schedule, the turbulence and the noise continue, the loop's commands and histories from
+// agents/loop_state.safetensors, and the replay rings from DIR's --save-replay files, else empty:
+// rl/replay_checkpoint.h) up to the run's frames, into a new --out; --evaluate DIR runs trained policies
 // deterministically with no updates. sac.change.* (experiment 7) changes the wind or r0 of every
 // environment at one frame, empties the agents' rings, and (sac.change.scratch) adds
 // A agents that start from scratch at the change (role "scratch", agents/scratch_<a>.safetensors);
@@ -128,7 +128,12 @@ void run_train_rl(const TrainRlOptions& o) {
   if (start > 0) {
     for (int a = 0; a < training.scratch_agents() && start > change_frame; ++a)
       training.scratch_agent(a).load(o.resume + "/agents/scratch_" + std::to_string(a) + ".safetensors");
-    replay_resumed = restore_replay_checkpoint(training, o.resume + "/agents", start);
+    const std::string loop_state = o.resume + "/agents/loop_state.safetensors";
+    const bool loop_restored = std::filesystem::exists(loop_state);
+    if (loop_restored) training.load_loop_state(loop_state);
+    replay_resumed = (loop_restored ? "the loop's commands and histories restored; "
+                                    : "the loop closes again from flat mirrors (no " + loop_state + "); ") +
+                     restore_replay_checkpoint(training, o.resume + "/agents", start);
     std::cerr << "strehl: resuming " << o.resume << " at frame " << start << " (skipping the environments " << start
               << " frames on; " << replay_resumed << ")\n";
     training.resume_at(start);
@@ -218,6 +223,8 @@ void run_train_rl(const TrainRlOptions& o) {
         for (int a = 0; a < o.seeds; ++a) save_atomically(training.agent(a), agent_file(checkpoints, a));
         for (int a = 0; a < training.scratch_agents() && after; ++a)
           save_atomically(training.scratch_agent(a), checkpoints + "/scratch_" + std::to_string(a) + ".safetensors");
+        training.save_loop_state(checkpoints + "/loop_state.safetensors.tmp");
+        std::filesystem::rename(checkpoints + "/loop_state.safetensors.tmp", checkpoints + "/loop_state.safetensors");
         save_progress(checkpoints, f, frames);
       }
     }
@@ -239,7 +246,8 @@ void run_train_rl(const TrainRlOptions& o) {
   std::cout << "train-rl: "
             << (start > 0 ? "frames " + std::to_string(start + 1) + "-" + std::to_string(frames)
                           : std::to_string(frames) + " frames")
-            << "; wrote metrics.csv" << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/progress.json")
+            << "; wrote metrics.csv"
+            << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/loop_state.safetensors, agents/progress.json")
             << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (o.save_replay ? ", agents/replay_<a>.npy, agents/replay.json" : "") << (plotted ? ", learning_curves.png" : "") << " to "
             << o.common.out << "\n";
 }

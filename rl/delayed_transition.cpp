@@ -15,6 +15,12 @@ DelayedTransition::DelayedTransition(const Context& ctx, int envs, int grid_px, 
   actions_ = Buffer<float>::zeros(ctx, {kSacDelayFrames, envs, map_floats_});
 }
 
+void DelayedTransition::restore_held(int held) {
+  STREHL_REQUIRE(held >= 0 && held <= kSacDelayFrames, "delayed transition: ", held, " held frames, expected 0 to ",
+                 kSacDelayFrames);
+  held_ = held;
+}
+
 bool DelayedTransition::step(ReplayRing& ring, const float* state, const float* action, const float* reward) {
   STREHL_REQUIRE(ring.envs() == envs_ && ring.state_floats() == state_floats_ && ring.map_floats() == map_floats_,
                  "delayed transition: the replay ring's shape (", ring.envs(), " envs, ", ring.state_floats(), " + ",

@@ -8,6 +8,7 @@
 #include <cstdint>
 
 #include "engine/core/buffer.h"
+#include "engine/core/carried_state.h"
 #include "rl/replay_ring.h"
 
 namespace strehl {
@@ -26,6 +27,12 @@ class DelayedTransition {
   // Forgets the held pairs (a new episode): pushes restart two frames later.
   void reset() { held_ = 0; }
   int held() const { return held_; }  // 0, 1 or 2 frames
+  // The held pairs as checkpoint arrays, and the count to restore with them (a resumed run).
+  std::vector<CarriedState> carried_state(const std::string& prefix) {
+    return {{prefix + "delayed_states", states_.data(), states_.shape().dims},
+            {prefix + "delayed_actions", actions_.data(), actions_.shape().dims}};
+  }
+  void restore_held(int held);
 
   // The held pairs (device): slot 0 = s_{k-2}, a_{k-2} once two are held, slot 1 = the later.
   const float* held_state(int slot) const { return states_.data() + slot * state_floats_ * envs_; }

@@ -12,6 +12,7 @@
 #include <cstdint>
 
 #include "engine/core/buffer.h"
+#include "engine/core/carried_state.h"
 #include "rl/sac_grid.h"
 
 namespace strehl {
@@ -36,6 +37,9 @@ class SacState {
   int64_t state_size() const { return kSacStateChannels * grid_.plane(); }  // floats per env
   // envs x 4 x (n + 2) volts, slot 0 = t-3, slot 3 = t (device).
   const float* history() const { return history_.data(); }
+  std::vector<CarriedState> carried_state(const std::string& prefix) {
+    return {{prefix + "history", history_.data(), history_.shape().dims}};
+  }
 
  private:
   const SacGrid& grid_;

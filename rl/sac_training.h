@@ -112,6 +112,13 @@ class SacTraining {
   const SacTrainingSpec& spec() const { return spec_; }
   // Empties every agent's replay ring (the scratch agents' too) and forgets the held transitions.
   void reset_replay();
+  // The loop's state beside the agents' checkpoints (rl/sac_loop_state.cpp): the integrator's
+  // commands and delay line, and per set of agents the state history and the held transitions, in
+  // one safetensors file. With it (and the replay rings, rl/replay_checkpoint.h) a resumed run goes
+  // on bit for bit as the uninterrupted one. load_loop_state() checks every tensor before it writes
+  // any, and refuses a file of another system, naming the tensor.
+  void save_loop_state(const std::string& path);
+  void load_loop_state(const std::string& path);
 
   // The window sums (public: CUDA device lambdas need functions with external linkage).
   void accumulate_window();
@@ -138,6 +145,7 @@ class SacTraining {
     void join(const Context& env) const;  // the environments' stream waits for every agent's
   };
   bool acting(const Learners& learners) const { return frame_ >= learners.start_frame; }
+  std::vector<CarriedState> carried_state();  // the integrator's, then each set's (save_loop_state)
   bool sampling(const Learners& learners) const;
   bool updating(const Learners& learners) const;
   void apply_change();

@@ -370,9 +370,9 @@ TEST(SacTrainingChange, CommandLineRefusesBadChangeValues) {
 }
 
 // --resume goes on from the last checkpoint (frame 40 of 80, windows of 20) into a new folder: rows
-// for frames 60 and 80 only, on the original schedule (sampling to frame 70), the turbulence and noise
-// continued: the baseline's LE Strehl in the last window is the uninterrupted run's but for the loop's
-// restart 20 frames before (a restart on frame 1's turbulence would not be). Past a change of r0 at
+// for frames 60 and 80 only, on the original schedule (sampling to frame 70), the turbulence, the
+// noise and the loop's commands continued: the baseline's rows are the uninterrupted run's, bit for
+// bit (the agents' differ: their replay rings start empty without --save-replay). Past a change of r0 at
 // frame 30, the new r0 holds and the scratch agent is loaded and updates. The --resume folder as --out,
 // and a run that ends at the checkpoint, are refused.
 TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
@@ -401,8 +401,9 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
       EXPECT_EQ(r["exploring"], f["exploring"]) << r["role"] << " frame " << r["frame"];
       EXPECT_EQ(r["r0_m"], f["r0_m"]) << r["role"] << " frame " << r["frame"];
       if (r["role"] != "baseline" && r["frame"] == "80") EXPECT_GT(std::stoi(r["updates"]), 0) << r["role"];
-      if (r["role"] == "baseline" && r["frame"] == "80")
-        EXPECT_NEAR(std::stod(r["sr_le"]), std::stod(f["sr_le"]), 2e-3) << "the baseline's last window";
+      if (r["role"] == "baseline")
+        for (const char* column : {"sr_le", "sr_se_mean", "reward", "reward_hddm", "reward_tt", "reward_penalty"})
+          EXPECT_EQ(r[column], f[column]) << "baseline frame " << r["frame"] << " " << column;
     }
     if (extra.empty()) {  // (a change samples all run long: sac.change.explore_always)
       EXPECT_EQ(second[0]["exploring"], "1");  // frame 60's row: still sampling
@@ -418,8 +419,9 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
 }
 
 // --save-replay writes the rings at the run's end (replay_<a>.npy, replay.json), and --resume from
-// there samples them: the first resumed window updates on every frame, where a resume from a run
-// without them waits for the emptied ring to hold a batch. Another sac.replay, and --save-replay with
+// there samples them: the resumed run is the uninterrupted one bit for bit (every column but the
+// update time), where a resume from a run without them waits for the emptied ring to hold a batch.
+// Another sac.replay, another environment count for the loop state, and --save-replay with
 // --evaluate, are refused.
 TEST(SacTraining, ResumeFromASavedReplayUpdatesAtOnce) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl_replay";
@@ -428,6 +430,8 @@ TEST(SacTraining, ResumeFromASavedReplayUpdatesAtOnce) {
     auto first = testing::run_strehl("train-rl " + small + save + "--frames 40 --out " + out + (*save ? "/saved" : "/unsaved"));
     ASSERT_EQ(first.code, 0) << first.output;
   }
+  auto whole = testing::run_strehl("train-rl " + small + "--frames 60 --out " + out + "/whole");
+  ASSERT_EQ(whole.code, 0) << whole.output;
   const std::string info = testing::read_text(out + "/saved/agents/replay.json");
   EXPECT_NE(info.find("\"frame\": 40"), std::string::npos) << info;
   EXPECT_NE(info.find("\"capacity\": 64"), std::string::npos) << info;
@@ -451,6 +455,20 @@ TEST(SacTraining, ResumeFromASavedReplayUpdatesAtOnce) {
   }
   EXPECT_EQ(first_updates["saved"], "20");
   EXPECT_LT(std::stoi(first_updates["unsaved"]), 20);
+  std::vector<MetricsRow> uninterrupted;
+  for (const MetricsRow& r : read_metrics(out + "/whole/metrics.csv"))
+    if (r["frame"] == "60") uninterrupted.push_back(r);
+  const std::vector<MetricsRow> resumed = read_metrics(out + "/resumed_saved/metrics.csv");
+  ASSERT_EQ(resumed.size(), uninterrupted.size());
+  for (size_t i = 0; i < resumed.size(); ++i)
+    for (const char* column : {"frame", "env", "role", "exploring", "sr_le", "sr_se_mean", "reward", "reward_hddm",
+                               "reward_tt", "reward_penalty", "critic_loss", "actor_loss", "alpha_loss", "alpha", "updates"})
+      EXPECT_EQ(resumed[i][column], uninterrupted[i][column]) << "row " << i << " " << column;
+
+  auto more_envs = testing::run_strehl("train-rl " + small + "--baseline --frames 60 --resume " + out + "/saved --out " +
+                                       out + "/more_envs");
+  EXPECT_NE(more_envs.code, 0);
+  EXPECT_NE(more_envs.output.find("tensor 'integrator.command' has shape"), std::string::npos) << more_envs.output;
 
   auto other = testing::run_strehl("train-rl " + small + "--set sac.replay=32 --frames 60 --resume " + out +
                                    "/saved --out " + out + "/other");

@@ -99,6 +99,13 @@ void Integrator::linear_correction(const Context& on, const float* measurement) 
     on.fill_zero(correction_.data(), correction_.bytes());
 }
 
+std::vector<CarriedState> Integrator::carried_state() {
+  return {{"integrator.command", command_.data(), command_.shape().dims},
+          {"integrator.delay_line", ring_.data(), ring_.shape().dims},
+          {"integrator.hddm", hddm_.data(), hddm_.shape().dims},
+          {"integrator.tt", tt_.data(), tt_.shape().dims}};
+}
+
 void Integrator::combine(const float* nonlinear) {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const float* gains = gains_.data();

@@ -12,6 +12,7 @@
 #include "engine/calibration/calibration.h"
 #include "engine/config/system_config.h"
 #include "engine/control/correction_source.h"
+#include "engine/core/carried_state.h"
 #include "engine/core/buffer.h"
 
 namespace strehl {
@@ -55,6 +56,8 @@ class Integrator {
   const float* hddm_commands() const { return hddm_.data(); }
   const float* tt_commands() const { return tt_.data(); }
   int envs() const { return envs_; }
+  // What carries from one frame to the next: C_t, the delay line and the commands it hands out.
+  std::vector<CarriedState> carried_state();
 
  private:
   // out = alpha M in for every env; M (rows x cols) column-major or row-major (gemm_row_major).
