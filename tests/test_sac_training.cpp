@@ -423,7 +423,7 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
 // update time), where a resume from a run without them waits for the emptied ring to hold a batch.
 // Another sac.replay, another environment count for the loop state, and --save-replay with
 // --evaluate, are refused.
-TEST(SacTraining, ResumeFromASavedReplayUpdatesAtOnce) {
+TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl_replay";
   const std::string small = small_train_rl_arguments(out, "--set sac.hidden=4 --seeds 2 ");
   for (const char* save : {"--save-replay ", ""}) {
