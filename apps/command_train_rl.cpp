@@ -40,6 +40,7 @@ struct TrainRlOptions {
   int frames = 0;
   bool baseline = false;
   bool save_replay = false;
+  double max_minutes = 0;  // 0: no time budget
   std::string resume, evaluate;
 };
 
@@ -179,6 +180,8 @@ void run_train_rl(const TrainRlOptions& o) {
   progress.set_unit(E > 1 ? "frames (x" + std::to_string(E) + " envs)" : "frames");
   std::string extra;
   bool saved = false;
+  const auto began = std::chrono::steady_clock::now();
+  int64_t last = frames;  // the last frame run (before frames when the time budget ran out)
   for (int64_t f = start + 1; f <= frames; ++f) {
     const bool exploring = training.exploring(), scratch_exploring = training.scratch_exploring();
     training.step();
@@ -229,11 +232,21 @@ void run_train_rl(const TrainRlOptions& o) {
       }
     }
     progress.update(f - start, extra);
+    // The time budget ends a run at a window's end, just after its checkpoint (a device call's limit
+    // then cuts nothing: --resume goes on from here).
+    const std::chrono::duration<double> ran = std::chrono::steady_clock::now() - began;
+    if (o.max_minutes > 0 && f < frames && f % window == 0 && ran.count() > 60.0 * o.max_minutes) {
+      last = f;
+      break;
+    }
   }
   progress.finish();
+  if (last < frames)
+    std::cerr << "strehl: stopped at frame " << last << " of " << frames << ": the time budget (--max-minutes "
+              << o.max_minutes << ") ran out; go on with --resume " << o.common.out << "\n";
   if (o.save_replay) {
     const auto begin = std::chrono::steady_clock::now();
-    const int64_t bytes = save_replay_checkpoint(training, checkpoints, frames);
+    const int64_t bytes = save_replay_checkpoint(training, checkpoints, last);
     const std::chrono::duration<double> took = std::chrono::steady_clock::now() - begin;
     std::cerr << "strehl: wrote the replay rings (" << training.replay_size() << " transitions per agent, "
               << double(bytes) / 1e9 << " GB) to " << checkpoints << " in " << took.count() << " s\n";
@@ -244,8 +257,8 @@ void run_train_rl(const TrainRlOptions& o) {
   const bool plotted = draw_plot("rl_curves.py", {o.common.out + "/learning_curves.png", title,
                                                   std::filesystem::path(o.common.out).filename().string() + "=" + o.common.out + "/metrics.csv"});
   std::cout << "train-rl: "
-            << (start > 0 ? "frames " + std::to_string(start + 1) + "-" + std::to_string(frames)
-                          : std::to_string(frames) + " frames")
+            << (start > 0 || last < frames ? "frames " + std::to_string(start + 1) + "-" + std::to_string(last)
+                                           : std::to_string(frames) + " frames")
             << "; wrote metrics.csv"
             << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/loop_state.safetensors, agents/progress.json")
             << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (o.save_replay ? ", agents/replay_<a>.npy, agents/replay.json" : "") << (plotted ? ", learning_curves.png" : "") << " to "
@@ -266,6 +279,10 @@ void register_train_rl(CLI::App& app) {
   cmd->add_option("--resume", o->resume, "a train-rl folder: go on from its last checkpoint up to the run's frames (new --out)");
   cmd->add_flag("--save-replay", o->save_replay,
                "at the end, also write the replay rings (7 GB an agent at 50k transitions) for an exact --resume");
+  cmd->add_option("--max-minutes", o->max_minutes,
+                  "stop at the first window's end past this wall time, checkpointed (and --save-replay's rings): "
+                  "--resume goes on")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--evaluate", o->evaluate, "a train-rl folder: run its agents deterministically, no updates");
   cmd->callback([o] { run_train_rl(*o); });
 }

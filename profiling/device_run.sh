@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -218,6 +218,24 @@ for step in $steps; do
       done
       STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:-nnDirectConvGpu.*' 2>&1 \
         | tee "$OUT/gpu_tests_pdl.log" | tail -6 ;;
+    resume-check)  # the thirtieth session's exact resume on the GPU (about 1 min): the ring's save / restore cases,
+                   # then train-rl on the small system, 60 frames whole against 40 (--save-replay) + a --resume to 60,
+                   # 2 agents + baselines, heuristic cuDNN algorithms (measured ones may differ between processes)
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='ReplayRing*' 2>&1 | tee "$OUT/gpu_tests_replay.log" | tail -4
+      small="configs/small.yaml --device cuda --cache $PWD/.devstate/cache --set sac.conv_algorithms=heuristic --seeds 2 --baseline --set loop.window_frames=20 --set sac.batch=16 --set sac.replay=64"
+      rm -rf .devstate/resume && mkdir -p .devstate/resume
+      .devbuild/strehl train-rl $small --frames 60 --out .devstate/resume/whole 2>&1 | tail -1
+      .devbuild/strehl train-rl $small --frames 40 --save-replay --out .devstate/resume/first 2>&1 | tail -1
+      .devbuild/strehl train-rl $small --frames 60 --resume .devstate/resume/first --out .devstate/resume/second 2>&1 \
+        | grep -E "resuming|^train-rl:"
+      python3 - .devstate/resume/whole/metrics.csv .devstate/resume/second/metrics.csv <<'PY' 2>&1 | tee "$OUT/resume_check.log"
+import csv, sys
+whole = [r for r in csv.DictReader(open(sys.argv[1])) if int(r["frame"]) > 40]
+resumed = list(csv.DictReader(open(sys.argv[2])))
+diff = [(r["frame"], r["role"], k) for r, w in zip(resumed, whole) for k in r if k != "update_ms" and r[k] != w[k]]
+print(f"resume-check: {len(resumed)} resumed rows against {len(whole)}; differing cells: {len(diff)} {diff[:8]}")
+PY
+      ;;
     fix-check)  # after the twenty-ninth session's fixes (about 3 min): every GPU case at the defaults and with
                 # STREHL_PDL=1; the implicit convolution's cases (the policy's too) plain and under compute-sanitizer;
                 # the critical path of the implicit U-Net and policy beside gemm and streamed; the bf16 and tf32

@@ -9,11 +9,15 @@
 # Env: UNET_DIR (default /tmp/strehl-rl-unet-m$M), SAMPLES (100000), UNET_MINUTES (4), SEEDS (3), SAC_MATH
 # (fp32, the default; tf32 halves the update: PyTorch's cuDNN convolutions allow TF32 by default too),
 # CHUNK_FRAMES (0: each case in one train-rl run; N: in parts of N frames, each going on from the last
-# checkpoint with --resume into OUT_DIR/mM_rR/part_<end frame>, metrics.csv merged after each part; run
-# again after a cut (a device call's time limit), it goes on from the last checkpoint it finds). Each
-# part ends with --save-replay, so the next one samples the same replay as an uninterrupted run would
-# (up to 7 GB an agent; only the last part's rings are kept on disk).
+# checkpoint with --resume into OUT_DIR/mM_rR/part_<its first frame - 1>, metrics.csv merged after each
+# part; run again after a cut, it goes on from the last checkpoint it finds), CALL_MINUTES (the wall time
+# of this invocation, e.g. 9.5 for a 10-min device call: each part gets train-rl --max-minutes for what
+# is left, so it stops at a checkpoint instead of being cut, and the script exits 0 once the time is
+# spent; run it again to go on). Each part ends with --save-replay and every checkpoint keeps the loop's
+# state, so the parts join into the uninterrupted run (up to 7 GB of rings an agent; only the last
+# part's are kept on disk).
 set -euo pipefail
+SCRIPT_START=$(date +%s)  # CALL_MINUTES counts from here (the U-Net's training included)
 BIN=$1
 OUT=$2
 m=$3
@@ -38,25 +42,35 @@ gains() {
     0_8) echo "0.3 0.99" ;; 0_12) echo "0.3 0.8" ;; 0_16) echo "0.3 0.8" ;;
   esac
 }
-# One case: train-rl ARGS... up to FRAMES into DIR, whole or in parts of CHUNK_FRAMES.
+# One case: train-rl ARGS... up to FRAMES into DIR, whole or in parts (CHUNK_FRAMES and / or CALL_MINUTES).
 run_case() {
   local dir=$1 log=$2; shift 2
-  if [ "${CHUNK_FRAMES:-0}" -le 0 ]; then
+  if [ "${CHUNK_FRAMES:-0}" -le 0 ] && [ -z "${CALL_MINUTES:-}" ]; then
     "$BIN" train-rl "$@" --frames "$FRAMES" --out "$dir" 2>&1 | quiet | tee "$log"
     return
   fi
   mkdir -p "$dir"
   while :; do
     local last="" at=0 p
-    for p in $(ls -d "$dir"/part_* 2>/dev/null | sort); do  # part_<end frame, 6 digits>; a part cut before its
-      if [ -f "$p/agents/progress.json" ]; then last=$p; else rm -rf "$p"; fi  # first checkpoint is dropped
+    for p in $(ls -d "$dir"/part_* 2>/dev/null | sort); do  # part_<first frame - 1, 6 digits>; a part cut before
+      if [ -f "$p/agents/progress.json" ]; then last=$p; else rm -rf "$p"; fi  # its first checkpoint is dropped
     done
     [ -n "$last" ] && at=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['frame'])" "$last/agents/progress.json")
     [ "$at" -ge "$FRAMES" ] && break
-    local end=$((at + CHUNK_FRAMES < FRAMES ? at + CHUNK_FRAMES : FRAMES))
-    "$BIN" train-rl "$@" --frames "$end" --save-replay ${last:+--resume "$last"} --out "$dir/part_$(printf %06d "$end")" \
-      2>&1 | quiet | tee -a "$log"
-    [ -n "$last" ] && [ -f "$dir/part_$(printf %06d "$end")/agents/replay.json" ] && rm -f "$last"/agents/*replay_*.npy
+    local end=$FRAMES budget=()
+    [ "${CHUNK_FRAMES:-0}" -gt 0 ] && end=$((at + CHUNK_FRAMES < FRAMES ? at + CHUNK_FRAMES : FRAMES))
+    if [ -n "${CALL_MINUTES:-}" ]; then  # what is left of this call, less 1.5 min for the start and the rings' write
+      local left
+      left=$(python3 -c "import sys; print(round(float(sys.argv[1]) - ($(date +%s) - $SCRIPT_START) / 60 - 1.5, 2))" "$CALL_MINUTES")
+      if python3 -c "import sys; sys.exit(float(sys.argv[1]) >= 1)" "$left"; then
+        echo "rl_experiments: $dir stays at frame $at of $FRAMES: this call's time (CALL_MINUTES=$CALL_MINUTES) is spent; run again to go on" | tee -a "$log"
+        exit 0
+      fi
+      budget=(--max-minutes "$left")
+    fi
+    "$BIN" train-rl "$@" --frames "$end" --save-replay "${budget[@]}" ${last:+--resume "$last"} \
+      --out "$dir/part_$(printf %06d "$at")" 2>&1 | quiet | tee -a "$log"
+    [ -n "$last" ] && [ -f "$dir/part_$(printf %06d "$at")/agents/replay.json" ] && rm -f "$last"/agents/*replay_*.npy "$last"/agents/replay.json
     python3 profiling/merge_resumed_metrics.py $(ls -d "$dir"/part_* | sort) > "$dir/metrics.csv"
   done
 }

@@ -421,8 +421,8 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
 // --save-replay writes the rings at the run's end (replay_<a>.npy, replay.json), and --resume from
 // there samples them: the resumed run is the uninterrupted one bit for bit (every column but the
 // update time), where a resume from a run without them waits for the emptied ring to hold a batch.
-// Another sac.replay, another environment count for the loop state, and --save-replay with
-// --evaluate, are refused.
+// So is a run stopped by --max-minutes and resumed. Another sac.replay, another environment count
+// for the loop state, and --save-replay with --evaluate, are refused.
 TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
   const std::string out = ::testing::TempDir() + "/strehl_train_rl_replay";
   const std::string small = small_train_rl_arguments(out, "--set sac.hidden=4 --seeds 2 ");
@@ -464,6 +464,21 @@ TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
     for (const char* column : {"frame", "env", "role", "exploring", "sr_le", "sr_se_mean", "reward", "reward_hddm",
                                "reward_tt", "reward_penalty", "critic_loss", "actor_loss", "alpha_loss", "alpha", "updates"})
       EXPECT_EQ(resumed[i][column], uninterrupted[i][column]) << "row " << i << " " << column;
+
+  // --max-minutes stops at the first window's end past the budget, checkpointed with its rings; the
+  // resume from there finishes the uninterrupted run too.
+  auto budget = testing::run_strehl("train-rl " + small + "--save-replay --max-minutes 1e-9 --frames 60 --out " + out + "/budget");
+  ASSERT_EQ(budget.code, 0) << budget.output;
+  EXPECT_NE(budget.output.find("stopped at frame 20 of 60"), std::string::npos) << budget.output;
+  EXPECT_NE(testing::read_text(out + "/budget/agents/replay.json").find("\"frame\": 20"), std::string::npos);
+  EXPECT_EQ(read_metrics(out + "/budget/metrics.csv").size(), 2u);  // one window, 2 agents
+  auto finish = testing::run_strehl("train-rl " + small + "--frames 60 --resume " + out + "/budget --out " + out + "/finish");
+  ASSERT_EQ(finish.code, 0) << finish.output;
+  const std::vector<MetricsRow> finished = read_metrics(out + "/finish/metrics.csv");
+  ASSERT_EQ(finished.size(), 4u);  // frames 40 and 60
+  for (size_t i = 2; i < 4; ++i)
+    for (const char* column : {"frame", "sr_le", "reward", "critic_loss", "alpha"})
+      EXPECT_EQ(finished[i][column], uninterrupted[i - 2][column]) << "row " << i << " " << column;
 
   auto more_envs = testing::run_strehl("train-rl " + small + "--baseline --frames 60 --resume " + out + "/saved --out " +
                                        out + "/more_envs");
