@@ -92,6 +92,8 @@ void run_train_rl(const TrainRlOptions& o) {
   const Context& ctx = *s.context;
   STREHL_REQUIRE(o.resume.empty() || o.evaluate.empty(), "--resume and --evaluate exclude each other");
   STREHL_REQUIRE(!o.save_replay || o.evaluate.empty(), "--save-replay and --evaluate exclude each other (an evaluation keeps no replay)");
+  STREHL_REQUIRE(o.max_minutes == 0 || o.evaluate.empty(),
+                 "--max-minutes and --evaluate exclude each other (an evaluation writes no checkpoint to go on from)");
   if (o.frames > 0) config.sac.frames = o.frames;
   const int64_t start = o.resume.empty() ? 0 : checkpoint_frame(o.resume);
   STREHL_REQUIRE(start < config.sac.frames, "--resume ", o.resume, ": its checkpoints hold frame ", start,

@@ -87,9 +87,9 @@ class SacTraining {
   // scratch agents) the caller has loaded. The frame count, and with it the schedule (exploration,
   // updates, the change, replay sampling), goes on from there; the environments skip that many frames,
   // so the turbulence and the WFS noise are the uninterrupted run's (the change applied at its frame).
-  // Not kept across a resume: the loop's commands and the state histories (the loop closes again
-  // from flat mirrors), and the replay rings unless the caller restores them (rl/replay_checkpoint.h;
-  // empty rings fill again, and the updates wait for a batch).
+  // The caller restores the rest: the loop's commands and histories (load_loop_state) and the replay
+  // rings (rl/replay_checkpoint.h). Without them the loop closes again from flat mirrors, and empty
+  // rings fill again while the updates wait for a batch.
   void resume_at(int64_t frame);
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();

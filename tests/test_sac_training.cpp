@@ -493,6 +493,10 @@ TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
                                       out + "/evaluated");
   EXPECT_NE(evaluate.code, 0);
   EXPECT_NE(evaluate.output.find("--save-replay and --evaluate exclude each other"), std::string::npos) << evaluate.output;
+  auto timed = testing::run_strehl("train-rl " + small + "--max-minutes 5 --frames 20 --evaluate " + out + "/saved --out " +
+                                   out + "/evaluated");
+  EXPECT_NE(timed.code, 0);
+  EXPECT_NE(timed.output.find("--max-minutes and --evaluate exclude each other"), std::string::npos) << timed.output;
 }
 
 // The learning test of issue 5: on the small system the agent, trained 2000 frames with sampled
