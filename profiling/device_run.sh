@@ -114,9 +114,10 @@ for step in $steps; do
       tar czf "$OUT/bf16cost.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate bf16cost ;;
     rl-m9|rl-m0)  # experiment 4 for one magnitude (profiling/rl_experiments.sh), one r0 at a time; the U-Net stays in
                   # .devstate for later calls. The archive is rewritten after each r0, so a call that runs out of time
-                  # still brings back the cases it finished. With CHUNK_FRAMES (e.g. the paper's 60k frames of 3 seeds,
-                  # 21 min, over 10-min calls): each case in parts that go on by --resume; calling again on the warm
-                  # machine goes on from the last checkpoint.
+                  # still brings back the cases it finished. With CALL_MINUTES=9.3 (the paper's 60k frames of 3 seeds,
+                  # 20 min, over 10-min calls): each case in parts that stop at a checkpoint before the call ends and
+                  # go on by --resume with the replay rings and the loop's state (bit for bit on the CPU); calling
+                  # again on the warm machine goes on (a cold one has lost .devstate: the case starts again).
       m=${step#rl-m}
       runs=()
       for r in ${RL_R0:-12}; do
