@@ -87,6 +87,7 @@ int64_t checkpoint_frame(const std::string& run) {
 }
 
 void run_train_rl(const TrainRlOptions& o) {
+  const auto began = std::chrono::steady_clock::now();  // --max-minutes counts from here (the resume's reads included)
   Session s = open_session(o.common);
   SystemConfig& config = s.config;
   const Context& ctx = *s.context;
@@ -182,7 +183,6 @@ void run_train_rl(const TrainRlOptions& o) {
   progress.set_unit(E > 1 ? "frames (x" + std::to_string(E) + " envs)" : "frames");
   std::string extra;
   bool saved = false;
-  const auto began = std::chrono::steady_clock::now();
   int64_t last = frames;  // the last frame run (before frames when the time budget ran out)
   for (int64_t f = start + 1; f <= frames; ++f) {
     const bool exploring = training.exploring(), scratch_exploring = training.scratch_exploring();

@@ -59,9 +59,9 @@ run_case() {
     [ "$at" -ge "$FRAMES" ] && break
     local end=$FRAMES budget=()
     [ "${CHUNK_FRAMES:-0}" -gt 0 ] && end=$((at + CHUNK_FRAMES < FRAMES ? at + CHUNK_FRAMES : FRAMES))
-    if [ -n "${CALL_MINUTES:-}" ]; then  # what is left of this call, less 1.5 min for the start and the rings' write
-      local left
-      left=$(python3 -c "import sys; print(round(float(sys.argv[1]) - ($(date +%s) - $SCRIPT_START) / 60 - 1.5, 2))" "$CALL_MINUTES")
+    if [ -n "${CALL_MINUTES:-}" ]; then  # what is left of this call, less 2 min for the last window, the rings' write
+      local left                         # (21 GB for 3 full rings) and what follows the script
+      left=$(python3 -c "import sys; print(round(float(sys.argv[1]) - ($(date +%s) - $SCRIPT_START) / 60 - 2, 2))" "$CALL_MINUTES")
       if python3 -c "import sys; sys.exit(float(sys.argv[1]) >= 1)" "$left"; then
         echo "rl_experiments: $dir stays at frame $at of $FRAMES: this call's time (CALL_MINUTES=$CALL_MINUTES) is spent; run again to go on" | tee -a "$log"
         exit 0
