@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [wgrad] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -172,6 +172,14 @@ for step in $steps; do
             --frames 10 2>&1 | grep -E "SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads PDL=$pdl] /" \
             | tee -a "$OUT/bench_sac.log"
         done
+      done ;;
+    wgrad)  # the strict-fp32 update with the trunks' weight gradients by shifted GEMMs (STREHL_SHIFTED_WGRAD=1) against
+            # cuDNN's backward-filter, after the kernel's and the SAC parity cases with it on (about 2 min)
+      STREHL_SHIFTED_WGRAD=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnShiftedWgrad*:SacParity.*' \
+        2>&1 | tee "$OUT/gpu_tests_wgrad.log" | tail -4
+      for w in 0 1 0 1; do
+        STREHL_SHIFTED_WGRAD=$w .devbuild/strehl bench sac --set sac.math=fp32 --runs 100 --warmup 10 --frames 10 2>&1 \
+          | grep -E "SAC update|frame" | sed "s/^/[fp32, SHIFTED_WGRAD=$w] /" | tee -a "$OUT/bench_sac_wgrad.log"
       done ;;
     ncu-implicit)  # per-kernel times of the critical path with the implicit U-Net and policy (STREHL_IMPLICIT_CONV=1),
                    # fp32 and bf16, with the per-class table of one repetition (about 2 min)
