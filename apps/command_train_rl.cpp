@@ -236,8 +236,8 @@ void run_train_rl(const TrainRlOptions& o) {
     progress.update(f - start, extra);
     // The time budget ends a run at a window's end, just after its checkpoint (a device call's limit
     // then cuts nothing: --resume goes on from here).
-    const std::chrono::duration<double> ran = std::chrono::steady_clock::now() - began;
-    if (o.max_minutes > 0 && f < frames && f % window == 0 && ran.count() > 60.0 * o.max_minutes) {
+    if (o.max_minutes > 0 && f < frames && f % window == 0 &&
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - began).count() > 60.0 * o.max_minutes) {
       last = f;
       break;
     }

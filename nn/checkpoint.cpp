@@ -1,13 +1,9 @@
 #include "nn/checkpoint.h"
 
-#include <map>
-
 #include "nn/safetensors.h"
 
 namespace strehl::nn {
 namespace {
-
-Shape shape_of(const std::vector<int64_t>& dims) { return Shape(dims); }
 
 bool is_bookkeeping(const std::string& name) {
   const std::string suffix = ".num_batches_tracked";
@@ -28,19 +24,13 @@ void save_checkpoint(ParameterSlab& slab, const std::string& path) {
 }
 
 void load_checkpoint(ParameterSlab& slab, const std::string& path) {
-  std::map<std::string, NamedArray> found;
+  std::vector<NamedArray> arrays;
   for (NamedArray& a : read_safetensors(path))
-    if (!is_bookkeeping(a.name)) found[a.name] = std::move(a);
+    if (!is_bookkeeping(a.name)) arrays.push_back(std::move(a));
+  const TensorsByName found(std::move(arrays), "checkpoint " + path);
   // Check everything before writing anything, so a refused checkpoint leaves the model as it was.
-  for (const SlabTensor& t : slab.tensors()) {
-    auto it = found.find(t.name);
-    STREHL_REQUIRE(it != found.end(), "checkpoint ", path, " has no tensor '", t.name, "' (shape ", t.shape.str(),
-                   ")");
-    STREHL_REQUIRE(shape_of(it->second.shape) == t.shape, "checkpoint ", path, ": tensor '", t.name, "' has shape ",
-                   shape_of(it->second.shape).str(), " but the model expects ", t.shape.str());
-  }
-  for (const auto& [name, a] : found)
-    STREHL_REQUIRE(slab.find(name) >= 0, "checkpoint ", path, " has tensor '", name, "' that the model does not have");
+  for (const SlabTensor& t : slab.tensors()) found.require(t.name, t.shape, "the model");
+  found.refuse_unknown([&](const std::string& name) { return slab.find(name) >= 0; }, "the model");
   for (int id = 0; id < int(slab.tensors().size()); ++id) {
     const NamedArray& a = found.at(slab.tensor(id).name);
     slab.context().copy_to_device(slab.value(id), a.data.data(), a.data.size() * sizeof(float));

@@ -245,4 +245,23 @@ std::vector<NamedArray> read_safetensors(const std::string& path) {
   return arrays;
 }
 
+TensorsByName::TensorsByName(std::vector<NamedArray> arrays, std::string what) : what_(std::move(what)) {
+  for (NamedArray& a : arrays) by_name_[a.name] = std::move(a);
+}
+
+const NamedArray& TensorsByName::require(const std::string& name, const Shape& shape, const std::string& whose,
+                                         const std::string& hint) const {
+  auto it = by_name_.find(name);
+  STREHL_REQUIRE(it != by_name_.end(), what_, " has no tensor '", name, "' (shape ", shape.str(), ")");
+  const Shape stored(it->second.shape);
+  STREHL_REQUIRE(stored == shape, what_, ": tensor '", name, "' has shape ", stored.str(), " but ", whose, " expects ",
+                 shape.str(), hint.empty() ? "" : " (" + hint + ")");
+  return it->second;
+}
+
+void TensorsByName::refuse_unknown(const std::function<bool(const std::string&)>& known, const std::string& whose) const {
+  for (const auto& [name, a] : by_name_)
+    STREHL_REQUIRE(known(name), what_, " has tensor '", name, "' that ", whose, " does not have");
+}
+
 }  // namespace strehl::nn

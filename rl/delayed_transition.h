@@ -29,8 +29,7 @@ class DelayedTransition {
   int held() const { return held_; }  // 0, 1 or 2 frames
   // The held pairs as checkpoint arrays, and the count to restore with them (a resumed run).
   std::vector<CarriedState> carried_state(const std::string& prefix) {
-    return {{prefix + "delayed_states", states_.data(), states_.shape().dims},
-            {prefix + "delayed_actions", actions_.data(), actions_.shape().dims}};
+    return {{prefix + "delayed_states", &states_}, {prefix + "delayed_actions", &actions_}};
   }
   void restore_held(int held);
 

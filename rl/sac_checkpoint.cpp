@@ -4,7 +4,6 @@
 // file of another grid is refused by shape), log_alpha, {policy,critic,alpha}_optim.exp_avg.<name>
 // and .exp_avg_sq.<name>, the optimisers' step counts and noise_step as float32 scalars (as torch
 // keeps Adam's step), exact below 2^24.
-#include <map>
 #include <vector>
 
 #include "nn/safetensors.h"
@@ -71,18 +70,12 @@ void SacAgent::save(const std::string& path) {
 }
 
 void SacAgent::load(const std::string& path) {
-  std::map<std::string, nn::NamedArray> found;
-  for (nn::NamedArray& a : nn::read_safetensors(path)) found[a.name] = std::move(a);
+  const nn::TensorsByName found(nn::read_safetensors(path), "SAC checkpoint " + path);
   const std::vector<Entry> entries = entries_of(*this);
   const char* counters[] = {"policy_optim.step", "critic_optim.step", "alpha_optim.step", "noise_step"};
   // Check everything before writing anything, so that a refused file leaves the agent as it was.
   auto require = [&](const std::string& name, const Shape& shape) -> const nn::NamedArray& {
-    auto it = found.find(name);
-    STREHL_REQUIRE(it != found.end(), "SAC checkpoint ", path, " has no tensor '", name, "' (shape ", shape.str(), ")");
-    const Shape stored(it->second.shape);
-    STREHL_REQUIRE(stored == shape, "SAC checkpoint ", path, ": tensor '", name, "' has shape ", stored.str(),
-                   " but this agent expects ", shape.str(), " (another grid or network width?)");
-    return it->second;
+    return found.require(name, shape, "this agent", "another grid or network width?");
   };
   for (const Entry& e : entries) {
     const nn::NamedArray& a = require(e.name, e.shape);
@@ -99,12 +92,14 @@ void SacAgent::load(const std::string& path) {
                    " is not a count");
     counter_values[k] = v;
   }
-  for (const auto& [name, a] : found) {
-    bool known = false;
-    for (const Entry& e : entries) known = known || e.name == name;
-    for (const char* c : counters) known = known || name == c;
-    STREHL_REQUIRE(known, "SAC checkpoint ", path, " has tensor '", name, "' that this agent does not have");
-  }
+  found.refuse_unknown(
+      [&](const std::string& name) {
+        bool known = false;
+        for (const Entry& e : entries) known = known || e.name == name;
+        for (const char* c : counters) known = known || name == c;
+        return known;
+      },
+      "this agent");
   for (const Entry& e : entries) {
     const nn::NamedArray& a = found.at(e.name);
     ctx_.copy_to_device(e.device, a.data.data(), a.data.size() * sizeof(float));

@@ -38,7 +38,7 @@ class SacState {
   // envs x 4 x (n + 2) volts, slot 0 = t-3, slot 3 = t (device).
   const float* history() const { return history_.data(); }
   std::vector<CarriedState> carried_state(const std::string& prefix) {
-    return {{prefix + "history", history_.data(), history_.shape().dims}};
+    return {{prefix + "history", &history_}};
   }
 
  private:

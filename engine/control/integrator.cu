@@ -100,10 +100,8 @@ void Integrator::linear_correction(const Context& on, const float* measurement) 
 }
 
 std::vector<CarriedState> Integrator::carried_state() {
-  return {{"integrator.command", command_.data(), command_.shape().dims},
-          {"integrator.delay_line", ring_.data(), ring_.shape().dims},
-          {"integrator.hddm", hddm_.data(), hddm_.shape().dims},
-          {"integrator.tt", tt_.data(), tt_.shape().dims}};
+  return {{"integrator.command", &command_}, {"integrator.delay_line", &ring_}, {"integrator.hddm", &hddm_},
+          {"integrator.tt", &tt_}};
 }
 
 void Integrator::combine(const float* nonlinear) {
