@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [wgrad] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [wgrad] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -131,6 +131,23 @@ for step in $steps; do
         # The agents stay on the machine (for --resume while it is warm); only metrics and logs come back.
         tar czf "$OUT/rl-m$m.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl
       done ;;
+    rl-start)  # experiment 4 (the rl-m$RL_M step, RL_M 9 by default, same settings) in a process session of its own
+               # (setsid): it runs on after this call returns, until the machine goes back, so a 20-min case needs
+               # no parts, replay rings on disk or resumes; later calls on the warm machine follow it with rl-watch
+      mkdir -p .devstate/bg_out
+      rm -f .devstate/rl_bg.rc
+      setsid bash -c 'echo $$ > .devstate/rl_bg.pid; OUT="$PWD/.devstate/bg_out" bash profiling/device_run.sh "rl-m$1";
+                      echo $? > .devstate/rl_bg.rc' _ "${RL_M:-9}" > .devstate/rl_bg.log 2>&1 < /dev/null &
+      sleep 2; echo "rl-start: experiment 4 runs in the background as pid $(cat .devstate/rl_bg.pid)" ;;
+    rl-watch)  # follow rl-start's process until it ends or this call has run WATCH_UNTIL seconds (570), then bring back
+               # its log, the table and the metrics so far (the agents stay on the machine)
+      while [ ! -f .devstate/rl_bg.rc ] && [ "$SECONDS" -lt "${WATCH_UNTIL:-570}" ]; do sleep 5; done
+      if [ -f .devstate/rl_bg.rc ]; then echo "rl-watch: the background run ended, rc $(cat .devstate/rl_bg.rc)"
+      else echo "rl-watch: the background run goes on (pid $(cat .devstate/rl_bg.pid 2>/dev/null))"; fi
+      grep -v "ETA" .devstate/rl_bg.log | tail -6
+      for f in .devstate/rl/m*_r*/metrics.csv; do [ -f "$f" ] && echo "$f: $(tail -n +2 "$f" | wc -l) rows, last frame $(tail -1 "$f" | cut -d, -f1)"; done
+      cp .devstate/rl_bg.log "$OUT/" 2>/dev/null
+      [ -d .devstate/rl ] && tar czf "$OUT/rl-watch.tgz" --exclude="*.safetensors" --exclude="*.npy" --exclude="*.fits" -C .devstate rl ;;
     unet-gemm)  # U-Net training on cuBLAS GEMMs (unet.conv: gemm) against cuDNN, fp32 and TF32, with its parity cases
                 # and PyTorch's strict-fp32 training step in the same call (about 2 min)
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnParity.*' 2>&1 | tee "$OUT/gpu_tests_unet_gemm.log" | tail -4
