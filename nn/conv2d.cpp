@@ -6,7 +6,6 @@
 #include "nn/channels_last.h"
 #include "nn/elementwise.h"
 #include "nn/im2col.h"
-#include "nn/shifted_weight_gradient.h"
 #include "nn/streamed_gemm.h"
 
 namespace strehl::nn {
@@ -258,13 +257,6 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
   }
   if (ctx.on_gpu() && !gemm_formulation()) {
     cudnn_.prepare(ctx, shape(x.dims));
-    static const bool shifted_on = env_switch(kShiftedWeightGradient);
-    const int k = config_.kernel, p = config_.padding;
-    if (dw && shifted_on && !last && !config_.tf32 && config_.stride == 1 && k % 2 == 1 && 2 * p == k - 1) {
-      shifted_weight_gradient(ctx, {x.dims.n, config_.in_channels, config_.out_channels, x.dims.h, x.dims.w, k, p},
-                              x.data, dy.data, dw);
-      dw = nullptr;  // done: cuDNN computes the input gradient only
-    }
     if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
       const Conv2dConfig& c = config_;
       Tensor g = weight_grad_krsc_.resize(ctx, {c.out_channels, c.kernel, c.kernel, c.in_channels});

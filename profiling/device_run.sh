@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [wgrad] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -135,6 +135,9 @@ for step in $steps; do
                # (setsid): it runs on after this call returns, until the machine goes back, so a 20-min case needs
                # no parts, replay rings on disk or resumes; later calls on the warm machine follow it with rl-watch
       mkdir -p .devstate/bg_out
+      if [ -f .devstate/rl_bg.pid ] && [ ! -f .devstate/rl_bg.rc ] && kill -0 "$(cat .devstate/rl_bg.pid)" 2>/dev/null; then
+        echo "rl-start: a background run goes on already (pid $(cat .devstate/rl_bg.pid)): follow it with rl-watch"; continue
+      fi
       rm -f .devstate/rl_bg.rc
       setsid bash -c 'echo $$ > .devstate/rl_bg.pid; OUT="$PWD/.devstate/bg_out" bash profiling/device_run.sh "rl-m$1";
                       echo $? > .devstate/rl_bg.rc' _ "${RL_M:-9}" > .devstate/rl_bg.log 2>&1 < /dev/null &
@@ -189,14 +192,6 @@ for step in $steps; do
             --frames 10 2>&1 | grep -E "SAC update|frame" | sed "s/^/[bf16, TF32_HEADS=$heads PDL=$pdl] /" \
             | tee -a "$OUT/bench_sac.log"
         done
-      done ;;
-    wgrad)  # the strict-fp32 update with the trunks' weight gradients by shifted GEMMs (STREHL_SHIFTED_WGRAD=1) against
-            # cuDNN's backward-filter, after the kernel's and the SAC parity cases with it on (about 2 min)
-      STREHL_SHIFTED_WGRAD=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnShiftedWgrad*:SacParity.*' \
-        2>&1 | tee "$OUT/gpu_tests_wgrad.log" | tail -4
-      for w in 0 1 0 1; do
-        STREHL_SHIFTED_WGRAD=$w .devbuild/strehl bench sac --set sac.math=fp32 --runs 100 --warmup 10 --frames 10 2>&1 \
-          | grep -E "SAC update|frame" | sed "s/^/[fp32, SHIFTED_WGRAD=$w] /" | tee -a "$OUT/bench_sac_wgrad.log"
       done ;;
     ncu-implicit)  # per-kernel times of the critical path with the implicit U-Net and policy (STREHL_IMPLICIT_CONV=1),
                    # fp32 and bf16, with the per-class table of one repetition (about 2 min)
@@ -321,6 +316,16 @@ PY
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
+    profile-fp32)  # where the strict-fp32 update's time goes (about 3 min): ncu of one update (heuristic cuDNN algorithms,
+                   # as ncu-bf16) with the per-class table of its last repetition, then an Nsight Systems timeline of
+                   # `bench sac` (nsys wrote no report on gVisor machines; Firecracker ones are untried)
+      NCU_LAUNCHES=${NCU_LAUNCHES:-500} bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_fp32" -- --set sac.math=fp32 \
+        --set sac.conv_algorithms=heuristic 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_sac_fp32/sac.csv" --end soft_update --kernels --over-us 50 2>&1 \
+        | tee "$OUT/ncu_sac_fp32.md"
+      timeout 120 bash profiling/nsys.sh sac "$OUT/nsys_sac" -- --set sac.math=bf16 2>&1 | tail -3 | tee "$OUT/nsys_try.log"
+      find "$OUT" \( -name "*.ncu-rep" -o -name "*.qdstrm" \) -delete
+      (cd "$OUT" && tar czf profile_fp32.tgz --exclude="*.nsys-rep" ncu_sac_fp32 nsys_sac 2>/dev/null; rm -rf ncu_sac_fp32 nsys_sac) ;;
     ncu-bf16)  # per-kernel times of one SAC update, bf16 then TF32 (heuristic cuDNN algorithms: no cudnnFind trials,
                # the same update time within 1%: sac_speed.md section 10), about 2 min each
       for m in ${NCU_MATHS:-bf16 tf32}; do

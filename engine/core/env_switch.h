@@ -38,11 +38,6 @@ inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
 // ReLU in its epilogue (nn/implicit_convolution.h), instead of im2col + GEMM. Not yet timed: off.
 inline constexpr EnvSwitch kImplicitConvolution{"STREHL_IMPLICIT_CONV", false};
 
-// strict-fp32 NCHW weight gradients of 'same' convolutions (the SAC trunks) as one GEMM per tap over
-// shifted views of a padded input copy (nn/shifted_weight_gradient.h), instead of cuDNN's
-// backward-filter. Not yet timed: off.
-inline constexpr EnvSwitch kShiftedWeightGradient{"STREHL_SHIFTED_WGRAD", false};
-
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -54,7 +49,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kShiftedWeightGradient})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
