@@ -316,13 +316,17 @@ PY
       NCU_MATHS=bf16 bash "$0" ncu-bf16 ;;
     conv)  # each SAC layer shape alone on cuDNN: fp32 / TF32 / bf16, NCHW / NHWC, heuristic / measured (about 20 s)
       .devbuild/strehl bench conv --runs 30 --out "$OUT/conv" 2>&1 | tee "$OUT/bench_conv.log" | grep -E "bench|64->64|10->64|16->64" ;;
-    profile-fp32)  # where the strict-fp32 update's time goes (about 3 min): ncu of one update (heuristic cuDNN algorithms,
+    profile-fp32)  # where the strict-fp32 update's time goes (about 4 min): ncu of one update (heuristic cuDNN algorithms,
                    # as ncu-bf16) with the per-class table of its last repetition, then an Nsight Systems timeline of
                    # `bench sac` (nsys wrote no report on gVisor machines; Firecracker ones are untried)
       NCU_LAUNCHES=${NCU_LAUNCHES:-500} bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_fp32" -- --set sac.math=fp32 \
         --set sac.conv_algorithms=heuristic 2>&1 | tail -1
       python3 profiling/ncu_breakdown.py "$OUT/ncu_sac_fp32/sac.csv" --end soft_update --kernels --over-us 50 2>&1 \
         | tee "$OUT/ncu_sac_fp32.md"
+      for a in heuristic measured; do  # what the heuristic algorithms cost against the default's measured ones
+        .devbuild/strehl bench sac --set sac.math=fp32 --set sac.conv_algorithms=$a --runs 100 --warmup 10 --frames 10 2>&1 \
+          | grep "SAC update" | sed "s/^/[fp32, $a] /" | tee -a "$OUT/bench_sac_fp32.log"
+      done
       timeout 120 bash profiling/nsys.sh sac "$OUT/nsys_sac" -- --set sac.math=bf16 2>&1 | tail -3 | tee "$OUT/nsys_try.log"
       find "$OUT" \( -name "*.ncu-rep" -o -name "*.qdstrm" \) -delete
       (cd "$OUT" && tar czf profile_fp32.tgz --exclude="*.nsys-rep" ncu_sac_fp32 nsys_sac 2>/dev/null; rm -rf ncu_sac_fp32 nsys_sac) ;;
