@@ -24,6 +24,7 @@
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
 #include "apps/plot_script.h"
+#include "engine/core/atomic_write.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/progress.h"
 #include "rl/replay_checkpoint.h"
@@ -59,8 +60,7 @@ void check_finite(const std::vector<SacLosses>& losses, const char* who, int64_t
 }
 
 void save_atomically(SacAgent& agent, const std::string& path) {
-  agent.save(path + ".tmp");  // a crash mid-write keeps the previous checkpoint
-  std::filesystem::rename(path + ".tmp", path);
+  write_atomically(path, [&](const std::string& tmp) { agent.save(tmp); });
 }
 
 // agents/progress.json: the frame the checkpoints beside it hold (written after them).
@@ -68,8 +68,7 @@ void save_progress(const std::string& checkpoints, int64_t frame, int64_t frames
   const std::string path = checkpoints + "/progress.json";
   JsonObject progress;
   progress.set("frame", (long long)frame).set("frames", (long long)frames);
-  progress.save(path + ".tmp");
-  std::filesystem::rename(path + ".tmp", path);
+  write_atomically(path, [&](const std::string& tmp) { progress.save(tmp); });
 }
 
 // The frame of a train-rl folder's last checkpoint, for --resume.
@@ -228,8 +227,8 @@ void run_train_rl(const TrainRlOptions& o) {
         for (int a = 0; a < o.seeds; ++a) save_atomically(training.agent(a), agent_file(checkpoints, a));
         for (int a = 0; a < training.scratch_agents() && after; ++a)
           save_atomically(training.scratch_agent(a), checkpoints + "/scratch_" + std::to_string(a) + ".safetensors");
-        training.save_loop_state(checkpoints + "/loop_state.safetensors.tmp");
-        std::filesystem::rename(checkpoints + "/loop_state.safetensors.tmp", checkpoints + "/loop_state.safetensors");
+        write_atomically(checkpoints + "/loop_state.safetensors",
+                         [&](const std::string& tmp) { training.save_loop_state(tmp); });
         save_progress(checkpoints, f, frames);
       }
     }

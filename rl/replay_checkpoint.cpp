@@ -5,6 +5,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "engine/core/atomic_write.h"
 #include "engine/core/error.h"
 #include "engine/core/json_writer.h"
 
@@ -17,12 +18,10 @@ std::vector<std::string> ring_files(const std::string& dir, const char* prefix, 
   return paths;
 }
 
-// Each env's file as .tmp, renamed when complete: a cut mid-write leaves no file that looks whole.
+// Each env's file written atomically: a cut mid-write leaves no file that looks whole.
 int64_t save_ring(const ReplayRing& ring, const std::vector<std::string>& paths) {
-  for (int e = 0; e < ring.envs(); ++e) {
-    ring.save_env(e, paths[e] + ".tmp");
-    std::filesystem::rename(paths[e] + ".tmp", paths[e]);
-  }
+  for (int e = 0; e < ring.envs(); ++e)
+    write_atomically(paths[e], [&](const std::string& tmp) { ring.save_env(e, tmp); });
   return int64_t(ring.envs()) * ring.size() * ring.transition_floats() * int64_t(sizeof(float));
 }
 
@@ -42,8 +41,7 @@ int64_t save_replay_checkpoint(SacTraining& training, const std::string& checkpo
     bytes += save_ring(*scratch, ring_files(checkpoints, "scratch_replay_", scratch->envs()));
     info.set("scratch_pushes", (long long)scratch->pushes());
   }
-  info.save(json + ".tmp");
-  std::filesystem::rename(json + ".tmp", json);
+  write_atomically(json, [&](const std::string& tmp) { info.save(tmp); });
   return bytes;
 }
 
