@@ -6,7 +6,6 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <memory>
 
 #include "engine/core/error.h"
 
@@ -18,11 +17,6 @@ static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__,
 
 constexpr char kMagic[] = "\x93NUMPY";
 constexpr size_t kMagicSize = 6;
-
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-using File = std::unique_ptr<std::FILE, FileCloser>;
 
 int64_t element_count(const std::string& path, const std::vector<int64_t>& shape) {
   int64_t n = 1;
@@ -336,21 +330,17 @@ NpyArray read_npy(const std::string& path) {
 NpyFloatWriter::NpyFloatWriter(const std::string& path, const std::vector<int64_t>& shape)
     : path_(path), expected_(element_count(path, shape)) {
   const std::string header = npy_header(path, "<f4", shape);
-  file_ = std::fopen(path.c_str(), "wb");
+  file_.reset(std::fopen(path.c_str(), "wb"));
   if (!file_) fail("write_npy: ", path, ": cannot open for writing (", std::strerror(errno), ")");
-  if (std::fwrite(header.data(), 1, header.size(), file_) != header.size())
+  if (std::fwrite(header.data(), 1, header.size(), file_.get()) != header.size())
     fail("write_npy: ", path, ": write failed (", std::strerror(errno), ")");
-}
-
-NpyFloatWriter::~NpyFloatWriter() {
-  if (file_) std::fclose(file_);  // an unclosed writer (an error on the way) leaves a short file
 }
 
 void NpyFloatWriter::append(const float* data, int64_t count) {
   STREHL_REQUIRE(file_, "write_npy: ", path_, ": append after close");
   STREHL_REQUIRE(count >= 0 && written_ + count <= expected_, "write_npy: ", path_, ": ", written_ + count,
                  " values appended to an array of ", expected_);
-  if (count && std::fwrite(data, sizeof(float), size_t(count), file_) != size_t(count))
+  if (count && std::fwrite(data, sizeof(float), size_t(count), file_.get()) != size_t(count))
     fail("write_npy: ", path_, ": write failed (", std::strerror(errno), ")");
   written_ += count;
 }
@@ -359,31 +349,23 @@ void NpyFloatWriter::close() {
   STREHL_REQUIRE(file_, "write_npy: ", path_, ": closed twice");
   STREHL_REQUIRE(written_ == expected_, "write_npy: ", path_, ": ", written_, " of the array's ", expected_,
                  " values were written");
-  const bool ok = std::fclose(file_) == 0;
-  file_ = nullptr;
+  const bool ok = std::fclose(file_.release()) == 0;
   if (!ok) fail("write_npy: ", path_, ": write failed (", std::strerror(errno), ")");
 }
 
 NpyFloatReader::NpyFloatReader(const std::string& path) : path_(path) {
-  file_ = std::fopen(path.c_str(), "rb");
+  file_.reset(std::fopen(path.c_str(), "rb"));
   if (!file_) fail("read_npy: ", path, ": cannot open (", std::strerror(errno), ")");
-  try {
-    const NpyHeader h = read_header(file_, path);
-    if (h.descr != "<f4") fail("read_npy: ", path, ": dtype '", h.descr, "', expected <f4 (float32)");
-    shape_ = h.shape;
-    count_ = checked_count(path, shape_);
-  } catch (...) {
-    std::fclose(file_);
-    throw;
-  }
+  const NpyHeader h = read_header(file_.get(), path);
+  if (h.descr != "<f4") fail("read_npy: ", path, ": dtype '", h.descr, "', expected <f4 (float32)");
+  shape_ = h.shape;
+  count_ = checked_count(path, shape_);
 }
-
-NpyFloatReader::~NpyFloatReader() { std::fclose(file_); }
 
 void NpyFloatReader::read(float* data, int64_t count) {
   STREHL_REQUIRE(count >= 0 && read_ + count <= count_, "read_npy: ", path_, ": reading ", read_ + count,
                  " values of an array of ", count_);
-  const size_t got = count ? std::fread(data, sizeof(float), size_t(count), file_) : 0;
+  const size_t got = count ? std::fread(data, sizeof(float), size_t(count), file_.get()) : 0;
   if (got != size_t(count))
     fail("read_npy: ", path_, ": truncated data: shape ", shape_tuple(shape_), " needs ", count_ * 4,
          " bytes, the file ends after ", (read_ + int64_t(got)) * 4);

@@ -3,6 +3,7 @@
 #pragma once
 #include <cstdint>
 #include <cstdio>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -31,32 +32,36 @@ void write_npy_float16(const std::string& path, const float* data, const std::ve
 // the file and the problem: missing file, not an .npy, Fortran order, unsupported dtype, truncated data.
 NpyArray read_npy(const std::string& path);
 
+// A FILE* closed when it goes out of scope.
+struct FileCloser {
+  void operator()(std::FILE* f) const { std::fclose(f); }
+};
+using File = std::unique_ptr<std::FILE, FileCloser>;
+
 // A float32 array too large to hold in host memory at once (a replay ring of gigabytes), written or
 // read in pieces. The writer puts the header first; close() checks that exactly the announced count
 // arrived (a short file is an error, not a silent truncation). The reader takes '<f4' in C order only.
 class NpyFloatWriter {
  public:
   NpyFloatWriter(const std::string& path, const std::vector<int64_t>& shape);
-  ~NpyFloatWriter();
   void append(const float* data, int64_t count);
   void close();
 
  private:
   std::string path_;
-  std::FILE* file_ = nullptr;
+  File file_;  // an unclosed writer (an error on the way) leaves a short file
   int64_t expected_ = 0, written_ = 0;
 };
 
 class NpyFloatReader {
  public:
   explicit NpyFloatReader(const std::string& path);
-  ~NpyFloatReader();
   const std::vector<int64_t>& shape() const { return shape_; }
   void read(float* data, int64_t count);  // the next `count` values
 
  private:
   std::string path_;
-  std::FILE* file_ = nullptr;
+  File file_;
   std::vector<int64_t> shape_;
   int64_t count_ = 0, read_ = 0;
 };
