@@ -14,7 +14,7 @@ const char* set_prefix(int set) { return set == 0 ? "agents." : "scratch."; }
 
 std::vector<CarriedState> SacTraining::carried_state() {
   std::vector<CarriedState> out = integrator_.carried_state();
-  Learners* const sets[] = {learners_.get(), scratch_.get()};
+  const std::array<Learners*, 2> sets = learner_sets();
   for (int set = 0; set < 2; ++set) {
     if (!sets[set]) continue;
     for (CarriedState& c : sets[set]->state.carried_state(set_prefix(set))) out.push_back(c);
@@ -26,7 +26,7 @@ std::vector<CarriedState> SacTraining::carried_state() {
 void SacTraining::save_loop_state(const std::string& path) {
   std::vector<nn::NamedArray> arrays;
   for (const CarriedState& c : carried_state()) arrays.push_back({c.name, c.buffer->shape().dims, c.buffer->download()});
-  Learners* const sets[] = {learners_.get(), scratch_.get()};
+  const std::array<Learners*, 2> sets = learner_sets();
   for (int set = 0; set < 2; ++set)
     if (sets[set]) arrays.push_back({std::string(set_prefix(set)) + "delayed_held", {}, {float(sets[set]->delayed.held())}});
   nn::write_safetensors(path, arrays);
@@ -37,7 +37,7 @@ void SacTraining::load_loop_state(const std::string& path) {
   const std::string hint = "another system, delay or number of environments?";
   const std::vector<CarriedState> carried = carried_state();
   for (const CarriedState& c : carried) found.require(c.name, c.buffer->shape(), "this run", hint);
-  Learners* const sets[] = {learners_.get(), scratch_.get()};
+  const std::array<Learners*, 2> sets = learner_sets();
   int held[2] = {0, 0};
   for (int set = 0; set < 2; ++set) {
     if (!sets[set]) continue;

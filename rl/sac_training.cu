@@ -178,7 +178,7 @@ void SacTraining::step_environment() {
 void SacTraining::control() {
   const int A = agents_count_, G = grid_px_, C = kSacStateChannels;
   const int64_t plane = int64_t(G) * G;
-  Learners* const sets[] = {learners_.get(), scratch_.get()};
+  const std::array<Learners*, 2> sets = learner_sets();
   {
     NvtxRange r("reconstruct");
     if (unet_)  // the U-Net beside the linear product (integrator.h)
@@ -208,7 +208,7 @@ void SacTraining::control() {
 void SacTraining::learn() {
   const int A = agents_count_, G = grid_px_, C = kSacStateChannels, B = spec_.schedule.batch;
   const int64_t plane = int64_t(G) * G;
-  Learners* const sets[] = {learners_.get(), scratch_.get()};
+  const std::array<Learners*, 2> sets = learner_sets();
   {
     NvtxRange r("reward and store");
     reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
@@ -284,7 +284,7 @@ SacWindow SacTraining::window() {
 }
 
 void SacTraining::reset_replay() {
-  for (Learners* l : {learners_.get(), scratch_.get()}) {
+  for (Learners* l : learner_sets()) {
     if (!l) continue;
     l->ring.reset();
     l->delayed.reset();

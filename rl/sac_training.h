@@ -163,6 +163,8 @@ class SacTraining {
   SacReward reward_;
   SacActionMap action_map_;
   std::unique_ptr<Learners> learners_, scratch_;  // scratch_: null without scratch agents
+  // The agents, then the scratch agents (null without them): the order of every per-set loop and file.
+  std::array<Learners*, 2> learner_sets() const { return {learners_.get(), scratch_.get()}; }
   Buffer<float> reward_map_, reward_means_, increment_;
   Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;  // shared by both sets, in turn
   Buffer<float> reward_sums_, loss_sums_;  // envs x 4, (agents, then scratch agents) x kSacLossCount
