@@ -453,6 +453,21 @@ PY
           --set control.unet_math=$2 --set control.unet_fused=$3 --runs 2000 --warmup 200 --out "$OUT/critical_path_$1_$2_fused_$3" \
           2>&1 | grep -E "^bench|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done ;;
+    seeds)  # issue 5's seeds in parallel (about 5 min): the bf16 training frame with 1, 2 and 3 agents (one stream
+            # each) and 3 on one stream; then ncu of one bf16 update with each class's SM and DRAM throughput, the
+            # room another agent's kernels would have beside it (ncu_breakdown.py)
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for n in 1 2 3; do
+        .devbuild/strehl bench sac --set sac.math=bf16 --agents $n --runs 20 --warmup 5 --frames 50 2>&1 \
+          | grep -E "SAC update|training frame" | sed "s/^/[bf16, $n agent(s)] /" | tee -a "$OUT/seeds.log"
+      done
+      .devbuild/strehl bench sac --set sac.math=bf16 --set sac.agent_streams=false --agents 3 --runs 20 --warmup 5 \
+        --frames 50 2>&1 | grep "training frame" | sed "s/^/[bf16, 3 agents, one stream] /" | tee -a "$OUT/seeds.log"
+      NCU_LAUNCHES=${NCU_LAUNCHES:-600} bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_bf16" -- --set sac.math=bf16 \
+        --set sac.conv_algorithms=heuristic 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_sac_bf16/sac.csv" --end soft_update 2>&1 | tee "$OUT/ncu_sac_bf16.md"
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf seeds_ncu.tgz ncu_sac_bf16 && rm -rf ncu_sac_bf16) ;;
     agent-streams)  # sac.agent_streams: its GPU case, then the 3-agent training frame on one stream and on one per agent
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacTraining*AgentStreams*' 2>&1 | tail -4
       for f in false true; do

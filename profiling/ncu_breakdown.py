@@ -4,7 +4,11 @@
 ncu.sh profiles the first N kernels of an NVTX range, which include the warm-up repetition (and,
 with measured cuDNN algorithms, cudnnFind's trial kernels). This takes the last complete repetition,
 the kernels after the second-to-last occurrence of END up to its last one, and prints its kernels
-grouped by class (a markdown table) and, with --kernels, each kernel over a threshold.
+grouped by class (a markdown table) and, with --kernels, each kernel over a threshold. Where the CSV
+has ncu.sh's throughput columns, each class also gets its time-weighted SM and DRAM throughput (% of
+peak), and the repetition its time-weighted max(SM, DRAM): how busy the busier unit is. Kernels of
+another stream (a second agent's update) can use only what is left, so 1 - that share bounds what
+running agents side by side could save, whatever the overlap.
 
 Usage: python3 profiling/ncu_breakdown.py CSV --end KERNEL_SUBSTRING [--kernels] [--over-us 20]
   e.g. ncu_breakdown.py runs/ncu/sac.csv --end soft_update       (one SAC update)
@@ -60,16 +64,34 @@ def main():
         sys.exit(f"ncu_breakdown: '{a.end}' ends {len(ends)} repetition(s) in {a.csv}; two are needed")
     rep = rows[ends[-2] + 1: ends[-1] + 1]
     total = sum(float(r[t]) * scale for r in rep)
-    by = {}
+    sm = header.index("sm__throughput.avg.pct_of_peak_sustained_elapsed") if "sm__throughput.avg.pct_of_peak_sustained_elapsed" in header else None
+    dram = header.index("dram__throughput.avg.pct_of_peak_sustained_elapsed") if "dram__throughput.avg.pct_of_peak_sustained_elapsed" in header else None
+
+    def pct(r, i):
+        return float(r[i].replace(",", "")) if i is not None and r[i] else 0.0
+
+    by = {}  # class: [us, count, us x SM %, us x DRAM %, us x max]
     for r in rep:
-        c = kernel_class(r[n])
-        s = by.setdefault(c, [0.0, 0])
-        s[0] += float(r[t]) * scale
+        us = float(r[t]) * scale
+        s = by.setdefault(kernel_class(r[n]), [0.0, 0, 0.0, 0.0, 0.0])
+        s[0] += us
         s[1] += 1
+        s[2] += us * pct(r, sm)
+        s[3] += us * pct(r, dram)
+        s[4] += us * max(pct(r, sm), pct(r, dram))
     print(f"One repetition: {len(rep)} kernels, {total:.1f} us of kernel time (ncu: one kernel at a time, caches flushed).\n")
-    print("| kernels | count | us | share |\n|---|---|---|---|")
-    for c, (us, k) in sorted(by.items(), key=lambda x: -x[1][0]):
-        print(f"| {c} | {k} | {us:.1f} | {100 * us / total:.0f}% |")
+    busy = sm is not None and dram is not None
+    if busy:
+        print("| kernels | count | us | share | SM % | DRAM % |\n|---|---|---|---|---|---|")
+    else:
+        print("| kernels | count | us | share |\n|---|---|---|---|")
+    for c, (us, k, s_us, d_us, _) in sorted(by.items(), key=lambda x: -x[1][0]):
+        row = f"| {c} | {k} | {us:.1f} | {100 * us / total:.0f}% |"
+        print(row + (f" {s_us / us:.0f} | {d_us / us:.0f} |" if busy else ""))
+    if busy:
+        share = sum(v[4] for v in by.values()) / total
+        print(f"\nTime-weighted max(SM, DRAM) throughput: {share:.0f}% of peak. Another stream's kernels can use only"
+              f" the rest, so agents side by side could save at most {100 - share:.0f}% of this time.")
     if a.kernels:
         print()
         for r in rep:
