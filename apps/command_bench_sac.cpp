@@ -108,10 +108,12 @@ void bench_sac(const BenchSacOptions& o) {
   spec.schedule = config_small_ring.sac;
   SacTraining training(env, cal.calibration, nullptr, spec);
   for (int f = 0; f < B + 3 + warmup; ++f) training.step();  // updates have started
+  training.finish_updates();
   ctx.synchronize();
   const int frames = o.frames > 0 ? o.frames : (gpu ? 200 : 2);
   const auto start = std::chrono::steady_clock::now();
   for (int f = 0; f < frames; ++f) training.step();
+  training.finish_updates();  // (sac.overlap_updates: the last frame's updates may still run)
   ctx.synchronize();
   const double frame_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() / frames;
   std::printf("  training frame (%d agent(s): env step + reconstruction + act + store + update): %.3f ms per frame, "

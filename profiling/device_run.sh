@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -453,13 +453,17 @@ PY
           --set control.unet_math=$2 --set control.unet_fused=$3 --runs 2000 --warmup 200 --out "$OUT/critical_path_$1_$2_fused_$3" \
           2>&1 | grep -E "^bench|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
       done ;;
-    seeds)  # issue 5's seeds in parallel (about 5 min): the bf16 training frame with 1, 2 and 3 agents (one stream
-            # each) and 3 on one stream; then ncu of one bf16 update with each class's SM and DRAM throughput, the
-            # room another agent's kernels would have beside it (ncu_breakdown.py)
+    seeds)  # issue 5's seeds in parallel (about 6 min): its GPU case, the bf16 training frame with 1, 2 and 3 agents
+            # (one stream each), with sac.overlap_updates (a frame's updates beside the next frame's env step), 3 on
+            # one stream; then ncu of one bf16 update with each class's SM and DRAM throughput, the room another
+            # agent's kernels would have beside it (ncu_breakdown.py)
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacTraining*AgentStreams*' 2>&1 | tee "$OUT/gpu_tests_seeds.log" | tail -3
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for n in 1 2 3; do
-        .devbuild/strehl bench sac --set sac.math=bf16 --agents $n --runs 20 --warmup 5 --frames 50 2>&1 \
-          | grep -E "SAC update|training frame" | sed "s/^/[bf16, $n agent(s)] /" | tee -a "$OUT/seeds.log"
+      for run in "1 false" "1 true" "2 false" "3 false" "3 true"; do
+        set -- $run
+        .devbuild/strehl bench sac --set sac.math=bf16 --set sac.overlap_updates=$2 --agents $1 --runs 20 --warmup 5 \
+          --frames 50 2>&1 | grep -E "SAC update|training frame" | sed "s/^/[bf16, $1 agent(s), overlap_updates $2] /" \
+          | tee -a "$OUT/seeds.log"
       done
       .devbuild/strehl bench sac --set sac.math=bf16 --set sac.agent_streams=false --agents 3 --runs 20 --warmup 5 \
         --frames 50 2>&1 | grep "training frame" | sed "s/^/[bf16, 3 agents, one stream] /" | tee -a "$OUT/seeds.log"

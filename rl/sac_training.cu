@@ -33,14 +33,12 @@ SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const s
   const int A = int(seeds.size()), C = kSacStateChannels, G = grid.px();
   // GPU only: on the CPU there is nothing to overlap, and each context would hold its own scratch
   // arena (about 1 GB of im2col columns per agent at batch 256 on the paper system).
-  if (schedule.agent_streams && A > 1 && ctx.on_gpu()) {
+  if (schedule.agent_streams && (A > 1 || schedule.overlap_updates) && ctx.on_gpu()) {
     ctx.synchronize();  // the grid's mask, which each agent reads on its own stream
     for (int a = 0; a < A; ++a) agent_contexts.push_back(std::make_unique<Context>(ctx.device()));
   }
-  for (int a = 0; a < A; ++a) {
-    const Context& agent_ctx = agent_contexts.empty() ? ctx : *agent_contexts[a];
-    agents.push_back(std::make_unique<SacAgent>(agent_ctx, sac_agent_config(schedule, seeds[a]), G, grid.mask()));
-  }
+  for (int a = 0; a < A; ++a)
+    agents.push_back(std::make_unique<SacAgent>(agent_context(a, ctx), sac_agent_config(schedule, seeds[a]), G, grid.mask()));
   for (const auto& c : agent_contexts) c->synchronize();  // the initial weights, before the first fork
   states = Buffer<float>::zeros(ctx, {A, C, G, G});
   policy_action = Buffer<float>::zeros(ctx, {A, G, G});
@@ -190,6 +188,7 @@ void SacTraining::control() {
   }
   {
     NvtxRange r("act");
+    finish_updates();  // the agents act with the policies of the last updates
     for (Learners* l : sets) {
       if (!l || !acting(*l)) continue;  // a scratch env before the change: the integrator alone
       const bool deterministic = !sampling(*l);
@@ -224,6 +223,7 @@ void SacTraining::learn() {
   if (!spec_.evaluate) {
     NvtxRange r("sac updates");
     const bool timed = frame_ % 50 == 0;  // a few timed frames: timing synchronises
+    const bool scratch_updating = sets[1] && updating(*sets[1]);
     bool started = false;
     for (int set = 0; set < 2; ++set) {
       Learners* l = sets[set];
@@ -237,11 +237,15 @@ void SacTraining::learn() {
         l->agents[a]->update({batch_states_.data() + int64_t(a) * B * C * plane, batch_actions_.data() + int64_t(a) * B * plane,
                               batch_rewards_.data() + int64_t(a) * B * plane, batch_next_.data() + int64_t(a) * B * C * plane,
                               B});
-      }
-      l->join(env_.context());  // before the losses are read and the shared batch is sampled again
-      for (int a = 0; a < A; ++a)
-        sac_add_into(env_.context(), l->agents[a]->losses(), kSacLossCount,
+        // on the agent's own stream: each agent its own row of the sums
+        sac_add_into(l->agent_context(a, env_.context()), l->agents[a]->losses(), kSacLossCount,
                      loss_sums_.data() + (set * A + a) * kSacLossCount);
+      }
+      // The sets share the batch buffers, so a set's updates end before the next set samples. The
+      // frame's last updates may run on beside the next frame's env step: sampling again comes after
+      // the next act, which waits for them (finish_updates).
+      updates_pending_ = true;
+      if (timed || (set == 0 && scratch_updating) || !spec_.schedule.overlap_updates) finish_updates();
       ++(set == 0 ? window_updates_ : window_scratch_updates_);
     }
     if (timed && started) {
@@ -256,7 +260,15 @@ void SacTraining::accumulate_window() {
   sac_add_into(env_.context(), reward_means_.data(), int64_t(envs_) * kSacRewardTerms, reward_sums_.data());
 }
 
+void SacTraining::finish_updates() {
+  if (!updates_pending_) return;
+  for (Learners* l : learner_sets())
+    if (l) l->join(env_.context());
+  updates_pending_ = false;
+}
+
 SacWindow SacTraining::window() {
+  finish_updates();  // the loss sums are written on the agents' streams
   SacWindow w;
   w.frames = window_frames_;
   w.updates = window_updates_;

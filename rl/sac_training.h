@@ -93,6 +93,10 @@ class SacTraining {
   void resume_at(int64_t frame);
   // The window since the last call (synchronises; resets the sums).
   SacWindow window();
+  // The environments' stream waits for the agents' updates still running (sac.overlap_updates: a
+  // frame's updates run on beside the next frame's env step). Before reading anything of the agents
+  // through the environments' context; control() and window() call it. Enqueues a wait only.
+  void finish_updates();
   // Whether the next step() samples the agents' (the scratch agents') actions.
   bool exploring() const;
   bool scratch_exploring() const;
@@ -134,7 +138,7 @@ class SacTraining {
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
-    // sac.agent_streams with several agents on the GPU: one context per agent (its own stream,
+    // sac.agent_streams with several agents (or sac.overlap_updates) on the GPU: one context per agent (its own stream,
     // library handles and scratch), on which it acts and updates between a fork from the
     // environments' stream and a join back; empty otherwise (the agents use the environments'
     // context). Declared before the agents: it outlives them.
@@ -143,6 +147,7 @@ class SacTraining {
     Buffer<float> states, policy_action, stored_action;  // A x C x G x G, A x G x G, A x G x G
     void fork(const Context& env) const;  // the agents' streams wait for the environments'
     void join(const Context& env) const;  // the environments' stream waits for every agent's
+    const Context& agent_context(int a, const Context& env) const { return agent_contexts.empty() ? env : *agent_contexts[a]; }
   };
   bool acting(const Learners& learners) const { return frame_ >= learners.start_frame; }
   std::vector<CarriedState> carried_state();  // the integrator's, then each set's (save_loop_state)
@@ -156,6 +161,7 @@ class SacTraining {
   int envs_, agents_count_, grid_px_, command_size_;  // command_size_: n + 2 volts per env
   int64_t frame_ = 0, window_updates_ = 0, window_scratch_updates_ = 0, window_frames_ = 0, timed_ = 0;
   int64_t change_frame_ = 0;
+  bool updates_pending_ = false;  // the last updates not yet joined (finish_updates)
   double timed_ms_ = 0;
   Integrator integrator_;
   std::unique_ptr<UNetReconstructor> unet_;

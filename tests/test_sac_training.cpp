@@ -57,14 +57,14 @@ struct TrainingRun {
 };
 
 TrainingRun training_run_on(const Context& ctx, const SystemConfig& c, const Calibration& cal, SacConfigSection schedule,
-                            int frames) {
+                            int frames, int agents = 2) {
   std::vector<EnvCondition> conditions;
   for (int copy = 0; copy < 2; ++copy)
-    for (int a = 0; a < 2; ++a) conditions.push_back({c.loop.seed + uint32_t(a), c.atmosphere.r0_m, c.wfs.magnitude});
+    for (int a = 0; a < agents; ++a) conditions.push_back({c.loop.seed + uint32_t(a), c.atmosphere.r0_m, c.wfs.magnitude});
   AoEnv env(ctx, c, conditions);
   env.hddm().select(cal.valid_actuators);
   SacTrainingSpec spec;
-  spec.agents = 2;
+  spec.agents = agents;
   spec.baseline = true;
   spec.schedule = schedule;
   SacTraining training(env, cal, nullptr, spec);
@@ -164,7 +164,8 @@ TEST(SacTraining, CommandLineTrainsInMixedPrecision) {
 // reset_optimisers, its Adam steps), and both agents then fill their rings and update alike.
 // sac.agent_streams: each agent on its own context (stream, handles, scratch; GPU only) gives the
 // run of one shared context, bit for bit (every env's Strehl, every agent's losses), fork and join
-// included. On the CPU the option must change nothing.
+// included; so does sac.overlap_updates (a frame's updates beside the next frame's env step, which
+// gives one agent a stream of its own too). On the CPU the options must change nothing.
 void expect_agent_streams_change_nothing(const Context& ctx) {
   const SystemConfig c = testing::small_config();
   const Calibration cal = testing::calibrate(ctx, c);
@@ -174,16 +175,29 @@ void expect_agent_streams_change_nothing(const Context& ctx) {
   const TrainingRun shared = training_run_on(ctx, c, cal, schedule, 30);
   schedule.agent_streams = true;
   const TrainingRun streams = training_run_on(ctx, c, cal, schedule, 30);
-  EXPECT_EQ(shared.le, streams.le);
-  ASSERT_EQ(shared.losses.size(), 2u);
-  ASSERT_EQ(streams.losses.size(), 2u);
-  for (int a = 0; a < 2; ++a) {
-    const SacLosses &x = shared.losses[a], &y = streams.losses[a];
-    EXPECT_NE(x.critic, 0.f) << "agent " << a << " updated";
-    EXPECT_EQ(x.critic, y.critic) << "agent " << a;
-    EXPECT_EQ(x.actor, y.actor) << "agent " << a;
-    EXPECT_EQ(x.alpha, y.alpha) << "agent " << a;
+  schedule.overlap_updates = true;  // and the updates beside the next frame's env step
+  const TrainingRun overlapped = training_run_on(ctx, c, cal, schedule, 30);
+  for (const TrainingRun* run : {&streams, &overlapped}) {
+    const char* name = run == &streams ? "agent streams" : "overlapped updates";
+    EXPECT_EQ(shared.le, run->le) << name;
+    ASSERT_EQ(shared.losses.size(), 2u);
+    ASSERT_EQ(run->losses.size(), 2u) << name;
+    for (int a = 0; a < 2; ++a) {
+      const SacLosses &x = shared.losses[a], &y = run->losses[a];
+      EXPECT_NE(x.critic, 0.f) << "agent " << a << " updated";
+      EXPECT_EQ(x.critic, y.critic) << name << ", agent " << a;
+      EXPECT_EQ(x.actor, y.actor) << name << ", agent " << a;
+      EXPECT_EQ(x.alpha, y.alpha) << name << ", agent " << a;
+    }
   }
+  schedule.agent_streams = schedule.overlap_updates = false;
+  const TrainingRun one_shared = training_run_on(ctx, c, cal, schedule, 30, 1);
+  schedule.agent_streams = schedule.overlap_updates = true;
+  const TrainingRun one_overlapped = training_run_on(ctx, c, cal, schedule, 30, 1);
+  EXPECT_EQ(one_shared.le, one_overlapped.le) << "one agent, overlapped updates";
+  ASSERT_EQ(one_overlapped.losses.size(), 1u);
+  EXPECT_EQ(one_shared.losses[0].critic, one_overlapped.losses[0].critic) << "one agent, overlapped updates";
+  EXPECT_EQ(one_shared.losses[0].actor, one_overlapped.losses[0].actor) << "one agent, overlapped updates";
 }
 
 TEST(SacTraining, AgentStreamsGiveTheSameRun) {

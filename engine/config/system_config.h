@@ -252,6 +252,10 @@ struct SacConfigSection {
   // GPU, train-rl with several agents: each agent acts and updates on its own CUDA stream, forked from
   // and joined to the environments' stream, so that the agents' kernels overlap (the same bits).
   bool agent_streams = true;  // 3 agents: 36.2 ms a frame against 41.3 on one stream (H100, TF32)
+  // GPU, with agent_streams: a frame's updates run on beside the next frame's env step, reconstruction
+  // and state, and the agents act once they are done (the same bits); agent streams then also for one
+  // agent. Off until timed on a GPU.
+  bool overlap_updates = false;
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -273,6 +277,8 @@ struct SacConfigSection {
     v.field("layout", layout, "SAC networks' activation layout: auto, nchw, or nhwc (channels-last)",
             v.one_of({"auto", "nchw", "nhwc"}));
     v.field("agent_streams", agent_streams, "each agent on its own CUDA stream (GPU, several agents; ignored on the CPU)", v.any());
+    v.field("overlap_updates", overlap_updates,
+            "a frame's updates beside the next frame's env step (GPU, with agent_streams; ignored on the CPU)", v.any());
     v.section("change", change);
   }
 };
