@@ -467,6 +467,7 @@ PY
       done
       .devbuild/strehl bench sac --set sac.math=bf16 --set sac.agent_streams=false --agents 3 --runs 20 --warmup 5 \
         --frames 50 2>&1 | grep "training frame" | sed "s/^/[bf16, 3 agents, one stream] /" | tee -a "$OUT/seeds.log"
+      [ "${SEEDS_NCU:-1}" = 1 ] || continue  # SEEDS_NCU=0: the timings only (about 3 min)
       NCU_LAUNCHES=${NCU_LAUNCHES:-600} bash profiling/ncu.sh sac "sac update" "$OUT/ncu_sac_bf16" -- --set sac.math=bf16 \
         --set sac.conv_algorithms=heuristic 2>&1 | tail -1
       python3 profiling/ncu_breakdown.py "$OUT/ncu_sac_bf16/sac.csv" --end soft_update 2>&1 | tee "$OUT/ncu_sac_bf16.md"
