@@ -77,7 +77,7 @@ class SacTraining {
   // The three parts of a frame, public so that a benchmark can time control() alone: the critical
   // path of a real loop (camera image in, command out: U-Net and linear reconstruction, state,
   // policy, action map, integration, delay line). It enqueues device work only (no host sync, no
-  // host state change), so it can be captured as a CUDA graph. learn() is the rest: reward,
+  // host state change but finish_updates' flag; none in evaluation), so it can be captured as a CUDA graph. learn() is the rest: reward,
   // command history, replay store, updates, and the frame count.
   void step_environment();
   void control();
