@@ -64,8 +64,11 @@ def main():
         sys.exit(f"ncu_breakdown: '{a.end}' ends {len(ends)} repetition(s) in {a.csv}; two are needed")
     rep = rows[ends[-2] + 1: ends[-1] + 1]
     total = sum(float(r[t]) * scale for r in rep)
-    sm = header.index("sm__throughput.avg.pct_of_peak_sustained_elapsed") if "sm__throughput.avg.pct_of_peak_sustained_elapsed" in header else None
-    dram = header.index("dram__throughput.avg.pct_of_peak_sustained_elapsed") if "dram__throughput.avg.pct_of_peak_sustained_elapsed" in header else None
+    def column(name):  # None where the CSV lacks it (older profiles have no DRAM column)
+        return header.index(name) if name in header else None
+
+    sm = column("sm__throughput.avg.pct_of_peak_sustained_elapsed")
+    dram = column("dram__throughput.avg.pct_of_peak_sustained_elapsed")
 
     def pct(r, i):
         return float(r[i].replace(",", "")) if i is not None and r[i] else 0.0

@@ -243,9 +243,12 @@ void SacTraining::learn() {
       }
       // The sets share the batch buffers, so a set's updates end before the next set samples. The
       // frame's last updates may run on beside the next frame's env step: sampling again comes after
-      // the next act, which waits for them (finish_updates).
-      updates_pending_ = true;
-      if (timed || (set == 0 && scratch_updating) || !spec_.schedule.overlap_updates) finish_updates();
+      // the next act, which waits for them (finish_updates). Timed frames join: the timer stops after.
+      const bool run_on = spec_.schedule.overlap_updates && !timed && !(set == 0 && scratch_updating);
+      if (run_on)
+        updates_pending_ = true;
+      else
+        l->join(env_.context());
       ++(set == 0 ? window_updates_ : window_scratch_updates_);
     }
     if (timed && started) {

@@ -138,10 +138,10 @@ class SacTraining {
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
-    // sac.agent_streams with several agents (or sac.overlap_updates) on the GPU: one context per agent (its own stream,
-    // library handles and scratch), on which it acts and updates between a fork from the
-    // environments' stream and a join back; empty otherwise (the agents use the environments'
-    // context). Declared before the agents: it outlives them.
+    // sac.agent_streams with several agents (or sac.overlap_updates) on the GPU: one context per
+    // agent (its own stream, library handles and scratch), on which it acts and updates between a
+    // fork from the environments' stream and a join back; empty otherwise (the agents use the
+    // environments' context). Declared before the agents: it outlives them.
     std::vector<std::unique_ptr<Context>> agent_contexts;
     std::vector<std::unique_ptr<SacAgent>> agents;
     Buffer<float> states, policy_action, stored_action;  // A x C x G x G, A x G x G, A x G x G

@@ -96,6 +96,8 @@ TEST(Config, SacChangeParsesListsAndRefusesBadValues) {
   refused({"sac.change.frame=-1"}, "sac.change.frame = -1 must be in");
   refused({"sac.change.frame=40"}, "sac.change.frame = 40 needs sac.change.kind");
   refused({"sac.change.kind=r0"}, "sac.change.kind = 'r0' needs sac.change.frame >= 1");
+  refused({"sac.overlap_updates=true", "sac.agent_streams=false"},
+          "sac.overlap_updates = true needs sac.agent_streams = true");
   refused({"sac.change.frame=40", "sac.change.kind=wind_speed", "sac.change.wind_speeds_mps=30,40"},
           "sac.change.wind_speeds_mps has 2 value(s) for 3 atmosphere.layers");
   refused({"sac.change.wind_speeds_mps=30,fast,40"}, "sac.change.wind_speeds_mps = '30,fast,40' is not a list of numbers");
