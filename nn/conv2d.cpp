@@ -121,6 +121,10 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     direct_conv_forward(ctx, g, x.data, slab_.value(weight_), bias, c.relu, y.data);
     return y;
   }
+  if (uses_thin(ctx, x.dims)) {
+    thin_conv_forward(ctx, thin_geometry(x.dims), x.data, slab_.value(weight_), bias, config_.relu, y.data);
+    return y;
+  }
   if (uses_taps(ctx)) {
     const TapGeometry g = tap_geometry(x.dims);
     tap_conv_forward(ctx, g, x.data, slab_.value(weight_), nullptr,
@@ -148,6 +152,14 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   else if (bias)
     add_channel_bias(ctx, y, bias, last);
   return y;
+}
+
+bool Conv2d::uses_thin(const Context& ctx, Dims x) const {
+  static const bool on = env_switch(kThinConvolution);
+  const Conv2dConfig& c = config_;
+  const bool small_batch = c.small_batch_gemm && x.n <= Conv2dConfig::kSmallBatch;
+  return on && ctx.on_gpu() && !c.tf32 && !c.channels_last && !c.gemm && !small_batch && c.kernel == 3 &&
+         c.stride == 1 && c.padding == 1 && thin_geometry(x).fits();
 }
 
 bool Conv2d::implicit_forward(const Context& ctx, ConstTensor x, const float* bias, Tensor y) {
@@ -256,6 +268,12 @@ void Conv2d::gradients(const Context& ctx, ConstTensor x, ConstTensor dy, bool p
     return;
   }
   if (ctx.on_gpu() && !gemm_formulation()) {
+    if (dw && uses_thin(ctx, x.dims)) {
+      const ThinConvGeometry g = thin_geometry(x.dims);
+      thin_conv_weight_gradient(ctx, g, x.data, dy.data, thin_partials_.resize(ctx, {1, 1, 1, int(g.partials_count())}).data, dw);
+      if (!dx.data) return;
+      dw = nullptr;  // dx below, by cuDNN
+    }
     cudnn_.prepare(ctx, shape(x.dims));
     if (dw && last) {  // cuDNN's NHWC filter gradient is KRSC: into a buffer, then added to the slab's KCRS
       const Conv2dConfig& c = config_;

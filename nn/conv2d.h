@@ -19,6 +19,7 @@
 #include "nn/parameter_slab.h"
 #include "nn/tap_convolution.h"
 #include "nn/tensor.h"
+#include "nn/thin_convolution.h"
 
 namespace strehl::nn {
 
@@ -153,6 +154,10 @@ class Conv2d {
   bool implicit_forward(const Context& ctx, ConstTensor x, const float* bias, Tensor y);
   bool tap_shaped() const { return config_.out_channels == 1 && config_.stride == 1; }  // tap_convolution.h's shape
   bool uses_taps(const Context& ctx) const { return ctx.on_gpu() && tap_shaped(); }
+  // The GPU's strict-fp32 NCHW 3x3 'same' layers from a few channels at a training batch (the SAC first
+  // stages): forward and weight gradient by thin_convolution.h instead of cuDNN (STREHL_THIN_CONV=0: cuDNN).
+  bool uses_thin(const Context& ctx, Dims x) const;
+  ThinConvGeometry thin_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.out_channels}; }
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};
   }
@@ -161,6 +166,7 @@ class Conv2d {
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
   TensorStorage channel_weight_, channel_grad_;                 // input_channel_backward
+  TensorStorage thin_partials_;                                  // the thin weight gradient's per-sample sums
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's

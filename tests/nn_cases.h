@@ -134,6 +134,11 @@ inline std::vector<LayerCase> layer_cases() {
       // one output channel at stride 1: the GPU's batched-GEMM tap formulation (the SAC heads)
       {"conv3x3_to_one_channel_bias", conv({5, 1, 3, 1, 1, true}), {3, 5, 6, 7}},
       {"conv2x2_to_one_channel_pad0", conv({3, 1, 2, 1, 0, false}), {2, 3, 5, 4}},
+      // the SAC first stages' shape class (a few inputs, 8k outputs, width 4k): with STREHL_THIN_CONV=1 the
+      // GPU's thin kernels (nn/thin_convolution.h), cuDNN otherwise
+      {"conv3x3_bias_relu_thin_shape",
+       conv({5, 8, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::normal(0.f, 0.1f), false, true}),
+       {3, 5, 7, 8}, false, 1e-3f},
       // channels-last (NHWC) activations: cuDNN's NHWC kernels on the GPU, NCHW between copies on the CPU
       {"conv3x3_bias_relu_channels_last",
        conv({3, 4, 3, 1, 1, true, Initialiser::xavier_uniform(), Initialiser::zeros(), false, true, false, true}),

@@ -182,6 +182,108 @@ TEST(nnDirectConvGpu, KernelFollowsTheCpu) {
   }
 }
 
+// The thin kernels' CPU twin (thin_convolution.h; the GPU path with STREHL_THIN_CONV=1) against the
+// layer's im2col + GEMM: forward with bias and ReLU, without bias, without ReLU; the weight gradient,
+// which adds to what dw holds. Heights that are not a multiple of the kernels' bands, one sample.
+TEST(nnLayers, ThinConvolutionEqualsTheGemmConvolution) {
+  auto ctx = strehl::testing::cpu_context();
+  // the last three: the weight gradient only, in chunks of 16 input channels (the last one partial), and
+  // with 2 samples a block (129 samples x 2 row splits x 4 chunks over the kernel's 512 blocks)
+  const ThinConvGeometry cases[] = {{2, 10, 9, 12, 16}, {1, 11, 5, 4, 8}, {3, 3, 13, 8, 24},
+                                    {2, 20, 6, 8, 16},  {3, 32, 5, 4, 8}, {129, 64, 4, 4, 8}};
+  for (const ThinConvGeometry& g : cases) {
+    ASSERT_TRUE(g.weight_gradient_fits());
+    ASSERT_EQ(g.fits(), g.channels <= ThinConvGeometry::kMaxChannels);
+    const Dims xd{g.n, g.channels, g.h, g.w};
+    for (int variant = 0; variant < 3 && g.fits(); ++variant) {  // bias + ReLU, ReLU without bias, bias without ReLU
+      const bool bias = variant != 1, relu = variant != 2;
+      ParameterSlab slab;
+      Conv2dConfig config{g.channels, g.out_channels, 3, 1, 1, bias, Initialiser::normal(0.f, 1.f),
+                          Initialiser::normal(0.f, 1.f)};
+      config.relu = relu;
+      Conv2d conv(slab, "conv", config);
+      slab.allocate(*ctx);
+      slab.initialise(11);
+      auto x = testing::random_values(xd.count(), 12);
+      ConstTensor want = conv.forward(*ctx, {x.data(), xd});
+      std::vector<float> got(want.dims.count(), -7.f);
+      thin_conv_forward(*ctx, g, x.data(), slab.value(slab.find("conv.weight")),
+                        bias ? slab.value(slab.find("conv.bias")) : nullptr, relu, got.data());
+      int positive = 0;
+      for (int64_t i = 0; i < want.dims.count(); ++i) {
+        ASSERT_NEAR(got[i], want.data[i], 1e-5f * (1.f + std::fabs(want.data[i]))) << xd.str() << ", variant " << variant << ", " << i;
+        positive += want.data[i] > 0.f;
+      }
+      EXPECT_GT(positive, 0);
+      EXPECT_LT(positive, want.dims.count());
+    }
+    // the weight gradient of a plain layer (no ReLU: dy is the gradient behind it)
+    ParameterSlab slab;
+    Conv2d conv(slab, "conv", {g.channels, g.out_channels, 3, 1, 1, false, Initialiser::normal(0.f, 1.f)});
+    slab.allocate(*ctx);
+    slab.initialise(13);
+    auto x = testing::random_values(xd.count(), 14);
+    ConstTensor y = conv.forward(*ctx, {x.data(), xd});
+    auto dz = testing::random_values(y.dims.count(), 15);
+    slab.zero_grad();
+    conv.backward(*ctx, {x.data(), xd}, {dz.data(), y.dims}, InputGrad::skip);
+    const float* want = slab.grad(slab.find("conv.weight"));
+    const int64_t count = int64_t(g.out_channels) * g.channels * 9;
+    std::vector<float> dw(count, 0.f), partials(g.partials_count());
+    thin_conv_weight_gradient(*ctx, g, x.data(), dz.data(), partials.data(), dw.data());
+    for (int64_t i = 0; i < count; ++i) ASSERT_NEAR(dw[i], want[i], 1e-4 * (1 + std::fabs(want[i]))) << xd.str() << ", dw " << i;
+    const std::vector<float> once = dw;
+    thin_conv_weight_gradient(*ctx, g, x.data(), dz.data(), partials.data(), dw.data());  // adds
+    for (int64_t i = 0; i < count; ++i)
+      ASSERT_NEAR(dw[i], 2 * once[i], 1e-5 * (1 + std::fabs(once[i]))) << xd.str() << ", dw " << i << " added";
+  }
+  const ThinConvGeometry wide{1, 17, 8, 8, 8}, odd_width{1, 3, 8, 6, 8}, odd_outputs{1, 3, 8, 8, 12};
+  EXPECT_FALSE(wide.fits());
+  EXPECT_TRUE(wide.weight_gradient_fits());
+  EXPECT_FALSE(odd_width.weight_gradient_fits());
+  EXPECT_FALSE(odd_outputs.weight_gradient_fits());
+}
+
+// The thin kernels on the GPU against their CPU twin on the same inputs: the SAC first stages' shapes
+// (10 and 11 -> 64 on 40 x 40, a few samples), a height off the bands, bias and ReLU or neither, and the
+// weight gradient of wider layers. The twin sums in the kernels' order with fmaf, so the bits are the same.
+TEST(nnThinConvGpu, KernelsGiveTheCpuTwinsBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  // the last two: the weight gradient only (the trunks' 64 -> 64 layer; 2 samples a block, 2 chunks)
+  const ThinConvGeometry cases[] = {{6, 11, 40, 40, 64}, {5, 10, 40, 40, 64}, {3, 3, 13, 8, 24},
+                                    {2, 16, 7, 64, 64},  {4, 64, 40, 40, 64}, {257, 20, 4, 8, 16}};
+  for (const ThinConvGeometry& g : cases) {
+    const int64_t xs = int64_t(g.n) * g.channels * g.h * g.w, ys = int64_t(g.n) * g.out_channels * g.h * g.w;
+    const int64_t ws = int64_t(g.out_channels) * g.channels * 9;
+    const auto x = testing::random_values(xs, 21), w = testing::random_values(ws, 22);
+    const auto bias = testing::random_values(g.out_channels, 23), dz = testing::random_values(ys, 24);
+    const auto dw0 = testing::random_values(ws, 25);
+    auto run = [&](const Context& ctx, bool relu, std::vector<float>& y, std::vector<float>& dw) {
+      auto bx = Buffer<float>::from_host(ctx, {xs}, x), bw = Buffer<float>::from_host(ctx, {ws}, w);
+      auto bb = Buffer<float>::from_host(ctx, {g.out_channels}, bias), bdz = Buffer<float>::from_host(ctx, {ys}, dz);
+      auto bdw = Buffer<float>::from_host(ctx, {ws}, dw0);
+      Buffer<float> by(ctx, {ys}), partials(ctx, {g.partials_count()});
+      if (g.fits()) thin_conv_forward(ctx, g, bx.data(), bw.data(), relu ? bb.data() : nullptr, relu, by.data());
+      else ctx.fill_zero(by.data(), sizeof(float) * ys);
+      thin_conv_weight_gradient(ctx, g, bx.data(), bdz.data(), partials.data(), bdw.data());
+      y = by.download();
+      dw = bdw.download();
+    };
+    for (bool relu : {true, false}) {
+      std::vector<float> y_cpu, dw_cpu, y_gpu, dw_gpu;
+      run(*cpu, relu, y_cpu, dw_cpu);
+      run(*gpu, relu, y_gpu, dw_gpu);
+      const std::string what = std::to_string(g.n) + " x " + std::to_string(g.channels) + " x " + std::to_string(g.h) +
+                               " x " + std::to_string(g.w) + " -> " + std::to_string(g.out_channels) + (relu ? ", ReLU" : "");
+      EXPECT_LT(strehl::testing::relative_l2(y_gpu, y_cpu), 1e-6) << what << ": forward";
+      EXPECT_LT(strehl::testing::relative_l2(dw_gpu, dw_cpu), 1e-6) << what << ": weight gradient";
+      EXPECT_EQ(y_gpu, y_cpu) << what << ": forward bits, " << strehl::testing::worst_difference(y_gpu, y_cpu, 0.0);
+      EXPECT_EQ(dw_gpu, dw_cpu) << what << ": weight gradient bits, " << strehl::testing::worst_difference(dw_gpu, dw_cpu, 0.0);
+    }
+  }
+}
+
 TEST(nnLayers, ConvBackwardCanSkipTheParameterGradients) {
   testing::expect_conv_skips_parameter_gradients(*strehl::testing::cpu_context());
 }

@@ -38,6 +38,12 @@ inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
 // ReLU in its epilogue (nn/implicit_convolution.h), instead of im2col + GEMM. Not yet timed: off.
 inline constexpr EnvSwitch kImplicitConvolution{"STREHL_IMPLICIT_CONV", false};
 
+// strict-fp32 NCHW 3x3 layers from at most 16 channels at a training batch (the SAC networks' first
+// stages) by our kernels, forward and weight gradient, instead of cuDNN (nn/thin_convolution.h). On since
+// the thirty-third session's H100 call: its GPU cases give the CPU twin's bits, the 48 GPU cases pass with
+// it, and the strict-fp32 update takes 19.70 ms against 21.47 (profiling/results/sac_speed.md section 18).
+inline constexpr EnvSwitch kThinConvolution{"STREHL_THIN_CONV", true};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -49,7 +55,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch, kImplicitConvolution})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
