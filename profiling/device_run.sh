@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -452,6 +452,20 @@ PY
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_conv=$1 \
           --set control.unet_math=$2 --set control.unet_fused=$3 --runs 2000 --warmup 200 --out "$OUT/critical_path_$1_$2_fused_$3" \
           2>&1 | grep -E "^bench|graph" | sed "s/^/[$spec] /" | tee -a "$OUT/critical_path.log"
+      done ;;
+    thin)  # our strict-fp32 kernels for the SAC first stages (STREHL_THIN_CONV, nn/thin_convolution.h; about 2 min):
+           # their GPU case, the parity cases of the SAC update and the layers with the switch on and off, then the
+           # strict-fp32 update off / on, twice. (The thirty-third session's call also timed the kernels' weight
+           # gradient for the 64 -> 64 layers: 0.16 ms slower than cuDNN's, sac_speed.md section 18.)
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnThinConvGpu.*' 2>&1 | tee "$OUT/gpu_tests_thin.log" | tail -4
+      for s in 1 0; do
+        STREHL_THIN_CONV=$s .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='SacParity.*:SacTrainingGpu.*:nnParity.*' \
+          2>&1 | tee -a "$OUT/gpu_tests_thin.log" | tail -4
+      done
+      for s in 0 1 0 1; do
+        STREHL_CACHE="$PWD/.devstate/cache" STREHL_THIN_CONV=$s .devbuild/strehl bench sac --set sac.math=fp32 --runs 100 \
+          --warmup 10 --frames 10 2>&1 | grep -E "SAC update|training frame" | sed "s/^/[fp32, STREHL_THIN_CONV=$s] /" \
+          | tee -a "$OUT/bench_thin.log"
       done ;;
     seeds)  # issue 5's seeds in parallel (about 6 min): its GPU case, the bf16 training frame with 1, 2 and 3 agents
             # (one stream each), with sac.overlap_updates (a frame's updates beside the next frame's env step), 3 on
