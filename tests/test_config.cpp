@@ -81,6 +81,10 @@ TEST(Config, SacChangeParsesListsAndRefusesBadValues) {
   const std::string path = ::testing::TempDir() + "/strehl_change.yaml";
   save_config(c, path);
   EXPECT_EQ(load_config(path).sac.change.wind_speeds_mps, c.sac.change.wind_speeds_mps);
+  // One stream for all agents: the updates cannot overlap there, and overlap_updates (on by default) has no effect.
+  const SystemConfig one_stream = load_config("", {"sac.agent_streams=false"});
+  EXPECT_FALSE(one_stream.sac.agent_streams);
+  EXPECT_TRUE(one_stream.sac.overlap_updates);
 
   auto refused = [](const std::vector<std::string>& overrides, const std::string& needle) {
     try {
@@ -96,8 +100,6 @@ TEST(Config, SacChangeParsesListsAndRefusesBadValues) {
   refused({"sac.change.frame=-1"}, "sac.change.frame = -1 must be in");
   refused({"sac.change.frame=40"}, "sac.change.frame = 40 needs sac.change.kind");
   refused({"sac.change.kind=r0"}, "sac.change.kind = 'r0' needs sac.change.frame >= 1");
-  refused({"sac.overlap_updates=true", "sac.agent_streams=false"},
-          "sac.overlap_updates = true needs sac.agent_streams = true");
   refused({"sac.change.frame=40", "sac.change.kind=wind_speed", "sac.change.wind_speeds_mps=30,40"},
           "sac.change.wind_speeds_mps has 2 value(s) for 3 atmosphere.layers");
   refused({"sac.change.wind_speeds_mps=30,fast,40"}, "sac.change.wind_speeds_mps = '30,fast,40' is not a list of numbers");

@@ -339,8 +339,6 @@ SystemConfig load_config(const std::string& path, const std::vector<std::string>
   if (!(total > 0)) fail(where, ": atmosphere.layers fractions must sum to a positive number");
   const std::string change = config.sac.change.problem(int(config.atmosphere.layers.size()));
   if (!change.empty()) fail(where, ": ", change);
-  if (config.sac.overlap_updates && !config.sac.agent_streams)
-    fail(where, ": sac.overlap_updates = true needs sac.agent_streams = true (the updates run on the agents' streams)");
   return config;
 }
 

@@ -254,8 +254,9 @@ struct SacConfigSection {
   bool agent_streams = true;  // 3 agents: 36.2 ms a frame against 41.3 on one stream (H100, TF32)
   // GPU, with agent_streams: a frame's updates run on beside the next frame's env step, reconstruction
   // and state, and the agents act once they are done (the same bits); agent streams then also for one
-  // agent. Off until timed on a GPU.
-  bool overlap_updates = false;
+  // agent. With agent_streams false everything runs on one stream in order, and this has no effect.
+  // H100, bf16: 3 agents 18.47 ms a frame against 18.76, 1 agent 7.16 against 7.29 (thirty-third session).
+  bool overlap_updates = true;
   SacChangeConfig change;       // experiment 7
   template <class V> void visit(V& v) {
     v.field("frames", frames, "training frames", v.range(1, 100000000));
@@ -278,7 +279,8 @@ struct SacConfigSection {
             v.one_of({"auto", "nchw", "nhwc"}));
     v.field("agent_streams", agent_streams, "each agent on its own CUDA stream (GPU, several agents; ignored on the CPU)", v.any());
     v.field("overlap_updates", overlap_updates,
-            "a frame's updates beside the next frame's env step (GPU, with agent_streams; ignored on the CPU)", v.any());
+            "a frame's updates beside the next frame's env step (GPU, with agent_streams; no effect without them or on the CPU)",
+            v.any());
     v.section("change", change);
   }
 };
