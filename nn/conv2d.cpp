@@ -121,7 +121,8 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     direct_conv_forward(ctx, g, x.data, slab_.value(weight_), bias, c.relu, y.data);
     return y;
   }
-  if (uses_thin(ctx, x.dims)) {
+  thin_forward_ = uses_thin(ctx, x.dims);
+  if (thin_forward_) {
     thin_conv_forward(ctx, thin_geometry(x.dims), x.data, slab_.value(weight_), bias, config_.relu, y.data);
     return y;
   }
@@ -191,6 +192,7 @@ ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const C
 std::string Conv2d::describe_plan() const {
   std::string name = slab_.tensor(weight_).name;
   name = name.substr(0, name.rfind(".weight"));
+  if (thin_forward_) return name + ": thin convolution (our forward and weight gradient), bwd-data by cuDNN where asked";
   return name + ": " + (tap_shaped() ? "tap convolution (GPU: a GEMM and a tap sum)" : cudnn_.describe());
 }
 

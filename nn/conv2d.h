@@ -166,7 +166,8 @@ class Conv2d {
   int weight_ = -1, bias_ = -1;
   TensorStorage output_, input_grad_, relu_grad_, taps_, tap_partials_;
   TensorStorage channel_weight_, channel_grad_;                 // input_channel_backward
-  TensorStorage thin_partials_;                                  // the thin weight gradient's per-sample sums
+  TensorStorage thin_partials_;                                  // the thin weight gradient's per-block sums
+  bool thin_forward_ = false;                                    // the last forward ran the thin kernel
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
