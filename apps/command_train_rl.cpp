@@ -171,7 +171,7 @@ void run_train_rl(const TrainRlOptions& o) {
   CsvWriter metrics(o.common.out + "/metrics.csv",
                     {"frame", "env", "role", "agent", "seed", "r0_m", "magnitude", "exploring", "sr_le", "sr_se_mean",
                      "reward", "reward_hddm", "reward_tt", "reward_penalty", "critic_loss", "actor_loss", "alpha_loss",
-                     "alpha", "updates", "update_ms", "phase"});
+                     "alpha", "updates", "update_ms", "phase", "window_wall_s"});
   const int64_t frames = config.sac.frames;
   const int window = std::min<int64_t>(config.loop.window_frames, frames), E = env.envs();
   std::cerr << "strehl: " << o.seeds << " agent(s)" << (o.baseline ? " + baseline" : "") << (scratch ? " + scratch" : "")
@@ -183,12 +183,16 @@ void run_train_rl(const TrainRlOptions& o) {
   std::string extra;
   bool saved = false;
   int64_t last = frames;  // the last frame run (before frames when the time budget ran out)
+  auto window_began = std::chrono::steady_clock::now();  // the wall time of a window's row, checkpoints included
   for (int64_t f = start + 1; f <= frames; ++f) {
     const bool exploring = training.exploring(), scratch_exploring = training.scratch_exploring();
     training.step();
     // A window always ends at the change, so that no row mixes the two conditions.
     if (f % window == 0 || f == frames || f == change_frame) {
       const SacWindow w = training.window();
+      const auto window_end = std::chrono::steady_clock::now();
+      const double window_wall_s = std::chrono::duration<double>(window_end - window_began).count();
+      window_began = window_end;
       const std::vector<float> le = env.science().long_exposure_strehl_host();
       const std::vector<float> se = env.science().mean_short_exposure_strehl_host();
       env.science().reset_long_exposure();
@@ -209,7 +213,7 @@ void run_train_rl(const TrainRlOptions& o) {
                      csv_value(w.reward[e][reward_tt]), csv_value(w.reward[e][reward_penalty]), loss(l.critic),
                      loss(l.actor), loss(l.alpha_loss), loss(l.alpha),
                      csv_value((long long)(scratch_env ? w.scratch_updates : w.updates)),
-                     learning ? csv_value(w.update_ms) : std::string(), phase});
+                     learning ? csv_value(w.update_ms) : std::string(), phase, csv_value(window_wall_s)});
         (agent_env ? rl : (scratch_env ? from_scratch : base)) += le[e] / o.seeds;
       }
       const bool show_scratch = scratch && after;

@@ -253,7 +253,7 @@ for step in $steps; do
 import csv, sys
 whole = [r for r in csv.DictReader(open(sys.argv[1])) if int(r["frame"]) > 40]
 resumed = list(csv.DictReader(open(sys.argv[2])))
-diff = [(r["frame"], r["role"], k) for r, w in zip(resumed, whole) for k in r if k != "update_ms" and r[k] != w[k]]
+diff = [(r["frame"], r["role"], k) for r, w in zip(resumed, whole) for k in r if k not in ("update_ms", "window_wall_s") and r[k] != w[k]]
 print(f"resume-check: {len(resumed)} resumed rows against {len(whole)}; differing cells: {len(diff)} {diff[:8]}")
 PY
       ;;

@@ -355,7 +355,10 @@ TEST(SacTrainingChange, CommandLineRunsEveryKind) {
   ASSERT_EQ(two.code, 0) << two.output;
   const std::vector<MetricsRow> rows = read_metrics(out + "/two/metrics.csv");
   ASSERT_EQ(rows.size(), 4u * 4u);  // 4 windows x (2 agents, 2 scratch)
-  for (const MetricsRow& r : rows) EXPECT_EQ(r["role"], std::stoi(r["env"]) < 2 ? "rl" : "scratch");
+  for (const MetricsRow& r : rows) {
+    EXPECT_EQ(r["role"], std::stoi(r["env"]) < 2 ? "rl" : "scratch");
+    EXPECT_GT(std::stod(r["window_wall_s"]), 0.0) << "frame " << r["frame"];  // the window's wall time
+  }
   EXPECT_TRUE(std::filesystem::exists(out + "/two/agents/scratch_1.safetensors"));
 }
 
