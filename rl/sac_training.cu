@@ -24,7 +24,7 @@ std::vector<uint32_t> env_seeds(const AoEnv& env, int first, int count) {
 }  // namespace
 
 SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const std::vector<uint32_t>& seeds,
-                                int64_t capacity, const SacConfigSection& schedule, int first, int64_t start)
+                                int64_t capacity, const SacConfigSection& schedule, bool learning, int first, int64_t start)
     : first_env(first),
       start_frame(start),
       state(grid, int(seeds.size())),
@@ -32,8 +32,10 @@ SacTraining::Learners::Learners(const Context& ctx, const SacGrid& grid, const s
       delayed(ctx, int(seeds.size()), grid.px()) {
   const int A = int(seeds.size()), C = kSacStateChannels, G = grid.px();
   // GPU only: on the CPU there is nothing to overlap, and each context would hold its own scratch
-  // arena (about 1 GB of im2col columns per agent at batch 256 on the paper system).
-  if (schedule.agent_streams && (A > 1 || schedule.overlap_updates) && ctx.on_gpu()) {
+  // arena (about 1 GB of im2col columns per agent at batch 256 on the paper system). One agent that
+  // only acts (evaluation, bench critical-path) stays on the environments' stream: acting through a
+  // fork and a join cost the batch-1 path 22-24 us on an H100 (thirty-fourth session).
+  if (schedule.agent_streams && (A > 1 || (schedule.overlap_updates && learning)) && ctx.on_gpu()) {
     ctx.synchronize();  // the grid's mask, which each agent reads on its own stream
     for (int a = 0; a < A; ++a) agent_contexts.push_back(std::make_unique<Context>(ctx.device()));
   }
@@ -89,10 +91,10 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
     unet_ = std::make_unique<UNetReconstructor>(ctx, calibration, env.wfs(), *unet, E);
   }
   const int64_t capacity = spec.evaluate ? 1 : spec.schedule.replay;
-  learners_ = std::make_unique<Learners>(ctx, grid_, env_seeds(env, 0, A), capacity, spec.schedule, 0, 0);
+  learners_ = std::make_unique<Learners>(ctx, grid_, env_seeds(env, 0, A), capacity, spec.schedule, !spec.evaluate, 0, 0);
   if (spec.scratch())
     scratch_ = std::make_unique<Learners>(ctx, grid_, env_seeds(env, spec.scratch_env(0), A), capacity, spec.schedule,
-                                          spec.scratch_env(0), change_frame_);
+                                          true, spec.scratch_env(0), change_frame_);
   const int C = kSacStateChannels, B = spec.schedule.batch;
   reward_map_ = Buffer<float>::zeros(ctx, {E, G, G});
   reward_means_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});

@@ -130,15 +130,16 @@ class SacTraining {
  private:
   // A agents on A consecutive environments from first_env, each with its own networks and replay
   // ring, acting and learning from start_frame on (their explore and update frames count from there).
+  // learning: false in evaluation (they act only).
   struct Learners {
     Learners(const Context& ctx, const SacGrid& grid, const std::vector<uint32_t>& seeds, int64_t capacity,
-             const SacConfigSection& schedule, int first_env, int64_t start_frame);
+             const SacConfigSection& schedule, bool learning, int first_env, int64_t start_frame);
     int first_env;
     int64_t start_frame;
     SacState state;
     ReplayRing ring;
     DelayedTransition delayed;
-    // sac.agent_streams with several agents (or sac.overlap_updates) on the GPU: one context per
+    // sac.agent_streams with several agents (or sac.overlap_updates, learning) on the GPU: one context per
     // agent (its own stream, library handles and scratch), on which it acts and updates between a
     // fork from the environments' stream and a join back; empty otherwise (the agents use the
     // environments' context). Declared before the agents: it outlives them.

@@ -254,7 +254,8 @@ struct SacConfigSection {
   bool agent_streams = true;  // 3 agents: 36.2 ms a frame against 41.3 on one stream (H100, TF32)
   // GPU, with agent_streams: a frame's updates run on beside the next frame's env step, reconstruction
   // and state, and the agents act once they are done (the same bits); agent streams then also for one
-  // agent. With agent_streams false everything runs on one stream in order, and this has no effect.
+  // learning agent (evaluation keeps one agent on the environments' stream). With agent_streams false
+  // everything runs on one stream in order, and this has no effect.
   // H100, bf16: 3 agents 18.47 ms a frame against 18.76, 1 agent 7.16 against 7.29 (thirty-third session).
   bool overlap_updates = true;
   SacChangeConfig change;       // experiment 7
