@@ -69,7 +69,7 @@ endif()
 add_library(strehl_engine STATIC ${STREHL_ENGINE_SOURCES} ${STREHL_KERNEL_SOURCES})
 target_include_directories(strehl_engine PUBLIC ${CMAKE_SOURCE_DIR} ${RANDOM123_INCLUDE})
 target_link_libraries(strehl_engine PUBLIC Eigen3::Eigen yaml-cpp PkgConfig::FFTW3F ${FFTW3F_OMP}
-                      PkgConfig::CFITSIO OpenMP::OpenMP_CXX)
+                      PkgConfig::CFITSIO OpenMP::OpenMP_CXX ${CMAKE_DL_LIBS})  # dl: libcupti for --timeline
 target_compile_options(strehl_engine PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${STREHL_WARNINGS}>)
 if(STREHL_HAVE_CUDA)
   target_compile_definitions(strehl_engine PUBLIC STREHL_WITH_CUDA=1)

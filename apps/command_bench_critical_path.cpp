@@ -10,6 +10,7 @@
 #include <optional>
 
 #include "apps/bench_support.h"
+#include "apps/bench_timeline.h"
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
@@ -34,9 +35,11 @@ struct BenchCriticalPathOptions {
   CommonOptions common;
   CalibrationOptions calibration;
   int runs = 0, warmup = 0;
+  std::string timeline;  // --timeline DIR
 };
 
 void bench_critical_path(const BenchCriticalPathOptions& o) {
+  BenchTimeline timeline(o.timeline);
   Session s = open_session(o.common);
   const Context& ctx = *s.context;
   const bool gpu = ctx.on_gpu();
@@ -56,28 +59,28 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   spec.schedule = config.sac;
   SacTraining loop(env, cal.calibration, &unet, spec);
   DeviceTimer timer(ctx);
-  auto time_control = [&](bool graph) {
+  auto time_control = [&](bool graph, int untimed, int timed) {
     CudaGraph g(ctx);
     g.set_enabled(graph && gpu);
     std::vector<double> us;
-    for (int i = 0; i < warmup + runs; ++i) {
+    for (int i = 0; i < untimed + timed; ++i) {
       loop.step_environment();
       ctx.synchronize();  // the camera image is ready: the latency starts here
       timer.start();
       {
         // profiling/ncu.sh critical-path: the timed runs only (the first warm-up runs time cuDNN's algorithms)
         std::optional<NvtxRange> r;
-        if (i >= warmup) r.emplace("critical path");
+        if (i >= untimed) r.emplace("critical path");
         g.run({}, [&] { loop.control(); });
       }
       const double t = timer.stop_ms();
-      if (i >= warmup) us.push_back(1e3 * t);
+      if (i >= untimed) us.push_back(1e3 * t);
       loop.learn();
     }
     return summarise(us);
   };
-  const Summary eager = time_control(false);
-  const Summary graph = gpu ? time_control(true) : eager;
+  const Summary eager = time_control(false, warmup, runs);
+  const Summary graph = gpu ? time_control(true, warmup, runs) : eager;
   std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s, %s convolutions; linear; "
               "SAC policy width %d, %s), 1 env, %s\n", config.unet.base_width, config.unet.levels,
               config.control.unet_math.c_str(), config.control.unet_conv.c_str(), config.sac.hidden, config.sac.math.c_str(),
@@ -98,6 +101,9 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
         csv.row({std::string("critical_path_") + label, device_name(ctx.device()), csv_value(t.median), csv_value(t.mean),
                  csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription, clocks});
   }
+  // 30 more frames, the path as a graph of its own (captured in the first, the next 9 untimed, then 20 in
+  // "critical path" ranges): the env steps between the paths show too.
+  timeline.record("30 frames, the path as a CUDA graph", [&] { time_control(gpu, 10, 20); });
 }
 
 }  // namespace
@@ -109,6 +115,7 @@ void register_bench_critical_path(CLI::App* bench) {
   add_calibration_options(cmd, o->calibration);
   cmd->add_option("--runs", o->runs, "timed frames (default 9000 on GPU)")->check(CLI::PositiveNumber);
   cmd->add_option("--warmup", o->warmup, "untimed frames first (default 1000 on GPU)")->check(CLI::PositiveNumber);
+  add_timeline_option(cmd, o->timeline);
   cmd->callback([o] { bench_critical_path(*o); });
 }
 

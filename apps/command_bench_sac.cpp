@@ -7,6 +7,7 @@
 #include <iostream>
 
 #include "apps/bench_support.h"
+#include "apps/bench_timeline.h"
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
 #include "engine/core/csv_writer.h"
@@ -23,9 +24,11 @@ struct BenchSacOptions {
   CommonOptions common;
   CalibrationOptions calibration;
   int runs = 0, warmup = 0, frames = 0, agents = 1;
+  std::string timeline;  // --timeline DIR
 };
 
 void bench_sac(const BenchSacOptions& o) {
+  BenchTimeline timeline(o.timeline);
   Session s = open_session(o.common);
   const Context& ctx = *s.context;
   const bool gpu = ctx.on_gpu();
@@ -118,6 +121,10 @@ void bench_sac(const BenchSacOptions& o) {
   const double frame_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() / frames;
   std::printf("  training frame (%d agent(s): env step + reconstruction + act + store + update): %.3f ms per frame, "
               "%d frames; 60k frames would take %.1f min\n", o.agents, frame_ms, frames, frame_ms * 60000 / 1e3 / 60);
+  timeline.record("5 training frames of " + std::to_string(o.agents) + " agent(s)", [&] {
+    for (int f = 0; f < 5; ++f) training.step();
+    training.finish_updates();
+  });
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_sac.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
@@ -145,6 +152,7 @@ void register_bench_sac(CLI::App* bench) {
   cmd->add_option("--warmup", o->warmup, "untimed updates first (default 50 on GPU)")->check(CLI::PositiveNumber);
   cmd->add_option("--frames", o->frames, "timed training frames (default 200 on GPU)")->check(CLI::PositiveNumber);
   cmd->add_option("--agents", o->agents, "agents in the training frame (default 1)")->check(CLI::Range(1, 64));
+  add_timeline_option(cmd, o->timeline);
   cmd->callback([o] { bench_sac(*o); });
 }
 

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -330,6 +330,19 @@ PY
       timeout 120 bash profiling/nsys.sh sac "$OUT/nsys_sac" -- --set sac.math=bf16 2>&1 | tail -3 | tee "$OUT/nsys_try.log"
       find "$OUT" \( -name "*.ncu-rep" -o -name "*.qdstrm" \) -delete
       (cd "$OUT" && tar czf profile_fp32.tgz --exclude="*.nsys-rep" ncu_sac_fp32 nsys_sac 2>/dev/null; rm -rf ncu_sac_fp32 nsys_sac) ;;
+    timeline)  # CUPTI timelines (bench --timeline, the stand-in for nsys; about 1 min): the tracer's GPU case, then the
+               # training frame of 1 and 3 bf16 agents and 1 strict-fp32 agent, and the critical path (bf16 and fp32, with
+               # the thirty-fourth session's evaluation-stream mend), each timeline.json and tables into $OUT/timelines.tgz
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='TimelineGpu.*' 2>&1 | tee "$OUT/gpu_tests_timeline.log" | tail -4
+      for c in bf16:1 bf16:3 fp32:1; do m=${c%:*} a=${c#*:}
+        .devbuild/strehl bench sac --set sac.math=$m --agents $a --runs 20 --warmup 5 --frames 20 --timeline "$OUT/tl/sac_${m}_a$a" \
+          2>&1 | grep -v "plan \|calibration" | tee -a "$OUT/timeline.log"
+      done
+      for m in bf16 fp32; do
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --runs 1000 --warmup 100 \
+          --timeline "$OUT/tl/path_$m" 2>&1 | grep -v "calibration" | tee -a "$OUT/timeline.log"
+      done
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;  # (few files come back from a call: one archive)
     ncu-bf16)  # per-kernel times of one SAC update, bf16 then TF32 (heuristic cuDNN algorithms: no cudnnFind trials,
                # the same update time within 1%: sac_speed.md section 10), about 2 min each
       for m in ${NCU_MATHS:-bf16 tf32}; do

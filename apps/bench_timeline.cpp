@@ -1,0 +1,32 @@
+#include "apps/bench_timeline.h"
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+
+#include "apps/cli_common.h"
+
+namespace strehl::cli {
+
+void add_timeline_option(CLI::App* cmd, std::string& dir) {
+  cmd->add_option("--timeline", dir,
+                  "directory for a CUPTI timeline of a few more runs after the timed ones (GPU): timeline.json "
+                  "(Chrome trace, for ui.perfetto.dev), timeline_tracks.csv, timeline_kernels.csv");
+}
+
+BenchTimeline::BenchTimeline(const std::string& dir) : dir_(dir) {
+  if (!dir_.empty()) tracer_ = std::make_unique<CuptiTracer>();
+}
+
+void BenchTimeline::record(const std::string& what, const std::function<void()>& work) {
+  if (!tracer_) return;
+  tracer_->start();
+  work();
+  const std::vector<TimelineSpan> spans = tracer_->stop();
+  const TimelineSummary summary = summarize_timeline(spans);
+  prepare_output_dir(dir_);
+  write_timeline(dir_, spans, summary);
+  std::printf("  timeline of %s (%zu spans), written to %s/timeline.json\n%s", what.c_str(), spans.size(), dir_.c_str(),
+              describe_timeline(summary).c_str());
+}
+
+}  // namespace strehl::cli

@@ -1,0 +1,120 @@
+// The timeline of bench --timeline: its summary against hand-worked spans, the Chrome trace it writes,
+// the refusal without CUDA, and (GPU) CUPTI's kernel records.
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+
+#include "engine/core/buffer.h"
+#include "engine/core/cupti_tracer.h"
+#include "engine/core/error.h"
+#include "engine/core/timeline.h"
+#include "kernels/launch.h"
+#include "tests/test_support.h"
+
+namespace strehl {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Two streams and a host range, in us (x 1000 ns): A [0,10] [5,20] [30,40], B [15,35], host [0,50].
+std::vector<TimelineSpan> hand_spans() {
+  const int64_t us = 1000;
+  return {{"k1", "stream 7", SpanKind::kernel, 0, 10 * us},      {"k2", "stream 7", SpanKind::kernel, 5 * us, 20 * us},
+          {"k3", "stream 7", SpanKind::memcpy, 30 * us, 40 * us}, {"k1", "stream 9", SpanKind::kernel, 15 * us, 35 * us},
+          {"frame \"1\"", "host", SpanKind::range, 0, 50 * us}};
+}
+
+TEST(Timeline, SummaryCountsBusyAndOverlapByHand) {
+  const TimelineSummary s = summarize_timeline(hand_spans());
+  EXPECT_DOUBLE_EQ(s.wall_us, 40);       // device spans only: 0 to 40
+  EXPECT_DOUBLE_EQ(s.gpu_busy_us, 40);   // [0,20] u [15,35] u [30,40]
+  EXPECT_DOUBLE_EQ(s.overlapped_us, 10); // [15,20] and [30,35]; A's own overlap [5,10] is one stream
+  ASSERT_EQ(s.tracks.size(), 3u);
+  EXPECT_EQ(s.tracks[0].track, "stream 7");
+  EXPECT_EQ(s.tracks[0].spans, 3);
+  EXPECT_DOUBLE_EQ(s.tracks[0].busy_us, 30);
+  EXPECT_EQ(s.tracks[1].track, "stream 9");
+  EXPECT_DOUBLE_EQ(s.tracks[1].busy_us, 20);
+  EXPECT_EQ(s.tracks[2].track, "host");
+  EXPECT_DOUBLE_EQ(s.tracks[2].busy_us, 50);
+  ASSERT_EQ(s.kernels.size(), 3u);  // by total: k1 30, k2 15, k3 10
+  EXPECT_EQ(s.kernels[0].name, "k1");
+  EXPECT_EQ(s.kernels[0].count, 2);
+  EXPECT_DOUBLE_EQ(s.kernels[0].total_us, 30);
+  EXPECT_DOUBLE_EQ(s.kernels[0].max_us, 20);
+  EXPECT_EQ(s.kernels[1].name, "k2");
+  EXPECT_EQ(s.kernels[2].name, "k3");
+  // Touching spans on two streams do not overlap.
+  const TimelineSummary t = summarize_timeline({{"a", "stream 1", SpanKind::kernel, 0, 5}, {"b", "stream 2", SpanKind::kernel, 5, 9}});
+  EXPECT_DOUBLE_EQ(t.overlapped_us, 0);
+  EXPECT_DOUBLE_EQ(t.gpu_busy_us, 9e-3);
+  EXPECT_THROW(summarize_timeline({{"bad", "stream 1", SpanKind::kernel, 9, 5}}), Error);
+}
+
+TEST(Timeline, WritesAChromeTraceAndTables) {
+  const fs::path dir = fs::temp_directory_path() / ("strehl_timeline_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::vector<TimelineSpan> spans = hand_spans();
+  write_timeline(dir.string(), spans, summarize_timeline(spans));
+  const std::string trace = testing::read_text((dir / "timeline.json").string());
+  EXPECT_NE(trace.find("\"thread_name\""), std::string::npos);
+  EXPECT_NE(trace.find("\"stream 9\""), std::string::npos);
+  EXPECT_NE(trace.find("\"frame \\\"1\\\"\""), std::string::npos);  // the quote escaped
+  EXPECT_NE(trace.find("\"ts\": 15, \"dur\": 20"), std::string::npos);  // k1 on stream 9, in us from the first span
+  // Three thread names and five spans, read back by a JSON parser where there is one.
+  const std::string check = "python3 -c \"import json,sys; d=json.load(open(sys.argv[1]))['traceEvents']; "
+                            "sys.exit(0 if len(d) == 8 and sum(e['ph'] == 'X' for e in d) == 5 else 1)\" " +
+                            (dir / "timeline.json").string() + " 2>/dev/null";
+  if (std::system("python3 -c 'import json' 2>/dev/null") == 0) EXPECT_EQ(std::system(check.c_str()), 0) << trace;
+  const std::string tracks = testing::read_text((dir / "timeline_tracks.csv").string());
+  EXPECT_NE(tracks.find("stream 7,3,30,40"), std::string::npos) << tracks;
+  EXPECT_NE(tracks.find("gpu (two or more streams),,10,40"), std::string::npos) << tracks;
+  const std::string kernels = testing::read_text((dir / "timeline_kernels.csv").string());
+  EXPECT_NE(kernels.find("k1,2,30,15,20,0.75"), std::string::npos) << kernels;
+  EXPECT_NE(describe_timeline(summarize_timeline(spans)).find("GPU busy 40.0 us (100.0%)"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+#ifndef STREHL_WITH_CUDA
+TEST(Timeline, CpuBuildRefusesTheTracerWithAClearError) {
+  EXPECT_THROW(CuptiTracer(), Error);
+  const auto r = testing::run_strehl("bench sac " + std::string(STREHL_SOURCE_DIR) + "/configs/small.yaml --timeline " +
+                                     (fs::temp_directory_path() / "strehl_timeline_cli").string());
+  EXPECT_NE(r.code, 0);
+  EXPECT_LT(r.code, 128) << r.output;
+  EXPECT_NE(r.output.find("CUPTI"), std::string::npos) << r.output;
+}
+#endif
+
+TEST(TimelineGpu, TracerRecordsEveryKernelOnItsStream) {
+  STREHL_GPU_OR_SKIP(gpu);
+  CuptiTracer tracer;
+  auto buffer = Buffer<float>::zeros(*gpu, {1 << 20});
+  float* p = buffer.data();
+  tracer.start();
+  for (int k = 0; k < 3; ++k) for_each(*gpu, int64_t(1) << 20, [=] STREHL_HD(int64_t i) { p[i] += 1.f; });
+  const std::vector<TimelineSpan> spans = tracer.stop();
+  int kernels = 0;
+  std::string track;
+  for (const TimelineSpan& s : spans) {
+    if (s.kind != SpanKind::kernel) continue;
+    ++kernels;
+    EXPECT_GT(s.end_ns, s.start_ns) << s.name;
+    if (track.empty()) track = s.track;
+    EXPECT_EQ(s.track, track) << "one stream: " << s.name;
+  }
+  EXPECT_EQ(kernels, 3);
+  EXPECT_EQ(track.rfind("stream ", 0), 0u) << track;
+  const TimelineSummary summary = summarize_timeline(spans);
+  EXPECT_GT(summary.gpu_busy_us, 0);
+  EXPECT_LE(summary.gpu_busy_us, summary.wall_us + 1e-9);
+  std::printf("%s", describe_timeline(summary, 3).c_str());
+  // A second recording starts empty.
+  tracer.start();
+  EXPECT_TRUE(tracer.stop().empty());
+  EXPECT_EQ(buffer.download()[0], 3.f);
+}
+
+}  // namespace
+}  // namespace strehl
