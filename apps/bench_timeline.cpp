@@ -25,8 +25,8 @@ void BenchTimeline::record(const std::string& what, const std::function<void()>&
   const TimelineSummary summary = summarize_timeline(spans);
   prepare_output_dir(dir_);
   write_timeline(dir_, spans, summary);
-  std::printf("  timeline of %s (%zu spans), written to %s/timeline.json\n%s", what.c_str(), spans.size(), dir_.c_str(),
-              describe_timeline(summary).c_str());
+  std::printf("  timeline of %s (%zu spans; CUPTI %s), written to %s/timeline.json\n%s", what.c_str(), spans.size(),
+              tracer_->library().c_str(), dir_.c_str(), describe_timeline(summary).c_str());
 }
 
 }  // namespace strehl::cli

@@ -333,7 +333,15 @@ PY
     timeline)  # CUPTI timelines (bench --timeline, the stand-in for nsys; about 1 min): the tracer's GPU case, then the
                # training frame of 1 and 3 bf16 agents and 1 strict-fp32 agent, and the critical path (bf16 and fp32, with
                # the thirty-fourth session's evaluation-stream mend), each timeline.json and tables into $OUT/timelines.tgz
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='TimelineGpu.*' 2>&1 | tee "$OUT/gpu_tests_timeline.log" | tail -4
+      # The toolkit's libcupti, else PyTorch's copy (STREHL_CUPTI overrides the tracer's own search)
+      if [ -z "${STREHL_CUPTI:-}" ]; then
+        for f in /usr/local/cuda/lib64/libcupti.so.13 /usr/local/cuda/extras/CUPTI/lib64/libcupti.so.13 \
+                 /usr/local/cuda/targets/x86_64-linux/lib/libcupti.so.13 /opt/torch/.venv/lib/python3*/site-packages/nvidia/*/lib/libcupti.so.13; do
+          [ -f "$f" ] && { export STREHL_CUPTI=$f; break; }
+        done
+      fi
+      echo "STREHL_CUPTI=${STREHL_CUPTI:-unset, the tracer searches}" | tee "$OUT/gpu_tests_timeline.log"
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='TimelineGpu.*' 2>&1 | tee -a "$OUT/gpu_tests_timeline.log" | tail -4
       for c in bf16:1 bf16:3 fp32:1; do m=${c%:*} a=${c#*:}
         .devbuild/strehl bench sac --set sac.math=$m --agents $a --runs 20 --warmup 5 --frames 20 --timeline "$OUT/tl/sac_${m}_a$a" \
           2>&1 | grep -v "plan \|calibration" | tee -a "$OUT/timeline.log"

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "engine/core/buffer.h"
+#include "engine/core/cuda_graph.h"
 #include "engine/core/cupti_tracer.h"
 #include "engine/core/error.h"
 #include "engine/core/timeline.h"
@@ -51,6 +52,27 @@ TEST(Timeline, SummaryCountsBusyAndOverlapByHand) {
   EXPECT_THROW(summarize_timeline({{"bad", "stream 1", SpanKind::kernel, 9, 5}}), Error);
 }
 
+TEST(Timeline, GraphReplaysSplitIntoNodesBusyAndWaiting) {
+  // Graph 5 replayed twice (launches 100 and 101), and one kernel launched alone.
+  const std::vector<TimelineSpan> spans = {{"a", "stream 3", SpanKind::kernel, 0, 10000, 5, 100},
+                                           {"b", "stream 3", SpanKind::kernel, 12000, 20000, 5, 100},
+                                           {"c", "stream 3", SpanKind::memset, 14000, 16000, 5, 100},
+                                           {"a", "stream 3", SpanKind::kernel, 30000, 40000, 5, 101},
+                                           {"b", "stream 3", SpanKind::kernel, 46000, 50000, 5, 101},
+                                           {"alone", "stream 3", SpanKind::kernel, 60000, 61000}};
+  const TimelineSummary s = summarize_timeline(spans);
+  ASSERT_EQ(s.graphs.size(), 1u);
+  const TimelineGraph& g = s.graphs[0];
+  EXPECT_EQ(g.graph, 5u);
+  EXPECT_EQ(g.track, "stream 3");
+  EXPECT_EQ(g.launches, 2);
+  EXPECT_DOUBLE_EQ(g.nodes, 2.5);     // 3 and 2
+  EXPECT_DOUBLE_EQ(g.span_us, 20);    // 20 and 20
+  EXPECT_DOUBLE_EQ(g.busy_us, 16);    // 18 (c inside b) and 14
+  EXPECT_NE(describe_timeline(s).find("2 replays of 2.5 nodes, 20.0 us first start to last end, 16.0 us of it busy, "
+                                      "4.0 us waiting"), std::string::npos) << describe_timeline(s);
+}
+
 TEST(Timeline, WritesAChromeTraceAndTables) {
   const fs::path dir = fs::temp_directory_path() / ("strehl_timeline_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -70,6 +92,7 @@ TEST(Timeline, WritesAChromeTraceAndTables) {
   const std::string tracks = testing::read_text((dir / "timeline_tracks.csv").string());
   EXPECT_NE(tracks.find("stream 7,3,30,40"), std::string::npos) << tracks;
   EXPECT_NE(tracks.find("gpu (two or more streams),,10,40"), std::string::npos) << tracks;
+  EXPECT_EQ(testing::read_text((dir / "timeline_graphs.csv").string()), "graph,track,launches,nodes,span_us,busy_us,idle_us\n");
   const std::string kernels = testing::read_text((dir / "timeline_kernels.csv").string());
   EXPECT_NE(kernels.find("k1,2,30,15,20,0.75"), std::string::npos) << kernels;
   EXPECT_NE(describe_timeline(summarize_timeline(spans)).find("GPU busy 40.0 us (100.0%)"), std::string::npos);
@@ -87,13 +110,18 @@ TEST(Timeline, CpuBuildRefusesTheTracerWithAClearError) {
 }
 #endif
 
+// (a device lambda cannot sit in a TEST body: nvcc wants its enclosing function public)
+void add_one(const Context& ctx, float* p, int64_t n) {
+  for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] += 1.f; });
+}
+
 TEST(TimelineGpu, TracerRecordsEveryKernelOnItsStream) {
   STREHL_GPU_OR_SKIP(gpu);
   CuptiTracer tracer;
   auto buffer = Buffer<float>::zeros(*gpu, {1 << 20});
   float* p = buffer.data();
   tracer.start();
-  for (int k = 0; k < 3; ++k) for_each(*gpu, int64_t(1) << 20, [=] STREHL_HD(int64_t i) { p[i] += 1.f; });
+  for (int k = 0; k < 3; ++k) add_one(*gpu, p, int64_t(1) << 20);
   const std::vector<TimelineSpan> spans = tracer.stop();
   int kernels = 0;
   std::string track;
@@ -114,6 +142,25 @@ TEST(TimelineGpu, TracerRecordsEveryKernelOnItsStream) {
   tracer.start();
   EXPECT_TRUE(tracer.stop().empty());
   EXPECT_EQ(buffer.download()[0], 3.f);
+  // The same three kernels as a CUDA graph (a direct run, then the capture), replayed twice while recorded:
+  // one graph, two launches of three nodes each.
+  CudaGraph graph(*gpu);
+  const auto body = [&] {
+    for (int k = 0; k < 3; ++k) add_one(*gpu, p, int64_t(1) << 20);
+  };
+  graph.run({}, body);
+  graph.run({}, body);
+  if (!graph.captured()) GTEST_SKIP() << "graphs disabled in this build";
+  tracer.start();
+  graph.run({}, body);
+  graph.run({}, body);
+  const TimelineSummary replays = summarize_timeline(tracer.stop());
+  ASSERT_EQ(replays.graphs.size(), 1u);
+  EXPECT_EQ(replays.graphs[0].launches, 2);
+  EXPECT_DOUBLE_EQ(replays.graphs[0].nodes, 3);
+  EXPECT_GT(replays.graphs[0].busy_us, 0);
+  EXPECT_LE(replays.graphs[0].busy_us, replays.graphs[0].span_us);
+  std::printf("%s", describe_timeline(replays, 1).c_str());
 }
 
 }  // namespace

@@ -119,19 +119,20 @@ void CUPTIAPI buffer_completed(CUcontext, uint32_t, uint8_t* buffer, size_t, siz
       case CUPTI_ACTIVITY_KIND_CONCURRENT_KERNEL:
       case CUPTI_ACTIVITY_KIND_KERNEL: {
         const auto* k = reinterpret_cast<const CUpti_ActivityKernel10*>(record);
-        c.spans.push_back({demangled(k->name), stream_track(k->streamId), SpanKind::kernel, int64_t(k->start), int64_t(k->end)});
+        c.spans.push_back({demangled(k->name), stream_track(k->streamId), SpanKind::kernel, int64_t(k->start), int64_t(k->end),
+                           k->graphId, k->graphId ? k->correlationId : 0u});
         break;
       }
       case CUPTI_ACTIVITY_KIND_MEMCPY: {
         const auto* m = reinterpret_cast<const CUpti_ActivityMemcpy6*>(record);
         c.spans.push_back({"memcpy " + std::to_string(m->bytes) + " B", stream_track(m->streamId), SpanKind::memcpy,
-                           int64_t(m->start), int64_t(m->end)});
+                           int64_t(m->start), int64_t(m->end), m->graphId, m->graphId ? m->correlationId : 0u});
         break;
       }
       case CUPTI_ACTIVITY_KIND_MEMSET: {
         const auto* m = reinterpret_cast<const CUpti_ActivityMemset4*>(record);
         c.spans.push_back({"memset " + std::to_string(m->bytes) + " B", stream_track(m->streamId), SpanKind::memset,
-                           int64_t(m->start), int64_t(m->end)});
+                           int64_t(m->start), int64_t(m->end), m->graphId, m->graphId ? m->correlationId : 0u});
         break;
       }
       case CUPTI_ACTIVITY_KIND_MARKER: {
@@ -204,6 +205,8 @@ std::vector<TimelineSpan> CuptiTracer::stop() {
   return spans;
 }
 
+const std::string& CuptiTracer::library() const { return api().path; }
+
 }  // namespace strehl
 
 #else  // no CUDA, or no CUPTI headers
@@ -218,6 +221,10 @@ CuptiTracer::CuptiTracer() {
 CuptiTracer::~CuptiTracer() = default;
 void CuptiTracer::start() {}
 std::vector<TimelineSpan> CuptiTracer::stop() { return {}; }
+const std::string& CuptiTracer::library() const {
+  static const std::string none;
+  return none;
+}
 
 }  // namespace strehl
 

@@ -6,6 +6,7 @@
 // constructor throws strehl::Error saying so.
 #pragma once
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "engine/core/timeline.h"
@@ -25,6 +26,7 @@ class CuptiTracer {
   // ... to here: synchronises the device, flushes CUPTI's buffers, and returns the spans, in order
   // of start time.
   std::vector<TimelineSpan> stop();
+  const std::string& library() const;  // the libcupti file loaded
 
  private:
   struct Impl;

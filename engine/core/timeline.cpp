@@ -88,6 +88,28 @@ TimelineSummary summarize_timeline(const std::vector<TimelineSpan>& spans) {
   s.gpu_busy_us = busy_ns * 1e-3;
   s.overlapped_us = overlap_ns * 1e-3;
   for (auto& [track, intervals] : host) s.tracks.push_back({track, int64_t(intervals.size()), length(merged(intervals)) * 1e-3});
+  // Graph replays: the nodes of one launch, then the means over each graph's launches.
+  std::map<std::pair<uint32_t, uint32_t>, std::vector<const TimelineSpan*>> replays;  // (graph, launch) -> nodes
+  for (const TimelineSpan& sp : spans)
+    if (sp.kind != SpanKind::range && sp.graph != 0) replays[{sp.graph, sp.launch}].push_back(&sp);
+  std::map<uint32_t, TimelineGraph> graphs;
+  for (const auto& [key, nodes] : replays) {
+    TimelineGraph& g = graphs[key.first];
+    if (g.launches == 0) g.graph = key.first, g.track = nodes.front()->track;
+    std::vector<Interval> v;
+    for (const TimelineSpan* n : nodes) v.push_back({n->start_ns, n->end_ns});
+    const std::vector<Interval> u = merged(v);
+    ++g.launches;
+    g.nodes += double(nodes.size());
+    g.span_us += (u.back().second - u.front().first) * 1e-3;
+    g.busy_us += length(u) * 1e-3;
+  }
+  for (auto& [id, g] : graphs) {
+    g.nodes /= double(g.launches);
+    g.span_us /= double(g.launches);
+    g.busy_us /= double(g.launches);
+    s.graphs.push_back(g);
+  }
   for (auto& [name, k] : kernels) s.kernels.push_back(k);
   std::stable_sort(s.kernels.begin(), s.kernels.end(),
                    [](const TimelineKernel& a, const TimelineKernel& b) { return a.total_us > b.total_us; });
@@ -125,6 +147,10 @@ void write_timeline(const std::string& dir, const std::vector<TimelineSpan>& spa
     tracks.row({t.track, csv_value(static_cast<long long>(t.spans)), csv_value(t.busy_us), csv_value(summary.wall_us)});
   tracks.row({"gpu (any stream)", "", csv_value(summary.gpu_busy_us), csv_value(summary.wall_us)});
   tracks.row({"gpu (two or more streams)", "", csv_value(summary.overlapped_us), csv_value(summary.wall_us)});
+  CsvWriter graphs(dir + "/timeline_graphs.csv", {"graph", "track", "launches", "nodes", "span_us", "busy_us", "idle_us"});
+  for (const TimelineGraph& g : summary.graphs)
+    graphs.row({csv_value(g.graph), g.track, csv_value(static_cast<long long>(g.launches)), csv_value(g.nodes), csv_value(g.span_us),
+                csv_value(g.busy_us), csv_value(g.span_us - g.busy_us)});
   CsvWriter kernels(dir + "/timeline_kernels.csv", {"name", "count", "total_us", "mean_us", "max_us", "share_of_busy"});
   for (const TimelineKernel& k : summary.kernels)
     kernels.row({k.name, csv_value(static_cast<long long>(k.count)), csv_value(k.total_us), csv_value(k.total_us / k.count),
@@ -139,6 +165,13 @@ std::string describe_timeline(const TimelineSummary& s, int kernels) {
   for (const TimelineTrack& t : s.tracks) {
     std::snprintf(line, sizeof line, "    %-12s %6lld spans, busy %.1f us\n", t.track.c_str(), static_cast<long long>(t.spans),
                   t.busy_us);
+    out += line;
+  }
+  for (const TimelineGraph& g : s.graphs) {
+    std::snprintf(line, sizeof line,
+                  "    graph %u on %s: %lld replays of %.4g nodes, %.1f us first start to last end, %.1f us of it busy, "
+                  "%.1f us waiting between nodes\n",
+                  g.graph, g.track.c_str(), static_cast<long long>(g.launches), g.nodes, g.span_us, g.busy_us, g.span_us - g.busy_us);
     out += line;
   }
   for (int i = 0; i < kernels && i < int(s.kernels.size()); ++i) {

@@ -17,6 +17,9 @@ struct TimelineSpan {
   std::string track;  // "stream 13", or "host" for ranges
   SpanKind kind = SpanKind::kernel;
   int64_t start_ns = 0, end_ns = 0;
+  // Device work replayed from a CUDA graph: the graph's id, and the launch (CUPTI's correlation id of
+  // the cudaGraphLaunch, shared by every node of one replay). 0 for work launched one by one.
+  uint32_t graph = 0, launch = 0;
   double us() const { return (end_ns - start_ns) * 1e-3; }
 };
 
@@ -32,12 +35,24 @@ struct TimelineKernel {
   double total_us = 0, max_us = 0;
 };
 
+// One CUDA graph's replays: per replay, its first node's start to its last node's end, and the part of
+// that with a node running; the rest is the GPU waiting between dependent nodes (launch latency).
+struct TimelineGraph {
+  uint32_t graph = 0;
+  std::string track;     // the stream of its first replay
+  int64_t launches = 0;
+  double nodes = 0;      // device spans per replay (mean)
+  double span_us = 0;    // first start to last end (mean)
+  double busy_us = 0;    // the union of its nodes (mean)
+};
+
 struct TimelineSummary {
   double wall_us = 0;             // first start to last end of the device spans
   double gpu_busy_us = 0;         // the union of every device span (any stream busy)
   double overlapped_us = 0;       // time with two or more streams busy at once
   std::vector<TimelineTrack> tracks;    // device tracks, then host; by name within each
   std::vector<TimelineKernel> kernels;  // device work by name, largest total first
+  std::vector<TimelineGraph> graphs;    // by graph id
 };
 
 TimelineSummary summarize_timeline(const std::vector<TimelineSpan>& spans);
@@ -45,10 +60,10 @@ TimelineSummary summarize_timeline(const std::vector<TimelineSpan>& spans);
 // Chrome trace event format: one complete event ("ph": "X") a span, times in us from the first span,
 // one thread a track. Throws strehl::Error naming the file if it cannot be written.
 void write_chrome_trace(const std::string& path, const std::vector<TimelineSpan>& spans);
-// dir/timeline_tracks.csv and dir/timeline_kernels.csv (the summary's tables) and
-// dir/timeline.json (the trace).
+// dir/timeline_tracks.csv, dir/timeline_kernels.csv and dir/timeline_graphs.csv (the summary's
+// tables) and dir/timeline.json (the trace).
 void write_timeline(const std::string& dir, const std::vector<TimelineSpan>& spans, const TimelineSummary& summary);
-// A few lines for a terminal: wall, GPU busy, overlap, the tracks and the top `kernels` kernels.
+// A few lines for a terminal: wall, GPU busy, overlap, the tracks, the graphs and the top `kernels` kernels.
 std::string describe_timeline(const TimelineSummary& summary, int kernels = 8);
 
 }  // namespace strehl
