@@ -101,8 +101,9 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
         csv.row({std::string("critical_path_") + label, device_name(ctx.device()), csv_value(t.median), csv_value(t.mean),
                  csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription, clocks});
   }
-  // 30 more frames, the path as a graph of its own (captured in the first, the next 9 untimed, then 20 in
-  // "critical path" ranges): the env steps between the paths show too.
+  // After the figures are out (a failing tracer loses none of them): 30 more frames, the path as a graph
+  // of its own (run directly in the first, captured in the second, 10 untimed in all, then 20 in
+  // "critical path" ranges); the env steps between the paths show too.
   timeline.record("30 frames, the path as a CUDA graph", [&] { time_control(gpu, 10, 20); });
 }
 

@@ -121,10 +121,6 @@ void bench_sac(const BenchSacOptions& o) {
   const double frame_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() / frames;
   std::printf("  training frame (%d agent(s): env step + reconstruction + act + store + update): %.3f ms per frame, "
               "%d frames; 60k frames would take %.1f min\n", o.agents, frame_ms, frames, frame_ms * 60000 / 1e3 / 60);
-  timeline.record("5 training frames of " + std::to_string(o.agents) + " agent(s)", [&] {
-    for (int f = 0; f < 5; ++f) training.step();
-    training.finish_updates();
-  });
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_sac.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});
@@ -139,6 +135,11 @@ void bench_sac(const BenchSacOptions& o) {
     csv.row({"sac_training_frame_agents" + std::to_string(o.agents), device_name(ctx.device()), csv_value(frame_ms),
              csv_value(frame_ms), "", "", "ms", csv_value(frames)});
   }
+  // After the figures are out: a failing tracer loses none of them.
+  timeline.record("5 training frames of " + std::to_string(o.agents) + " agent(s)", [&] {
+    for (int f = 0; f < 5; ++f) training.step();
+    training.finish_updates();
+  });
 }
 
 }  // namespace
