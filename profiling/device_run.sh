@@ -345,10 +345,14 @@ PY
       for c in bf16:1 bf16:3 fp32:1; do m=${c%:*} a=${c#*:}
         .devbuild/strehl bench sac --set sac.math=$m --agents $a --runs 20 --warmup 5 --frames 20 --timeline "$OUT/tl/sac_${m}_a$a" \
           2>&1 | grep -v "plan \|calibration" | tee -a "$OUT/timeline.log"
+        { echo "## bench sac, $m, $a agent(s): 5 frames"; python3 profiling/timeline_breakdown.py "$OUT/tl/sac_${m}_a$a" --frames 5; } \
+          2>&1 | tee -a "$OUT/timeline.md"
       done
       for m in bf16 fp32; do
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=$m --runs 1000 --warmup 100 \
           --timeline "$OUT/tl/path_$m" 2>&1 | grep -v "calibration" | tee -a "$OUT/timeline.log"
+        { echo "## bench critical-path, U-Net $m: 30 frames"; python3 profiling/timeline_breakdown.py "$OUT/tl/path_$m" --frames 30; } \
+          2>&1 | tee -a "$OUT/timeline.md"
       done
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;  # (few files come back from a call: one archive)
     ncu-bf16)  # per-kernel times of one SAC update, bf16 then TF32 (heuristic cuDNN algorithms: no cudnnFind trials,

@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Markdown tables of a `strehl bench ... --timeline DIR` recording: the device work by kernel class
+(profiling/ncu_breakdown.py's classes) per recorded frame, the streams' busy time, and each CUDA
+graph's replays (nodes, first start to last end, busy, waiting between dependent nodes).
+
+Unlike ncu, which times each kernel alone with cold caches, these are the kernels as they ran, side
+by side on their streams.
+
+Usage: python3 profiling/timeline_breakdown.py DIR [--frames N]
+  N: the frames the recording holds (5 for bench sac, 30 for bench critical-path), to give per-frame times.
+"""
+import argparse
+import csv
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ncu_breakdown import kernel_class  # noqa: E402
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dir")
+    ap.add_argument("--frames", type=int, default=1)
+    a = ap.parse_args()
+    if a.frames < 1:
+        sys.exit("timeline_breakdown: --frames must be at least 1")
+    for name in ("timeline_kernels.csv", "timeline_tracks.csv"):
+        if not os.path.exists(os.path.join(a.dir, name)):
+            sys.exit(f"timeline_breakdown: {a.dir} has no {name} (made by strehl bench sac|critical-path --timeline DIR)")
+    kernels = rows(os.path.join(a.dir, "timeline_kernels.csv"))
+    tracks = rows(os.path.join(a.dir, "timeline_tracks.csv"))
+    busy = next((float(t["busy_us"]) for t in tracks if t["track"] == "gpu (any stream)"), 0.0)
+    by = {}
+    for k in kernels:
+        s = by.setdefault(kernel_class(k["name"]), [0.0, 0])
+        s[0] += float(k["total_us"])
+        s[1] += int(k["count"])
+    print(f"| kernel class | us per frame | kernels per frame | share of device time |")
+    print("|---|---|---|---|")
+    total = sum(v[0] for v in by.values())
+    for label, (us, count) in sorted(by.items(), key=lambda kv: -kv[1][0]):
+        print(f"| {label} | {us / a.frames:.1f} | {count / a.frames:.1f} | {100 * us / total:.1f}% |")
+    print(f"| **all** | **{total / a.frames:.1f}** | {sum(v[1] for v in by.values()) / a.frames:.1f} | |")
+    print()
+    print("| track | spans | busy us per frame |")
+    print("|---|---|---|")
+    for t in tracks:
+        print(f"| {t['track']} | {t['spans']} | {float(t['busy_us']) / a.frames:.1f} |")
+    wall = float(tracks[0]["wall_us"]) if tracks else 0.0
+    if wall > 0:
+        print(f"\nWall {wall / a.frames:.1f} us per frame, GPU busy {100 * busy / wall:.1f}% of it.")
+    graphs_csv = os.path.join(a.dir, "timeline_graphs.csv")
+    graphs = rows(graphs_csv) if os.path.exists(graphs_csv) else []
+    if graphs:
+        print()
+        print("| graph | stream | replays | nodes | first start to last end, us | busy, us | waiting between nodes, us |")
+        print("|---|---|---|---|---|---|---|")
+        for g in graphs:
+            print(f"| {g['graph']} | {g['track']} | {g['launches']} | {float(g['nodes']):.0f} | {float(g['span_us']):.1f} | "
+                  f"{float(g['busy_us']):.1f} | {float(g['idle_us']):.1f} |")
+
+
+if __name__ == "__main__":
+    main()
