@@ -4,6 +4,8 @@
 #include <cstdio>
 
 #include "apps/cli_common.h"
+#include "engine/core/device.h"
+#include "engine/core/error.h"
 
 namespace strehl::cli {
 
@@ -14,11 +16,14 @@ void add_timeline_option(CLI::App* cmd, std::string& dir) {
 }
 
 BenchTimeline::BenchTimeline(const std::string& dir) : dir_(dir) {
-  if (!dir_.empty()) tracer_ = std::make_unique<CuptiTracer>();
+  if (dir_.empty()) return;
+  STREHL_REQUIRE(cuda_device_present(), "--timeline ", dir_, ": it records GPU work through CUPTI, and there is no CUDA GPU here");
+  tracer_ = std::make_unique<CuptiTracer>();
 }
 
-void BenchTimeline::record(const std::string& what, const std::function<void()>& work) {
+void BenchTimeline::record(const Context& ctx, const std::string& what, const std::function<void()>& work) {
   if (!tracer_) return;
+  STREHL_REQUIRE(ctx.on_gpu(), "--timeline ", dir_, ": the benchmark ran on the CPU (--device cpu?), which CUPTI does not see");
   tracer_->start();
   work();
   const std::vector<TimelineSpan> spans = tracer_->stop();

@@ -7,6 +7,7 @@
 #include <memory>
 #include <string>
 
+#include "engine/core/context.h"
 #include "engine/core/cupti_tracer.h"
 
 namespace CLI {
@@ -20,10 +21,10 @@ void add_timeline_option(CLI::App* cmd, std::string& dir);
 class BenchTimeline {
  public:
   // With a directory, loads CUPTI now: before the benchmark's first NVTX range, so that the host
-  // ranges are recorded too. Without one, record() does nothing.
+  // ranges are recorded too (and refuses where there is no GPU). Without one, record() does nothing.
   explicit BenchTimeline(const std::string& dir);
-  // Records `work` (which ends with the device idle or synchronises itself) and writes the files.
-  void record(const std::string& what, const std::function<void()>& work);
+  // Records `work` on ctx's device (the tracer synchronises it before and after) and writes the files.
+  void record(const Context& ctx, const std::string& what, const std::function<void()>& work);
 
  private:
   std::string dir_;

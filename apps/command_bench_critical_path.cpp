@@ -104,7 +104,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   // After the figures are out (a failing tracer loses none of them): 30 more frames, the path as a graph
   // of its own (run directly in the first, captured in the second, 10 untimed in all, then 20 in
   // "critical path" ranges); the env steps between the paths show too.
-  timeline.record("30 frames, the path as a CUDA graph", [&] { time_control(gpu, 10, 20); });
+  timeline.record(ctx, "30 frames, the path as a CUDA graph", [&] { time_control(gpu, 10, 20); });
 }
 
 }  // namespace

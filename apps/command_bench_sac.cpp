@@ -136,7 +136,7 @@ void bench_sac(const BenchSacOptions& o) {
              csv_value(frame_ms), "", "", "ms", csv_value(frames)});
   }
   // After the figures are out: a failing tracer loses none of them.
-  timeline.record("5 training frames of " + std::to_string(o.agents) + " agent(s)", [&] {
+  timeline.record(ctx, "5 training frames of " + std::to_string(o.agents) + " agent(s)", [&] {
     for (int f = 0; f < 5; ++f) training.step();
     training.finish_updates();
   });

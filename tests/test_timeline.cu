@@ -107,6 +107,7 @@ TEST(Timeline, CpuBuildRefusesTheTracerWithAClearError) {
   EXPECT_NE(r.code, 0);
   EXPECT_LT(r.code, 128) << r.output;
   EXPECT_NE(r.output.find("CUPTI"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("bench sac: networks"), std::string::npos) << "refused before the benchmark ran:\n" << r.output;
 }
 #endif
 
