@@ -216,7 +216,7 @@ namespace strehl {
 struct CuptiTracer::Impl {};
 CuptiTracer::CuptiTracer() {
   fail("--timeline records the GPU's work through CUPTI, and this build has no CUDA (or no CUPTI headers): "
-              "run it with a CUDA build on a GPU");
+       "run it with a CUDA build on a GPU");
 }
 CuptiTracer::~CuptiTracer() = default;
 void CuptiTracer::start() {}
