@@ -159,11 +159,7 @@ constexpr CUpti_ActivityKind kKinds[] = {CUPTI_ACTIVITY_KIND_CONCURRENT_KERNEL, 
 
 }  // namespace
 
-struct CuptiTracer::Impl {
-  bool running = false;
-};
-
-CuptiTracer::CuptiTracer() : impl_(std::make_unique<Impl>()) {
+CuptiTracer::CuptiTracer() {
   load_cupti();
   // NVTX loads its injection library at its first call: CUPTI then receives the ranges.
   setenv("NVTX_INJECTION64_PATH", api().path.c_str(), 0);
@@ -173,13 +169,13 @@ CuptiTracer::CuptiTracer() : impl_(std::make_unique<Impl>()) {
 }
 
 CuptiTracer::~CuptiTracer() {
-  if (!impl_->running) return;
+  if (!running_) return;
   for (CUpti_ActivityKind k : kKinds) api().disable(k);
   api().flush_all(CUPTI_ACTIVITY_FLAG_FLUSH_FORCED);
 }
 
 void CuptiTracer::start() {
-  STREHL_REQUIRE(!impl_->running, "CuptiTracer::start() while it runs");
+  STREHL_REQUIRE(!running_, "CuptiTracer::start() while it runs");
   STREHL_CUDA_CHECK(cudaDeviceSynchronize());
   {
     Collected& c = collected();
@@ -188,15 +184,15 @@ void CuptiTracer::start() {
     c.open_ranges.clear();
   }
   for (CUpti_ActivityKind k : kKinds) check(api().enable(k), "enabling an activity kind");
-  impl_->running = true;
+  running_ = true;
 }
 
 std::vector<TimelineSpan> CuptiTracer::stop() {
-  STREHL_REQUIRE(impl_->running, "CuptiTracer::stop() without start()");
+  STREHL_REQUIRE(running_, "CuptiTracer::stop() without start()");
   STREHL_CUDA_CHECK(cudaDeviceSynchronize());
   for (CUpti_ActivityKind k : kKinds) check(api().disable(k), "disabling an activity kind");
   check(api().flush_all(CUPTI_ACTIVITY_FLAG_FLUSH_FORCED), "flushing the activity buffers");
-  impl_->running = false;
+  running_ = false;
   Collected& c = collected();
   std::lock_guard<std::mutex> lock(c.mutex);
   std::vector<TimelineSpan> spans = std::move(c.spans);
@@ -213,7 +209,6 @@ const std::string& CuptiTracer::library() const { return api().path; }
 
 namespace strehl {
 
-struct CuptiTracer::Impl {};
 CuptiTracer::CuptiTracer() {
   fail("--timeline records the GPU's work through CUPTI, and this build has no CUDA (or no CUPTI headers): "
        "run it with a CUDA build on a GPU");

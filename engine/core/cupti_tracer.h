@@ -5,7 +5,6 @@
 // One tracer at a time per process (CUPTI's callbacks are global). A CPU build has no CUPTI: the
 // constructor throws strehl::Error saying so.
 #pragma once
-#include <memory>
 #include <string>
 #include <vector>
 
@@ -29,8 +28,7 @@ class CuptiTracer {
   const std::string& library() const;  // the libcupti file loaded
 
  private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
+  bool running_ = false;
 };
 
 }  // namespace strehl
