@@ -31,20 +31,23 @@ inline const char* path_from_env(const char* variable, const char* fallback) {
 #define STREHL_SOURCE_DIR ::strehl::testing::path_from_env("STREHL_SOURCE_DIR", STREHL_SOURCE_DIR_DEFAULT)
 #define STREHL_BINARY ::strehl::testing::path_from_env("STREHL_BINARY", STREHL_BINARY_DEFAULT)
 
-// One run of the strehl binary through the shell: its exit code and stdout + stderr. `environment`
-// (e.g. "STREHL_CACHE=/tmp/x") is prepended to the command.
+// A shell command's exit code and stdout + stderr.
 struct CliResult {
   int code;
   std::string output;
 };
-inline CliResult run_strehl(const std::string& args, const std::string& environment = "") {
-  const std::string command = environment + (environment.empty() ? "" : " ") + STREHL_BINARY + " " + args + " 2>&1";
+inline CliResult run_command(const std::string& command_line) {
+  const std::string command = command_line + " 2>&1";
   FILE* pipe = popen(command.c_str(), "r");
   std::string output;
   char buffer[4096];
   while (size_t n = fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
   const int status = pclose(pipe);
   return {WEXITSTATUS(status), output};
+}
+// One run of the strehl binary; `environment` (e.g. "STREHL_CACHE=/tmp/x") is prepended to the command.
+inline CliResult run_strehl(const std::string& args, const std::string& environment = "") {
+  return run_command(environment + (environment.empty() ? "" : " ") + STREHL_BINARY + " " + args);
 }
 
 // A whole text file ("" when it cannot be read).

@@ -99,6 +99,27 @@ TEST(Timeline, WritesAChromeTraceAndTables) {
   fs::remove_all(dir);
 }
 
+// Template kernel names hold commas (the H100 recordings of session 35 broke a plain-split reader):
+// such a name is one quoted CSV field, and timeline_breakdown.py reads the tables back.
+TEST(Timeline, KernelNamesWithCommasStayOneCsvField) {
+  const fs::path dir = fs::temp_directory_path() / ("strehl_timeline_commas_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::vector<TimelineSpan> spans = {{"void f<float, int>(\"x\")", "stream 2", SpanKind::kernel, 0, 4000},
+                                           {"g", "stream 2", SpanKind::kernel, 4000, 5000, 4, 11}};
+  write_timeline(dir.string(), spans, summarize_timeline(spans));
+  EXPECT_NE(testing::read_text((dir / "timeline.json").string()).find("\"args\": {\"graph\": 4, \"launch\": 11}"), std::string::npos);
+  const std::string kernels = testing::read_text((dir / "timeline_kernels.csv").string());
+  EXPECT_NE(kernels.find("\"void f<float, int>(\"\"x\"\")\",1,4,4,4,0.8\n"), std::string::npos) << kernels;
+  if (std::system("python3 -c 'import csv' 2>/dev/null") == 0) {
+    const std::string script = std::string(STREHL_SOURCE_DIR) + "/profiling/timeline_breakdown.py";
+    const auto r = testing::run_command("python3 " + script + " " + dir.string() + " --frames 2");
+    EXPECT_EQ(r.code, 0) << r.output;
+    EXPECT_NE(r.output.find("| **all** | **2.5** | 1.0 | |"), std::string::npos) << r.output;  // 5 us, 2 kernels, 2 frames
+  }
+  fs::remove_all(dir);
+}
+
 #ifndef STREHL_WITH_CUDA
 TEST(Timeline, CpuBuildRefusesTheTracerWithAClearError) {
   EXPECT_THROW(CuptiTracer(), Error);

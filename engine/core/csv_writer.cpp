@@ -5,6 +5,18 @@
 #include "engine/core/error.h"
 
 namespace strehl {
+namespace {
+
+// RFC 4180: a field holding a comma, a quote or a line break is quoted, its quotes doubled (kernel
+// names such as "f<float, int>" are such fields).
+std::string csv_field(const std::string& value) {
+  if (value.find_first_of(",\"\r\n") == std::string::npos) return value;
+  std::string quoted = "\"";
+  for (char c : value) quoted += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return quoted + "\"";
+}
+
+}  // namespace
 
 CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& columns)
     : path_(path), columns_(columns.size()), out_(path) {
@@ -14,7 +26,7 @@ CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& co
 
 void CsvWriter::row(const std::vector<std::string>& values) {
   STREHL_REQUIRE(values.size() == columns_, path_, ": a row of ", values.size(), " values for ", columns_, " columns");
-  for (std::size_t i = 0; i < values.size(); ++i) out_ << (i ? "," : "") << values[i];
+  for (std::size_t i = 0; i < values.size(); ++i) out_ << (i ? "," : "") << csv_field(values[i]);
   out_ << "\n";
   out_.flush();
   if (!out_) fail("write to '", path_, "' failed (disk full?)");

@@ -135,7 +135,10 @@ void write_chrome_trace(const std::string& path, const std::vector<TimelineSpan>
   for (const TimelineSpan& sp : spans)
     out << ",\n{\"ph\": \"X\", \"pid\": 1, \"tid\": " << tids[sp.track] << ", \"name\": " << json_quote(sp.name)
         << ", \"cat\": \"" << kind_name(sp.kind) << "\", \"ts\": " << json_number((sp.start_ns - t0) * 1e-3)
-        << ", \"dur\": " << json_number(sp.us()) << "}";
+        << ", \"dur\": " << json_number(sp.us())
+        << (sp.graph ? ", \"args\": {\"graph\": " + std::to_string(sp.graph) + ", \"launch\": " + std::to_string(sp.launch) + "}"
+                     : std::string())
+        << "}";  // (a graph node's replay, to attribute its kernels and shown by Perfetto)
   out << "\n]}\n";
   STREHL_REQUIRE(out.good(), "timeline: writing '", path, "' failed");
 }
