@@ -19,23 +19,31 @@ import csv
 import sys
 
 # (class, substrings of the kernel name): the first match wins.
-CLASSES = [
+CLASSES = [  # ncu's names and CUPTI's (profiling/timeline_breakdown.py) where they differ: bias_pass<1> / <true>
     ("cuDNN convolution forward", ["fprop", "convolve_common", "ImplicitGemmConvolution", "implicit_convolve_sgemm"]),
     ("cuDNN backward data", ["dgrad"]),
     ("cuDNN backward filter", ["wgrad", "ReduceSplitK"]),
+    ("cuDNN Winograd transforms (fp32)", ["winograd"]),
     ("cuDNN layout and padding helpers", ["nhwcAddPadding", "convertTensor", "init_device_workspace"]),
-    ("bias + ReLU forward", ["bias_pass<1>"]),
-    ("bias forward", ["bias_pass<0>"]),
-    ("ReLU backward", ["activation_backward"]),
-    ("bias gradient (channel sums)", ["channel_sums", "channel_partials", "channel_totals"]),
+    ("thin convolutions (ours)", ["thin_forward_kernel", "thin_gradient_kernel"]),
+    ("bias + ReLU forward", ["bias_pass<1>", "bias_pass<true>", "add_channel_bias_relu"]),
+    ("bias forward", ["bias_pass<0>", "bias_pass<false>"]),
+    ("ReLU backward", ["activation_backward", "relu_bfloat16_partials"]),
+    ("bias gradient (channel sums)", ["channel_sums", "channel_partials", "channel_totals", "partial_totals", "AddPartials"]),
+    ("bf16 <-> fp32 conversions", ["bfloat16_to_float", "float_to_bfloat16"]),
     ("tap convolution shifts and sums", ["tap_conv"]),
     ("implicit convolution (ours)", ["implicit_convolution_kernel"]),
     ("weight-streaming GEMM (ours)", ["streamed_gemm_kernel", "launch<"]),
-    ("im2col / col2im / concat", ["im2col", "col2im", "concat"]),
-    ("cuBLAS GEMM / GEMV", ["gemm", "Gemv", "gemv", "splitKreduce", "internal::kernel"]),
+    ("im2col / col2im / concat", ["im2col", "col2im", "Col2im", "concat"]),
+    ("cuBLAS GEMM / GEMV", ["gemm", "Gemv", "gemv", "splitKreduce", "internal::kernel", "nvjet"]),
     ("segmented reductions", ["Reduce"]),
     ("layout copies", ["nchw_to_nhwc", "nhwc_to_nchw", "copy_channels", "kcrs_to_krsc", "krsc_to_kcrs"]),
     ("element-wise add", ["add_tensors"]),
+    ("cuFFT", ["regular_fft", "vector_fft"]),
+    ("environment (atmosphere, mirrors, WFS, camera)",
+     ["atmosphere_kernels", "DeformableMirror", "TipTiltStage", "PrunedPyramid", "PyramidWfs", "ScienceCamera"]),
+    ("replay ring", ["replay_slots", "ReplayRing"]),
+    ("copies and memsets", ["memcpy ", "memset "]),
 ]
 
 
