@@ -11,16 +11,25 @@ void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, 
   const ConvGeometry geo = g;
   const ChannelTransform f = input;
   if (ctx.on_gpu() && g.rows() * cols < (int64_t(1) << 31)) {
-    // One thread per column entry, so that a warp's stores are consecutive: the per-line form below
-    // left the U-Net's first layer at batch 1 with 2048 threads each writing 32 strided values (14 us, ncu).
-    const int total_cols = int(cols);
-    for_each(ctx, g.rows() * cols, [=] STREHL_HD(int64_t e) {
-      const int i = int(e), col = i % total_cols, row = i / total_cols;
-      const int x = col % ow, y = col / ow % oh, n = col / (ow * oh);
-      const int kx = row % geo.kw, ky = row / geo.kw % geo.kh, c = row / (geo.kw * geo.kh);
-      const int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
-      const bool inside = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
-      store_as(columns[e], inside ? f(c, image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix]) : 0.f);
+    // One thread per (channel, column): it writes that channel's kh x kw rows of its column, so a warp's
+    // stores are consecutive, and pays the index divisions once for all its taps. (The per-line form
+    // below left the U-Net's first layer at batch 1 with 2048 threads each writing 32 strided values, 14
+    // us, ncu; one thread per column entry paid eight divisions an entry and took 11 us for the policy's
+    // 64-channel layer, thirty-fifth session's H100 timeline.)
+    const int total_cols = int(cols), taps = geo.kh * geo.kw;
+    for_each(ctx, int64_t(geo.c) * cols, [=] STREHL_HD(int64_t e) {
+      const int i = int(e), col = i % total_cols, c = i / total_cols;
+      const int x = col % ow, rest = col / ow, y = rest % oh, n = rest / oh;
+      const float* in = image + (int64_t(n) * geo.c + c) * geo.h * geo.w;
+      T* out = columns + int64_t(c) * taps * total_cols + col;
+      for (int ky = 0; ky < geo.kh; ++ky) {
+        const int iy = y * geo.stride - geo.padding + ky;
+        const bool row_inside = iy >= 0 && iy < geo.h;
+        for (int kx = 0; kx < geo.kw; ++kx, out += total_cols) {
+          const int ix = x * geo.stride - geo.padding + kx;
+          store_as(*out, row_inside && ix >= 0 && ix < geo.w ? f(c, in[iy * geo.w + ix]) : 0.f);
+        }
+      }
     });
     return;
   }
@@ -58,6 +67,10 @@ void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloa
 namespace {
 // col2im's image pixel e, with the index arithmetic in Index: int where the sizes allow (the 64-bit
 // divisions made the U-Net's col2im at batch 1 take 7-14 us for a few hundred thousand pixels; ncu, H100).
+// The taps that reach a pixel are found directly, output row y = (py - ky) / stride for the rows whose ky
+// lies in the kernel, instead of testing every tap with a modulo: the per-tap divisions kept the kernel
+// instruction-bound at 4.5-9.5 us a call (thirty-fifth session's H100 timeline). The rows and columns
+// run downwards, so ky and kx rise as before: the same sum in the same order.
 template <class Index>
 struct Col2imPixel {
   ConvGeometry geo;
@@ -65,23 +78,25 @@ struct Col2imPixel {
   const float* columns;
   float* image;
   ChannelTransform f;
+  // The first and last output row (or column) whose tap reaches padded position p, in [0, out).
+  STREHL_HD static void reaching(Index p, int kernel, int stride, Index out, Index& first, Index& last) {
+    const Index low = p - kernel + 1;  // the smallest stride * y with p - stride * y < kernel
+    first = low <= 0 ? 0 : (low + stride - 1) / stride;
+    last = p / stride;
+    if (last > out - 1) last = out - 1;
+  }
   STREHL_HD void operator()(int64_t e) const {
     const Index i = Index(e), w = geo.w, h = geo.h, ch = geo.c;
-    const Index ix = i % w, iy = i / w % h, c = i / (w * h) % ch, n = i / (w * h * ch);
+    const Index ix = i % w, rest = i / w, iy = rest % h, c = rest / h % ch, n = rest / h / ch;
+    const Index py = iy + geo.padding, px = ix + geo.padding;
+    Index y0, y1, x0, x1;
+    reaching(py, geo.kh, geo.stride, oh, y0, y1);
+    reaching(px, geo.kw, geo.stride, ow, x0, x1);
     float sum = 0.f;
-    for (int ky = 0; ky < geo.kh; ++ky) {
-      const Index ty = iy + geo.padding - ky;  // = y * stride for the output row y that reads this pixel
-      if (ty < 0 || ty % geo.stride) continue;
-      const Index y = ty / geo.stride;
-      if (y >= oh) continue;
-      for (int kx = 0; kx < geo.kw; ++kx) {
-        const Index tx = ix + geo.padding - kx;
-        if (tx < 0 || tx % geo.stride) continue;
-        const Index x = tx / geo.stride;
-        if (x >= ow) continue;
-        const Index row = (c * geo.kh + ky) * geo.kw + kx;
-        sum += columns[row * cols + (n * oh + y) * ow + x];
-      }
+    for (Index y = y1; y >= y0; --y) {
+      const Index ky = py - y * geo.stride;
+      const float* row = columns + ((c * geo.kh + ky) * geo.kw) * cols + (n * oh + y) * ow;
+      for (Index x = x1; x >= x0; --x) sum += row[(px - x * geo.stride) * cols + x];
     }
     image[e] = f(int(c), sum);
   }

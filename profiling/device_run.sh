@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -442,6 +442,26 @@ PY
       .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
+    fork-check)  # the thirty-fifth session's changes (about 2 min): the chunked segmented maximum, im2col / col2im with
+                 # fewer divisions, the linear reconstruction on the U-Net's stream (STREHL_FORKED_RECON=0); every GPU
+                 # case, the loop's with the switch off too, then the critical path
+                 # with the fork and without (bf16 and fp32, twice, interleaved; the policy in bf16 too), and a
+                 # timeline without the fork
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 | tee "$OUT/gpu_tests.log" | tail -6
+      STREHL_FORKED_RECON=0 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='ClosedLoopParity.*:SacTrainingGpu.*:UNetLoopParity.*' \
+        2>&1 | tee "$OUT/gpu_tests_unforked.log" | tail -3
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for r in 1 2; do for m in bf16 fp32; do for f in 1 0; do
+        time_critical_path "STREHL_FORKED_RECON=$f" --set control.unet_math=$m
+      done; done; done
+      for f in 1 0; do  # the whole bf16 mode: the policy acting in bf16 too (sac.math)
+        time_critical_path "STREHL_FORKED_RECON=$f" --set control.unet_math=bf16 --set sac.math=bf16
+      done
+      [ -f /usr/local/cuda/lib64/libcupti.so.13 ] && export STREHL_CUPTI=/usr/local/cuda/lib64/libcupti.so.13
+      STREHL_FORKED_RECON=0 .devbuild/strehl bench critical-path --set control.unet_math=bf16 --runs 200 --warmup 50 \
+        --timeline "$OUT/tl/path_bf16_unforked" \
+        2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     critical-path)  # experiment 8: camera image -> command (U-Net, linear, policy, integrator): fp32 and bf16 on
                     # the GEMM formulation (the default), then cuDNN's formulations in fp32 and TF32
       for f in gemm streamed; do for m in fp32 bf16; do

@@ -210,6 +210,21 @@ TEST(CoreParity, FftReductionGemm) {
   };
   EXPECT_LT(testing::relative_l2(run_reduce(*gpu), run_reduce(*cpu)), testing::kParityReduction);
 
+  // Long segments (the science camera's PSF planes) are cut into chunks on the GPU: the maxima stay
+  // exact, wherever the largest value sits (a chunk's first or last value, a segment's last).
+  for (const auto& [segments, length] : {std::pair<int, int64_t>{1, (1 << 20) + 3}, {3, 300001}, {7, 8193}}) {
+    std::vector<float> planes(size_t(segments) * length);
+    for (size_t i = 0; i < planes.size(); ++i) planes[i] = float(std::sin(0.001 * i));
+    for (int s = 0; s < segments; ++s) planes[size_t(s) * length + (s == 0 ? length - 1 : s == 1 ? 0 : 8192)] = 2.f + s;
+    auto run_max = [&](const Context& ctx) {
+      auto in = Buffer<float>::from_host(ctx, {segments, length}, planes);
+      Buffer<float> out(ctx, {segments});
+      segmented_max(ctx, in.data(), segments, length, out.data());
+      return out.download();
+    };
+    EXPECT_EQ(run_max(*gpu), run_max(*cpu)) << segments << " segments of " << length;
+  }
+
   const int m = 70, k = 90, cols = 5;
   std::vector<float> a(m * k), b(k * cols);
   for (size_t i = 0; i < a.size(); ++i) a[i] = float(std::cos(0.1 * i));

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
 
@@ -82,7 +83,8 @@ void Integrator::reconstruct(const float* measurement, const float* nonlinear) {
 }
 
 void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
-  if (ctx_.on_gpu() && !side_) side_ = std::make_unique<Context>(ctx_.device());
+  static const bool forked = env_switch(kForkedReconstruction);
+  if (ctx_.on_gpu() && forked && !side_) side_ = std::make_unique<Context>(ctx_.device());
   const Context& side = side_ ? *side_ : ctx_;
   side.wait_for(ctx_);  // the exposure is ready
   linear_correction(side, measurement);

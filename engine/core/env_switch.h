@@ -44,6 +44,11 @@ inline constexpr EnvSwitch kImplicitConvolution{"STREHL_IMPLICIT_CONV", false};
 // it, and the strict-fp32 update takes 19.70 ms against 21.47 (profiling/results/sac_speed.md section 18).
 inline constexpr EnvSwitch kThinConvolution{"STREHL_THIN_CONV", true};
 
+// the linear reconstruction on a stream of its own beside the U-Net (engine/control/integrator.h); 0 puts
+// both on one stream. The thirty-fifth session's H100 timeline showed the two branches apart, yet one stream
+// made the batch-1 critical path 5-7 us slower in the same call (critical_path_h100.md, last section): on.
+inline constexpr EnvSwitch kForkedReconstruction{"STREHL_FORKED_RECON", true};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -55,7 +60,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
