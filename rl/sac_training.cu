@@ -104,6 +104,7 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
   batch_actions_ = Buffer<float>(ctx, {A, B, G, G});
   batch_rewards_ = Buffer<float>(ctx, {A, B, G, G});
   reward_sums_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});
+  command_sums_ = Buffer<float>::zeros(ctx, {E, kCommandStatistics});
   loss_sums_ = Buffer<float>::zeros(ctx, {A * (scratch_ ? 2 : 1), kSacLossCount});
   timer_ = std::make_unique<DeviceTimer>(ctx);
 }
@@ -213,6 +214,8 @@ void SacTraining::learn() {
   {
     NvtxRange r("reward and store");
     reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
+    add_command_statistics(env_.context(), envs_, command_size_ - 2, env_.config().control.clip_v, increment_.data(),
+                           integrator_.command(), command_sums_.data());
     // The scratch envs' history runs from frame 0, so their first state after the change is whole.
     for (Learners* l : sets)
       if (l) l->state.push(integrator_.command() + int64_t(l->first_env) * command_size_);
@@ -279,10 +282,12 @@ SacWindow SacTraining::window() {
   w.updates = window_updates_;
   w.scratch_updates = window_scratch_updates_;
   const std::vector<float> rewards = reward_sums_.download(), losses = loss_sums_.download();
+  const std::vector<float> commands = command_sums_.download();
   for (int e = 0; e < envs_; ++e) {
     std::array<double, kSacRewardTerms> r{};
     for (int t = 0; t < kSacRewardTerms; ++t) r[t] = rewards[e * kSacRewardTerms + t] / std::max<int64_t>(w.frames, 1);
     w.reward.push_back(r);
+    w.commands.push_back(command_statistics(commands.data() + e * kCommandStatistics, command_size_ - 2, w.frames));
   }
   for (int set = 0; set < (scratch_ ? 2 : 1); ++set)
     for (int a = 0; a < agents_count_; ++a) {
@@ -294,6 +299,7 @@ SacWindow SacTraining::window() {
     }
   w.update_ms = timed_ ? timed_ms_ / timed_ : 0;
   reward_sums_.fill_zero();
+  command_sums_.fill_zero();
   loss_sums_.fill_zero();
   window_frames_ = window_updates_ = window_scratch_updates_ = timed_ = 0;
   timed_ms_ = 0;

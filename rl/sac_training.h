@@ -31,6 +31,7 @@
 #include "engine/ao_env.h"
 #include "engine/control/integrator.h"
 #include "engine/core/timer.h"
+#include "rl/command_statistics.h"
 #include "rl/delayed_transition.h"
 #include "rl/replay_ring.h"
 #include "rl/sac_action.h"
@@ -59,6 +60,7 @@ struct SacTrainingSpec {
 struct SacWindow {
   int64_t frames = 0, updates = 0;                // frames in the window, updates per agent
   std::vector<std::array<double, kSacRewardTerms>> reward;  // per environment: total, hddm, tt, penalty
+  std::vector<CommandStatistics> commands;        // per environment: the action's RMS, the clipped commands
   std::vector<SacLosses> losses;                  // per agent, mean over the window's updates
   int64_t scratch_updates = 0;                    // updates per scratch agent
   std::vector<SacLosses> scratch_losses;          // per scratch agent (none without scratch agents)
@@ -175,6 +177,7 @@ class SacTraining {
   Buffer<float> reward_map_, reward_means_, increment_;
   Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;  // shared by both sets, in turn
   Buffer<float> reward_sums_, loss_sums_;  // envs x 4, (agents, then scratch agents) x kSacLossCount
+  Buffer<float> command_sums_;              // envs x kCommandStatistics (rl/command_statistics.h)
   std::unique_ptr<DeviceTimer> timer_;     // made once: the frame allocates nothing
 };
 

@@ -408,6 +408,13 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
     ASSERT_EQ(resumed.code, 0) << resumed.output;
     EXPECT_NE(resumed.output.find("frames 41-80"), std::string::npos) << resumed.output;
     const std::vector<MetricsRow> full = read_metrics(out + "/full/metrics.csv"), second = read_metrics(out + "/second/metrics.csv");
+    for (const MetricsRow& f : full) {  // the agents add a residual, the baselines none; a share of commands clipped
+      const double action = std::stod(f["action_rms_v"]), clipped = std::stod(f["clipped_fraction"]);
+      if (f["role"] == "rl") EXPECT_GT(action, 0.0) << "frame " << f["frame"];
+      if (f["role"] == "baseline") EXPECT_EQ(action, 0.0) << "frame " << f["frame"];
+      EXPECT_GE(clipped, 0.0);
+      EXPECT_LE(clipped, 1.0);
+    }
     const size_t roles = extra.empty() ? 2 : 3;
     ASSERT_EQ(second.size(), 2 * roles);
     std::map<std::pair<std::string, std::string>, MetricsRow> uninterrupted;  // (frame, role) -> row
@@ -419,7 +426,8 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
       EXPECT_EQ(r["r0_m"], f["r0_m"]) << r["role"] << " frame " << r["frame"];
       if (r["role"] != "baseline" && r["frame"] == "80") EXPECT_GT(std::stoi(r["updates"]), 0) << r["role"];
       if (r["role"] == "baseline")
-        for (const char* column : {"sr_le", "sr_se_mean", "reward", "reward_hddm", "reward_tt", "reward_penalty"})
+        for (const char* column : {"sr_le", "sr_se_mean", "reward", "reward_hddm", "reward_tt", "reward_penalty",
+                                   "action_rms_v", "clipped_fraction"})
           EXPECT_EQ(r[column], f[column]) << "baseline frame " << r["frame"] << " " << column;
     }
     if (extra.empty()) {  // (a change samples all run long: sac.change.explore_always)
@@ -479,7 +487,8 @@ TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
   ASSERT_EQ(resumed.size(), uninterrupted.size());
   for (size_t i = 0; i < resumed.size(); ++i)
     for (const char* column : {"frame", "env", "role", "exploring", "sr_le", "sr_se_mean", "reward", "reward_hddm",
-                               "reward_tt", "reward_penalty", "critic_loss", "actor_loss", "alpha_loss", "alpha", "updates"})
+                               "reward_tt", "reward_penalty", "action_rms_v", "clipped_fraction", "critic_loss", "actor_loss",
+                               "alpha_loss", "alpha", "updates"})
       EXPECT_EQ(resumed[i][column], uninterrupted[i][column]) << "row " << i << " " << column;
 
   // --max-minutes stops at the first window's end past the budget, checkpointed with its rings; the
