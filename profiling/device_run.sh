@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -442,6 +442,19 @@ PY
       .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
+    path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the
+                 # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for switches in "" "STREHL_IMPLICIT_CONV=1"; do
+        time_critical_path "$switches" --set control.unet_math=bf16
+        time_critical_path "$switches" --set control.unet_math=fp32
+      done
+      time_critical_path "" --set control.unet_conv=streamed
+      [ -f /usr/local/cuda/lib64/libcupti.so.13 ] && export STREHL_CUPTI=/usr/local/cuda/lib64/libcupti.so.13
+      .devbuild/strehl bench critical-path --set control.unet_math=bf16 --runs 200 --warmup 50 --timeline "$OUT/tl/path_bf16" \
+        2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      python3 profiling/timeline_breakdown.py "$OUT/tl/path_bf16" --frames 30 > "$OUT/timeline_path_bf16.md" 2>&1
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     fork-check)  # the thirty-fifth session's changes (about 2 min): the chunked segmented maximum, im2col / col2im with
                  # fewer divisions, the linear reconstruction on the U-Net's stream (STREHL_FORKED_RECON=0); every GPU
                  # case, the loop's with the switch off too, then the critical path
