@@ -170,8 +170,8 @@ void run_train_rl(const TrainRlOptions& o) {
   write_run_files(o.common.out, s, meta);
   CsvWriter metrics(o.common.out + "/metrics.csv",
                     {"frame", "env", "role", "agent", "seed", "r0_m", "magnitude", "exploring", "sr_le", "sr_se_mean",
-                     "reward", "reward_hddm", "reward_tt", "reward_penalty", "action_rms_v", "clipped_fraction", "critic_loss", "actor_loss", "alpha_loss",
-                     "alpha", "updates", "update_ms", "phase", "window_wall_s"});
+                     "reward", "reward_hddm", "reward_tt", "reward_penalty", "action_rms_v", "clipped_fraction",
+                     "critic_loss", "actor_loss", "alpha_loss", "alpha", "updates", "update_ms", "phase", "window_wall_s"});
   const int64_t frames = config.sac.frames;
   const int window = std::min<int64_t>(config.loop.window_frames, frames), E = env.envs();
   std::cerr << "strehl: " << o.seeds << " agent(s)" << (o.baseline ? " + baseline" : "") << (scratch ? " + scratch" : "")

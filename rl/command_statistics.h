@@ -1,7 +1,7 @@
 // Per-environment diagnostics of what the agent does to the loop, accumulated over a metrics window
 // (train-rl's action_rms_v and clipped_fraction columns): the size of the residual action the policy
-// adds, and how many HDDM commands sit at the clip. A policy that drives the loop off (the collapse of
-// one seed at M 9, r0 0.08 m in the thirty-fifth session) shows in both before the Strehl falls.
+// adds, and how many HDDM commands sit at the clip: what to read when a policy drives the loop off (one
+// seed at M 9, r0 0.08 m in the thirty-fifth session collapsed for 4k frames, and recovered).
 #pragma once
 #include <cstdint>
 
