@@ -211,7 +211,7 @@ TEST(CoreParity, FftReductionGemm) {
   EXPECT_LT(testing::relative_l2(run_reduce(*gpu), run_reduce(*cpu)), testing::kParityReduction);
 
   // Long segments (the science camera's PSF planes) are cut into chunks on the GPU: the maxima stay
-  // exact, wherever the largest value sits (a chunk's first or last value, a segment's last).
+  // exact, wherever the largest value sits (a segment's first or last value, or inside it).
   for (const auto& [segments, length] : {std::pair<int, int64_t>{1, (1 << 20) + 3}, {3, 300001}, {7, 8193}}) {
     std::vector<float> planes(size_t(segments) * length);
     for (size_t i = 0; i < planes.size(); ++i) planes[i] = float(std::sin(0.001 * i));
