@@ -450,6 +450,7 @@ PY
         time_critical_path "$switches" --set control.unet_math=fp32
       done
       time_critical_path "" --set control.unet_conv=streamed
+      time_critical_path "" --set control.unet_conv=streamed --set control.unet_math=bf16  # the deep levels' products streamed
       time_critical_path "" --set control.unet_math=bf16 --set sac.math=tf32  # the policy's GEMMs on TF32 tensor cores
       [ -f /usr/local/cuda/lib64/libcupti.so.13 ] && export STREHL_CUPTI=/usr/local/cuda/lib64/libcupti.so.13
       .devbuild/strehl bench critical-path --set control.unet_math=bf16 --runs 200 --warmup 50 --timeline "$OUT/tl/path_bf16" \
