@@ -1,7 +1,8 @@
 """Experiment 4's table from strehl train-rl runs (profiling/rl_experiments.sh): per case the LE Strehl of the
 agents (role rl) and of their linear + U-Net integrators on the same turbulence (role baseline), over the
 windows of the last 10k frames (all windows of a shorter run) and in the last window, mean +- std over the
-seeds; the first window where RL's seed mean beats the baseline's, and whether RL stays ahead from there on.
+seeds; how many seeds beat their own baseline over those windows; the first window where RL's seed mean beats the
+baseline's, and whether RL stays ahead from there on.
 Usage: python3 profiling/rl_table.py CASE=METRICS.csv [CASE=METRICS.csv ...]   (markdown on stdout)"""
 import csv
 import statistics
@@ -36,23 +37,25 @@ def row(case, path):
     rl, base = roles.get("rl", {}), roles.get("baseline", {})
     frames = sorted(set(rl) & set(base))
     if not frames:
-        return f"| {case} | no windows with both roles in {path} | | | | | |"
+        return f"| {case} | no windows with both roles in {path} | | | | | | |"
     end = frames[-1]
     last = [f for f in frames if f > end - 10000] or frames
     rl_last, base_last = per_seed_mean(rl, last), per_seed_mean(base, last)
     margin = 100 * (statistics.mean(rl_last) - statistics.mean(base_last))
+    seeds_ahead = sum(r > b for r, b in zip(rl_last, base_last))  # agent a and its baseline share a seed
     ahead = [statistics.mean(rl[f]) > statistics.mean(base[f]) for f in frames]
     first = next((f for f, a in zip(frames, ahead) if a), None)
     stays = first is not None and all(ahead[frames.index(first):])
     return (f"| {case} | {end} | {len(rl[end])} | {mean_std(rl_last)} | {mean_std(base_last)} | {margin:+.1f} | "
+            f"{seeds_ahead} of {len(rl_last)} | "
             f"{mean_std(rl[end])} vs {mean_std(base[end])} | "
             f"{first if first is not None else 'never'}{' (stays ahead)' if stays else ' (not after every window)' if first else ''} |")
 
 
 def main(runs):
     print("| case | frames | seeds | RL, last 10k frames | baseline, last 10k frames | RL - baseline (points) | "
-          "last window: RL vs baseline | first window RL > baseline |")
-    print("|---|---|---|---|---|---|---|---|")
+          "seeds ahead, last 10k frames | last window: RL vs baseline | first window RL > baseline |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for run in runs:
         case, path = run.split("=", 1)
         print(row(case, path))
