@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Markdown tables of a `strehl bench ... --timeline DIR` recording: the device work by kernel class
-(profiling/ncu_breakdown.py's classes) per recorded frame, the streams' busy time, and each CUDA
-graph's replays (nodes, first start to last end, busy, waiting between dependent nodes).
+(profiling/ncu_breakdown.py's classes) per recorded frame, the streams' busy time, each CUDA graph's
+replays (nodes, first start to last end, busy, waiting between dependent nodes), and each graph's device
+time by kernel class per replay (from timeline.json, whose graph nodes carry their graph and launch ids).
 
 Unlike ncu, which times each kernel alone with cold caches, these are the kernels as they ran, side
 by side on their streams.
@@ -11,6 +12,7 @@ Usage: python3 profiling/timeline_breakdown.py DIR [--frames N]
 """
 import argparse
 import csv
+import json
 import os
 import sys
 
@@ -64,6 +66,31 @@ def main():
         for g in graphs:
             print(f"| {g['graph']} | {g['track']} | {g['launches']} | {float(g['nodes']):.0f} | {float(g['span_us']):.1f} | "
                   f"{float(g['busy_us']):.1f} | {float(g['idle_us']):.1f} |")
+        by_graph = graph_classes(os.path.join(a.dir, "timeline.json"))
+        for graph, (replays, classes) in sorted(by_graph.items()):
+            print(f"\nGraph {graph}, device time by kernel class per replay ({replays} replays):\n")
+            print("| kernel class | us per replay |")
+            print("|---|---|")
+            for label, us in sorted(classes.items(), key=lambda kv: -kv[1]):
+                print(f"| {label} | {us / replays:.1f} |")
+
+
+def graph_classes(trace_path):
+    """{graph: (replays, {kernel class: us})} from the trace's graph nodes (their args carry graph and launch)."""
+    if not os.path.exists(trace_path):
+        return {}
+    with open(trace_path) as f:
+        events = json.load(f)["traceEvents"]
+    out = {}
+    for e in events:
+        ids = e.get("args", {})
+        if e.get("ph") != "X" or "graph" not in ids:
+            continue
+        launches, classes = out.setdefault(ids["graph"], (set(), {}))
+        launches.add(ids["launch"])
+        label = kernel_class(e["name"])
+        classes[label] = classes.get(label, 0.0) + e["dur"]
+    return {g: (len(launches), classes) for g, (launches, classes) in out.items()}
 
 
 if __name__ == "__main__":

@@ -116,6 +116,9 @@ TEST(Timeline, KernelNamesWithCommasStayOneCsvField) {
     const auto r = testing::run_command("python3 " + script + " " + dir.string() + " --frames 2");
     EXPECT_EQ(r.code, 0) << r.output;
     EXPECT_NE(r.output.find("| **all** | **2.5** | 1.0 | |"), std::string::npos) << r.output;  // 5 us, 2 kernels, 2 frames
+    // The graph node's 1 us, attributed to its graph through the trace's ids
+    EXPECT_NE(r.output.find("Graph 4, device time by kernel class per replay (1 replays)"), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find("| other small kernels | 1.0 |"), std::string::npos) << r.output;
   }
   fs::remove_all(dir);
 }
