@@ -1,7 +1,7 @@
 // `--timeline DIR` of the bench subcommands: a CUPTI timeline (engine/core/cupti_tracer.h) of a few
 // extra runs after the timed ones, so the tracing costs the timed figures nothing. DIR gets
-// timeline.json (Chrome trace: ui.perfetto.dev or chrome://tracing), timeline_tracks.csv and
-// timeline_kernels.csv; the summary is printed.
+// timeline.json (Chrome trace: ui.perfetto.dev or chrome://tracing), timeline_tracks.csv,
+// timeline_kernels.csv and timeline_graphs.csv; the summary is printed.
 #pragma once
 #include <functional>
 #include <memory>

@@ -87,13 +87,7 @@ void segmented_max(const Context& ctx, const float* in, int segments, int64_t le
     auto reduce = [&](void* t, std::size_t& b, const float* i, float* o, int n, auto first, auto last) {
       STREHL_CUDA_CHECK(cub::DeviceSegmentedReduce::Reduce(t, b, i, o, n, first, last, MaxOp{}, -3.4e38f, stream));
     };
-    if (chunks == 1) {
-      std::size_t temp_bytes = 0;
-      reduce(nullptr, temp_bytes, in, out, segments, begins, ends);
-      reduce(ctx.scratch(temp_bytes), temp_bytes, in, out, segments, begins, ends);
-      STREHL_LAUNCH_CHECK();
-      return;
-    }
+    if (chunks == 1) return gpu_segmented(ctx, in, segments, length, out, reduce);  // short segments: one pass
     std::size_t first_bytes = 0, second_bytes = 0;
     reduce(nullptr, first_bytes, in, out, pieces, begins, ends);
     auto by_chunks = thrust::make_transform_iterator(thrust::counting_iterator<int64_t>(0), SegmentOffset{chunks});
