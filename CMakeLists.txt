@@ -73,7 +73,7 @@ target_link_libraries(strehl_engine PUBLIC Eigen3::Eigen yaml-cpp PkgConfig::FFT
 target_compile_options(strehl_engine PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${STREHL_WARNINGS}>)
 if(STREHL_HAVE_CUDA)
   target_compile_definitions(strehl_engine PUBLIC STREHL_WITH_CUDA=1)
-  target_link_libraries(strehl_engine PUBLIC CUDA::cudart CUDA::cufft CUDA::cublas)
+  target_link_libraries(strehl_engine PUBLIC CUDA::cudart CUDA::cufft CUDA::cublas CUDA::cublasLt)
   if(STREHL_HAVE_CUDNN)
     target_compile_definitions(strehl_engine PUBLIC STREHL_WITH_CUDNN=1)
     target_include_directories(strehl_engine PUBLIC ${CUDNN_INCLUDE_DIR})

@@ -3,8 +3,11 @@
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <vector>
+
+#include "engine/core/tuned_gemm.h"
 
 namespace strehl::cli {
 
@@ -31,6 +34,14 @@ inline std::vector<float> uniform(size_t n, unsigned seed, float lo = 0.f, float
   std::vector<float> v(n);
   for (float& x : v) x = u(rng);
   return v;
+}
+
+// With STREHL_TUNED_GEMM=1: every product shape the run tuned, cuBLAS's time and the kept one's.
+inline void print_tuned_gemms() {
+  const std::vector<std::string> lines = tuned_gemm_log();
+  if (lines.empty()) return;
+  std::printf("  %zu product shapes tuned (STREHL_TUNED_GEMM, engine/core/tuned_gemm.h):\n", lines.size());
+  for (const std::string& line : lines) std::printf("    %s\n", line.c_str());
 }
 
 }  // namespace strehl::cli

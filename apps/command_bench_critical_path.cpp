@@ -92,6 +92,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
     if (gpu || label[0] == 'e')
       std::printf("  %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n", label, t.median, t.mean,
                   t.std, t.p99, runs, warmup);
+  print_tuned_gemms();
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_critical_path.csv",

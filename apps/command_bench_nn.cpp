@@ -129,6 +129,7 @@ void bench_nn(const BenchNnOptions& o) {
     if (gpu || label[0] == 'e')
         std::printf("  U-Net + policy, batch 1, %s: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
                   label, t.median, t.mean, t.std, t.p99, runs, warmup);
+  print_tuned_gemms();
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_nn.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});

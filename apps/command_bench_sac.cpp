@@ -121,6 +121,7 @@ void bench_sac(const BenchSacOptions& o) {
   const double frame_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() / frames;
   std::printf("  training frame (%d agent(s): env step + reconstruction + act + store + update): %.3f ms per frame, "
               "%d frames; 60k frames would take %.1f min\n", o.agents, frame_ms, frames, frame_ms * 60000 / 1e3 / 60);
+  print_tuned_gemms();
   if (!o.common.out.empty()) {
     prepare_output_dir(o.common.out);
     CsvWriter csv(o.common.out + "/bench_sac.csv", {"figure", "device", "median", "mean", "std", "p99", "unit", "count"});

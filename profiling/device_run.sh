@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -457,6 +457,29 @@ PY
         2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_bf16" --frames 30 > "$OUT/timeline_path_bf16.md" 2>&1
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    tuned-check)  # measured cuBLASLt algorithms (STREHL_TUNED_GEMM, engine/core/tuned_gemm.h; about 3 min): its GPU case,
+                  # every GPU case with the switch on, then the critical path (bf16, fp32, streamed fp32), the SAC update
+                  # (bf16, fp32) and the U-Net training step (fp32, TF32) with it off and on, side by side
+      .devbuild/strehl_tests --gtest_filter='TunedGemm*' 2>&1 | tee "$OUT/gpu_tests_tuned_gemm.log" | tail -4
+      STREHL_TUNED_GEMM=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 \
+        | tee "$OUT/gpu_tests_tuned.log" | tail -4
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for r in 1 2; do for m in bf16 fp32; do for t in 0 1; do
+        time_critical_path "STREHL_TUNED_GEMM=$t" --set control.unet_math=$m
+      done; done; done
+      for t in 0 1; do time_critical_path "STREHL_TUNED_GEMM=$t" --set control.unet_conv=streamed; done
+      for m in bf16 fp32; do  # what each product kept, in full
+        STREHL_TUNED_GEMM=1 .devbuild/strehl bench critical-path --set control.unet_math=$m --runs 200 --warmup 50 \
+          > "$OUT/tuned_path_$m.log" 2>&1
+      done
+      for m in bf16 fp32; do for t in 0 1; do
+        STREHL_TUNED_GEMM=$t .devbuild/strehl bench sac --set sac.math=$m --runs 200 --warmup 20 --frames 20 2>&1 \
+          | grep -E "update|training frame|tuned gemm" | sed "s/^/[sac.math=$m STREHL_TUNED_GEMM=$t] /" | tee -a "$OUT/sac_tuned.log"
+      done; done
+      for m in fp32 tf32; do for t in 0 1; do
+        STREHL_TUNED_GEMM=$t .devbuild/strehl bench nn --set unet.math=$m --train-steps 100 --runs 10 --warmup 2 2>&1 \
+          | grep -E "training step" | sed "s/^/[unet.math=$m STREHL_TUNED_GEMM=$t] /" | tee -a "$OUT/unet_tuned.log"
+      done; done ;;
     fork-check)  # the thirty-fifth session's changes (about 2 min): the chunked segmented maximum, im2col / col2im with
                  # fewer divisions, the linear reconstruction on the U-Net's stream (STREHL_FORKED_RECON=0); every GPU
                  # case, the loop's with the switch off too, then the critical path

@@ -11,8 +11,8 @@ void add_command_statistics(const Context& ctx, int envs, int n, double clip_v, 
                             float* sums) {
   const int total = n + 2;
   const float clip = float(clip_v);
-  // One thread per env over its 1602 entries: a few microseconds once a frame, off the critical path,
-  // and the same order (so the same sums) on the CPU and the GPU.
+  // One thread per env over its n + 2 entries (1258 on the paper system): a few microseconds once a
+  // frame, off the critical path, and the same order (so the same sums) on the CPU and the GPU.
   for_each(ctx, envs, [=] STREHL_HD(int64_t e) {
     float squares = 0.f, clipped = 0.f;
     for (int j = 0; j < total; ++j) {

@@ -212,7 +212,9 @@ TEST(CoreParity, FftReductionGemm) {
 
   // Long segments (the science camera's PSF planes) are cut into chunks on the GPU: the maxima stay
   // exact, wherever the largest value sits (a segment's first or last value, or inside it).
-  for (const auto& [segments, length] : {std::pair<int, int64_t>{1, (1 << 20) + 3}, {3, 300001}, {7, 8193}}) {
+  for (const auto& case_shape : {std::pair<int, int64_t>{1, (1 << 20) + 3}, {3, 300001}, {7, 8193}}) {
+    const int segments = case_shape.first;  // (named copies: a lambda may not capture structured bindings in C++17)
+    const int64_t length = case_shape.second;
     std::vector<float> planes(size_t(segments) * length);
     for (size_t i = 0; i < planes.size(); ++i) planes[i] = float(std::sin(0.001 * i));
     for (int s = 0; s < segments; ++s) planes[size_t(s) * length + (s == 0 ? length - 1 : s == 1 ? 0 : 8192)] = 2.f + s;

@@ -4,6 +4,7 @@
 #include <cstring>
 
 #include "engine/core/error.h"
+#include "engine/core/tuned_gemm.h"
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
 #endif
@@ -29,6 +30,7 @@ Context::Context(Device device) : device_(device) {
 }
 
 Context::~Context() {
+  destroy_tuned_gemm_cache(tuned_gemms_);
   if (scratch_) release(scratch_);
 #ifdef STREHL_WITH_CUDNN
   if (cudnn_) cudnnDestroy(static_cast<cudnnHandle_t>(cudnn_));

@@ -9,6 +9,8 @@
 
 namespace strehl {
 
+struct TunedGemmCache;  // engine/core/tuned_gemm.h
+
 // `bytes` rounded up to 256: the offset of the next piece carved out of one scratch() allocation.
 constexpr std::size_t aligned_bytes(std::size_t bytes) { return (bytes + 255) / 256 * 256; }
 
@@ -46,6 +48,9 @@ class Context {
   // pointers into a freed block (CudaGraph recaptures when this changes).
   uint64_t scratch_generation() const { return scratch_generation_; }
 
+  // This context's measured cuBLASLt algorithms (engine/core/tuned_gemm.h; null until the first tuned product).
+  TunedGemmCache*& tuned_gemm_cache() const { return tuned_gemms_; }
+
  private:
   Device device_;
   void* stream_ = nullptr;
@@ -55,6 +60,7 @@ class Context {
   mutable void* scratch_ = nullptr;
   mutable std::size_t scratch_bytes_ = 0;
   mutable uint64_t scratch_generation_ = 0;
+  mutable TunedGemmCache* tuned_gemms_ = nullptr;
 };
 
 }  // namespace strehl

@@ -49,6 +49,10 @@ inline constexpr EnvSwitch kThinConvolution{"STREHL_THIN_CONV", true};
 // made the batch-1 critical path 5-7 us slower in the same call (critical_path_h100.md, last section): on.
 inline constexpr EnvSwitch kForkedReconstruction{"STREHL_FORKED_RECON", true};
 
+// the GPU's dense products by measured cuBLASLt algorithms, the fastest of the heuristic's candidates and
+// cuBLAS's own call timed per shape on first use (engine/core/tuned_gemm.h). Not yet timed: off.
+inline constexpr EnvSwitch kTunedGemm{"STREHL_TUNED_GEMM", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -60,7 +64,7 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }

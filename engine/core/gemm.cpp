@@ -4,6 +4,7 @@
 #include <complex>
 
 #include "engine/core/buffer.h"
+#include "engine/core/tuned_gemm.h"
 #include "kernels/bfloat16.h"
 
 #ifdef STREHL_WITH_CUDA
@@ -17,12 +18,18 @@ namespace {
 cublasOperation_t op(Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; }
 
 // cublasGemmEx with fp32 C: the TF32 and bf16 products differ only in operand type and compute type.
-void gemm_ex(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha, const void* a,
-             int lda, const void* b, int ldb, cudaDataType_t operands, float beta, float* c, int ldc,
-             cublasComputeType_t compute) {
-  STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
-                                   &alpha, a, operands, lda, b, operands, ldb, &beta, c, CUDA_R_32F, ldc, compute,
-                                   CUBLAS_GEMM_DEFAULT));
+// (By a measured cuBLASLt algorithm instead with STREHL_TUNED_GEMM: engine/core/tuned_gemm.h.)
+void gemm_ex(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+             const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc) {
+  const cudaDataType_t operands = math == GemmMath::bf16 ? CUDA_R_16BF : CUDA_R_32F;
+  const cublasComputeType_t compute = math == GemmMath::tf32 ? CUBLAS_COMPUTE_32F_FAST_TF32 : CUBLAS_COMPUTE_32F;
+  auto product = [&](float* out) {
+    STREHL_CUBLAS_CHECK(cublasGemmEx(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n,
+                                     k, &alpha, a, operands, lda, b, operands, ldb, &beta, out, CUDA_R_32F, ldc, compute,
+                                     CUBLAS_GEMM_DEFAULT));
+  };
+  if (!tuned_gemm_enabled() || !tuned_gemm(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, product))
+    product(c);
 }
 }  // namespace
 #endif
@@ -32,8 +39,13 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
   if (m == 0 || n == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    STREHL_CUBLAS_CHECK(cublasSgemm(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n, k,
-                                    &alpha, a, lda, b, ldb, &beta, c, ldc));
+    auto product = [&](float* out) {
+      STREHL_CUBLAS_CHECK(cublasSgemm(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n,
+                                      k, &alpha, a, lda, b, ldb, &beta, out, ldc));
+    };
+    if (!tuned_gemm_enabled() ||
+        !tuned_gemm(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, product))
+      product(c);
 #endif
     return;
   }
@@ -64,7 +76,7 @@ void gemm_tf32(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
     return;
   }
 #ifdef STREHL_WITH_CUDA
-  gemm_ex(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, CUDA_R_32F, beta, c, ldc, CUBLAS_COMPUTE_32F_FAST_TF32);
+  gemm_ex(ctx, GemmMath::tf32, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
 #endif
 }
 
@@ -73,7 +85,7 @@ void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
   if (m == 0 || n == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    gemm_ex(ctx, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, CUDA_R_16BF, beta, c, ldc, CUBLAS_COMPUTE_32F);
+    gemm_ex(ctx, GemmMath::bf16, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
 #endif
     return;
   }

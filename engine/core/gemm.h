@@ -1,5 +1,6 @@
 // Dense matrix products C = alpha op(A) op(B) + beta C in column-major storage (BLAS convention):
-// cuBLAS on the GPU (strict fp32), Eigen on the CPU.
+// cuBLAS on the GPU (strict fp32; with STREHL_TUNED_GEMM=1 by measured cuBLASLt algorithms,
+// engine/core/tuned_gemm.h), Eigen on the CPU.
 #pragma once
 #include <Eigen/Dense>
 #include <cstdint>

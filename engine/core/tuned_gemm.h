@@ -1,0 +1,45 @@
+// Measured cuBLASLt algorithms for the GPU's dense products (STREHL_TUNED_GEMM=1, engine/core/env_switch.h;
+// off until timed on a GPU). cuBLAS runs a product by its heuristic's first guess, which at batch 1 is often
+// poor for the U-Net's and the policy's skinny products: the deepest fp32 U-Net level's SIMT SGEMM took 48 us
+// of the 361 us critical path on an H100 (profiling/results/critical_path_h100.md, last section).
+//
+// Here the first time a context meets a shape (math, transposes, sizes, leading dimensions, whether beta is
+// 0, the operands' alignment) outside a CUDA-graph capture, the cuBLASLt heuristic's candidates and the
+// caller's own cuBLAS call are each timed on the real operands into a scratch output, and the fastest is
+// kept for that context and shape: cudnnFind, for GEMMs. A kept algorithm gives the same bits at every call
+// (cuBLASLt's split-K reductions are ordered), but another process may keep another one, so tuned runs are
+// repeatable within a process only. The CPU never tunes: Eigen computes its products.
+#pragma once
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "engine/core/context.h"
+#include "engine/core/gemm.h"
+
+namespace strehl {
+
+// The operands' type and the product's arithmetic; C is fp32 and the sums fp32 in all three.
+enum class GemmMath { fp32, tf32, bf16 };
+
+// STREHL_TUNED_GEMM (read once), unless a test has set it.
+bool tuned_gemm_enabled();
+void set_tuned_gemm_enabled(bool on);
+
+// C = alpha op(A) op(B) + beta C, column-major, on ctx's stream by the kept algorithm of this shape.
+// `cublas_product(out)` is the caller's own cuBLAS call of the same product into `out` (with out = c it is
+// what runs without the switch): tuning times it beside cuBLASLt's candidates. Returns false, having done
+// nothing, where the caller then runs cublas_product(c): the switch is off, ctx is the CPU, the caller's call
+// was the fastest, or the shape is new while ctx's stream is being captured into a graph.
+bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                const std::function<void(float*)>& cublas_product);
+
+// One line per shape tuned in this process so far: the shape, the caller's call's time and the kept one's.
+std::vector<std::string> tuned_gemm_log();
+
+// A context's cuBLASLt handle, workspace and kept algorithms (Context owns it, created on first use).
+struct TunedGemmCache;
+void destroy_tuned_gemm_cache(TunedGemmCache* cache);
+
+}  // namespace strehl
