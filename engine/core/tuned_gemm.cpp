@@ -38,6 +38,7 @@ namespace {
 constexpr std::size_t kWorkspaceBytes = std::size_t(32) << 20;  // cuBLASLt's advice for Hopper
 constexpr int kCandidates = 16;   // the heuristic's best guesses timed
 constexpr int kTrials = 3, kRunsPerTrial = 8;  // per candidate, after one untimed run (median_us)
+constexpr float kRequiredGain = 0.97f;          // a candidate must take under 97% of cuBLAS's time
 
 const char* math_name(GemmMath m) { return m == GemmMath::fp32 ? "fp32" : m == GemmMath::tf32 ? "tf32" : "bf16"; }
 
@@ -182,29 +183,32 @@ void tune(const Context& ctx, TunedGemmCache& cache, const Key& key, Plan& p, fl
     cublas_product(scratch);
     return true;
   });
-  float best_us = caller_us;
-  std::string kept = "the caller's cuBLAS call";
+  float best_us = -1.f;  // the fastest candidate's
   if (describe(key, p)) {
     for (const cublasLtMatmulHeuristicResult_t& r : candidates(cache, key, p)) {
       const float us = median_us(stream, [&] {
         return cublasLtMatmul(cache.handle, p.operation, &alpha, a, p.a, b, p.b, &beta, scratch, p.c, scratch, p.c,
                               &r.algo, cache.workspace, kWorkspaceBytes, stream) == CUBLAS_STATUS_SUCCESS;
       });
-      if (us >= 0.f && us < best_us) {
+      if (us >= 0.f && (best_us < 0.f || us < best_us)) {
         best_us = us;
         p.algo = r.algo;
-        p.use_caller = false;
-        kept = describe_algorithm(r.algo);
       }
     }
   }
+  // A candidate replaces the caller's call only when clearly faster: within timing noise the product keeps
+  // cuBLAS's bits.
+  p.use_caller = !(best_us >= 0.f && best_us < kRequiredGain * caller_us);
+  char best[160] = "no cuBLASLt candidate";
+  if (best_us >= 0.f) std::snprintf(best, sizeof(best), "best %s %.1f us", describe_algorithm(p.algo).c_str(), best_us);
   STREHL_CUDA_CHECK(cudaStreamSynchronize(stream));
   STREHL_CUDA_CHECK(cudaFree(scratch));
   if (p.use_caller) destroy_plan(p);  // nothing of cuBLASLt's to keep
   char line[256];
-  std::snprintf(line, sizeof(line), "tuned gemm %s %c%c m %d n %d k %d (ld %d %d %d%s): cuBLAS %.1f us, kept %.1f us: %s",
+  std::snprintf(line, sizeof(line), "tuned gemm %s %c%c m %d n %d k %d (ld %d %d %d%s): cuBLAS %.1f us, %s: kept %s",
                 math_name(GemmMath(key.math)), key.trans_a ? 'T' : 'N', key.trans_b ? 'T' : 'N', key.m, key.n, key.k,
-                key.lda, key.ldb, key.ldc, key.beta_zero ? "" : ", beta", caller_us, best_us, kept.c_str());
+                key.lda, key.ldb, key.ldc, key.beta_zero ? "" : ", beta", caller_us, best,
+                p.use_caller ? "cuBLAS" : "cuBLASLt");
   log_lines().push_back(line);
 }
 

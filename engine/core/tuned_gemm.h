@@ -6,7 +6,8 @@
 // Here the first time a context meets a shape (math, transposes, sizes, leading dimensions, whether beta is
 // 0, the operands' alignment) outside a CUDA-graph capture, the cuBLASLt heuristic's candidates and the
 // caller's own cuBLAS call are each timed on the real operands into a scratch output, and the fastest is
-// kept for that context and shape: cudnnFind, for GEMMs. A kept algorithm gives the same bits at every call
+// kept for that context and shape (a cuBLASLt one only when it takes under 97% of cuBLAS's time, so that
+// timing noise leaves cuBLAS's bits): cudnnFind, for GEMMs. A kept algorithm gives the same bits at every call
 // (cuBLASLt's split-K reductions are ordered), but another process may keep another one, so tuned runs are
 // repeatable within a process only. The CPU never tunes: Eigen computes its products.
 #pragma once
