@@ -170,7 +170,7 @@ void run_train_rl(const TrainRlOptions& o) {
   write_run_files(o.common.out, s, meta);
   CsvWriter metrics(o.common.out + "/metrics.csv",
                     {"frame", "env", "role", "agent", "seed", "r0_m", "magnitude", "exploring", "sr_le", "sr_se_mean",
-                     "reward", "reward_hddm", "reward_tt", "reward_penalty", "action_rms_v", "clipped_fraction",
+                     "reward", "reward_hddm", "reward_tt", "reward_penalty", "action_rms_v", "tt_action_rms_v", "clipped_fraction",
                      "critic_loss", "actor_loss", "alpha_loss", "alpha", "updates", "update_ms", "phase", "window_wall_s"});
   const int64_t frames = config.sac.frames;
   const int window = std::min<int64_t>(config.loop.window_frames, frames), E = env.envs();
@@ -211,7 +211,8 @@ void run_train_rl(const TrainRlOptions& o) {
                      csv_value((scratch_env ? scratch_exploring : exploring) ? 1 : 0), csv_value(double(le[e])),
                      csv_value(double(se[e])), csv_value(w.reward[e][reward_total]), csv_value(w.reward[e][reward_hddm]),
                      csv_value(w.reward[e][reward_tt]), csv_value(w.reward[e][reward_penalty]),
-                     csv_value(w.commands[e].action_rms_v), csv_value(w.commands[e].clipped_fraction), loss(l.critic),
+                     csv_value(w.commands[e].action_rms_v), csv_value(w.commands[e].tt_action_rms_v),
+                     csv_value(w.commands[e].clipped_fraction), loss(l.critic),
                      loss(l.actor), loss(l.alpha_loss), loss(l.alpha),
                      csv_value((long long)(scratch_env ? w.scratch_updates : w.updates)),
                      learning ? csv_value(w.update_ms) : std::string(), phase, csv_value(window_wall_s)});

@@ -409,9 +409,11 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
     EXPECT_NE(resumed.output.find("frames 41-80"), std::string::npos) << resumed.output;
     const std::vector<MetricsRow> full = read_metrics(out + "/full/metrics.csv"), second = read_metrics(out + "/second/metrics.csv");
     for (const MetricsRow& f : full) {  // the agents add a residual, the baselines none; a share of commands clipped
-      const double action = std::stod(f["action_rms_v"]), clipped = std::stod(f["clipped_fraction"]);
+      const double action = std::stod(f["action_rms_v"]), tt_action = std::stod(f["tt_action_rms_v"]);
+      const double clipped = std::stod(f["clipped_fraction"]);
       if (f["role"] == "rl") EXPECT_GT(action, 0.0) << "frame " << f["frame"];
-      if (f["role"] == "baseline") EXPECT_EQ(action, 0.0) << "frame " << f["frame"];
+      if (f["role"] == "rl") EXPECT_GT(tt_action, 0.0) << "frame " << f["frame"];
+      if (f["role"] == "baseline") EXPECT_EQ(action + tt_action, 0.0) << "frame " << f["frame"];
       EXPECT_GE(clipped, 0.0);
       EXPECT_LE(clipped, 1.0);
     }
@@ -427,7 +429,7 @@ TEST(SacTraining, CommandLineResumesWhereTheCheckpointsStopped) {
       if (r["role"] != "baseline" && r["frame"] == "80") EXPECT_GT(std::stoi(r["updates"]), 0) << r["role"];
       if (r["role"] == "baseline")
         for (const char* column : {"sr_le", "sr_se_mean", "reward", "reward_hddm", "reward_tt", "reward_penalty",
-                                   "action_rms_v", "clipped_fraction"})
+                                   "action_rms_v", "tt_action_rms_v", "clipped_fraction"})
           EXPECT_EQ(r[column], f[column]) << "baseline frame " << r["frame"] << " " << column;
     }
     if (extra.empty()) {  // (a change samples all run long: sac.change.explore_always)
@@ -487,7 +489,7 @@ TEST(SacTraining, ResumeWithTheSavedReplayIsTheUninterruptedRun) {
   ASSERT_EQ(resumed.size(), uninterrupted.size());
   for (size_t i = 0; i < resumed.size(); ++i)
     for (const char* column : {"frame", "env", "role", "exploring", "sr_le", "sr_se_mean", "reward", "reward_hddm",
-                               "reward_tt", "reward_penalty", "action_rms_v", "clipped_fraction", "critic_loss", "actor_loss",
+                               "reward_tt", "reward_penalty", "action_rms_v", "tt_action_rms_v", "clipped_fraction", "critic_loss", "actor_loss",
                                "alpha_loss", "alpha", "updates"})
       EXPECT_EQ(resumed[i][column], uninterrupted[i][column]) << "row " << i << " " << column;
 
