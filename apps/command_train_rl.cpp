@@ -5,7 +5,8 @@
 // seeds, so every window row of metrics.csv has RL and baseline side by side. Per window: LE and
 // mean SE Strehl, reward and its HDDM / TT / penalty parts, the losses, alpha and the update time;
 // checkpoints of every agent (agents/agent_<a>.safetensors) after every window, with the frame they
-// hold in agents/progress.json; at the end learning_curves.png (profiling/plots/rl_curves.py).
+// hold in agents/progress.json; at the end learning_curves.png (profiling/plots/rl_curves.py) and the
+// per-seed diagnostics.png (profiling/plots/rl_diagnostics.py).
 // --resume DIR goes on from DIR's last checkpoint (SacTraining::resume_at: the frame count, the
 // schedule, the turbulence and the noise continue, the loop's commands and histories from
 // agents/loop_state.safetensors, and the replay rings from DIR's --save-replay files, else empty:
@@ -263,12 +264,14 @@ void run_train_rl(const TrainRlOptions& o) {
                             " m, M " + csv_value(config.wfs.magnitude);
   const bool plotted = draw_plot("rl_curves.py", {o.common.out + "/learning_curves.png", title,
                                                   std::filesystem::path(o.common.out).filename().string() + "=" + o.common.out + "/metrics.csv"});
+  const bool diagnosed =
+      plotted && draw_plot("rl_diagnostics.py", {o.common.out + "/diagnostics.png", title, o.common.out + "/metrics.csv"});
   std::cout << "train-rl: "
             << (start > 0 || last < frames ? "frames " + std::to_string(start + 1) + "-" + std::to_string(last)
                                            : std::to_string(frames) + " frames")
             << "; wrote metrics.csv"
             << (spec.evaluate ? "" : ", agents/agent_<a>.safetensors, agents/loop_state.safetensors, agents/progress.json")
-            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (o.save_replay ? ", agents/replay_<a>.npy, agents/replay.json" : "") << (plotted ? ", learning_curves.png" : "") << " to "
+            << (scratch ? ", agents/scratch_<a>.safetensors" : "") << (o.save_replay ? ", agents/replay_<a>.npy, agents/replay.json" : "") << (plotted ? ", learning_curves.png" : "") << (diagnosed ? ", diagnostics.png" : "") << " to "
             << o.common.out << "\n";
 }
 

@@ -2,7 +2,8 @@
 // (train-rl's action_rms_v, tt_action_rms_v and clipped_fraction columns): the size of the residual action
 // the policy adds on the mirror and on the tip-tilt stage, and how many HDDM commands sit at the clip: what
 // to read when a policy drives the loop off (one seed at M 9, r0 0.08 m in the thirty-fifth session
-// collapsed for 4k frames, and recovered; its tip-tilt reward fell first, by two orders of magnitude).
+// collapsed for 4k frames, and recovered: its neighbour penalty rose first, then its tip-tilt cost grew
+// 250-fold and its HDDM cost 6-fold in one window).
 #pragma once
 #include <cstdint>
 

@@ -127,7 +127,10 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 1 + 2 * 4);  // 2 windows x (2 agents + 2 baselines)
   EXPECT_NE(metrics.find(",baseline,"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(out + "/a/agents/agent_1.safetensors"));
-  if (testing::have_matplotlib()) EXPECT_TRUE(std::filesystem::exists(out + "/a/learning_curves.png")) << train.output;
+  if (testing::have_matplotlib()) {
+    EXPECT_TRUE(std::filesystem::exists(out + "/a/learning_curves.png")) << train.output;
+    EXPECT_TRUE(std::filesystem::exists(out + "/a/diagnostics.png")) << train.output;
+  }
   auto evaluate = testing::run_strehl("train-rl " + small + "--set sac.hidden=4 --seeds 2 --frames 20 --evaluate " + out + "/a --out " +
                              out + "/b");
   EXPECT_EQ(evaluate.code, 0) << evaluate.output;
