@@ -3,6 +3,7 @@
 #pragma once
 #include <CLI/CLI.hpp>
 
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <vector>
@@ -12,6 +13,22 @@
 #include "engine/core/json_writer.h"
 
 namespace strehl::cli {
+
+// Number checks whose refusals say what is allowed (CLI11's PositiveNumber names a range up to 1.8e308):
+// "--frames: 0 is not allowed: give a number greater than 0".
+inline CLI::Validator number_check(bool zero_allowed) {
+  return CLI::Validator(
+      [zero_allowed](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (end == text.c_str() || *end != '\0') return "'" + text + "' is not a number";
+        if (v > 0 || (zero_allowed && v == 0)) return "";
+        return text + " is not allowed: give a number " + (zero_allowed ? "of 0 or more" : "greater than 0");
+      },
+      zero_allowed ? "NUMBER >= 0" : "NUMBER > 0");
+}
+inline const CLI::Validator kPositive = number_check(false);
+inline const CLI::Validator kNonNegative = number_check(true);
 
 struct CommonOptions {
   std::string config_path;  // empty: the built-in paper system

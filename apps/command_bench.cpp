@@ -119,8 +119,8 @@ void register_bench(CLI::App& app) {
   add_common_options(sim, o->common, false, "directory for bench_sim.csv");
   sim->add_option("--envs", o->envs, "comma-separated batch sizes");
   sim->add_option("--frames", o->frames, "timed frames per batch size (default 200 on GPU, 5 on CPU)")
-      ->check(CLI::PositiveNumber);
-  sim->add_option("--warmup", o->warmup, "untimed frames first")->check(CLI::PositiveNumber);
+      ->check(kPositive);
+  sim->add_option("--warmup", o->warmup, "untimed frames first")->check(kPositive);
   sim->add_flag("--no-graph", o->no_graph, "launch kernel by kernel instead of replaying a CUDA graph");
   sim->add_flag("--stages", o->stages, "also time each stage of the frame on its own");
   sim->callback([o] { bench_sim(*o); });

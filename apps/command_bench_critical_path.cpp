@@ -115,8 +115,8 @@ void register_bench_critical_path(CLI::App* bench) {
   auto* cmd = bench->add_subcommand("critical-path", "camera image -> command latency of U-Net + linear + policy + integrator");
   add_common_options(cmd, o->common, false, "directory for bench_critical_path.csv");
   add_calibration_options(cmd, o->calibration);
-  cmd->add_option("--runs", o->runs, "timed frames (default 9000 on GPU)")->check(CLI::PositiveNumber);
-  cmd->add_option("--warmup", o->warmup, "untimed frames first (default 1000 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--runs", o->runs, "timed frames (default 9000 on GPU)")->check(kPositive);
+  cmd->add_option("--warmup", o->warmup, "untimed frames first (default 1000 on GPU)")->check(kPositive);
   add_timeline_option(cmd, o->timeline);
   cmd->callback([o] { bench_critical_path(*o); });
 }

@@ -82,8 +82,8 @@ void register_bench_loop(CLI::App* bench) {
   add_common_options(cmd, o->common, false, "directory for bench_loop.csv");
   cmd->add_option("--envs", o->envs, "comma-separated batch sizes");
   cmd->add_option("--frames", o->frames, "timed frames per batch size (default 200 on GPU, 5 on CPU)")
-      ->check(CLI::PositiveNumber);
-  cmd->add_option("--warmup", o->warmup, "untimed closed-loop frames first")->check(CLI::PositiveNumber);
+      ->check(kPositive);
+  cmd->add_option("--warmup", o->warmup, "untimed closed-loop frames first")->check(kPositive);
   cmd->callback([o] { bench_loop(*o); });
 }
 

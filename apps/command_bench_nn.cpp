@@ -152,9 +152,9 @@ void register_bench_nn(CLI::App* bench) {
   auto o = std::make_shared<BenchNnOptions>();
   auto* cmd = bench->add_subcommand("nn", "U-Net training step (batch 32), batch-1 U-Net and U-Net + policy latency");
   add_common_options(cmd, o->common, false, "directory for bench_nn.csv");
-  cmd->add_option("--runs", o->runs, "timed inference runs (default 9000 on GPU)")->check(CLI::PositiveNumber);
-  cmd->add_option("--warmup", o->warmup, "untimed inference runs first (default 1000 on GPU)")->check(CLI::PositiveNumber);
-  cmd->add_option("--train-steps", o->train_steps, "timed training steps (default 200 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--runs", o->runs, "timed inference runs (default 9000 on GPU)")->check(kPositive);
+  cmd->add_option("--warmup", o->warmup, "untimed inference runs first (default 1000 on GPU)")->check(kPositive);
+  cmd->add_option("--train-steps", o->train_steps, "timed training steps (default 200 on GPU)")->check(kPositive);
   cmd->callback([o] { bench_nn(*o); });
 }
 

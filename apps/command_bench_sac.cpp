@@ -150,9 +150,9 @@ void register_bench_sac(CLI::App* bench) {
   auto* cmd = bench->add_subcommand("sac", "one SAC update at batch 256 and one training frame");
   add_common_options(cmd, o->common, false, "directory for bench_sac.csv");
   add_calibration_options(cmd, o->calibration);
-  cmd->add_option("--runs", o->runs, "timed updates (default 1000 on GPU)")->check(CLI::PositiveNumber);
-  cmd->add_option("--warmup", o->warmup, "untimed updates first (default 50 on GPU)")->check(CLI::PositiveNumber);
-  cmd->add_option("--frames", o->frames, "timed training frames (default 200 on GPU)")->check(CLI::PositiveNumber);
+  cmd->add_option("--runs", o->runs, "timed updates (default 1000 on GPU)")->check(kPositive);
+  cmd->add_option("--warmup", o->warmup, "untimed updates first (default 50 on GPU)")->check(kPositive);
+  cmd->add_option("--frames", o->frames, "timed training frames (default 200 on GPU)")->check(kPositive);
   cmd->add_option("--agents", o->agents, "agents in the training frame (default 1)")->check(CLI::Range(1, 64));
   add_timeline_option(cmd, o->timeline);
   cmd->callback([o] { bench_sac(*o); });

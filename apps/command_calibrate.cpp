@@ -54,7 +54,7 @@ void register_calibrate(CLI::App& app) {
   add_common_options(cmd, o->common, true, "output folder (default: this config's entry of the calibration cache)");
   cmd->add_option("--cache", o->cache_root, "calibration cache folder (default: $STREHL_CACHE or ~/.cache/strehl/calibration)");
   cmd->add_option("--batch", o->batch, "push-pull measurements per WFS launch (even; default 256 GPU, 16 CPU)")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   cmd->callback([o] { run_calibrate(*o); });
 }
 

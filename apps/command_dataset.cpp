@@ -45,8 +45,8 @@ void register_dataset(CLI::App& app) {
   cmd->get_option("--out")->required();
   add_calibration_options(cmd, o->calibration);
   cmd->add_option("--size", o->spec.size, "samples (default 200000)")->check(CLI::Range(int64_t(2), int64_t(1) << 40));
-  cmd->add_option("--batch", o->spec.batch, "samples per WFS launch")->check(CLI::PositiveNumber);
-  cmd->add_option("--shard", o->spec.shard_size, "samples per .npy file")->check(CLI::PositiveNumber);
+  cmd->add_option("--batch", o->spec.batch, "samples per WFS launch")->check(kPositive);
+  cmd->add_option("--shard", o->spec.shard_size, "samples per .npy file")->check(kPositive);
   cmd->add_flag("--float16", o->spec.float16, "store inputs and labels as float16 (half the disk)");
   cmd->add_option("--train-fraction", o->spec.train_fraction, "share of the samples that train")
       ->check(CLI::Range(0.0, 1.0));

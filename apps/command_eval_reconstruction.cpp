@@ -119,9 +119,9 @@ void register_eval_reconstruction(CLI::App& app) {
   auto hddm = std::make_shared<std::string>(), tt = std::make_shared<std::string>();
   cmd->add_option("--hddm-sigma", *hddm, "HDDM RMS per actuator per level, um: v1,v2,... (default 0.02,0.04,...,2.56)");
   cmd->add_option("--tt-sigma", *tt, "TT RMS per axis per level, mas (default 1,2,...,128)");
-  cmd->add_option("--shapes", o->spec.shapes, "random shapes per level (default 30)")->check(CLI::PositiveNumber);
-  cmd->add_option("--iterations", o->spec.iterations, "fixed-phase iterations (default 10)")->check(CLI::PositiveNumber);
-  cmd->add_option("--batch", o->spec.batch, "trials per WFS launch (default 256)")->check(CLI::PositiveNumber);
+  cmd->add_option("--shapes", o->spec.shapes, "random shapes per level (default 30)")->check(kPositive);
+  cmd->add_option("--iterations", o->spec.iterations, "fixed-phase iterations (default 10)")->check(kPositive);
+  cmd->add_option("--batch", o->spec.batch, "trials per WFS launch (default 256)")->check(kPositive);
   cmd->add_option("--seed", o->spec.seed, "shapes and noise");
   cmd->add_flag("!--no-plot", o->plot, "skip reconstruction.png");
   cmd->callback([o, hddm, tt] {

@@ -153,7 +153,7 @@ void register_predictive_check(CLI::App& app) {
   add_common_options(cmd, o->common, true, "output directory");
   cmd->get_option("--out")->required();
   add_calibration_options(cmd, o->calibration);
-  cmd->add_option("--frames", o->frames, "frames per run (default 2000)")->check(CLI::PositiveNumber);
+  cmd->add_option("--frames", o->frames, "frames per run (default 2000)")->check(kPositive);
   cmd->add_option("--agents", o->agents, "a train-rl folder: its agent 0 joins as a delay-2 controller");
   cmd->callback([o] { run_predictive_check(*o); });
 }

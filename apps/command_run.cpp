@@ -62,16 +62,16 @@ void register_run(CLI::App& app) {
   add_common_options(cmd, options->common, false, "run directory (default runs/<name>-<time>)");
   add_calibration_options(cmd, options->calibration);
   cmd->add_option("--frames", options->frames, "frames to run (default loop.frames; loop.frames_cpu on a CPU)")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   cmd->add_option("--envs", options->envs, "seeds per case (seeds loop.seed .. loop.seed + N - 1; default loop.envs)")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   cmd->add_option("--controller", options->controller,
                   "none (open loop), linear, unet or unet+linear (default: control.controller; unet needs control.unet)")
       ->check(CLI::IsMember({"none", "linear", "unet", "unet+linear"}));
   cmd->add_option("--window", options->window, "frames per Strehl window (default loop.window_frames)")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   cmd->add_option("--settle", options->settle, "frames run before the first window, not logged")
-      ->check(CLI::NonNegativeNumber);
+      ->check(kNonNegative);
   cmd->add_option("--vary", options->vary,
                   "vary a setting across environments: r0|magnitude|gain|gain_hddm|gain_tt|gain_nl=v1,v2,... or =first:last:count "
                   "(repeatable; every combination gets --envs seeds)");

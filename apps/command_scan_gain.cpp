@@ -171,11 +171,11 @@ void register_scan_gain(CLI::App& app) {
   cmd->add_option("--controller", o->controller, "linear, unet (scans --nl-gains only) or unet+linear (2-D scan)")
       ->check(CLI::IsMember({"linear", "unet", "unet+linear"}));
   cmd->add_option("--nl-gains", o->nl_gains, "g_nl values of the U-Net correction (v1,v2,... or first:last:count)");
-  cmd->add_option("--frames", o->frames, "frames per environment (the long-exposure window)")->check(CLI::PositiveNumber);
-  cmd->add_option("--seeds", o->seeds, "seeds per case and gain")->check(CLI::PositiveNumber);
+  cmd->add_option("--frames", o->frames, "frames per environment (the long-exposure window)")->check(kPositive);
+  cmd->add_option("--seeds", o->seeds, "seeds per case and gain")->check(kPositive);
   cmd->add_option("--eval-seeds", o->eval_seeds, "then run the best gain of each case on this many fresh seeds")
-      ->check(CLI::NonNegativeNumber);
-  cmd->add_option("--settle", o->settle, "frames run before the window, not counted")->check(CLI::NonNegativeNumber);
+      ->check(kNonNegative);
+  cmd->add_option("--settle", o->settle, "frames run before the window, not counted")->check(kNonNegative);
   cmd->add_option("--vary", o->vary, "cases: r0=v1,v2,... and/or magnitude=v1,v2,... (repeatable)");
   cmd->callback([o] { run_scan(*o); });
 }

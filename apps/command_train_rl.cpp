@@ -284,7 +284,7 @@ void register_train_rl(CLI::App& app) {
   cmd->get_option("--out")->required();
   add_calibration_options(cmd, o->calibration);
   cmd->add_option("--seeds", o->seeds, "independent agents, seeds loop.seed + a (default 1)")->check(CLI::Range(1, 64));
-  cmd->add_option("--frames", o->frames, "frames (default sac.frames)")->check(CLI::PositiveNumber);
+  cmd->add_option("--frames", o->frames, "frames (default sac.frames)")->check(kPositive);
   cmd->add_flag("--baseline", o->baseline, "also step the integrator alone on the same seeds");
   cmd->add_option("--resume", o->resume, "a train-rl folder: go on from its last checkpoint up to the run's frames (new --out)");
   cmd->add_flag("--save-replay", o->save_replay,
@@ -292,7 +292,7 @@ void register_train_rl(CLI::App& app) {
   cmd->add_option("--max-minutes", o->max_minutes,
                   "stop at the first window's end past this wall time, checkpointed (and --save-replay's rings): "
                   "--resume goes on")
-      ->check(CLI::NonNegativeNumber);
+      ->check(kNonNegative);
   cmd->add_option("--evaluate", o->evaluate, "a train-rl folder: run its agents deterministically, no updates");
   cmd->callback([o] { run_train_rl(*o); });
 }

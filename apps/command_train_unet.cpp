@@ -85,10 +85,10 @@ void register_train_unet(CLI::App& app) {
   add_common_options(cmd, o->common, true, "output directory");
   cmd->get_option("--out")->required();
   cmd->add_option("--data", o->data, "dataset folder (from strehl dataset)")->required();
-  cmd->add_option("--epochs", o->max_epochs, "most epochs (default unet.max_epochs)")->check(CLI::PositiveNumber);
+  cmd->add_option("--epochs", o->max_epochs, "most epochs (default unet.max_epochs)")->check(kPositive);
   cmd->add_option("--seed", o->seed, "weights and batch order");
   cmd->add_option("--max-minutes", o->max_minutes, "stop after the first epoch that ends past this wall time")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   cmd->callback([o] { run_train_unet(*o); });
 }
 

@@ -170,10 +170,13 @@ TEST(Cli, BadInputGivesOneClearError) {
   write_text(dir / "negative.yaml", "atmosphere:\n  r0_m: -0.1\n");
   expect_error("run " + (dir / "negative.yaml").string() + " --device cpu", "atmosphere.r0_m = -0.1 must be > 0");
   write_text(dir / "type.yaml", "pupil:\n  pixels: many\n");
-  expect_error("run " + (dir / "type.yaml").string() + " --device cpu", "pupil.pixels = 'many' is not a integer");
+  expect_error("run " + (dir / "type.yaml").string() + " --device cpu", "pupil.pixels = 'many' is not an integer");
   expect_error("run " + small() + " --device cpu --set atmosphere.r0_m=-1", "atmosphere.r0_m = -1 must be > 0");
   expect_error("run " + small() + " --device cpu --set wfs.apex=middle", "choose one of: pixel, corner");
   expect_error("run " + small() + " --device cpu --set nonsense", "expected key.path=value");
+  expect_error("run " + small() + " --device cpu --frames 0", "--frames: 0 is not allowed: give a number greater than 0");
+  expect_error("train-rl " + small() + " --device cpu --max-minutes -1 --out " + (dir / "o").string(),
+               "--max-minutes: -1 is not allowed: give a number of 0 or more");
   std::vector<float> wrong(10 * 12, 0.f);
   write_npy((dir / "wrong.npy").string(), wrong.data(), {10, 12});
   expect_error("wfs " + small() + " --device cpu --phase " + (dir / "wrong.npy").string() + " --out " + (dir / "o").string(),

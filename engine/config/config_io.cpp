@@ -48,12 +48,12 @@ struct Check {
 };
 
 template <class T>
-const char* type_name() {
-  if constexpr (std::is_same_v<T, std::vector<double>>) return "list of numbers ([30, 30, 40] or 30,30,40)";
-  else if constexpr (std::is_same_v<T, bool>) return "boolean (true/false)";
-  else if constexpr (std::is_integral_v<T>) return "integer";
-  else if constexpr (std::is_floating_point_v<T>) return "number";
-  else return "string";
+const char* type_name() {  // with its article: "is not an integer"
+  if constexpr (std::is_same_v<T, std::vector<double>>) return "a list of numbers ([30, 30, 40] or 30,30,40)";
+  else if constexpr (std::is_same_v<T, bool>) return "a boolean (true/false)";
+  else if constexpr (std::is_integral_v<T>) return "an integer";
+  else if constexpr (std::is_floating_point_v<T>) return "a number";
+  else return "a string";
 }
 
 // Shared rule factories: the visit() functions call v.positive(), v.range(a, b), ...
@@ -97,7 +97,7 @@ class YamlReader : public CheckFactory {
       check.apply(full, value, where_);
       return;
     }
-    if (!n.IsScalar()) fail(where_, ": ", full, " must be a single ", type_name<T>());
+    if (!n.IsScalar()) fail(where_, ": ", full, " must be one value, ", type_name<T>());
     try {
       if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
         // yaml-cpp accepts "1.5" for an int by truncation on some versions: be strict.
@@ -109,7 +109,7 @@ class YamlReader : public CheckFactory {
         value = n.as<T>();
       }
     } catch (const YAML::Exception&) {
-      fail(where_, ": ", full, " = '", n.Scalar(), "' is not a ", type_name<T>());
+      fail(where_, ": ", full, " = '", n.Scalar(), "' is not ", type_name<T>());
     }
     check.apply(full, value, where_);
   }
@@ -145,7 +145,7 @@ class YamlReader : public CheckFactory {
     std::vector<std::string> items;
     if (n.IsSequence()) {
       for (std::size_t i = 0; i < n.size(); ++i) {
-        if (!n[i].IsScalar()) fail(where_, ": ", full, " must be a ", type_name<std::vector<double>>());
+        if (!n[i].IsScalar()) fail(where_, ": ", full, " must be ", type_name<std::vector<double>>());
         items.push_back(n[i].Scalar());
       }
     } else if (n.IsScalar()) {
@@ -153,7 +153,7 @@ class YamlReader : public CheckFactory {
       for (std::string item; std::getline(s, item, ',');) items.push_back(item);
       if (!n.Scalar().empty() && n.Scalar().back() == ',') items.push_back("");
     } else {
-      fail(where_, ": ", full, " must be a ", type_name<std::vector<double>>());
+      fail(where_, ": ", full, " must be ", type_name<std::vector<double>>());
     }
     std::vector<double> out;
     for (const std::string& item : items) {
@@ -166,7 +166,7 @@ class YamlReader : public CheckFactory {
       }
       while (used < item.size() && std::isspace(static_cast<unsigned char>(item[used]))) ++used;
       if (used == 0 || used != item.size())
-        fail(where_, ": ", full, " = '", n.IsScalar() ? n.Scalar() : item, "' is not a ", type_name<std::vector<double>>());
+        fail(where_, ": ", full, " = '", n.IsScalar() ? n.Scalar() : item, "' is not ", type_name<std::vector<double>>());
       out.push_back(v);
     }
     return out;
