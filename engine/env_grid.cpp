@@ -68,6 +68,12 @@ std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const
   for (size_t i = 0; i < variations.size(); ++i)
     for (size_t j = 0; j < i; ++j)
       STREHL_REQUIRE(variations[i].key != variations[j].key, "--vary ", variations[i].key, " is given twice");
+  // One batch steps every environment together: refuse a count no machine holds before building it.
+  double cases = 1;
+  for (const Variation& v : variations) cases *= double(v.values.size());
+  STREHL_REQUIRE(cases * seeds <= kMaxBatchEnvs, seeds, " seeds x ", (long long)cases, " combinations of values = ",
+                 (long long)(cases * seeds), " environments in one batch; at most ", kMaxBatchEnvs,
+                 " (fewer seeds or values, or several runs)");
   std::vector<EnvSetting> grid;
   EnvSetting base;
   base.condition = {config.loop.seed, config.atmosphere.r0_m, config.wfs.magnitude};

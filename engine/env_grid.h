@@ -30,6 +30,9 @@ struct EnvSetting {
   int case_index = 0;  // which combination of the non-gain variations (r0, magnitude)
 };
 
+// The most environments one batch takes (each holds its own screens, fields and camera images): a larger
+// count is a typo, refused before anything is built.
+constexpr int kMaxBatchEnvs = 16384;
 std::vector<EnvSetting> expand_grid(const SystemConfig& config, int seeds, const std::vector<Variation>& variations);
 
 std::vector<EnvCondition> conditions_of(const std::vector<EnvSetting>& settings);

@@ -175,6 +175,7 @@ TEST(Cli, BadInputGivesOneClearError) {
   expect_error("run " + small() + " --device cpu --set wfs.apex=middle", "choose one of: pixel, corner");
   expect_error("run " + small() + " --device cpu --set nonsense", "expected key.path=value");
   expect_error("run " + small() + " --device cpu --frames 0", "--frames: 0 is not allowed: give a number greater than 0");
+  expect_error("run " + small() + " --device cpu --envs 100000000", "environments in one batch; at most 16384");
   expect_error("train-rl " + small() + " --device cpu --max-minutes -1 --out " + (dir / "o").string(),
                "--max-minutes: -1 is not allowed: give a number of 0 or more");
   std::vector<float> wrong(10 * 12, 0.f);

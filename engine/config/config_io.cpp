@@ -51,6 +51,7 @@ template <class T>
 const char* type_name() {  // with its article: "is not an integer"
   if constexpr (std::is_same_v<T, std::vector<double>>) return "a list of numbers ([30, 30, 40] or 30,30,40)";
   else if constexpr (std::is_same_v<T, bool>) return "a boolean (true/false)";
+  else if constexpr (std::is_unsigned_v<T>) return "a whole number of 0 or more";
   else if constexpr (std::is_integral_v<T>) return "an integer";
   else if constexpr (std::is_floating_point_v<T>) return "a number";
   else return "a string";

@@ -83,13 +83,23 @@ void* Context::allocate(std::size_t bytes) const {
   if (on_gpu()) {
 #ifdef STREHL_WITH_CUDA
     void* p = nullptr;
-    STREHL_CUDA_CHECK(cudaMalloc(&p, bytes));
+    const cudaError_t e = cudaMalloc(&p, bytes);
+    if (e == cudaErrorMemoryAllocation) {
+      cudaGetLastError();  // (not sticky: clear it)
+      std::size_t free_bytes = 0, total_bytes = 0;
+      cudaMemGetInfo(&free_bytes, &total_bytes);
+      fail("out of GPU memory allocating ", double(bytes) / 1e9, " GB (", double(free_bytes) / 1e9, " GB free of ",
+           double(total_bytes) / 1e9, "): fewer environments (--envs, --vary, --seeds), a smaller batch or system");
+    }
+    STREHL_CUDA_CHECK(e);
     return p;
 #endif
   }
   std::size_t rounded = (bytes + 63) / 64 * 64;
   void* p = std::aligned_alloc(64, rounded);
-  if (!p) fail("out of host memory allocating ", bytes, " bytes");
+  if (!p)
+    fail("out of host memory allocating ", double(bytes) / 1e9,
+         " GB: fewer environments (--envs, --vary, --seeds), a smaller batch or system");
   return p;
 }
 
