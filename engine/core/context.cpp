@@ -1,5 +1,7 @@
 #include "engine/core/context.h"
 
+#include <unistd.h>
+
 #include <cstdlib>
 #include <cstring>
 
@@ -10,6 +12,11 @@
 #endif
 
 namespace strehl {
+
+namespace {
+constexpr const char* kShrinkHint =
+    "hold less: fewer environments or agents (--envs, --vary, --seeds), a smaller replay (sac.replay), batch or system";
+}  // namespace
 
 Context::Context(Device device) : device_(device) {
   if (on_gpu()) {
@@ -89,17 +96,19 @@ void* Context::allocate(std::size_t bytes) const {
       std::size_t free_bytes = 0, total_bytes = 0;
       cudaMemGetInfo(&free_bytes, &total_bytes);
       fail("out of GPU memory allocating ", double(bytes) / 1e9, " GB (", double(free_bytes) / 1e9, " GB free of ",
-           double(total_bytes) / 1e9, "): fewer environments (--envs, --vary, --seeds), a smaller batch or system");
+           double(total_bytes) / 1e9, "): ", kShrinkHint);
     }
     STREHL_CUDA_CHECK(e);
     return p;
 #endif
   }
-  std::size_t rounded = (bytes + 63) / 64 * 64;
-  void* p = std::aligned_alloc(64, rounded);
+  // More than the machine holds would be granted lazily and end in the kernel's OOM kill when touched.
+  const double physical = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGE_SIZE));
+  const std::size_t rounded = (bytes + 63) / 64 * 64;
+  void* p = physical > 0 && double(rounded) > physical ? nullptr : std::aligned_alloc(64, rounded);
   if (!p)
-    fail("out of host memory allocating ", double(bytes) / 1e9,
-         " GB: fewer environments (--envs, --vary, --seeds), a smaller batch or system");
+    fail("out of host memory allocating ", double(bytes) / 1e9, " GB (", physical / 1e9, " GB in this machine): ",
+         kShrinkHint);
   return p;
 }
 
