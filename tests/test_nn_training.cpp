@@ -215,6 +215,24 @@ TEST(nnTraining, CheckpointRoundTripIsBitExactAndRefusesOtherShapes) {
   EXPECT_GE(saved.find("down.1.bn.running_mean"), 0);
   EXPECT_GE(saved.find("up.0.conv.bias"), 0);
 
+  // A reader of the format's own rules that shares no code with ours (profiling/check_safetensors.py,
+  // Python's standard library only) takes the file and reads the same values.
+  const int id = saved.find("down.1.bn.running_mean");
+  double sum = 0;
+  for (int64_t i = 0; i < saved.tensors()[id].shape.count(); ++i) sum += saved.value(id)[i];
+  const auto check = strehl::testing::run_command("python3 " + std::string(STREHL_SOURCE_DIR) +
+                                                  "/profiling/check_safetensors.py " + path + " --sum down.1.bn.running_mean");
+  if (check.code == 127) {
+    std::printf("  (no python3: the independent reader was not run)\n");
+  } else {
+    EXPECT_EQ(check.code, 0) << check.output;
+    EXPECT_NE(check.output.find("valid safetensors, " + std::to_string(saved.tensors().size()) + " tensors"),
+              std::string::npos) << check.output;
+    const size_t at = check.output.find("sum down.1.bn.running_mean ");
+    ASSERT_NE(at, std::string::npos) << check.output;
+    EXPECT_NEAR(std::stod(check.output.substr(at + 27)), sum, 1e-6 * std::fabs(sum) + 1e-9) << check.output;
+  }
+
   UNetConfig wider = config;
   wider.base_width = 8;
   ParameterSlab other;

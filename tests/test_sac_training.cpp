@@ -127,6 +127,11 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 1 + 2 * 4);  // 2 windows x (2 agents + 2 baselines)
   EXPECT_NE(metrics.find(",baseline,"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(out + "/a/agents/agent_1.safetensors"));
+  for (const char* file : {"agent_1", "loop_state"}) {  // by the format's own rules, in a reader of none of our code
+    const auto check = testing::run_command("python3 " + std::string(STREHL_SOURCE_DIR) + "/profiling/check_safetensors.py " +
+                                            out + "/a/agents/" + file + ".safetensors");
+    if (check.code != 127) EXPECT_EQ(check.code, 0) << check.output;
+  }
   if (testing::have_matplotlib()) {
     EXPECT_TRUE(std::filesystem::exists(out + "/a/learning_curves.png")) << train.output;
     EXPECT_TRUE(std::filesystem::exists(out + "/a/diagnostics.png")) << train.output;
