@@ -124,5 +124,54 @@ TEST(TunedGemmGpu, KeptAlgorithmsGiveTheCublasProductAndTheSameBitsEveryCall) {
   for (const std::string& line : tuned_gemm_log()) std::printf("  %s\n", line.c_str());
 }
 
+struct BatchedShape {
+  Transpose trans_a, trans_b;
+  int m, n, k, lda, ldb, ldc;
+  int64_t stride_a, stride_b, stride_c;
+  const char* what;
+};
+
+// The SAC heads' tap convolutions in strict fp32 at a batch of 32 (nn/tap_convolution.cu): 40 x 40 pixels, 9
+// taps, 64 channels.
+const BatchedShape kBatchedShapes[] = {
+    {Transpose::no, Transpose::yes, 1600, 9, 64, 1600, 9, 1600, 64 * 1600, 0, 9 * 1600,
+     "tap forward: each sample's pixels x channels against the one shared weight matrix (stride 0)"},
+    {Transpose::yes, Transpose::no, 9, 64, 1600, 1600, 1600, 9, 9 * 1600, 64 * 1600, 9 * 64,
+     "tap weight gradient: each sample's shifted gradients against its input"},
+};
+
+std::vector<float> batched_product(const Context& gpu, const BatchedShape& s, int batch, bool through_graph = false) {
+  auto extent = [&](int rows_or_ld, int cols, int64_t stride) { return size_t(stride) * (batch - 1) + size_t(rows_or_ld) * cols; };
+  const int a_cols = s.trans_a == Transpose::yes ? s.m : s.k, b_cols = s.trans_b == Transpose::yes ? s.k : s.n;
+  auto d_a = Buffer<float>::from_host(gpu, {int64_t(extent(s.lda, a_cols, s.stride_a))},
+                                      random_values(extent(s.lda, a_cols, s.stride_a), 21));
+  auto d_b = Buffer<float>::from_host(gpu, {int64_t(extent(s.ldb, b_cols, s.stride_b))},
+                                      random_values(extent(s.ldb, b_cols, s.stride_b), 22));
+  Buffer<float> d_c(gpu, {int64_t(extent(s.ldc, s.n, s.stride_c))});
+  auto run = [&] {
+    gemm_batched(gpu, s.trans_a, s.trans_b, s.m, s.n, s.k, 1.f, d_a.data(), s.lda, s.stride_a, d_b.data(), s.ldb,
+                 s.stride_b, 0.f, d_c.data(), s.ldc, s.stride_c, batch);
+  };
+  CudaGraph graph(gpu);
+  for (int i = 0; i < (through_graph ? 3 : 1); ++i) graph.run({}, run);
+  return d_c.download();
+}
+
+TEST(TunedGemmGpu, BatchedProductsWithAndWithoutASharedMatrix) {
+  STREHL_GPU_OR_SKIP(gpu);
+  for (const BatchedShape& s : kBatchedShapes) {
+    SCOPED_TRACE(s.what);
+    set_tuned_gemm_enabled(false);
+    const std::vector<float> reference = batched_product(*gpu, s, 32);
+    TunedGemmOn on;
+    const std::vector<float> first = batched_product(*gpu, s, 32);
+    EXPECT_LT(testing::relative_l2(first, reference), 1e-5);
+    EXPECT_EQ(batched_product(*gpu, s, 32), first);
+    EXPECT_EQ(batched_product(*gpu, s, 32, true), first);
+  }
+  for (const std::string& line : tuned_gemm_log())
+    if (line.find("batched") != std::string::npos) std::printf("  %s\n", line.c_str());
+}
+
 }  // namespace
 }  // namespace strehl

@@ -110,9 +110,14 @@ void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int 
   if (m == 0 || n == 0 || batch == 0) return;
   if (ctx.on_gpu()) {
 #ifdef STREHL_WITH_CUDA
-    STREHL_CUBLAS_CHECK(cublasSgemmStridedBatched(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a),
-                                                  op(trans_b), m, n, k, &alpha, a, lda, stride_a, b, ldb, stride_b,
-                                                  &beta, c, ldc, stride_c, batch));
+    auto product = [&](float* out) {
+      STREHL_CUBLAS_CHECK(cublasSgemmStridedBatched(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a),
+                                                    op(trans_b), m, n, k, &alpha, a, lda, stride_a, b, ldb, stride_b,
+                                                    &beta, out, ldc, stride_c, batch));
+    };
+    if (!tuned_gemm_enabled() || !tuned_gemm_batched(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b,
+                                                     ldb, beta, c, ldc, {batch, stride_a, stride_b, stride_c}, product))
+      product(c);
 #endif
     return;
   }

@@ -33,8 +33,8 @@ void gemm_bf16(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, 
                const uint16_t* a, int lda, const uint16_t* b, int ldb, float beta, float* c, int ldc);
 
 // Batched real products C_b = alpha op(A_b) op(B_b) + beta C_b, column-major, matrix b at base +
-// b * stride (a stride of 0 shares one matrix). cuBLAS SgemmStridedBatched (strict fp32) on the GPU,
-// Eigen per matrix on the CPU.
+// b * stride (a stride of 0 shares one matrix). cuBLAS SgemmStridedBatched (strict fp32; tuned with
+// STREHL_TUNED_GEMM) on the GPU, Eigen per matrix on the CPU.
 void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
                   const float* a, int lda, int64_t stride_a, const float* b, int ldb, int64_t stride_b, float beta,
                   float* c, int ldc, int64_t stride_c, int batch);

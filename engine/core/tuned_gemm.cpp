@@ -54,8 +54,11 @@ struct Key {
   int math, trans_a, trans_b, m, n, k, lda, ldb, ldc;
   bool beta_zero;
   uint32_t align_a, align_b, align_c;
+  int batch;
+  int64_t stride_a, stride_b, stride_c;
   auto tied() const {
-    return std::tie(math, trans_a, trans_b, m, n, k, lda, ldb, ldc, beta_zero, align_a, align_b, align_c);
+    return std::tie(math, trans_a, trans_b, m, n, k, lda, ldb, ldc, beta_zero, align_a, align_b, align_c, batch,
+                    stride_a, stride_b, stride_c);
   }
   bool operator<(const Key& o) const { return tied() < o.tied(); }
 };
@@ -102,12 +105,20 @@ bool describe(const Key& key, Plan& p) {
   const cublasOperation_t ta = key.trans_a ? CUBLAS_OP_T : CUBLAS_OP_N, tb = key.trans_b ? CUBLAS_OP_T : CUBLAS_OP_N;
   const int a_rows = key.trans_a ? key.k : key.m, a_cols = key.trans_a ? key.m : key.k;
   const int b_rows = key.trans_b ? key.n : key.k, b_cols = key.trans_b ? key.k : key.n;
+  auto batched = [&](cublasLtMatrixLayout_t layout, int64_t stride) {
+    return key.batch == 1 ||
+           (cublasLtMatrixLayoutSetAttribute(layout, CUBLASLT_MATRIX_LAYOUT_BATCH_COUNT, &key.batch, sizeof(int32_t)) ==
+                CUBLAS_STATUS_SUCCESS &&
+            cublasLtMatrixLayoutSetAttribute(layout, CUBLASLT_MATRIX_LAYOUT_STRIDED_BATCH_OFFSET, &stride,
+                                             sizeof(int64_t)) == CUBLAS_STATUS_SUCCESS);
+  };
   return cublasLtMatmulDescCreate(&p.operation, compute, CUDA_R_32F) == CUBLAS_STATUS_SUCCESS &&
          cublasLtMatmulDescSetAttribute(p.operation, CUBLASLT_MATMUL_DESC_TRANSA, &ta, sizeof(ta)) == CUBLAS_STATUS_SUCCESS &&
          cublasLtMatmulDescSetAttribute(p.operation, CUBLASLT_MATMUL_DESC_TRANSB, &tb, sizeof(tb)) == CUBLAS_STATUS_SUCCESS &&
          cublasLtMatrixLayoutCreate(&p.a, operands, a_rows, a_cols, key.lda) == CUBLAS_STATUS_SUCCESS &&
          cublasLtMatrixLayoutCreate(&p.b, operands, b_rows, b_cols, key.ldb) == CUBLAS_STATUS_SUCCESS &&
-         cublasLtMatrixLayoutCreate(&p.c, CUDA_R_32F, key.m, key.n, key.ldc) == CUBLAS_STATUS_SUCCESS;
+         cublasLtMatrixLayoutCreate(&p.c, CUDA_R_32F, key.m, key.n, key.ldc) == CUBLAS_STATUS_SUCCESS &&
+         batched(p.a, key.stride_a) && batched(p.b, key.stride_b) && batched(p.c, key.stride_c);
 }
 
 // Up to kCandidates algorithms the heuristic offers for the plan's product at the key's alignments.
@@ -175,7 +186,8 @@ std::string describe_algorithm(const cublasLtMatmulAlgo_t& algo) {
 void tune(const Context& ctx, TunedGemmCache& cache, const Key& key, Plan& p, float alpha, const void* a,
           const void* b, float beta, const std::function<void(float*)>& cublas_product) {
   const auto stream = static_cast<cudaStream_t>(ctx.stream());
-  const std::size_t c_bytes = sizeof(float) * (std::size_t(key.ldc) * (key.n - 1) + key.m);
+  const std::size_t c_bytes =
+      sizeof(float) * (std::size_t(key.stride_c) * (key.batch - 1) + std::size_t(key.ldc) * (key.n - 1) + key.m);
   float* scratch = nullptr;
   STREHL_CUDA_CHECK(cudaMalloc(&scratch, c_bytes));
   STREHL_CUDA_CHECK(cudaMemsetAsync(scratch, 0, c_bytes, stream));
@@ -205,22 +217,26 @@ void tune(const Context& ctx, TunedGemmCache& cache, const Key& key, Plan& p, fl
   STREHL_CUDA_CHECK(cudaFree(scratch));
   if (p.use_caller) destroy_plan(p);  // nothing of cuBLASLt's to keep
   char line[256];
-  std::snprintf(line, sizeof(line), "tuned gemm %s %c%c m %d n %d k %d (ld %d %d %d%s): cuBLAS %.1f us, %s: kept %s",
+  char batch[64] = "";
+  if (key.batch > 1) std::snprintf(batch, sizeof(batch), " x %d batched", key.batch);
+  std::snprintf(line, sizeof(line), "tuned gemm %s %c%c m %d n %d k %d%s (ld %d %d %d%s): cuBLAS %.1f us, %s: kept %s",
                 math_name(GemmMath(key.math)), key.trans_a ? 'T' : 'N', key.trans_b ? 'T' : 'N', key.m, key.n, key.k,
-                key.lda, key.ldb, key.ldc, key.beta_zero ? "" : ", beta", caller_us, best,
+                batch, key.lda, key.ldb, key.ldc, key.beta_zero ? "" : ", beta", caller_us, best,
                 p.use_caller ? "cuBLAS" : "cuBLASLt");
   log_lines().push_back(line);
 }
 
 }  // namespace
 
-bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
-                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
-                const std::function<void(float*)>& cublas_product) {
-  if (!ctx.on_gpu() || !tuned_gemm_enabled() || m <= 0 || n <= 0 || k <= 0) return false;
+bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                        float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                        const GemmBatch& batch, const std::function<void(float*)>& cublas_product) {
+  if (!ctx.on_gpu() || !tuned_gemm_enabled() || m <= 0 || n <= 0 || k <= 0 || batch.count <= 0) return false;
   const auto stream = static_cast<cudaStream_t>(ctx.stream());
   const Key key{int(math), trans_a == Transpose::yes, trans_b == Transpose::yes, m, n, k, lda, ldb, ldc,
-                beta == 0.f, alignment_of(a), alignment_of(b), alignment_of(c)};
+                beta == 0.f, alignment_of(a), alignment_of(b), alignment_of(c), batch.count,
+                batch.count > 1 ? batch.stride_a : 0, batch.count > 1 ? batch.stride_b : 0,
+                batch.count > 1 ? batch.stride_c : 0};
   TunedGemmCache*& cache = ctx.tuned_gemm_cache();
   const Plan* plan = nullptr;
   if (cache) {
@@ -250,11 +266,18 @@ bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose 
 
 void destroy_tuned_gemm_cache(TunedGemmCache*) {}
 
-bool tuned_gemm(const Context&, GemmMath, Transpose, Transpose, int, int, int, float, const void*, int, const void*,
-                int, float, float*, int, const std::function<void(float*)>&) {
+bool tuned_gemm_batched(const Context&, GemmMath, Transpose, Transpose, int, int, int, float, const void*, int,
+                        const void*, int, float, float*, int, const GemmBatch&, const std::function<void(float*)>&) {
   return false;
 }
 
 #endif
+
+bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                const std::function<void(float*)>& cublas_product) {
+  return tuned_gemm_batched(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, GemmBatch{},
+                            cublas_product);
+}
 
 }  // namespace strehl

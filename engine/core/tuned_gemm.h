@@ -11,6 +11,7 @@
 // (cuBLASLt's split-K reductions are ordered), but another process may keep another one, so tuned runs are
 // repeatable within a process only. The CPU never tunes: Eigen computes its products.
 #pragma once
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -35,6 +36,16 @@ void set_tuned_gemm_enabled(bool on);
 bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
                 float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
                 const std::function<void(float*)>& cublas_product);
+
+// The same for `count` products C_b = alpha op(A_b) op(B_b) + beta C_b, matrix b at base + b * stride (a
+// stride of 0 shares one matrix, as cuBLAS's strided-batched calls allow): gemm_batched's products.
+struct GemmBatch {
+  int count = 1;
+  int64_t stride_a = 0, stride_b = 0, stride_c = 0;
+};
+bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                        float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                        const GemmBatch& batch, const std::function<void(float*)>& cublas_product);
 
 // One line per shape tuned in this process so far: the shape, the caller's call's time and the kept one's.
 std::vector<std::string> tuned_gemm_log();
