@@ -750,6 +750,11 @@ void rl_comparison(Report& r, int experiment, const std::string& figure, const s
   }
   if (!rows.empty()) r.md << "\n";
   else r.md << "Our numbers: (missing)\n\n";
+  std::string per_seed;  // train-rl's diagnostics.png of each case: every agent and baseline on its own line
+  for (const RlTableRow& row : rows)
+    if (fs::exists(r.step_dir(row.step) + "/diagnostics.png"))
+      per_seed += (per_seed.empty() ? "" : ", ") + std::string("[") + row.case_name + "](" + row.step + "/diagnostics.png)";
+  if (!per_seed.empty()) r.md << "Seed by seed (reward parts, the policy's residuals, critic loss): " << per_seed << ".\n\n";
   const long long frames = r.values().integer(experiment == 4 ? "exp4.frames" : "exp6.frames");
   const std::string note =
       frames < 60000 ? "(" + std::to_string(frames) + " frames, sampled actions for the first half: not the paper's 60k.)" : "";
