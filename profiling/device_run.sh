@@ -17,20 +17,25 @@ time_critical_path() {
   env $switches .devbuild/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
     | sed "s|^|[critical path ${*:-gemm fp32}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
-nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu --format=csv > "$OUT/gpu.txt" 2>&1
-cat "$OUT/gpu.txt"
+[ "$steps" = help ] || { nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu \
+  --format=csv > "$OUT/gpu.txt" 2>&1; cat "$OUT/gpu.txt"; }
 for step in $steps; do
   case $step in
-    tests)
+    help)  # every step with the comment at its case here
+      awk '/^    [a-z0-9-]+\)/ { if (name) print name ": " text; name = $1; sub(/\)$/, "", name); text = $0;
+             if (!sub(/^[^#]*# ?/, "", text)) text = ""; next }
+           name && /^ +# / { line = $0; sub(/^ +# ?/, "", line); text = text " " line; next }
+           name { print name ": " text; name = "" }' "$0" | fold -s -w 120 ;;
+    tests)  # the whole test suite on the GPU machine
       .devbuild/strehl_tests --gtest_brief=1 2>&1 | tee "$OUT/tests.log" | tail -25 ;;
-    bench)
+    bench)  # bench sim at B = 1, 8, 64 with its stages, with a 128 px science window, without graphs, full FFTs, small system
       B=.devbuild/strehl
       $B bench sim --envs 1,8,64 --stages --out "$OUT/bench" 2>&1 | tee "$OUT/bench_sim.log"
       $B bench sim --envs 1,8,64 --stages --set science.window_px=128 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim --envs 1,8 --no-graph 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim --envs 1,8 --set wfs.propagation=full 2>&1 | tee -a "$OUT/bench_sim.log"
       $B bench sim configs/small.yaml --envs 1,64 2>&1 | tee -a "$OUT/bench_sim.log" ;;
-    torch)
+    torch)  # PyTorch's pyramid frame (torch_anchor.py pwfs), the baseline of bench sim
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py pwfs 2>&1 | tee "$OUT/torch_pwfs.log" ;;
     quick)  # the GPU paths changed since the last full run, and the headline benchmark
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:PyramidPruned.Gpu*' 2>&1 | tee "$OUT/tests.log" | tail -4
@@ -576,9 +581,9 @@ PY
         STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench sac --set sac.math=tf32 --set sac.agent_streams=$f \
           --agents 3 --runs 50 --warmup 5 --frames 30 2>&1 | tail -1 | sed "s/^/[agent_streams $f] /" | tee -a "$OUT/agent_streams.log"
       done ;;
-    stages)
+    stages)  # bench sim's per-stage device times at B = 1 and 64
       .devbuild/strehl bench sim --envs 1,64 --stages --frames 50 2>&1 | tee "$OUT/bench_stages.log" ;;
-    run)
+    run)  # strehl run, 2000 frames of 4 environments
       .devbuild/strehl run --frames 2000 --envs 4 --out "$OUT/run" 2>&1 | tail -8 ;;
   esac
 done
