@@ -1,6 +1,6 @@
 // The measured cuBLASLt products (engine/core/tuned_gemm.h, STREHL_TUNED_GEMM) against cuBLAS's own calls
 // on the shapes of the batch-1 networks and the loop: the same product within rounding, the same bits at
-// every call of a kept algorithm, and in a CUDA graph's replays. The CPU never tunes.
+// every call of a kept algorithm, in a CUDA graph's replays and on another context. The CPU never tunes.
 #include <random>
 
 #include "engine/core/cuda_graph.h"
@@ -99,6 +99,7 @@ std::vector<float> product(const Context& gpu, GemmMath math, const ProductShape
 
 TEST(TunedGemmGpu, KeptAlgorithmsGiveTheCublasProductAndTheSameBitsEveryCall) {
   STREHL_GPU_OR_SKIP(gpu);
+  auto other = testing::gpu_context_or_skip();  // another stream: it runs each shape by the same kept algorithm
   int products = 0;
   for (GemmMath math : {GemmMath::fp32, GemmMath::tf32, GemmMath::bf16})
     for (const ProductShape& s : kShapes)
@@ -111,6 +112,7 @@ TEST(TunedGemmGpu, KeptAlgorithmsGiveTheCublasProductAndTheSameBitsEveryCall) {
         const std::vector<float> first = product(*gpu, math, s, beta);  // tunes this shape
         const std::vector<float> again = product(*gpu, math, s, beta);  // by the kept algorithm
         const std::vector<float> replayed = product(*gpu, math, s, beta, true);
+        const std::vector<float> elsewhere = product(*other, math, s, beta);
         ++products;
         // Both sides round the operands alike (fp32, TF32 or bf16 products, exact in fp32 for bf16) and
         // sum in fp32 in different orders; a wrong layout or transpose would be off by O(1).
@@ -118,6 +120,7 @@ TEST(TunedGemmGpu, KeptAlgorithmsGiveTheCublasProductAndTheSameBitsEveryCall) {
         EXPECT_LT(testing::relative_l2(first, reference), tolerance);
         EXPECT_EQ(again, first);
         EXPECT_EQ(replayed, first);
+        EXPECT_EQ(elsewhere, first);
       }
   // One line per shape tuned (at least the products above; other tests may have tuned more).
   EXPECT_GE(int(tuned_gemm_log().size()), products) << "the tuning log";

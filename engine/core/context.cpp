@@ -30,6 +30,7 @@ Context::Context(Device device) : device_(device) {
     // Strict fp32 unless a caller opts into TF32 for a given call.
     STREHL_CUBLAS_CHECK(cublasSetMathMode(h, CUBLAS_DEFAULT_MATH));
     cublas_ = h;
+    if (tuned_gemm_enabled()) prepare_tuned_gemm_cache(*this);
 #else
     fail("a CUDA context was requested but this strehl was built without CUDA");
 #endif

@@ -48,7 +48,8 @@ class Context {
   // pointers into a freed block (CudaGraph recaptures when this changes).
   uint64_t scratch_generation() const { return scratch_generation_; }
 
-  // This context's measured cuBLASLt algorithms (engine/core/tuned_gemm.h; null until the first tuned product).
+  // This context's cuBLASLt handle and workspace for the measured products (engine/core/tuned_gemm.h; null
+  // without STREHL_TUNED_GEMM).
   TunedGemmCache*& tuned_gemm_cache() const { return tuned_gemms_; }
 
  private:

@@ -81,19 +81,36 @@ void destroy_plan(Plan& p) {
 
 }  // namespace
 
+// A context's own handle and workspace: contexts run side by side on their streams, so each needs its own.
 struct TunedGemmCache {
   cublasLtHandle_t handle = nullptr;
   void* workspace = nullptr;
-  std::map<Key, Plan> plans;
 };
 
 void destroy_tuned_gemm_cache(TunedGemmCache* cache) {
   if (!cache) return;
-  for (auto& entry : cache->plans) destroy_plan(entry.second);
   if (cache->workspace) cudaFree(cache->workspace);
   if (cache->handle) cublasLtDestroy(cache->handle);
   delete cache;
 }
+
+void prepare_tuned_gemm_cache(const Context& ctx) {
+  TunedGemmCache*& cache = ctx.tuned_gemm_cache();
+  if (cache || !ctx.on_gpu()) return;
+  cache = new TunedGemmCache;
+  STREHL_CUBLAS_CHECK(cublasLtCreate(&cache->handle));
+  STREHL_CUDA_CHECK(cudaMalloc(&cache->workspace, kWorkspaceBytes));
+}
+
+namespace {
+// The kept algorithms, one per shape for the whole process: every context runs a shape by the same one, so
+// runs that differ only in how the work is spread over contexts (the agents' streams, the forked linear
+// reconstruction) keep giving the same bits. Never freed: host descriptors, alive until the process ends.
+std::map<Key, Plan>& kept_plans() {
+  static auto* plans = new std::map<Key, Plan>;
+  return *plans;
+}
+}  // namespace
 
 namespace {
 
@@ -238,25 +255,23 @@ bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Tr
                 batch.count > 1 ? batch.stride_a : 0, batch.count > 1 ? batch.stride_b : 0,
                 batch.count > 1 ? batch.stride_c : 0};
   TunedGemmCache*& cache = ctx.tuned_gemm_cache();
-  const Plan* plan = nullptr;
-  if (cache) {
-    const auto it = cache->plans.find(key);
-    if (it != cache->plans.end()) plan = &it->second;
-  }
-  if (!plan) {
+  const auto it = kept_plans().find(key);
+  const Plan* plan = it == kept_plans().end() ? nullptr : &it->second;
+  if (plan && plan->use_caller) return false;
+  if (!cache || !plan) {
+    // Allocating a workspace or timing is not allowed inside a capture: the caller's call runs there (and
+    // the shape is tuned at its next call outside one).
     cudaStreamCaptureStatus capture = cudaStreamCaptureStatusNone;
     STREHL_CUDA_CHECK(cudaStreamIsCapturing(stream, &capture));
-    if (capture != cudaStreamCaptureStatusNone) return false;  // no timing inside a capture
-    if (!cache) {
-      cache = new TunedGemmCache;
-      STREHL_CUBLAS_CHECK(cublasLtCreate(&cache->handle));
-      STREHL_CUDA_CHECK(cudaMalloc(&cache->workspace, kWorkspaceBytes));
+    if (capture != cudaStreamCaptureStatusNone) return false;
+    if (!cache) prepare_tuned_gemm_cache(ctx);
+    if (!plan) {
+      Plan& kept = kept_plans()[key];
+      tune(ctx, *cache, key, kept, alpha, a, b, beta, cublas_product);
+      plan = &kept;
+      if (plan->use_caller) return false;
     }
-    Plan& kept = cache->plans[key];
-    tune(ctx, *cache, key, kept, alpha, a, b, beta, cublas_product);
-    plan = &kept;
   }
-  if (plan->use_caller) return false;
   STREHL_CUBLAS_CHECK(cublasLtMatmul(cache->handle, plan->operation, &alpha, a, plan->a, b, plan->b, &beta, c, plan->c,
                                      c, plan->c, &plan->algo, cache->workspace, kWorkspaceBytes, stream));
   return true;
@@ -264,6 +279,7 @@ bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Tr
 
 #else  // without CUDA there is nothing to tune
 
+void prepare_tuned_gemm_cache(const Context&) {}
 void destroy_tuned_gemm_cache(TunedGemmCache*) {}
 
 bool tuned_gemm_batched(const Context&, GemmMath, Transpose, Transpose, int, int, int, float, const void*, int,

@@ -3,13 +3,14 @@
 // poor for the U-Net's and the policy's skinny products: the deepest fp32 U-Net level's SIMT SGEMM took 48 us
 // of the 361 us critical path on an H100 (profiling/results/critical_path_h100.md, last section).
 //
-// Here the first time a context meets a shape (math, transposes, sizes, leading dimensions, whether beta is
-// 0, the operands' alignment) outside a CUDA-graph capture, the cuBLASLt heuristic's candidates and the
-// caller's own cuBLAS call are each timed on the real operands into a scratch output, and the fastest is
-// kept for that context and shape (a cuBLASLt one only when it takes under 97% of cuBLAS's time, so that
-// timing noise leaves cuBLAS's bits): cudnnFind, for GEMMs. A kept algorithm gives the same bits at every call
-// (cuBLASLt's split-K reductions are ordered), but another process may keep another one, so tuned runs are
-// repeatable within a process only. The CPU never tunes: Eigen computes its products.
+// Here the first time the process meets a shape (math, transposes, sizes, leading dimensions, batch and
+// strides, whether beta is 0, the operands' alignment) outside a CUDA-graph capture, the cuBLASLt heuristic's
+// candidates and the caller's own cuBLAS call are each timed on the real operands into a scratch output, and
+// the fastest is kept for that shape, for every context (a cuBLASLt one only when it takes under 97% of
+// cuBLAS's time, so that timing noise leaves cuBLAS's bits): cudnnFind, for GEMMs. A kept algorithm gives the
+// same bits at every call, in every context (cuBLASLt's split-K reductions are ordered), but another process
+// may keep another one, so tuned runs are repeatable within a process only. The CPU never tunes: Eigen
+// computes its products.
 #pragma once
 #include <cstdint>
 #include <functional>
@@ -50,8 +51,10 @@ bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Tr
 // One line per shape tuned in this process so far: the shape, the caller's call's time and the kept one's.
 std::vector<std::string> tuned_gemm_log();
 
-// A context's cuBLASLt handle, workspace and kept algorithms (Context owns it, created on first use).
+// A context's own cuBLASLt handle and workspace (Context owns it: created with a GPU context when the switch
+// is on, so that none is allocated inside a graph capture).
 struct TunedGemmCache;
+void prepare_tuned_gemm_cache(const Context& ctx);
 void destroy_tuned_gemm_cache(TunedGemmCache* cache);
 
 }  // namespace strehl
