@@ -127,6 +127,14 @@ TEST(SacTraining, CommandLineTrainsEvaluatesAndRefusesBadCheckpoints) {
   EXPECT_EQ(std::count(metrics.begin(), metrics.end(), '\n'), 1 + 2 * 4);  // 2 windows x (2 agents + 2 baselines)
   EXPECT_NE(metrics.find(",baseline,"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(out + "/a/agents/agent_1.safetensors"));
+  // Experiment 4's table reads the run: one row, 40 frames, 2 seeds, a worst window named by agent and frame.
+  const auto table = testing::run_command("python3 " + std::string(STREHL_SOURCE_DIR) + "/profiling/rl_table.py small=" +
+                                          out + "/a/metrics.csv");
+  if (table.code != 127) {
+    EXPECT_EQ(table.code, 0) << table.output;
+    EXPECT_NE(table.output.find("| small | 40 | 2 |"), std::string::npos) << table.output;
+    EXPECT_NE(table.output.find("(agent "), std::string::npos) << table.output;
+  }
   for (const char* file : {"agent_1", "loop_state"}) {  // by the format's own rules, in a reader of none of our code
     const auto check = testing::run_command("python3 " + std::string(STREHL_SOURCE_DIR) + "/profiling/check_safetensors.py " +
                                             out + "/a/agents/" + file + ".safetensors");
