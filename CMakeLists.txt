@@ -106,6 +106,14 @@ else()
   string(APPEND STREHL_BUILD_DESCRIPTION ", CPU only")
 endif()
 target_compile_definitions(strehl PRIVATE STREHL_BUILD_DESCRIPTION="${STREHL_BUILD_DESCRIPTION}")
+# The commit the binary was built from (`strehl --version`, every meta.json), refreshed at every build.
+set(STREHL_GENERATED ${CMAKE_BINARY_DIR}/generated)
+add_custom_target(strehl_git_version
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${STREHL_GENERATED}/strehl_git_version.h
+          -P ${CMAKE_SOURCE_DIR}/cmake/git_version.cmake
+  BYPRODUCTS ${STREHL_GENERATED}/strehl_git_version.h VERBATIM)
+add_dependencies(strehl strehl_git_version)
+target_include_directories(strehl PRIVATE ${STREHL_GENERATED})
 
 if(STREHL_TESTS)
   enable_testing()

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <iostream>
 
+#include "apps/version.h"
 #include "engine/config/config_io.h"
 #include "engine/core/error.h"
 #include "engine/core/npy.h"
@@ -46,6 +47,7 @@ void write_run_files(const std::string& dir, const Session& session, JsonObject 
   save_config(session.config, dir + "/config.yaml");
   meta.set("system", session.config.name);
   meta.set("device", describe_device(session.context->device()));
+  meta.set("strehl", strehl_version());
   meta.save(dir + "/meta.json");
 }
 

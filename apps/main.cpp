@@ -2,12 +2,14 @@
 #include <iostream>
 
 #include "apps/cli_common.h"
+#include "apps/version.h"
 #include "engine/core/error.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"strehl: a CUDA-first extreme-AO loop simulator (pyramid WFS, 40x40 DM, U-Net and SAC control)"};
   app.require_subcommand(1);
   app.set_help_all_flag("--help-all", "help for every subcommand");
+  app.set_version_flag("--version", strehl::cli::strehl_version(), "the commit and build flags of this binary");
   strehl::cli::register_run(app);
   strehl::cli::register_screens(app);
   strehl::cli::register_wfs(app);

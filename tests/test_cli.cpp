@@ -72,6 +72,12 @@ TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
   std::string meta = read_text(dir / "meta.json");
   for (const char* key : {"\"pixel_size_m\"", "\"r0_m\"", "\"L0_m\"", "\"photons_per_frame\"", "\"wavelength_um\""})
     EXPECT_NE(meta.find(key), std::string::npos) << key;
+  // The binary names its commit and build, there and on --version.
+  auto version = strehl_cli("--version");
+  ASSERT_EQ(version.code, 0) << version.output;
+  EXPECT_EQ(version.output.rfind("strehl ", 0), 0u) << version.output;
+  const std::string line = version.output.substr(0, version.output.find('\n'));
+  EXPECT_NE(meta.find("\"strehl\": \"" + line + "\""), std::string::npos) << meta << "\n" << line;
 }
 
 TEST(Cli, ClosedLoopCalibratesOnceThenReusesTheCache) {
