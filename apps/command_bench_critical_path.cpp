@@ -13,6 +13,7 @@
 #include "apps/bench_timeline.h"
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
+#include "apps/version.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
 #include "engine/core/env_switch.h"
@@ -24,12 +25,6 @@
 namespace strehl::cli {
 
 namespace {
-
-#ifdef STREHL_BUILD_DESCRIPTION
-constexpr const char* kBuildDescription = STREHL_BUILD_DESCRIPTION;
-#else
-constexpr const char* kBuildDescription = "(unknown build)";
-#endif
 
 struct BenchCriticalPathOptions {
   CommonOptions common;
@@ -85,7 +80,8 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
               "SAC policy width %d, %s), 1 env, %s\n", config.unet.base_width, config.unet.levels,
               config.control.unet_math.c_str(), config.control.unet_conv.c_str(), config.sac.hidden, config.sac.math.c_str(),
               describe_device(ctx.device()).c_str());
-  std::printf("  build: %s\n", kBuildDescription);
+  const std::string build = strehl_version();
+  std::printf("  build: %s\n", build.c_str());
   const std::string clocks = gpu ? describe_gpu_clocks(ctx.device()) : "-";  // right after the timed runs
   if (gpu) std::printf("  clocks: %s\n  switches: %s\n", clocks.c_str(), describe_env_switches().c_str());
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"CUDA graph", graph}})
@@ -100,7 +96,7 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
     for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", eager}, {"graph", graph}})
       if (gpu || label[0] == 'e')  // the CPU has no graphs
         csv.row({std::string("critical_path_") + label, device_name(ctx.device()), csv_value(t.median), csv_value(t.mean),
-                 csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), kBuildDescription, clocks});
+                 csv_value(t.std), csv_value(t.p99), "us", csv_value(runs), build, clocks});
   }
   // After the figures are out (a failing tracer loses none of them): 30 more frames, the path as a graph
   // of its own (run directly in the first, captured in the second, 10 untimed in all, then 20 in

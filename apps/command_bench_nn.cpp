@@ -11,6 +11,7 @@
 
 #include "apps/bench_support.h"
 #include "apps/cli_common.h"
+#include "apps/version.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/cuda_graph.h"
 #include "engine/core/env_switch.h"
@@ -117,6 +118,7 @@ void bench_nn(const BenchNnOptions& o) {
   std::printf("bench nn: U-Net width %d, %d levels (%lld parameters), training: %s %s convolutions, %s\n",
               config.base_width, config.levels, static_cast<long long>(slab.parameter_count()),
               s.config.unet.math.c_str(), s.config.unet.conv.c_str(), describe_device(ctx.device()).c_str());
+  std::printf("  build: %s\n", strehl_version().c_str());
   if (gpu)
     std::printf("  clocks: %s\n  switches: %s\n", describe_gpu_clocks(ctx.device()).c_str(), describe_env_switches().c_str());
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,

@@ -10,6 +10,7 @@
 #include "apps/bench_timeline.h"
 #include "apps/calibration_options.h"
 #include "apps/cli_common.h"
+#include "apps/version.h"
 #include "engine/core/csv_writer.h"
 #include "engine/core/env_switch.h"
 #include "engine/core/gpu_clocks.h"
@@ -60,6 +61,7 @@ void bench_sac(const BenchSacOptions& o) {
   const Summary update = summarise(update_ms);
   std::printf("bench sac: networks of width %d (policy 3 conv layers, twin critics 2 each), %s convolutions, %s\n",
               sc.hidden, sc.math.c_str(), describe_device(ctx.device()).c_str());
+  std::printf("  build: %s\n", strehl_version().c_str());
   if (ctx.on_gpu())
     std::printf("  clocks: %s\n  switches: %s\n", describe_gpu_clocks(ctx.device()).c_str(), describe_env_switches().c_str());
   std::printf("  SAC update, batch %d: median %.3f ms, mean %.3f, std %.3f, p99 %.3f ms (%d runs after %d)\n", B,
