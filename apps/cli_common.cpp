@@ -47,7 +47,7 @@ void write_run_files(const std::string& dir, const Session& session, JsonObject 
   save_config(session.config, dir + "/config.yaml");
   meta.set("system", session.config.name);
   meta.set("device", describe_device(session.context->device()));
-  meta.set("strehl", strehl_version());
+  meta.set("strehl_version", strehl_version());  // ("strehl" is the psf command's Strehl ratio)
   meta.save(dir + "/meta.json");
 }
 

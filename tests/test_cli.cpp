@@ -77,7 +77,7 @@ TEST(Cli, RunWritesMetricsPsfAndResolvedConfig) {
   ASSERT_EQ(version.code, 0) << version.output;
   EXPECT_EQ(version.output.rfind("strehl ", 0), 0u) << version.output;
   const std::string line = version.output.substr(0, version.output.find('\n'));
-  EXPECT_NE(meta.find("\"strehl\": \"" + line + "\""), std::string::npos) << meta << "\n" << line;
+  EXPECT_NE(meta.find("\"strehl_version\": \"" + line + "\""), std::string::npos) << meta << "\n" << line;
 }
 
 TEST(Cli, ClosedLoopCalibratesOnceThenReusesTheCache) {
