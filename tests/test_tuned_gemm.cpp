@@ -34,7 +34,7 @@ TEST(TunedGemm, TheCpuNeverTunes) {
   std::vector<float> c(4, 0.f);
   bool called = false;
   EXPECT_FALSE(tuned_gemm(*cpu, GemmMath::fp32, Transpose::no, Transpose::no, 2, 2, 3, 1.f, a.data(), 2, b.data(), 3,
-                          0.f, c.data(), 2, [&](float*) { called = true; }));
+                          0.f, c.data(), 2, GemmBatch{}, [&](float*) { called = true; }));
   EXPECT_FALSE(called);
   // gemm() on the CPU is Eigen's product, switch or not: c = a (2 x 3) b (3 x 2), column-major.
   gemm(*cpu, Transpose::no, Transpose::no, 2, 2, 3, 1.f, a.data(), 2, b.data(), 3, 0.f, c.data(), 2);

@@ -104,7 +104,7 @@ void* Context::allocate(std::size_t bytes) const {
 #endif
   }
   // More than the machine holds would be granted lazily and end in the kernel's OOM kill when touched.
-  const double physical = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGE_SIZE));
+  static const double physical = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGE_SIZE));
   const std::size_t rounded = (bytes + 63) / 64 * 64;
   void* p = physical > 0 && double(rounded) > physical ? nullptr : std::aligned_alloc(64, rounded);
   if (!p)

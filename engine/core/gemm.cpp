@@ -17,8 +17,18 @@ namespace strehl {
 namespace {
 cublasOperation_t op(Transpose t) { return t == Transpose::yes ? CUBLAS_OP_T : CUBLAS_OP_N; }
 
+// `product(c)`, the cuBLAS call, unless STREHL_TUNED_GEMM runs the same product by a measured cuBLASLt
+// algorithm (engine/core/tuned_gemm.h). The switch is tested first: without it no std::function is made.
+template <class Product>
+void tuned_or(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
+              const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc, const GemmBatch& batch,
+              const Product& product) {
+  if (!tuned_gemm_enabled() ||
+      !tuned_gemm(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, batch, product))
+    product(c);
+}
+
 // cublasGemmEx with fp32 C: the TF32 and bf16 products differ only in operand type and compute type.
-// (By a measured cuBLASLt algorithm instead with STREHL_TUNED_GEMM: engine/core/tuned_gemm.h.)
 void gemm_ex(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k, float alpha,
              const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc) {
   const cudaDataType_t operands = math == GemmMath::bf16 ? CUDA_R_16BF : CUDA_R_32F;
@@ -28,8 +38,7 @@ void gemm_ex(const Context& ctx, GemmMath math, Transpose trans_a, Transpose tra
                                      k, &alpha, a, operands, lda, b, operands, ldb, &beta, out, CUDA_R_32F, ldc, compute,
                                      CUBLAS_GEMM_DEFAULT));
   };
-  if (!tuned_gemm_enabled() || !tuned_gemm(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, product))
-    product(c);
+  tuned_or(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, GemmBatch{}, product);
 }
 }  // namespace
 #endif
@@ -43,9 +52,7 @@ void gemm(const Context& ctx, Transpose trans_a, Transpose trans_b, int m, int n
       STREHL_CUBLAS_CHECK(cublasSgemm(static_cast<cublasHandle_t>(ctx.cublas_handle()), op(trans_a), op(trans_b), m, n,
                                       k, &alpha, a, lda, b, ldb, &beta, out, ldc));
     };
-    if (!tuned_gemm_enabled() ||
-        !tuned_gemm(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, product))
-      product(c);
+    tuned_or(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, GemmBatch{}, product);
 #endif
     return;
   }
@@ -115,9 +122,8 @@ void gemm_batched(const Context& ctx, Transpose trans_a, Transpose trans_b, int 
                                                     op(trans_b), m, n, k, &alpha, a, lda, stride_a, b, ldb, stride_b,
                                                     &beta, out, ldc, stride_c, batch));
     };
-    if (!tuned_gemm_enabled() || !tuned_gemm_batched(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b,
-                                                     ldb, beta, c, ldc, {batch, stride_a, stride_b, stride_c}, product))
-      product(c);
+    tuned_or(ctx, GemmMath::fp32, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc,
+             {batch, stride_a, stride_b, stride_c}, product);
 #endif
     return;
   }

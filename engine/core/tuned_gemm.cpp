@@ -245,9 +245,9 @@ void tune(const Context& ctx, TunedGemmCache& cache, const Key& key, Plan& p, fl
 
 }  // namespace
 
-bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
-                        float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
-                        const GemmBatch& batch, const std::function<void(float*)>& cublas_product) {
+bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                const GemmBatch& batch, const std::function<void(float*)>& cublas_product) {
   if (!ctx.on_gpu() || !tuned_gemm_enabled() || m <= 0 || n <= 0 || k <= 0 || batch.count <= 0) return false;
   const auto stream = static_cast<cudaStream_t>(ctx.stream());
   const Key key{int(math), trans_a == Transpose::yes, trans_b == Transpose::yes, m, n, k, lda, ldb, ldc,
@@ -282,18 +282,11 @@ bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Tr
 void prepare_tuned_gemm_cache(const Context&) {}
 void destroy_tuned_gemm_cache(TunedGemmCache*) {}
 
-bool tuned_gemm_batched(const Context&, GemmMath, Transpose, Transpose, int, int, int, float, const void*, int,
-                        const void*, int, float, float*, int, const GemmBatch&, const std::function<void(float*)>&) {
+bool tuned_gemm(const Context&, GemmMath, Transpose, Transpose, int, int, int, float, const void*, int, const void*,
+                int, float, float*, int, const GemmBatch&, const std::function<void(float*)>&) {
   return false;
 }
 
 #endif
-
-bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
-                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
-                const std::function<void(float*)>& cublas_product) {
-  return tuned_gemm_batched(ctx, math, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc, GemmBatch{},
-                            cublas_product);
-}
 
 }  // namespace strehl

@@ -29,24 +29,21 @@ enum class GemmMath { fp32, tf32, bf16 };
 bool tuned_gemm_enabled();
 void set_tuned_gemm_enabled(bool on);
 
-// C = alpha op(A) op(B) + beta C, column-major, on ctx's stream by the kept algorithm of this shape.
-// `cublas_product(out)` is the caller's own cuBLAS call of the same product into `out` (with out = c it is
-// what runs without the switch): tuning times it beside cuBLASLt's candidates. Returns false, having done
-// nothing, where the caller then runs cublas_product(c): the switch is off, ctx is the CPU, the caller's call
-// was the fastest, or the shape is new while ctx's stream is being captured into a graph.
-bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
-                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
-                const std::function<void(float*)>& cublas_product);
-
-// The same for `count` products C_b = alpha op(A_b) op(B_b) + beta C_b, matrix b at base + b * stride (a
-// stride of 0 shares one matrix, as cuBLAS's strided-batched calls allow): gemm_batched's products.
+// `count` products C_b = alpha op(A_b) op(B_b) + beta C_b, column-major, matrix b at base + b * stride (a
+// stride of 0 shares one matrix, as cuBLAS's strided-batched calls allow; count 1: one product).
 struct GemmBatch {
   int count = 1;
   int64_t stride_a = 0, stride_b = 0, stride_c = 0;
 };
-bool tuned_gemm_batched(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
-                        float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
-                        const GemmBatch& batch, const std::function<void(float*)>& cublas_product);
+
+// The product(s) on ctx's stream by the kept algorithm of this shape. `cublas_product(out)` is the caller's
+// own cuBLAS call of the same product into `out` (with out = c it is what runs without the switch): tuning
+// times it beside cuBLASLt's candidates. Returns false, having done nothing, where the caller then runs
+// cublas_product(c): the switch is off, ctx is the CPU, the caller's call was the fastest, or the shape is
+// new while ctx's stream is being captured into a graph.
+bool tuned_gemm(const Context& ctx, GemmMath math, Transpose trans_a, Transpose trans_b, int m, int n, int k,
+                float alpha, const void* a, int lda, const void* b, int ldb, float beta, float* c, int ldc,
+                const GemmBatch& batch, const std::function<void(float*)>& cublas_product);
 
 // One line per shape tuned in this process so far: the shape, the caller's call's time and the kept one's.
 std::vector<std::string> tuned_gemm_log();
