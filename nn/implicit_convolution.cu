@@ -1,10 +1,12 @@
 #include "nn/implicit_convolution.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <type_traits>
 #include <vector>
 
+#include "engine/core/env_switch.h"
 #include "engine/core/error.h"
 #include "kernels/launch.h"
 #if defined(__CUDACC__)
@@ -25,6 +27,7 @@ constexpr int kWarps = 8, kThreads = 32 * kWarps;
 constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks than this, per SM
 constexpr int kSharedBytes = 46 * 1024;   // the staged chunk: under 48 KB with the static bytes, no opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
+constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernel's chunking aim
 
 // Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
 // input's convolution and a 1 x 1 input's transposed convolution reach), then the other twelve.
@@ -151,6 +154,79 @@ STREHL_HD inline float staged_value(const Args& a, int c, int iy, int ix, int si
   return a.round_input ? from_bfloat16(to_bfloat16(v)) : v;
 }
 
+// mma.sync m16n8k16's fragments (lane = 4 g + t): A's value e (0-7) of a lane sits at row g + 8 (e / 2 % 2),
+// column 2t + e % 2 + 8 (e / 4); B's value q (0-3) at row 2t + q % 2 + 8 (q / 2), column g; D's value e
+// (0-3) at row g + 8 (e / 2), column 2t + e % 2.
+STREHL_HD constexpr int a_row(int lane, int e) { return lane / 4 + (e >> 1 & 1) * 8; }
+STREHL_HD constexpr int a_column(int lane, int e) { return 2 * (lane % 4) + (e & 1) + (e >> 2) * 8; }
+STREHL_HD constexpr int b_row(int lane, int q) { return 2 * (lane % 4) + (q & 1) + (q >> 1) * 8; }
+STREHL_HD constexpr int d_row(int lane, int e) { return lane / 4 + (e >> 1) * 8; }
+STREHL_HD constexpr int d_column(int lane, int e) { return 2 * (lane % 4) + (e & 1); }
+
+// The band geometry of a 4x4 layer for the tensor-core kernel, as runtime values (Shape is the
+// lanes' compile-time one). The staged channels have a zero slot at in_pixels, which every tap that
+// meets the padding, a transposed tap of the wrong parity or a pixel past the band reads.
+struct TensorShape {
+  bool up;
+  int size, out_size, band_rows, band_pixels, window, in_pixels, stride;
+  int slots;  // taps a step reads per channel: 16, or the 4 centre ones (then 4 channels a step)
+  bool exact;
+  STREHL_HD int window_base(int band) const {
+    if (exact) return 0;
+    return up ? band * band_rows / 2 - 1 : 2 * band * band_rows - 1;
+  }
+  STREHL_HD int tap_offset(int band, int n, int ky, int kx) const {
+    if (n >= band_pixels) return in_pixels;
+    const int oy = band * band_rows + n / out_size, ox = n % out_size;
+    int iy, ix;
+    if (up) {  // output 2 i - 1 + k
+      const int ny = oy + 1 - ky, nx = ox + 1 - kx;
+      if ((ny & 1) || (nx & 1)) return in_pixels;
+      iy = ny / 2, ix = nx / 2;
+    } else {  // input 2 o - 1 + k
+      iy = 2 * oy - 1 + ky, ix = 2 * ox - 1 + kx;
+    }
+    const int ly = iy - window_base(band);
+    if (iy < 0 || iy >= size || ix < 0 || ix >= size || ly < 0 || ly >= window) return in_pixels;
+    return ly * size + ix;
+  }
+  // Where in a step's staged channels B's value q of `lane` for pixel tile j is: row k of a step is
+  // channel k / slots, its tap k % slots (the centre taps in slot order when slots is 4).
+  STREHL_HD int b_offset(int band, int j, int lane, int q) const {
+    const int k = b_row(lane, q), tap = slots == 16 ? k : slot_tap(k % 4);
+    return (k / slots) * stride + tap_offset(band, 8 * j + lane / 4, tap / 4, tap % 4);
+  }
+};
+
+STREHL_HD constexpr bool centre_only_layer(ImplicitKind kind, int size) {
+  return (kind == ImplicitKind::down && size == 2) || (kind == ImplicitKind::up && size == 1);
+}
+// n-tiles of 8 pixels a warp holds for a band (a power of two: the kernel's template argument)
+STREHL_HD constexpr int pixel_tiles(int band_pixels) { return power_of_two_at_least((band_pixels + 7) / 8); }
+STREHL_HD constexpr int tensor_stride(int in_pixels) { return (in_pixels + 1) | 1; }  // odd, with the zero slot
+
+TensorShape tensor_shape_of(const ImplicitLayer& l, const ImplicitPlan& plan) {
+  TensorShape s{};
+  s.up = l.kind == ImplicitKind::up;
+  s.size = l.size;
+  s.out_size = l.out_size();
+  s.band_rows = plan.band_rows;
+  s.band_pixels = plan.band_rows * s.out_size;
+  s.window = window_rows(l.kind, l.size, plan.band_rows);
+  s.in_pixels = s.window * l.size;
+  s.stride = tensor_stride(s.in_pixels);
+  s.slots = centre_only_layer(l.kind, l.size) ? 4 : 16;
+  s.exact = plan.band_rows == s.out_size;
+  return s;
+}
+
+// Shared bytes of the tensor-core kernel: the staged chunk, then the warp splits' partial tiles.
+size_t tensor_shared_bytes(const ImplicitPlan& plan, int stride, int band_pixels) {
+  const int tile_warps = kWarps / plan.warp_splits;
+  return sizeof(float) * (size_t(plan.chunk_channels) * stride +
+                          size_t(plan.warp_splits - 1) * tile_warps * 32 * 4 * pixel_tiles(band_pixels));
+}
+
 // Weight `slot` of row `row` and input channel c: packed (4x4 layers) or PyTorch's KCRS (3x3).
 template <ImplicitKind K>
 STREHL_HD inline int64_t weight_index(const Args& a, int row, int c, int slot) {
@@ -170,6 +246,27 @@ __device__ inline void load_group(const bfloat16_bits* p, float* v) {
   const uint2 q = __ldg(reinterpret_cast<const uint2*>(p));
   v[0] = from_bfloat16(bfloat16_bits(q.x & 0xffffu)), v[1] = from_bfloat16(bfloat16_bits(q.x >> 16));
   v[2] = from_bfloat16(bfloat16_bits(q.y & 0xffffu)), v[3] = from_bfloat16(bfloat16_bits(q.y >> 16));
+}
+
+// The last block of a row group and band to arrive (of the chunks' blocks) adds the chunks' partial
+// sums in chunk order and writes rows [first_row, + rows) of the band's pixels; every thread calls it.
+__device__ void add_chunks_in_order(const Args& a, int first_row, int rows, int first_pixel, int band_pixels,
+                                    int image_pixels, bool& finishing) {
+  unsigned* arrivals = a.arrivals + blockIdx.z * gridDim.x + blockIdx.x;
+  __threadfence();
+  __syncthreads();
+  if (threadIdx.x == 0) finishing = atomicAdd(arrivals, 1u) == unsigned(a.chunks - 1);
+  __syncthreads();
+  if (!finishing) return;
+  __threadfence();
+  for (int i = threadIdx.x; i < rows * band_pixels; i += kThreads) {
+    const int row = first_row + i / band_pixels, p = first_pixel + i % band_pixels;
+    if (row >= a.out_channels || p >= image_pixels) continue;
+    float sum = 0.f;
+    for (int c = 0; c < a.chunks; ++c) sum += __ldcg(a.partials + (int64_t(c) * a.out_channels + row) * image_pixels + p);
+    a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
+  }
+  if (threadIdx.x == 0) *arrivals = 0u;  // for the next launch (stream-ordered after this grid)
 }
 
 // Block (row group bx, chunk by, band bz); see the header.
@@ -227,23 +324,7 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
     }
   }
   if (a.chunks == 1) return;
-  // The last block of this row group and band to arrive adds the chunks' sums in chunk order.
-  unsigned* arrivals = a.arrivals + blockIdx.z * gridDim.x + blockIdx.x;
-  __threadfence();
-  __syncthreads();
-  if (threadIdx.x == 0) finishing = atomicAdd(arrivals, 1u) == unsigned(a.chunks - 1);
-  __syncthreads();
-  if (!finishing) return;
-  __threadfence();
-  const int first_row = blockIdx.x * kWarps * R;
-  for (int i = threadIdx.x; i < kWarps * R * P; i += kThreads) {
-    const int row = first_row + i / P, p = first_pixel + i % P;
-    if (row >= a.out_channels || p >= image_pixels) continue;
-    float sum = 0.f;
-    for (int c = 0; c < a.chunks; ++c) sum += __ldcg(a.partials + (int64_t(c) * a.out_channels + row) * image_pixels + p);
-    a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
-  }
-  if (threadIdx.x == 0) *arrivals = 0u;  // for the next launch (stream-ordered after this grid)
+  add_chunks_in_order(a, blockIdx.x * kWarps * R, kWarps * R, first_pixel, P, image_pixels, finishing);
 }
 
 template <ImplicitKind K, int Hi, int Band, class T>
@@ -252,6 +333,116 @@ void launch_shape(const Context& ctx, const ImplicitPlan& plan, const Args& a, c
   const size_t shared = sizeof(float) * size_t(plan.chunk_channels) * S::stride;
   launch_dependent(implicit_convolution_kernel<T, K, Hi, Band>, dim3(plan.row_groups, plan.chunks, plan.bands),
                    dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), a, w);
+}
+
+// Two fp32 values that are bfloat16 already (the staged input is rounded) as a bf16x2 register, lo in
+// the low half: their top halves.
+__device__ __forceinline__ unsigned bf16_pair(float lo, float hi) {
+  return __byte_perm(__float_as_uint(lo), __float_as_uint(hi), 0x7632);
+}
+
+// d += a b on tensor cores: a 16 x 16 bf16 tile (this lane's fragment), b 16 x 8, d 16 x 8 in fp32.
+__device__ __forceinline__ void mma_bf16(float (&d)[4], const uint4& a, unsigned b0, unsigned b1) {
+  asm volatile(
+      "mma.sync.aligned.m16n8k16.row.col.f32.bf16.bf16.f32 {%0, %1, %2, %3}, {%4, %5, %6, %7}, {%8, %9}, "
+      "{%0, %1, %2, %3};\n"
+      : "+f"(d[0]), "+f"(d[1]), "+f"(d[2]), "+f"(d[3])
+      : "r"(a.x), "r"(a.y), "r"(a.z), "r"(a.w), "r"(b0), "r"(b1));
+}
+
+// The tensor-core kernel: block (row group bx, chunk by, band bz) of tile_warps 16-row tiles, each
+// summed over the chunk's channels by kWarps / tile_warps warps (the splits, added in order in shared
+// memory). A warp holds NT 16 x 8 tiles of the band's pixels. w: the packed fragments, tile-major,
+// then step (`steps` a tile over all channels), then lane.
+template <int NT>
+__global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorShape s, int tile_warps, int steps,
+                                                                const uint4* __restrict__ w) {
+  extern __shared__ float staged[];
+  __shared__ bool finishing;
+  dependent_kernel_prologue();
+  const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
+  const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
+  for (int i = threadIdx.x; i < channels * s.stride; i += kThreads) {
+    const int cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
+    staged[cl * s.stride + p] = p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
+  }
+  __syncthreads();
+
+  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
+  const int tile = blockIdx.x * tile_warps + tile_in_block;
+  const int step_channels = 16 / s.slots;
+  int offset[NT][4];  // where this lane's B values are in a step's staged channels
+#pragma unroll
+  for (int j = 0; j < NT; ++j)
+#pragma unroll
+    for (int q = 0; q < 4; ++q) offset[j][q] = s.b_offset(band, j, lane, q);
+  const int split_steps = channels / step_channels / splits, first_step = split * split_steps;
+  const uint4* wp = w + (int64_t(tile) * steps + c0 / step_channels + first_step) * 32 + lane;
+  const float* x = staged + first_step * step_channels * s.stride;
+  float acc[NT][4];
+#pragma unroll
+  for (int j = 0; j < NT; ++j) acc[j][0] = acc[j][1] = acc[j][2] = acc[j][3] = 0.f;
+#pragma unroll 4
+  for (int i = 0; i < split_steps; ++i) {
+    const uint4 av = __ldg(wp + int64_t(i) * 32);
+    const float* xs = x + i * step_channels * s.stride;
+#pragma unroll
+    for (int j = 0; j < NT; ++j)
+      mma_bf16(acc[j], av, bf16_pair(xs[offset[j][0]], xs[offset[j][1]]), bf16_pair(xs[offset[j][2]], xs[offset[j][3]]));
+  }
+  if (splits > 1) {  // the splits' tiles, fragment by fragment (the same layout in every warp), in split order
+    float* parts = staged + a.chunk_channels * s.stride;
+    auto part = [&](int sp, int j, int e) -> float& {
+      return parts[(((sp - 1) * tile_warps + tile_in_block) * NT * 4 + j * 4 + e) * 32 + lane];
+    };
+    if (split > 0)
+#pragma unroll
+      for (int j = 0; j < NT; ++j)
+#pragma unroll
+        for (int e = 0; e < 4; ++e) part(split, j, e) = acc[j][e];
+    __syncthreads();
+    if (split == 0)
+      for (int sp = 1; sp < splits; ++sp)
+#pragma unroll
+        for (int j = 0; j < NT; ++j)
+#pragma unroll
+          for (int e = 0; e < 4; ++e) acc[j][e] += part(sp, j, e);
+  }
+  const int image_pixels = s.out_size * s.out_size;
+  if (split == 0)
+#pragma unroll
+    for (int j = 0; j < NT; ++j)
+#pragma unroll
+      for (int e = 0; e < 4; ++e) {
+        const int row = tile * 16 + d_row(lane, e), n = 8 * j + d_column(lane, e), p = first_pixel + n;
+        if (row >= a.out_channels || n >= s.band_pixels || p >= image_pixels) continue;
+        if (a.chunks == 1) a.y[a.out_index(row, p, image_pixels)] = a.out(row, acc[j][e]);
+        else a.partials[(int64_t(blockIdx.y) * a.out_channels + row) * image_pixels + p] = acc[j][e];
+      }
+  if (a.chunks == 1) return;
+  add_chunks_in_order(a, blockIdx.x * tile_warps * 16, tile_warps * 16, first_pixel, s.band_pixels, image_pixels, finishing);
+}
+
+template <int NT>
+void launch_tensor_tiles(const Context& ctx, const ImplicitPlan& plan, const TensorShape& s, const Args& a,
+                         const bfloat16_bits* w, int steps) {
+  launch_dependent(implicit_mma_kernel<NT>, dim3(plan.row_groups, plan.chunks, plan.bands), dim3(kThreads),
+                   tensor_shared_bytes(plan, s.stride, s.band_pixels), static_cast<cudaStream_t>(ctx.stream()), a, s,
+                   kWarps / plan.warp_splits, steps, reinterpret_cast<const uint4*>(w));
+}
+
+void launch_tensor_cores(const Context& ctx, const ImplicitPlan& plan, const TensorShape& s, const Args& a,
+                         const bfloat16_bits* w) {
+  const int steps = plan.padded_in * s.slots / 16;
+  switch (pixel_tiles(s.band_pixels)) {
+    case 1: return launch_tensor_tiles<1>(ctx, plan, s, a, w, steps);
+    case 2: return launch_tensor_tiles<2>(ctx, plan, s, a, w, steps);
+    case 4: return launch_tensor_tiles<4>(ctx, plan, s, a, w, steps);
+    case 8: return launch_tensor_tiles<8>(ctx, plan, s, a, w, steps);
+    case 16: return launch_tensor_tiles<16>(ctx, plan, s, a, w, steps);
+  }
+  fail("internal: a tensor-core band of ", s.band_pixels, " pixels");
 }
 
 int device_sm_count() {
@@ -295,6 +486,64 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
       for (int p = 0; p < P && band * P + p < image_pixels; ++p)
         a.y[a.out_index(row, band * P + p, image_pixels)] = a.out(row, total[p]);
     }
+  }
+}
+
+// The CPU's twin of the tensor-core kernel: the same staging, fragments (each tile's A and B put
+// together from the lanes' values), steps, splits and chunks, in the kernel's order; inside one
+// 16 x 8 x 16 product it sums over k in order, where the tensor cores keep an order of their own
+// (so the GPU follows it within a tolerance).
+void forward_tensor_cpu(const ImplicitPlan& plan, const TensorShape& s, const Args& a, const bfloat16_bits* w) {
+  const int tile_warps = kWarps / plan.warp_splits, tiles = plan.row_groups * tile_warps;
+  const int steps = plan.padded_in * s.slots / 16, step_channels = 16 / s.slots, NT = pixel_tiles(s.band_pixels);
+  const int image_pixels = s.out_size * s.out_size, tile_values = 16 * 8 * NT;  // [row][pixel]
+  std::vector<float> staged(size_t(plan.chunk_channels) * s.stride);
+  std::vector<float> sums(size_t(plan.chunks) * tiles * tile_values);  // [chunk][tile][row][pixel]
+  for (int band = 0; band < plan.bands; ++band) {
+    const int base = s.window_base(band), first_pixel = band * s.band_pixels;
+    for (int chunk = 0; chunk < plan.chunks; ++chunk) {
+      const int c0 = chunk * plan.chunk_channels, channels = std::min(plan.chunk_channels, plan.padded_in - c0);
+      for (int cl = 0; cl < channels; ++cl)
+        for (int p = 0; p < s.stride; ++p)
+          staged[size_t(cl) * s.stride + p] = p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
+      const int split_steps = channels / step_channels / plan.warp_splits;
+#pragma omp parallel for schedule(static)
+      for (int tile = 0; tile < tiles; ++tile) {
+        float* total = sums.data() + (size_t(chunk) * tiles + tile) * tile_values;
+        std::vector<float> acc(tile_values);
+        float A[16][16], B[16][8];
+        for (int split = 0; split < plan.warp_splits; ++split) {
+          std::fill(acc.begin(), acc.end(), 0.f);
+          for (int i = 0; i < split_steps; ++i) {
+            const int step = split * split_steps + i;  // within the chunk
+            const bfloat16_bits* fragment = w + (int64_t(tile) * steps + c0 / step_channels + step) * 256;
+            for (int lane = 0; lane < 32; ++lane)
+              for (int e = 0; e < 8; ++e) A[a_row(lane, e)][a_column(lane, e)] = from_bfloat16(fragment[lane * 8 + e]);
+            const float* x = staged.data() + size_t(step) * step_channels * s.stride;
+            for (int j = 0; j < NT; ++j) {
+              for (int lane = 0; lane < 32; ++lane)
+                for (int q = 0; q < 4; ++q) B[b_row(lane, q)][lane / 4] = x[s.b_offset(band, j, lane, q)];
+              for (int r = 0; r < 16; ++r)
+                for (int n = 0; n < 8; ++n) {
+                  float d = acc[size_t(r) * 8 * NT + 8 * j + n];
+                  for (int k = 0; k < 16; ++k) d = std::fma(A[r][k], B[k][n], d);
+                  acc[size_t(r) * 8 * NT + 8 * j + n] = d;
+                }
+            }
+          }
+          for (int v = 0; v < tile_values; ++v) total[v] = split == 0 ? acc[v] : total[v] + acc[v];
+        }
+      }
+    }
+    for (int tile = 0; tile < tiles; ++tile)
+      for (int r = 0; r < 16; ++r)
+        for (int n = 0; n < s.band_pixels; ++n) {
+          const int row = tile * 16 + r, p = first_pixel + n;
+          if (row >= a.out_channels || p >= image_pixels) continue;
+          float sum = sums[(size_t(0) * tiles + tile) * tile_values + size_t(r) * 8 * NT + n];
+          for (int chunk = 1; chunk < plan.chunks; ++chunk) sum += sums[(size_t(chunk) * tiles + tile) * tile_values + size_t(r) * 8 * NT + n];
+          a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
+        }
   }
 }
 
@@ -370,20 +619,41 @@ std::string ImplicitLayer::describe() const {
          std::to_string(in_channels) + " -> " + std::to_string(out_channels) + " channels";
 }
 
-ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count) {
+bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
+  return layer.kind != ImplicitKind::same && layer.out_channels >= 16 && layer.size_supported();
+}
+
+ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count, bool tensor_cores) {
   ImplicitPlan plan;
   const int out = layer.out_size();
   plan.band_rows = band_rows_of(layer.kind, layer.size);
   plan.bands = (out + plan.band_rows - 1) / plan.band_rows;
-  plan.rows_per_warp = warp_rows(plan.band_rows * out);
-  plan.rows_per_block = kWarps * plan.rows_per_warp;
-  plan.row_groups = (layer.out_channels + plan.rows_per_block - 1) / plan.rows_per_block;
   plan.padded_in = (layer.in_channels + 31) / 32 * 32;
-  const int stride = (window_rows(layer.kind, layer.size, plan.band_rows) * layer.size) | 1;  // Shape::stride
+  const int window_pixels = window_rows(layer.kind, layer.size, plan.band_rows) * layer.size;
+  int stride = window_pixels | 1;  // Shape::stride
+  size_t fixed_bytes = 0;          // shared bytes besides the staged chunk
+  int blocks_per_sm = kBlocksPerSm;
+  if (tensor_cores && tensor_cores_take(layer)) {
+    const int tiles = (layer.out_channels + 15) / 16, tile_warps = std::min(kWarps, power_of_two_at_least(tiles));
+    plan.tensor_cores = true;
+    plan.rows_per_warp = 16;
+    plan.rows_per_block = 16 * tile_warps;
+    plan.row_groups = (tiles + tile_warps - 1) / tile_warps;
+    plan.warp_splits = kWarps / tile_warps;
+    stride = tensor_stride(window_pixels);
+    plan.chunk_channels = 0;
+    fixed_bytes = tensor_shared_bytes(plan, stride, plan.band_rows * out);
+    if (fixed_bytes + size_t(32) * stride * sizeof(float) > size_t(kSharedBytes)) return of(layer, sm_count, false);
+    blocks_per_sm = kTensorBlocksPerSm;
+  } else {
+    plan.rows_per_warp = warp_rows(plan.band_rows * out);
+    plan.rows_per_block = kWarps * plan.rows_per_warp;
+    plan.row_groups = (layer.out_channels + plan.rows_per_block - 1) / plan.rows_per_block;
+  }
   const int groups = plan.padded_in / 32, others = plan.row_groups * plan.bands;
-  int per_chunk = 1;  // groups of 32 channels a block: double while the blocks outnumber kBlocksPerSm an SM
-  while (per_chunk < groups && others * ((groups + per_chunk - 1) / per_chunk) > kBlocksPerSm * sm_count &&
-         size_t(2 * per_chunk) * 32 * stride * sizeof(float) <= size_t(kSharedBytes))
+  int per_chunk = 1;  // groups of 32 channels a block: double while the blocks outnumber blocks_per_sm an SM
+  while (per_chunk < groups && others * ((groups + per_chunk - 1) / per_chunk) > blocks_per_sm * sm_count &&
+         fixed_bytes + size_t(2 * per_chunk) * 32 * stride * sizeof(float) <= size_t(kSharedBytes))
     per_chunk *= 2;
   plan.chunk_channels = 32 * per_chunk;
   plan.chunks = (groups + per_chunk - 1) / per_chunk;
@@ -401,7 +671,8 @@ bool ImplicitConvolution::takes(Dims input) const {
   return input.n == 1 && input.c == layer_.in_channels && input.h == layer_.size && input.w == layer_.size;
 }
 
-void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool bf16, int sm_count) {
+void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool bf16, int sm_count,
+                                  std::optional<bool> tensor_cores) {
   STREHL_REQUIRE(!(bf16 && layer_.kind == ImplicitKind::same), "implicit convolution: a ", layer_.describe(),
                  " reads its fp32 weights in place; bf16 is for the 4x4 layers");
   int sms = sm_count;
@@ -409,11 +680,31 @@ void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool 
   if (sms <= 0 && ctx.on_gpu()) sms = device_sm_count();
 #endif
   if (sms <= 0) sms = kCpuSmCount;
-  plan_ = ImplicitPlan::of(layer_, sms);
+  static const bool tensor_cores_by_default = env_switch(kImplicitTensorCores);
+  // (the CPU runs the tensor-core kernel's twin only when asked to: tests; by default its lanes' sums)
+  plan_ = ImplicitPlan::of(layer_, sms, bf16 && tensor_cores.value_or(ctx.on_gpu() && tensor_cores_by_default));
   bf16_ = bf16;
   const ImplicitLayer l = layer_;
   const int padded_in = plan_.padded_in;
-  if (l.kind == ImplicitKind::same) {
+  if (plan_.tensor_cores) {
+    // mma fragments: per 16-row tile, per step (one channel's 16 taps, or four channels' centre taps),
+    // per lane its 8 values: rows g, g + 8 and columns 2t, 2t + 1, 2t + 8, 2t + 9 in mma.sync's order.
+    const int slots = centre_only_layer(l.kind, l.size) ? 4 : 16, steps = padded_in * slots / 16;
+    const bool transposed = l.kind == ImplicitKind::up;
+    const int64_t count = int64_t(plan_.row_groups) * plan_.rows_per_block * steps * 16;
+    if (weight_bf16_.size() != count) weight_bf16_ = Buffer<bfloat16_bits>(ctx, {count});
+    bfloat16_bits* out = weight_bf16_.data();
+    for_each(ctx, count, [=] STREHL_HD(int64_t i) {
+      const int e = int(i % 8), lane = int(i / 8 % 32), step = int(i / 256 % steps), tile = int(i / 256 / steps);
+      const int row = tile * 16 + a_row(lane, e), k = a_column(lane, e);
+      const int channel = step * (16 / slots) + k / slots, tap = slots == 16 ? k : slot_tap(k % 4);
+      float v = 0.f;
+      if (row < l.out_channels && channel < l.in_channels)
+        v = transposed ? weight[(int64_t(channel) * l.out_channels + row) * 16 + tap]
+                       : weight[(int64_t(row) * l.in_channels + channel) * 16 + tap];
+      out[i] = to_bfloat16(v);
+    });
+  } else if (l.kind == ImplicitKind::same) {
     weight_in_place_ = weight;  // KCRS, as the slab keeps it: every update is seen
   } else {
     const bool transposed = l.kind == ImplicitKind::up;
@@ -453,12 +744,14 @@ void ImplicitConvolution::forward(const Context& ctx, const ImplicitInput& input
                layer_.channels_last, input, out, bf16_, y, partials_.data(), arrivals_.data()};
   const float* fp32 = layer_.kind == ImplicitKind::same ? weight_in_place_ : weight_.data();
   if (!ctx.on_gpu()) {
-    if (bf16_) dispatch_shape(layer_, CpuForward<bfloat16_bits>{plan_, a, weight_bf16_.data()});
+    if (plan_.tensor_cores) forward_tensor_cpu(plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
+    else if (bf16_) dispatch_shape(layer_, CpuForward<bfloat16_bits>{plan_, a, weight_bf16_.data()});
     else dispatch_shape(layer_, CpuForward<float>{plan_, a, fp32});
     return;
   }
 #if defined(__CUDACC__)
-  if (bf16_) dispatch_shape(layer_, GpuLaunch<bfloat16_bits>{ctx, plan_, a, weight_bf16_.data()});
+  if (plan_.tensor_cores) launch_tensor_cores(ctx, plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
+  else if (bf16_) dispatch_shape(layer_, GpuLaunch<bfloat16_bits>{ctx, plan_, a, weight_bf16_.data()});
   else dispatch_shape(layer_, GpuLaunch<float>{ctx, plan_, a, fp32});
 #else
   fail("internal: a GPU implicit convolution from a translation unit compiled without CUDA");

@@ -17,8 +17,18 @@
 // the output: one kernel, deterministic.
 // On the CPU the same per-channel sums run serially: the reference of the kernel's arithmetic and
 // layout (slow; the CPU U-Net uses the GEMM formulation unless asked).
+//
+// With bf16 on the GPU, a 4x4 layer of at least 16 output channels can run its products on tensor
+// cores instead (STREHL_IMPLICIT_MMA, or prepare's tensor_cores): the same staging, transforms,
+// chunks and last-block sum, but each warp computes a 16-row tile of output channels for the band's
+// pixels by mma.sync m16n8k16 (bf16 in, fp32 sums), one input channel's 16 taps (four channels' four
+// centre taps on the centre-only levels) a step. Its A operand is the weights, packed so that a lane
+// reads its fragment as one 16-byte load and a warp a step's 512 contiguous bytes; its B operand is
+// gathered from the staged input in registers (no im2col). The sums' order differs from the lanes',
+// so it follows the CPU within a tolerance, not bit for bit.
 #pragma once
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include "engine/core/buffer.h"
@@ -63,7 +73,11 @@ struct ImplicitPlan {
   int padded_in = 32;        // in_channels rounded up to 32 (zero weights beyond)
   int chunk_channels = 32;   // input channels a block sums over (a multiple of 32)
   int chunks = 1;
-  static ImplicitPlan of(const ImplicitLayer& layer, int sm_count);
+  bool tensor_cores = false;  // mma tiles: rows_per_warp 16, and warp_splits warps share a tile's channels
+  int warp_splits = 1;
+  static ImplicitPlan of(const ImplicitLayer& layer, int sm_count, bool tensor_cores = false);
+  // Whether the tensor-core kernel takes the layer: a 4x4 layer of at least 16 output channels.
+  static bool tensor_cores_take(const ImplicitLayer& layer);
 };
 
 class ImplicitConvolution {
@@ -75,8 +89,11 @@ class ImplicitConvolution {
   // (then the staged input is rounded to bfloat16 too, as the bf16 GEMM's operand); allocates the
   // workspace. Again after every change to the weights, except for `same` layers, which read `weight`
   // in place (it must outlive this object). sm_count 0: the card's (132 on the CPU); tests pass one
-  // SM to put the channels into fewer chunks.
-  void prepare(const Context& ctx, const float* weight, bool bf16, int sm_count = 0);
+  // SM to put the channels into fewer chunks. tensor_cores (bf16, a layer they take): the mma kernel;
+  // unset, STREHL_IMPLICIT_MMA says on the GPU, and the CPU runs the lanes' sums. Asked for on the CPU,
+  // it runs the mma kernel's twin (the same fragments and order of sums: its reference in tests).
+  void prepare(const Context& ctx, const float* weight, bool bf16, int sm_count = 0,
+               std::optional<bool> tensor_cores = std::nullopt);
   // y (out_channels x out_size x out_size) = out(conv(input)). On ctx's stream; graph-capturable.
   void forward(const Context& ctx, const ImplicitInput& input, const ChannelTransform& out, float* y);
   const ImplicitLayer& layer() const { return layer_; }
@@ -88,7 +105,7 @@ class ImplicitConvolution {
   bool bf16_ = false, prepared_ = false;
   const float* weight_in_place_ = nullptr;  // same: the caller's KCRS weights
   Buffer<float> weight_;                // packed fp32
-  Buffer<bfloat16_bits> weight_bf16_;   // packed bf16
+  Buffer<bfloat16_bits> weight_bf16_;   // packed bf16 (for the lanes or, with tensor cores, as mma fragments)
   Buffer<float> partials_;              // chunks x out_channels x out pixels (chunks > 1)
   Buffer<unsigned> arrivals_;           // per row group: blocks done (reset by the last one)
 };

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [mma-check] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -14,7 +14,7 @@ steps=${*:-tests bench torch}
 # under, into critical_path.log. Usage: time_critical_path "STREHL_X=1 ..." [bench arguments]
 time_critical_path() {
   local switches=$1; shift
-  env $switches .devbuild/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
+  env $switches ${STREHL_BIN:-.devbuild}/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
     | sed "s|^|[critical path ${*:-gemm fp32}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
 [ "$steps" = help ] || { nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu \
@@ -462,6 +462,21 @@ PY
         2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_bf16" --frames 30 > "$OUT/timeline_path_bf16.md" 2>&1
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    mma-check)  # the bf16 implicit U-Net's products on tensor cores (STREHL_IMPLICIT_MMA, nn/implicit_convolution.h; about
+                # 2 min): its GPU cases (and the U-Net and closed-loop ones with the switch on), then the critical path of
+                # the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice, interleaved;
+                # STREHL_BIN names another build folder (.devbuild)
+      b=${STREHL_BIN:-.devbuild}
+      $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicit*' 2>&1 | tee "$OUT/gpu_tests_mma.log" | tail -5
+      STREHL_IMPLICIT_MMA=1 $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.UNet*:UNetLoopParity.Implicit*' \
+        2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for r in 1 2; do
+        time_critical_path "" --set control.unet_math=bf16
+        for t in 0 1; do time_critical_path "STREHL_IMPLICIT_MMA=$t" --set control.unet_conv=implicit --set control.unet_math=bf16; done
+      done
+      STREHL_IMPLICIT_MMA=1 $b/strehl bench critical-path --set control.unet_conv=implicit --set control.unet_math=bf16 \
+        --runs 200 --warmup 50 > "$OUT/mma_path.log" 2>&1 ;;
     tuned-check)  # measured cuBLASLt algorithms (STREHL_TUNED_GEMM, engine/core/tuned_gemm.h; about 3 min): its GPU case,
                   # every GPU case with the switch on, then the critical path (bf16, fp32, streamed fp32), the SAC update
                   # (bf16, fp32) and the U-Net training step (fp32, TF32) with it off and on, side by side

@@ -7,6 +7,7 @@
 // the kernel follows the CPU, on the paper's shapes too, and repeats its bits (GPU cases skip
 // without a GPU).
 #include <cmath>
+#include <optional>
 
 #include "engine/core/env_switch.h"
 #include "nn/implicit_convolution.h"
@@ -58,15 +59,18 @@ float round_bf16(float v) { return from_bfloat16(to_bfloat16(v)); }
 
 // The implicit convolution on ctx.
 // (plain_inputs: the sources read without their transforms, to tell a transform's rounding from the sums')
+// (tensor_cores: unset, the default; ran_tensor_cores: whether the plan used them)
 std::vector<float> implicit_output(const Context& ctx, const Operands& o, bool bf16, int sm_count = 0, int repeats = 1,
-                                   bool plain_inputs = false) {
+                                   bool plain_inputs = false, std::optional<bool> tensor_cores = std::nullopt,
+                                   bool* ran_tensor_cores = nullptr) {
   auto upload = [&](const std::vector<float>& v) { return Buffer<float>::from_host(ctx, {int64_t(v.size())}, v); };
   auto w = upload(o.weight), a = upload(o.a), b = upload(o.b), mean = upload(o.mean), var = upload(o.var),
        gamma = upload(o.gamma), beta = upload(o.beta), bias = upload(o.bias);
   Transforms t = transforms(mean.data(), var.data(), gamma.data(), beta.data(), bias.data());
   if (plain_inputs) t.ta = t.tb = ChannelTransform{};
   ImplicitConvolution conv(o.layer);
-  conv.prepare(ctx, w.data(), bf16, sm_count);
+  conv.prepare(ctx, w.data(), bf16, sm_count, tensor_cores);
+  if (ran_tensor_cores) *ran_tensor_cores = conv.plan().tensor_cores;
   const int out_pixels = o.layer.out_size() * o.layer.out_size();
   Buffer<float> y(ctx, {int64_t(o.layer.out_channels) * out_pixels});
   const bool two = o.a_channels < o.layer.in_channels;
@@ -175,6 +179,43 @@ TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
   EXPECT_FALSE(conv.takes({1, 8, 8, 8}));
 }
 
+// The tensor-core kernel's twin on the CPU (its fragments, steps, splits and chunks) equals the layer on
+// every built 4x4 size, in one chunk and several, with partial row tiles (100 rows: 7 tiles of 16).
+TEST(nnImplicit, TensorCoreTwinEqualsTheLayerOnEveryBuilt4x4Size) {
+  auto cpu = strehl::testing::cpu_context();
+  std::vector<Operands> cases = built_cases();
+  cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));   // 4 tiles: 2 warp splits
+  cases.push_back(operands({ImplicitKind::down, 40, 16, 8}, 40, 410));  // 1 tile: 8 warp splits
+  cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420)); // 2 tiles (the second partial): 4 splits
+  int ran = 0;
+  for (const Operands& o : cases) {
+    if (o.layer.kind == ImplicitKind::same) continue;
+    const auto reference = layer_output(o, true);
+    for (int sms : {132, 1}) {
+      bool tensor_cores = false;
+      const auto got = implicit_output(*cpu, o, true, sms, 1, false, true, &tensor_cores);
+      const ImplicitPlan plan = ImplicitPlan::of(o.layer, sms, true);
+      ASSERT_TRUE(tensor_cores) << name(o, true);
+      EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, true) << ", " << plan.chunks << " chunks, "
+                                                   << plan.warp_splits << " warp splits";
+      ++ran;
+    }
+  }
+  EXPECT_EQ(ran, 30);
+  // The plans the cases rely on, and the layers the kernel does not take.
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::up, 48, 64, 16}, 132, true).warp_splits, 2);
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 16, 8}, 132, true).warp_splits, 8);
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).rows_per_block, 128);
+  EXPECT_GT(ImplicitPlan::of({ImplicitKind::down, 512, 512, 4}, 132, true).chunks, 1);
+  EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::up, 128, 1, 32}, 132, true).tensor_cores) << "one output channel";
+  EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::same, 64, 64, 40}, 132, true).tensor_cores) << "3x3";
+  bool tensor_cores = true;
+  implicit_output(*cpu, cases[0], false, 0, 1, false, true, &tensor_cores);
+  EXPECT_FALSE(tensor_cores) << "fp32 runs the lanes";
+  implicit_output(*cpu, cases[0], true, 0, 1, false, std::nullopt, &tensor_cores);
+  EXPECT_FALSE(tensor_cores) << "the CPU's default: the lanes";
+}
+
 std::vector<float> unet_output(const Context& ctx, bool implicit, bool bf16, int batch, std::string* levels) {
   UNetConfig config;
   config.base_width = 8;
@@ -236,6 +277,41 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
           << "; the same case in fp32, GPU vs CPU " << relative_l2(implicit_output(*gpu, o, false), implicit_output(*cpu, o, false));
       EXPECT_EQ(implicit_output(*gpu, o, bf16, 0, 3), once) << name(o, bf16) << ": three forwards, the same bits";
     }
+}
+
+// The tensor-core kernel against its CPU twin, on the built sizes and the paper's levels (tolerance: the
+// tensor cores' order of sums inside a product), the same bits in three forwards, and one chunk too.
+TEST(nnImplicitGpu, TensorCoreKernelFollowsItsCpuTwin) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  std::vector<Operands> cases = built_cases();
+  cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));
+  cases.push_back(operands({ImplicitKind::down, 40, 16, 8}, 40, 410));
+  cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420));
+  cases.push_back(operands({ImplicitKind::down, 4, 64, 64}, 4, 190));
+  cases.push_back(operands({ImplicitKind::down, 64, 128, 32}, 64, 195));
+  cases.push_back(operands({ImplicitKind::down, 128, 256, 16}, 128, 250));
+  cases.push_back(operands({ImplicitKind::down, 256, 512, 8}, 256, 200));
+  cases.push_back(operands({ImplicitKind::down, 512, 512, 4}, 512, 205));
+  cases.push_back(operands({ImplicitKind::down, 512, 512, 2}, 512, 210));
+  cases.push_back(operands({ImplicitKind::up, 512, 512, 1}, 512, 220));
+  cases.push_back(operands({ImplicitKind::up, 1024, 512, 2}, 512, 230));
+  cases.push_back(operands({ImplicitKind::up, 1024, 256, 4}, 512, 240));
+  cases.push_back(operands({ImplicitKind::up, 512, 128, 8}, 256, 260));
+  cases.push_back(operands({ImplicitKind::up, 256, 64, 16}, 128, 270));
+  for (const Operands& o : cases) {
+    if (o.layer.kind == ImplicitKind::same) continue;
+    for (int sms : {132, 1}) {
+      bool on_gpu_tc = false, on_cpu_tc = false;
+      const auto once = implicit_output(*gpu, o, true, sms, 1, false, true, &on_gpu_tc);
+      const auto twin = implicit_output(*cpu, o, true, sms, 1, false, true, &on_cpu_tc);
+      ASSERT_TRUE(on_gpu_tc && on_cpu_tc) << name(o, true);
+      EXPECT_LT(relative_l2(once, twin), 1e-5) << name(o, true) << ", " << sms << " SMs"
+                                               << strehl::testing::worst_difference(once, twin) << "; against the layer "
+                                               << relative_l2(once, layer_output(o, true));
+      if (sms == 132) EXPECT_EQ(implicit_output(*gpu, o, true, sms, 3, false, true), once) << name(o, true) << ": three forwards";
+    }
+  }
 }
 
 TEST(nnImplicitGpu, UNetLevelsFollowTheFusedForwardAndTheCpu) {

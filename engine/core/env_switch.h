@@ -53,6 +53,11 @@ inline constexpr EnvSwitch kForkedReconstruction{"STREHL_FORKED_RECON", true};
 // cuBLAS's own call timed per shape on first use (engine/core/tuned_gemm.h). Not yet timed: off.
 inline constexpr EnvSwitch kTunedGemm{"STREHL_TUNED_GEMM", false};
 
+// bf16 implicit U-Net levels (control.unet_conv: implicit) with their products on tensor cores by mma.sync
+// instead of the lanes' FMAs (nn/implicit_convolution.h), which the twenty-ninth session's ncu found bound
+// by that FMA work. Not yet timed: off.
+inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -64,7 +69,8 @@ inline bool env_switch(const EnvSwitch& s) {
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
-                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm})
+                            kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
+                             kImplicitTensorCores})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
