@@ -383,13 +383,28 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
   float acc[NT][4];
 #pragma unroll
   for (int j = 0; j < NT; ++j) acc[j][0] = acc[j][1] = acc[j][2] = acc[j][3] = 0.f;
-#pragma unroll 4
-  for (int i = 0; i < split_steps; ++i) {
-    const uint4 av = __ldg(wp + int64_t(i) * 32);
-    const float* xs = x + i * step_channels * s.stride;
+  // The weights stream through registers a group of U steps ahead: the next group's fragments are
+  // requested before this group's products, so that up to 2 U loads a lane are in flight (the deep
+  // levels are bound by the weights' bytes; fewer steps ahead where the tiles take the registers).
+  constexpr int U = NT >= 16 ? 1 : NT >= 8 ? 2 : NT >= 4 ? 4 : 8;
+  uint4 now[U], next[U] = {};
+  auto load = [&](uint4(&f)[U], int i0) {
 #pragma unroll
-    for (int j = 0; j < NT; ++j)
-      mma_bf16(acc[j], av, bf16_pair(xs[offset[j][0]], xs[offset[j][1]]), bf16_pair(xs[offset[j][2]], xs[offset[j][3]]));
+    for (int u = 0; u < U; ++u) f[u] = i0 + u < split_steps ? __ldg(wp + int64_t(i0 + u) * 32) : make_uint4(0, 0, 0, 0);
+  };
+  load(now, 0);
+  for (int i0 = 0; i0 < split_steps; i0 += U) {
+    if (i0 + U < split_steps) load(next, i0 + U);
+#pragma unroll
+    for (int u = 0; u < U; ++u) {
+      if (i0 + u >= split_steps) break;
+      const float* xs = x + (i0 + u) * step_channels * s.stride;
+#pragma unroll
+      for (int j = 0; j < NT; ++j)
+        mma_bf16(acc[j], now[u], bf16_pair(xs[offset[j][0]], xs[offset[j][1]]), bf16_pair(xs[offset[j][2]], xs[offset[j][3]]));
+    }
+#pragma unroll
+    for (int u = 0; u < U; ++u) now[u] = next[u];
   }
   if (splits > 1) {  // the splits' tiles, fragment by fragment (the same layout in every warp), in split order
     float* parts = staged + a.chunk_channels * s.stride;
