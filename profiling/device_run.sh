@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [mma-check] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [mma-check] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -208,6 +208,14 @@ for step in $steps; do
       done
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_implicit.tgz ncu_implicit_*/ && rm -rf ncu_implicit_*/) ;;
+    ncu-mma)  # per-kernel times of the critical path with the bf16 implicit U-Net on tensor cores (STREHL_IMPLICIT_MMA=1),
+              # with the per-class table of one repetition (about 1 min)
+      STREHL_IMPLICIT_MMA=1 STREHL_CACHE="$PWD/.devstate/cache" bash profiling/ncu.sh critical-path "critical path" \
+        "$OUT/ncu_mma" -- --set control.unet_conv=implicit --set control.unet_math=bf16 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_mma/critical-path.csv" --kernels --over-us 1 \
+        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_mma.md"
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_mma.tgz ncu_mma/ && rm -rf ncu_mma/) ;;
     ncu-ours)  # Nsight Compute of our own SAC kernels only (heads' NHWC products, direct convolution): TF32 update, critical path
       export STREHL_TAP_KERNELS=1 STREHL_DIRECT_CONV=1
       NCU_FILTER="regex:nhwc_|direct_conv|partial_totals" NCU_LAUNCHES=${NCU_LAUNCHES:-80} bash profiling/ncu.sh sac "sac update" \
@@ -464,7 +472,8 @@ PY
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     mma-check)  # the bf16 implicit U-Net's products on tensor cores (STREHL_IMPLICIT_MMA, nn/implicit_convolution.h; about
                 # 2 min): its GPU cases (and the U-Net and closed-loop ones with the switch on), then the critical path of
-                # the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice, interleaved;
+                # the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice, interleaved,
+                # and on tensor cores with the implicit policy (STREHL_IMPLICIT_CONV=1);
                 # STREHL_BIN names another build folder (.devbuild)
       b=${STREHL_BIN:-.devbuild}
       $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicit*' 2>&1 | tee "$OUT/gpu_tests_mma.log" | tail -5
@@ -475,6 +484,7 @@ PY
         time_critical_path "" --set control.unet_math=bf16
         for t in 0 1; do time_critical_path "STREHL_IMPLICIT_MMA=$t" --set control.unet_conv=implicit --set control.unet_math=bf16; done
       done
+      time_critical_path "STREHL_IMPLICIT_MMA=1 STREHL_IMPLICIT_CONV=1" --set control.unet_conv=implicit --set control.unet_math=bf16
       STREHL_IMPLICIT_MMA=1 $b/strehl bench critical-path --set control.unet_conv=implicit --set control.unet_math=bf16 \
         --runs 200 --warmup 50 > "$OUT/mma_path.log" 2>&1 ;;
     tuned-check)  # measured cuBLASLt algorithms (STREHL_TUNED_GEMM, engine/core/tuned_gemm.h; about 3 min): its GPU case,
