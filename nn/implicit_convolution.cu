@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -198,11 +199,57 @@ struct TensorShape {
   }
 };
 
+// A 3x3 stride-1 layer's band for the 3xTF32 tensor-core kernel (fp32 weights read in place, KCRS).
+// The staged window has a zero border (band_rows + 2 rows of size + 2), so that every tap of every
+// pixel reads it without a test. Row k of the chunk's products (k = 9 c + tap, c from the chunk's
+// first channel) is channel c's tap (tap / 3, tap % 3).
+struct SameTensorShape {
+  int size, band_rows, band_pixels, pitch, in_pixels, stride;
+  STREHL_HD int window_base(int band) const { return band * band_rows - 1; }
+  // The staged value p of a channel, from image row window_base + p / pitch, column p % pitch - 1.
+  STREHL_HD bool in_image_columns(int p) const { return p % pitch >= 1 && p % pitch <= size; }
+  // Where band pixel n's first tap is in a channel's window (0, unread, past the band).
+  STREHL_HD int pixel_offset(int n) const { return n < band_pixels ? n / size * pitch + n % size : 0; }
+  STREHL_HD int tap_offset(int k) const { return k / 9 * stride + k % 9 / 3 * pitch + k % 3; }
+};
+
+SameTensorShape same_tensor_shape_of(const ImplicitLayer& l, const ImplicitPlan& plan) {
+  SameTensorShape s{};
+  s.size = l.size;
+  s.band_rows = plan.band_rows;
+  s.band_pixels = plan.band_rows * l.size;
+  s.pitch = l.size + 2;
+  s.in_pixels = (plan.band_rows + 2) * s.pitch;
+  s.stride = s.in_pixels | 1;
+  return s;
+}
+
+// x rounded to TF32 (10 explicit mantissa bits) as cvt.rna does: to nearest, ties away from zero.
+STREHL_HD inline float round_tf32(float x) {
+#if defined(__CUDA_ARCH__)
+  unsigned r;
+  asm("cvt.rna.tf32.f32 %0, %1;" : "=r"(r) : "f"(x));
+  return __uint_as_float(r);
+#else
+  uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  u = (u + 0x1000u) & 0xffffe000u;
+  float r;
+  std::memcpy(&r, &u, sizeof r);
+  return r;
+#endif
+}
+// 3xTF32: x = big + small to about 2^-22 of x, both TF32; a product is then big big + big small + small big.
+STREHL_HD inline void split_tf32(float x, float& big, float& small) {
+  big = round_tf32(x);
+  small = round_tf32(x - big);
+}
+
 STREHL_HD constexpr bool centre_only_layer(ImplicitKind kind, int size) {
   return (kind == ImplicitKind::down && size == 2) || (kind == ImplicitKind::up && size == 1);
 }
-// n-tiles of 8 pixels a warp holds for a band (a power of two: the kernel's template argument)
-STREHL_HD constexpr int pixel_tiles(int band_pixels) { return power_of_two_at_least((band_pixels + 7) / 8); }
+// n-tiles of 8 pixels a warp holds for a band (the kernels' template argument)
+STREHL_HD constexpr int pixel_tiles(int band_pixels) { return (band_pixels + 7) / 8; }
 STREHL_HD constexpr int tensor_stride(int in_pixels) { return (in_pixels + 1) | 1; }  // odd, with the zero slot
 
 TensorShape tensor_shape_of(const ImplicitLayer& l, const ImplicitPlan& plan) {
@@ -350,6 +397,46 @@ __device__ __forceinline__ void mma_bf16(float (&d)[4], const uint4& a, unsigned
       : "r"(a.x), "r"(a.y), "r"(a.z), "r"(a.w), "r"(b0), "r"(b1));
 }
 
+// After the products of a tensor-core block: the warp splits' tiles added in split order (fragment by
+// fragment in `parts`: the layout is the same in every warp), then the output (or the chunk's partial
+// sums, and the last block's sum of them) written from split 0's fragments. Every thread calls it.
+template <int NT>
+__device__ void finish_tensor_tiles(const Args& a, float (&acc)[NT][4], float* parts, int tile_warps, int band_pixels,
+                                    int first_pixel, int image_pixels, bool& finishing) {
+  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
+  const int tile = blockIdx.x * tile_warps + tile_in_block;
+  if (splits > 1) {
+    auto part = [&](int sp, int j, int e) -> float& {
+      return parts[(((sp - 1) * tile_warps + tile_in_block) * NT * 4 + j * 4 + e) * 32 + lane];
+    };
+    if (split > 0)
+#pragma unroll
+      for (int j = 0; j < NT; ++j)
+#pragma unroll
+        for (int e = 0; e < 4; ++e) part(split, j, e) = acc[j][e];
+    __syncthreads();
+    if (split == 0)
+      for (int sp = 1; sp < splits; ++sp)
+#pragma unroll
+        for (int j = 0; j < NT; ++j)
+#pragma unroll
+          for (int e = 0; e < 4; ++e) acc[j][e] += part(sp, j, e);
+  }
+  if (split == 0)
+#pragma unroll
+    for (int j = 0; j < NT; ++j)
+#pragma unroll
+      for (int e = 0; e < 4; ++e) {
+        const int row = tile * 16 + d_row(lane, e), n = 8 * j + d_column(lane, e), p = first_pixel + n;
+        if (row >= a.out_channels || n >= band_pixels || p >= image_pixels) continue;
+        if (a.chunks == 1) a.y[a.out_index(row, p, image_pixels)] = a.out(row, acc[j][e]);
+        else a.partials[(int64_t(blockIdx.y) * a.out_channels + row) * image_pixels + p] = acc[j][e];
+      }
+  if (a.chunks == 1) return;
+  add_chunks_in_order(a, blockIdx.x * tile_warps * 16, tile_warps * 16, first_pixel, band_pixels, image_pixels, finishing);
+}
+
 // The tensor-core kernel: block (row group bx, chunk by, band bz) of tile_warps 16-row tiles, each
 // summed over the chunk's channels by kWarps / tile_warps warps (the splits, added in order in shared
 // memory). A warp holds NT 16 x 8 tiles of the band's pixels. w: the packed fragments, tile-major,
@@ -406,37 +493,8 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
 #pragma unroll
     for (int u = 0; u < U; ++u) now[u] = next[u];
   }
-  if (splits > 1) {  // the splits' tiles, fragment by fragment (the same layout in every warp), in split order
-    float* parts = staged + a.chunk_channels * s.stride;
-    auto part = [&](int sp, int j, int e) -> float& {
-      return parts[(((sp - 1) * tile_warps + tile_in_block) * NT * 4 + j * 4 + e) * 32 + lane];
-    };
-    if (split > 0)
-#pragma unroll
-      for (int j = 0; j < NT; ++j)
-#pragma unroll
-        for (int e = 0; e < 4; ++e) part(split, j, e) = acc[j][e];
-    __syncthreads();
-    if (split == 0)
-      for (int sp = 1; sp < splits; ++sp)
-#pragma unroll
-        for (int j = 0; j < NT; ++j)
-#pragma unroll
-          for (int e = 0; e < 4; ++e) acc[j][e] += part(sp, j, e);
-  }
-  const int image_pixels = s.out_size * s.out_size;
-  if (split == 0)
-#pragma unroll
-    for (int j = 0; j < NT; ++j)
-#pragma unroll
-      for (int e = 0; e < 4; ++e) {
-        const int row = tile * 16 + d_row(lane, e), n = 8 * j + d_column(lane, e), p = first_pixel + n;
-        if (row >= a.out_channels || n >= s.band_pixels || p >= image_pixels) continue;
-        if (a.chunks == 1) a.y[a.out_index(row, p, image_pixels)] = a.out(row, acc[j][e]);
-        else a.partials[(int64_t(blockIdx.y) * a.out_channels + row) * image_pixels + p] = acc[j][e];
-      }
-  if (a.chunks == 1) return;
-  add_chunks_in_order(a, blockIdx.x * tile_warps * 16, tile_warps * 16, first_pixel, s.band_pixels, image_pixels, finishing);
+  finish_tensor_tiles<NT>(a, acc, staged + a.chunk_channels * s.stride, tile_warps, s.band_pixels, first_pixel,
+                          s.out_size * s.out_size, finishing);
 }
 
 template <int NT>
@@ -458,6 +516,88 @@ void launch_tensor_cores(const Context& ctx, const ImplicitPlan& plan, const Ten
     case 16: return launch_tensor_tiles<16>(ctx, plan, s, a, w, steps);
   }
   fail("internal: a tensor-core band of ", s.band_pixels, " pixels");
+}
+
+// d += a b on tensor cores in TF32: a 16 x 8 tile (this lane's fragment: rows g, g + 8, columns t,
+// t + 4), b 8 x 8 (rows t, t + 4, column g), d 16 x 8 in fp32.
+__device__ __forceinline__ void mma_tf32(float (&d)[4], const float (&a)[4], float b0, float b1) {
+  asm volatile(
+      "mma.sync.aligned.m16n8k8.row.col.f32.tf32.tf32.f32 {%0, %1, %2, %3}, {%4, %5, %6, %7}, {%8, %9}, "
+      "{%0, %1, %2, %3};\n"
+      : "+f"(d[0]), "+f"(d[1]), "+f"(d[2]), "+f"(d[3])
+      : "r"(__float_as_uint(a[0])), "r"(__float_as_uint(a[1])), "r"(__float_as_uint(a[2])), "r"(__float_as_uint(a[3])),
+        "r"(__float_as_uint(b0)), "r"(__float_as_uint(b1)));
+}
+
+// The 3x3 tensor-core kernel (3xTF32, fp32 accuracy): blocks, tiles and splits as the 4x4 one, 8 rows
+// k a step (a split takes its share of the chunk's 9 x channels), w the layer's own KCRS weights.
+template <int NT>
+__global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTensorShape s, int tile_warps,
+                                                                 const float* __restrict__ w) {
+  extern __shared__ float staged[];
+  __shared__ bool finishing;
+  dependent_kernel_prologue();
+  const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
+  const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
+  for (int i = threadIdx.x; i < channels * s.stride; i += kThreads) {
+    const int cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
+    staged[cl * s.stride + p] = p < s.in_pixels && s.in_image_columns(p)
+                                    ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size) : 0.f;
+  }
+  __syncthreads();
+
+  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32, g = lane / 4, t = lane % 4;
+  const int split = warp / tile_warps, splits = kWarps / tile_warps, tile = blockIdx.x * tile_warps + warp % tile_warps;
+  int pixel[NT];
+#pragma unroll
+  for (int j = 0; j < NT; ++j) pixel[j] = s.pixel_offset(8 * j + g);
+  const int steps = channels * 9 / 8, first = split * steps / splits, last = (split + 1) * steps / splits;
+  const int64_t K = int64_t(a.in_channels) * 9;  // a row's weights
+  const int r0 = tile * 16 + g, r1 = r0 + 8;
+  const float* w0 = w + (r0 < a.out_channels ? r0 : 0) * K;
+  const float* w1 = w + (r1 < a.out_channels ? r1 : 0) * K;
+  float acc[NT][4];
+#pragma unroll
+  for (int j = 0; j < NT; ++j) acc[j][0] = acc[j][1] = acc[j][2] = acc[j][3] = 0.f;
+#pragma unroll 2
+  for (int step = first; step < last; ++step) {
+    const int k0 = 8 * step + t, k1 = k0 + 4;  // this lane's columns of A, rows of B (chunk-relative)
+    const int64_t kg0 = int64_t(c0) * 9 + k0, kg1 = kg0 + 4;
+    const float v[4] = {r0 < a.out_channels && kg0 < K ? __ldg(w0 + kg0) : 0.f, r1 < a.out_channels && kg0 < K ? __ldg(w1 + kg0) : 0.f,
+                        r0 < a.out_channels && kg1 < K ? __ldg(w0 + kg1) : 0.f, r1 < a.out_channels && kg1 < K ? __ldg(w1 + kg1) : 0.f};
+    float big[4], small[4];
+#pragma unroll
+    for (int q = 0; q < 4; ++q) split_tf32(v[q], big[q], small[q]);
+    const float* x0 = staged + s.tap_offset(k0);
+    const float* x1 = staged + s.tap_offset(k1);
+#pragma unroll
+    for (int j = 0; j < NT; ++j) {
+      float b0, b0s, b1, b1s;
+      split_tf32(x0[pixel[j]], b0, b0s);
+      split_tf32(x1[pixel[j]], b1, b1s);
+      mma_tf32(acc[j], small, b0, b1);  // the small terms first, as they are smaller
+      mma_tf32(acc[j], big, b0s, b1s);
+      mma_tf32(acc[j], big, b0, b1);
+    }
+  }
+  finish_tensor_tiles<NT>(a, acc, staged + a.chunk_channels * s.stride, tile_warps, s.band_pixels, first_pixel,
+                          s.size * s.size, finishing);
+}
+
+template <int NT>
+void launch_tf32_tiles(const Context& ctx, const ImplicitPlan& plan, const SameTensorShape& s, const Args& a, const float* w) {
+  launch_dependent(implicit_tf32_kernel<NT>, dim3(plan.row_groups, plan.chunks, plan.bands), dim3(kThreads),
+                   tensor_shared_bytes(plan, s.stride, s.band_pixels), static_cast<cudaStream_t>(ctx.stream()), a, s,
+                   kWarps / plan.warp_splits, w);
+}
+
+void launch_tf32_tensor_cores(const Context& ctx, const ImplicitPlan& plan, const SameTensorShape& s, const Args& a,
+                              const float* w) {
+  switch (pixel_tiles(s.band_pixels)) {
+    case 5: return launch_tf32_tiles<5>(ctx, plan, s, a, w);
+    case 8: return launch_tf32_tiles<8>(ctx, plan, s, a, w);
+  }
+  fail("internal: a 3x3 tensor-core band of ", s.band_pixels, " pixels");
 }
 
 int device_sm_count() {
@@ -502,6 +642,21 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
         a.y[a.out_index(row, band * P + p, image_pixels)] = a.out(row, total[p]);
     }
   }
+}
+
+// The CPU twins' output for a band: each tile's chunk sums ([chunk][tile][row][pixel]) added in chunk order.
+void write_tensor_sums(const ImplicitPlan& plan, const std::vector<float>& sums, int tiles, int tile_values, int NT,
+                       int first_pixel, int band_pixels, int image_pixels, const Args& a) {
+  for (int tile = 0; tile < tiles; ++tile)
+    for (int r = 0; r < 16; ++r)
+      for (int n = 0; n < band_pixels; ++n) {
+        const int row = tile * 16 + r, p = first_pixel + n;
+        if (row >= a.out_channels || p >= image_pixels) continue;
+        const size_t at = size_t(tile) * tile_values + size_t(r) * 8 * NT + n;
+        float sum = sums[at];
+        for (int chunk = 1; chunk < plan.chunks; ++chunk) sum += sums[size_t(chunk) * tiles * tile_values + at];
+        a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
+      }
 }
 
 // The CPU's twin of the tensor-core kernel: the same staging, fragments (each tile's A and B put
@@ -550,15 +705,59 @@ void forward_tensor_cpu(const ImplicitPlan& plan, const TensorShape& s, const Ar
         }
       }
     }
-    for (int tile = 0; tile < tiles; ++tile)
-      for (int r = 0; r < 16; ++r)
-        for (int n = 0; n < s.band_pixels; ++n) {
-          const int row = tile * 16 + r, p = first_pixel + n;
-          if (row >= a.out_channels || p >= image_pixels) continue;
-          float sum = sums[(size_t(0) * tiles + tile) * tile_values + size_t(r) * 8 * NT + n];
-          for (int chunk = 1; chunk < plan.chunks; ++chunk) sum += sums[(size_t(chunk) * tiles + tile) * tile_values + size_t(r) * 8 * NT + n];
-          a.y[a.out_index(row, p, image_pixels)] = a.out(row, sum);
+    write_tensor_sums(plan, sums, tiles, tile_values, NT, first_pixel, s.band_pixels, image_pixels, a);
+  }
+}
+
+// The CPU's twin of the 3x3 tensor-core kernel: its staging, 3xTF32 splits, steps of 8 rows k, the
+// three products of a step in the kernel's order (each summed over k in order), splits and chunks.
+void forward_tf32_cpu(const ImplicitPlan& plan, const SameTensorShape& s, const Args& a, const float* w) {
+  const int tile_warps = kWarps / plan.warp_splits, tiles = plan.row_groups * tile_warps, splits = plan.warp_splits;
+  const int NT = pixel_tiles(s.band_pixels), image_pixels = s.size * s.size, tile_values = 16 * 8 * NT;
+  const int64_t K = int64_t(a.in_channels) * 9;
+  std::vector<float> staged(size_t(plan.chunk_channels) * s.stride);
+  std::vector<float> sums(size_t(plan.chunks) * tiles * tile_values);  // [chunk][tile][row][pixel]
+  for (int band = 0; band < plan.bands; ++band) {
+    const int base = s.window_base(band), first_pixel = band * s.band_pixels;
+    for (int chunk = 0; chunk < plan.chunks; ++chunk) {
+      const int c0 = chunk * plan.chunk_channels, channels = std::min(plan.chunk_channels, plan.padded_in - c0);
+      for (int cl = 0; cl < channels; ++cl)
+        for (int p = 0; p < s.stride; ++p)
+          staged[size_t(cl) * s.stride + p] = p < s.in_pixels && s.in_image_columns(p)
+                                                  ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size) : 0.f;
+      const int steps = channels * 9 / 8;
+#pragma omp parallel for schedule(static)
+      for (int tile = 0; tile < tiles; ++tile) {
+        float* total = sums.data() + (size_t(chunk) * tiles + tile) * tile_values;
+        std::vector<float> acc(tile_values);
+        float ab[16][8], as[16][8], bb[8][8], bs[8][8];
+        for (int split = 0; split < splits; ++split) {
+          std::fill(acc.begin(), acc.end(), 0.f);
+          for (int step = split * steps / splits; step < (split + 1) * steps / splits; ++step) {
+            for (int r = 0; r < 16; ++r)
+              for (int k = 0; k < 8; ++k) {
+                const int row = tile * 16 + r;
+                const int64_t kg = int64_t(c0) * 9 + 8 * step + k;
+                split_tf32(row < a.out_channels && kg < K ? w[row * K + kg] : 0.f, ab[r][k], as[r][k]);
+              }
+            for (int j = 0; j < NT; ++j) {
+              for (int k = 0; k < 8; ++k)
+                for (int n = 0; n < 8; ++n)
+                  split_tf32(staged[s.tap_offset(8 * step + k) + s.pixel_offset(8 * j + n)], bb[k][n], bs[k][n]);
+              for (int r = 0; r < 16; ++r)
+                for (int n = 0; n < 8; ++n) {
+                  float& d = acc[size_t(r) * 8 * NT + 8 * j + n];
+                  for (int k = 0; k < 8; ++k) d = std::fma(as[r][k], bb[k][n], d);
+                  for (int k = 0; k < 8; ++k) d = std::fma(ab[r][k], bs[k][n], d);
+                  for (int k = 0; k < 8; ++k) d = std::fma(ab[r][k], bb[k][n], d);
+                }
+            }
+          }
+          for (int v = 0; v < tile_values; ++v) total[v] = split == 0 ? acc[v] : total[v] + acc[v];
         }
+      }
+    }
+    write_tensor_sums(plan, sums, tiles, tile_values, NT, first_pixel, s.band_pixels, image_pixels, a);
   }
 }
 
@@ -635,7 +834,7 @@ std::string ImplicitLayer::describe() const {
 }
 
 bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
-  return layer.kind != ImplicitKind::same && layer.out_channels >= 16 && layer.size_supported();
+  return layer.out_channels >= 16 && layer.size_supported();
 }
 
 ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count, bool tensor_cores) {
@@ -655,7 +854,8 @@ ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count, bool ten
     plan.rows_per_block = 16 * tile_warps;
     plan.row_groups = (tiles + tile_warps - 1) / tile_warps;
     plan.warp_splits = kWarps / tile_warps;
-    stride = tensor_stride(window_pixels);
+    stride = layer.kind == ImplicitKind::same ? ((plan.band_rows + 2) * (layer.size + 2)) | 1  // SameTensorShape
+                                              : tensor_stride(window_pixels);
     plan.chunk_channels = 0;
     fixed_bytes = tensor_shared_bytes(plan, stride, plan.band_rows * out);
     if (fixed_bytes + size_t(32) * stride * sizeof(float) > size_t(kSharedBytes)) return of(layer, sm_count, false);
@@ -697,11 +897,13 @@ void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool 
   if (sms <= 0) sms = kCpuSmCount;
   static const bool tensor_cores_by_default = env_switch(kImplicitTensorCores);
   // (the CPU runs the tensor-core kernel's twin only when asked to: tests; by default its lanes' sums)
-  plan_ = ImplicitPlan::of(layer_, sms, bf16 && tensor_cores.value_or(ctx.on_gpu() && tensor_cores_by_default));
+  // (4x4 layers on tensor cores in bf16; 3x3 ones in fp32 by 3xTF32)
+  const bool precision_taken = layer_.kind == ImplicitKind::same ? !bf16 : bf16;
+  plan_ = ImplicitPlan::of(layer_, sms, precision_taken && tensor_cores.value_or(ctx.on_gpu() && tensor_cores_by_default));
   bf16_ = bf16;
   const ImplicitLayer l = layer_;
   const int padded_in = plan_.padded_in;
-  if (plan_.tensor_cores) {
+  if (plan_.tensor_cores && l.kind != ImplicitKind::same) {
     // mma fragments: per 16-row tile, per step (one channel's 16 taps, or four channels' centre taps),
     // per lane its 8 values: rows g, g + 8 and columns 2t, 2t + 1, 2t + 8, 2t + 9 in mma.sync's order.
     const int slots = centre_only_layer(l.kind, l.size) ? 4 : 16, steps = padded_in * slots / 16;
@@ -759,13 +961,16 @@ void ImplicitConvolution::forward(const Context& ctx, const ImplicitInput& input
                layer_.channels_last, input, out, bf16_, y, partials_.data(), arrivals_.data()};
   const float* fp32 = layer_.kind == ImplicitKind::same ? weight_in_place_ : weight_.data();
   if (!ctx.on_gpu()) {
-    if (plan_.tensor_cores) forward_tensor_cpu(plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
+    if (plan_.tensor_cores && layer_.kind == ImplicitKind::same) forward_tf32_cpu(plan_, same_tensor_shape_of(layer_, plan_), a, fp32);
+    else if (plan_.tensor_cores) forward_tensor_cpu(plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
     else if (bf16_) dispatch_shape(layer_, CpuForward<bfloat16_bits>{plan_, a, weight_bf16_.data()});
     else dispatch_shape(layer_, CpuForward<float>{plan_, a, fp32});
     return;
   }
 #if defined(__CUDACC__)
-  if (plan_.tensor_cores) launch_tensor_cores(ctx, plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
+  if (plan_.tensor_cores && layer_.kind == ImplicitKind::same)
+    launch_tf32_tensor_cores(ctx, plan_, same_tensor_shape_of(layer_, plan_), a, fp32);
+  else if (plan_.tensor_cores) launch_tensor_cores(ctx, plan_, tensor_shape_of(layer_, plan_), a, weight_bf16_.data());
   else if (bf16_) dispatch_shape(layer_, GpuLaunch<bfloat16_bits>{ctx, plan_, a, weight_bf16_.data()});
   else dispatch_shape(layer_, GpuLaunch<float>{ctx, plan_, a, fp32});
 #else

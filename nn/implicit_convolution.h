@@ -18,14 +18,18 @@
 // On the CPU the same per-channel sums run serially: the reference of the kernel's arithmetic and
 // layout (slow; the CPU U-Net uses the GEMM formulation unless asked).
 //
-// With bf16 on the GPU, a 4x4 layer of at least 16 output channels can run its products on tensor
-// cores instead (STREHL_IMPLICIT_MMA, or prepare's tensor_cores): the same staging, transforms,
-// chunks and last-block sum, but each warp computes a 16-row tile of output channels for the band's
-// pixels by mma.sync m16n8k16 (bf16 in, fp32 sums), one input channel's 16 taps (four channels' four
-// centre taps on the centre-only levels) a step. Its A operand is the weights, packed so that a lane
-// reads its fragment as one 16-byte load and a warp a step's 512 contiguous bytes; its B operand is
-// gathered from the staged input in registers (no im2col). The sums' order differs from the lanes',
-// so it follows the CPU within a tolerance, not bit for bit.
+// On the GPU a layer of at least 16 output channels can run its products on tensor cores instead
+// (STREHL_IMPLICIT_MMA, or prepare's tensor_cores): the same staging, transforms, chunks and last-block
+// sum, but each warp computes a 16-row tile of output channels for the band's pixels by mma.sync, its
+// B operand gathered from the staged input in registers (no im2col).
+// - 4x4 layers in bf16 (m16n8k16, fp32 sums): one input channel's 16 taps (four channels' four centre
+//   taps on the centre-only levels) a step; the weights packed so that a lane reads its A fragment as
+//   one 16-byte load and a warp a step's 512 contiguous bytes, requested a group of steps ahead.
+// - 3x3 layers in fp32 (m16n8k8 TF32, three products a step: 3xTF32, about fp32's accuracy): the
+//   layer's KCRS weights read in place, 8 of a row's 9 x channels a step; the staged window has a zero
+//   border, so no tap needs a bounds test.
+// Their sums' order differs from the lanes', so they follow the CPU within a tolerance; each has a
+// CPU twin with its own fragments and order (the tests' reference).
 #pragma once
 #include <cstdint>
 #include <optional>
@@ -76,7 +80,7 @@ struct ImplicitPlan {
   bool tensor_cores = false;  // mma tiles: rows_per_warp 16, and warp_splits warps share a tile's channels
   int warp_splits = 1;
   static ImplicitPlan of(const ImplicitLayer& layer, int sm_count, bool tensor_cores = false);
-  // Whether the tensor-core kernel takes the layer: a 4x4 layer of at least 16 output channels.
+  // Whether the tensor-core kernels take the layer: a built size, at least 16 output channels.
   static bool tensor_cores_take(const ImplicitLayer& layer);
 };
 
@@ -89,9 +93,9 @@ class ImplicitConvolution {
   // (then the staged input is rounded to bfloat16 too, as the bf16 GEMM's operand); allocates the
   // workspace. Again after every change to the weights, except for `same` layers, which read `weight`
   // in place (it must outlive this object). sm_count 0: the card's (132 on the CPU); tests pass one
-  // SM to put the channels into fewer chunks. tensor_cores (bf16, a layer they take): the mma kernel;
-  // unset, STREHL_IMPLICIT_MMA says on the GPU, and the CPU runs the lanes' sums. Asked for on the CPU,
-  // it runs the mma kernel's twin (the same fragments and order of sums: its reference in tests).
+  // SM to put the channels into fewer chunks. tensor_cores (a layer they take; 4x4 in bf16, 3x3 in
+  // fp32): the mma kernels; unset, STREHL_IMPLICIT_MMA says on the GPU, and the CPU runs the lanes' sums.
+  // Asked for on the CPU, it runs the mma kernels' twins (the same fragments and order of sums).
   void prepare(const Context& ctx, const float* weight, bool bf16, int sm_count = 0,
                std::optional<bool> tensor_cores = std::nullopt);
   // y (out_channels x out_size x out_size) = out(conv(input)). On ctx's stream; graph-capturable.

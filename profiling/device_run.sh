@@ -479,6 +479,8 @@ PY
       $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicit*' 2>&1 | tee "$OUT/gpu_tests_mma.log" | tail -5
       STREHL_IMPLICIT_MMA=1 $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicitGpu.UNet*:UNetLoopParity.Implicit*' \
         2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
+      STREHL_IMPLICIT_MMA=1 STREHL_IMPLICIT_CONV=1 $b/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnImplicitGpu.Policy*:SacTrainingGpu.*:*SacParity*' 2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
       export STREHL_CACHE="$PWD/.devstate/cache"
       for r in 1 2; do
         time_critical_path "" --set control.unet_math=bf16

@@ -179,9 +179,10 @@ TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
   EXPECT_FALSE(conv.takes({1, 8, 8, 8}));
 }
 
-// The tensor-core kernel's twin on the CPU (its fragments, steps, splits and chunks) equals the layer on
-// every built 4x4 size, in one chunk and several, with partial row tiles (100 rows: 7 tiles of 16).
-TEST(nnImplicit, TensorCoreTwinEqualsTheLayerOnEveryBuilt4x4Size) {
+// The tensor-core kernels' twins on the CPU (their fragments, steps, splits and chunks) equal the layer on
+// every built size, in one chunk and several, with partial row tiles (100 rows: 7 tiles of 16): the 4x4
+// layers in bf16, the 3x3 ones in fp32 (3xTF32, so within fp32's error of the layer).
+TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
   auto cpu = strehl::testing::cpu_context();
   std::vector<Operands> cases = built_cases();
   cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));   // 4 tiles: 2 warp splits
@@ -189,29 +190,29 @@ TEST(nnImplicit, TensorCoreTwinEqualsTheLayerOnEveryBuilt4x4Size) {
   cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420)); // 2 tiles (the second partial): 4 splits
   int ran = 0;
   for (const Operands& o : cases) {
-    if (o.layer.kind == ImplicitKind::same) continue;
-    const auto reference = layer_output(o, true);
+    const bool bf16 = o.layer.kind != ImplicitKind::same;
+    const auto reference = layer_output(o, bf16);
     for (int sms : {132, 1}) {
       bool tensor_cores = false;
-      const auto got = implicit_output(*cpu, o, true, sms, 1, false, true, &tensor_cores);
+      const auto got = implicit_output(*cpu, o, bf16, sms, 1, false, true, &tensor_cores);
       const ImplicitPlan plan = ImplicitPlan::of(o.layer, sms, true);
-      ASSERT_TRUE(tensor_cores) << name(o, true);
-      EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, true) << ", " << plan.chunks << " chunks, "
+      ASSERT_TRUE(tensor_cores) << name(o, bf16);
+      EXPECT_LT(relative_l2(got, reference), 1e-6) << name(o, bf16) << ", " << plan.chunks << " chunks, "
                                                    << plan.warp_splits << " warp splits";
       ++ran;
     }
   }
-  EXPECT_EQ(ran, 30);
+  EXPECT_EQ(ran, 52);
   // The plans the cases rely on, and the layers the kernel does not take.
   EXPECT_EQ(ImplicitPlan::of({ImplicitKind::up, 48, 64, 16}, 132, true).warp_splits, 2);
   EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 16, 8}, 132, true).warp_splits, 8);
   EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).rows_per_block, 128);
   EXPECT_GT(ImplicitPlan::of({ImplicitKind::down, 512, 512, 4}, 132, true).chunks, 1);
   EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::up, 128, 1, 32}, 132, true).tensor_cores) << "one output channel";
-  EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::same, 64, 64, 40}, 132, true).tensor_cores) << "3x3";
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::same, 64, 64, 40}, 132, true).warp_splits, 2);
   bool tensor_cores = true;
   implicit_output(*cpu, cases[0], false, 0, 1, false, true, &tensor_cores);
-  EXPECT_FALSE(tensor_cores) << "fp32 runs the lanes";
+  EXPECT_FALSE(tensor_cores) << "a 4x4 layer in fp32 runs the lanes";
   implicit_output(*cpu, cases[0], true, 0, 1, false, std::nullopt, &tensor_cores);
   EXPECT_FALSE(tensor_cores) << "the CPU's default: the lanes";
 }
@@ -279,8 +280,9 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
     }
 }
 
-// The tensor-core kernel against its CPU twin, on the built sizes and the paper's levels (tolerance: the
-// tensor cores' order of sums inside a product), the same bits in three forwards, and one chunk too.
+// The tensor-core kernels against their CPU twins, on the built sizes, the paper's levels and the SAC
+// policy's trunk (tolerance: the tensor cores' order of sums inside a product), the same bits in three
+// forwards, and one chunk too.
 TEST(nnImplicitGpu, TensorCoreKernelFollowsItsCpuTwin) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
@@ -299,17 +301,19 @@ TEST(nnImplicitGpu, TensorCoreKernelFollowsItsCpuTwin) {
   cases.push_back(operands({ImplicitKind::up, 1024, 256, 4}, 512, 240));
   cases.push_back(operands({ImplicitKind::up, 512, 128, 8}, 256, 260));
   cases.push_back(operands({ImplicitKind::up, 256, 64, 16}, 128, 270));
+  cases.push_back(operands({ImplicitKind::same, 10, 64, 40, true}, 10, 290));  // the SAC policy's trunk
+  cases.push_back(operands({ImplicitKind::same, 64, 64, 40, true}, 64, 300));
   for (const Operands& o : cases) {
-    if (o.layer.kind == ImplicitKind::same) continue;
+    const bool bf16 = o.layer.kind != ImplicitKind::same;
     for (int sms : {132, 1}) {
       bool on_gpu_tc = false, on_cpu_tc = false;
-      const auto once = implicit_output(*gpu, o, true, sms, 1, false, true, &on_gpu_tc);
-      const auto twin = implicit_output(*cpu, o, true, sms, 1, false, true, &on_cpu_tc);
-      ASSERT_TRUE(on_gpu_tc && on_cpu_tc) << name(o, true);
-      EXPECT_LT(relative_l2(once, twin), 1e-5) << name(o, true) << ", " << sms << " SMs"
+      const auto once = implicit_output(*gpu, o, bf16, sms, 1, false, true, &on_gpu_tc);
+      const auto twin = implicit_output(*cpu, o, bf16, sms, 1, false, true, &on_cpu_tc);
+      ASSERT_TRUE(on_gpu_tc && on_cpu_tc) << name(o, bf16);
+      EXPECT_LT(relative_l2(once, twin), 1e-5) << name(o, bf16) << ", " << sms << " SMs"
                                                << strehl::testing::worst_difference(once, twin) << "; against the layer "
-                                               << relative_l2(once, layer_output(o, true));
-      if (sms == 132) EXPECT_EQ(implicit_output(*gpu, o, true, sms, 3, false, true), once) << name(o, true) << ": three forwards";
+                                               << relative_l2(once, layer_output(o, bf16));
+      if (sms == 132) EXPECT_EQ(implicit_output(*gpu, o, bf16, sms, 3, false, true), once) << name(o, bf16) << ": three forwards";
     }
   }
 }

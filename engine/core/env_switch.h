@@ -53,9 +53,10 @@ inline constexpr EnvSwitch kForkedReconstruction{"STREHL_FORKED_RECON", true};
 // cuBLAS's own call timed per shape on first use (engine/core/tuned_gemm.h). Not yet timed: off.
 inline constexpr EnvSwitch kTunedGemm{"STREHL_TUNED_GEMM", false};
 
-// bf16 implicit U-Net levels (control.unet_conv: implicit) with their products on tensor cores by mma.sync
-// instead of the lanes' FMAs (nn/implicit_convolution.h), which the twenty-ninth session's ncu found bound
-// by that FMA work. Not yet timed: off.
+// the implicit convolution's products on tensor cores by mma.sync instead of the lanes' FMAs, which the
+// twenty-ninth session's ncu found it bound by (nn/implicit_convolution.h): the bf16 implicit U-Net's levels
+// (control.unet_conv: implicit) in bf16, and the batch-1 3x3 policy layers (with STREHL_IMPLICIT_CONV) in
+// 3xTF32. Not yet timed: off.
 inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
 
 inline bool env_switch(const EnvSwitch& s) {
