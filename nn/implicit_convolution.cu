@@ -28,7 +28,7 @@ constexpr int kWarps = 8, kThreads = 32 * kWarps;
 constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks than this, per SM
 constexpr int kSharedBytes = 46 * 1024;   // the staged chunk: under 48 KB with the static bytes, no opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
-constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernel's chunking aim
+constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernels' chunking aim: at least this many blocks an SM
 
 // Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
 // input's convolution and a 1 x 1 input's transposed convolution reach), then the other twelve.
@@ -837,38 +837,71 @@ bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
   return layer.out_channels >= 16 && layer.size_supported();
 }
 
+// The tensor-core kernels' split: bands of at most 32 pixels (4 pixel tiles a warp; 2 rows for a
+// transposed layer's output wider than 16), the fewest 16-row tiles a block whose split sums fit in
+// shared memory (one, with 8 warps splitting the channels), and the chunk halved while the card has
+// fewer than kTensorBlocksPerSm blocks an SM and each warp keeps 2 steps. {} (no tensor cores) when
+// nothing fits.
+namespace {
+ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
+  ImplicitPlan plan;
+  plan.tensor_cores = true;
+  plan.rows_per_warp = 16;
+  const int out = layer.out_size();
+  const bool same = layer.kind == ImplicitKind::same;
+  plan.band_rows = out * out <= 32                     ? out
+                   : layer.kind == ImplicitKind::up ? std::max(2, 32 / out / 2 * 2)
+                                                      : std::max(1, 32 / out);
+  plan.bands = (out + plan.band_rows - 1) / plan.band_rows;
+  plan.padded_in = (layer.in_channels + 31) / 32 * 32;
+  const int stride = same ? ((plan.band_rows + 2) * (layer.size + 2)) | 1  // SameTensorShape
+                          : tensor_stride(window_rows(layer.kind, layer.size, plan.band_rows) * layer.size);
+  const int slots = centre_only_layer(layer.kind, layer.size) ? 4 : 16, tiles = (layer.out_channels + 15) / 16;
+  auto chunk_steps = [&](int c) { return same ? c * 9 / 8 : c * slots / 16; };
+  for (int tile_warps = 1; tile_warps <= kWarps; tile_warps *= 2) {
+    plan.rows_per_block = 16 * tile_warps;
+    plan.row_groups = (tiles + tile_warps - 1) / tile_warps;
+    plan.warp_splits = kWarps / tile_warps;
+    auto fits = [&](int c) {
+      plan.chunk_channels = c;
+      return tensor_shared_bytes(plan, stride, plan.band_rows * out) <= size_t(kSharedBytes);
+    };
+    auto halvable = [&](int c, int least_steps) {  // each warp keeps least_steps steps, the splits share them evenly
+      const int steps = chunk_steps(c / 2);
+      return c % 16 == 0 && steps >= least_steps * plan.warp_splits && (same || steps % plan.warp_splits == 0);
+    };
+    int chunk = plan.padded_in;
+    while ((!fits(chunk) && halvable(chunk, 1)) ||
+           (int64_t(plan.row_groups) * plan.bands * (plan.padded_in / chunk) < int64_t(kTensorBlocksPerSm) * sm_count &&
+            halvable(chunk, 2)))
+      chunk /= 2;
+    if (!fits(chunk)) continue;
+    plan.chunk_channels = chunk;
+    plan.chunks = plan.padded_in / chunk;
+    return plan;
+  }
+  return {};
+}
+}  // namespace
+
 ImplicitPlan ImplicitPlan::of(const ImplicitLayer& layer, int sm_count, bool tensor_cores) {
+  if (tensor_cores && tensor_cores_take(layer)) {
+    const ImplicitPlan plan = tensor_plan(layer, sm_count);
+    if (plan.tensor_cores) return plan;
+  }
   ImplicitPlan plan;
   const int out = layer.out_size();
   plan.band_rows = band_rows_of(layer.kind, layer.size);
   plan.bands = (out + plan.band_rows - 1) / plan.band_rows;
   plan.padded_in = (layer.in_channels + 31) / 32 * 32;
-  const int window_pixels = window_rows(layer.kind, layer.size, plan.band_rows) * layer.size;
-  int stride = window_pixels | 1;  // Shape::stride
-  size_t fixed_bytes = 0;          // shared bytes besides the staged chunk
-  int blocks_per_sm = kBlocksPerSm;
-  if (tensor_cores && tensor_cores_take(layer)) {
-    const int tiles = (layer.out_channels + 15) / 16, tile_warps = std::min(kWarps, power_of_two_at_least(tiles));
-    plan.tensor_cores = true;
-    plan.rows_per_warp = 16;
-    plan.rows_per_block = 16 * tile_warps;
-    plan.row_groups = (tiles + tile_warps - 1) / tile_warps;
-    plan.warp_splits = kWarps / tile_warps;
-    stride = layer.kind == ImplicitKind::same ? ((plan.band_rows + 2) * (layer.size + 2)) | 1  // SameTensorShape
-                                              : tensor_stride(window_pixels);
-    plan.chunk_channels = 0;
-    fixed_bytes = tensor_shared_bytes(plan, stride, plan.band_rows * out);
-    if (fixed_bytes + size_t(32) * stride * sizeof(float) > size_t(kSharedBytes)) return of(layer, sm_count, false);
-    blocks_per_sm = kTensorBlocksPerSm;
-  } else {
-    plan.rows_per_warp = warp_rows(plan.band_rows * out);
-    plan.rows_per_block = kWarps * plan.rows_per_warp;
-    plan.row_groups = (layer.out_channels + plan.rows_per_block - 1) / plan.rows_per_block;
-  }
+  plan.rows_per_warp = warp_rows(plan.band_rows * out);
+  plan.rows_per_block = kWarps * plan.rows_per_warp;
+  plan.row_groups = (layer.out_channels + plan.rows_per_block - 1) / plan.rows_per_block;
+  const int stride = (window_rows(layer.kind, layer.size, plan.band_rows) * layer.size) | 1;  // Shape::stride
   const int groups = plan.padded_in / 32, others = plan.row_groups * plan.bands;
-  int per_chunk = 1;  // groups of 32 channels a block: double while the blocks outnumber blocks_per_sm an SM
-  while (per_chunk < groups && others * ((groups + per_chunk - 1) / per_chunk) > blocks_per_sm * sm_count &&
-         fixed_bytes + size_t(2 * per_chunk) * 32 * stride * sizeof(float) <= size_t(kSharedBytes))
+  int per_chunk = 1;  // groups of 32 channels a block: double while the blocks outnumber kBlocksPerSm an SM
+  while (per_chunk < groups && others * ((groups + per_chunk - 1) / per_chunk) > kBlocksPerSm * sm_count &&
+         size_t(2 * per_chunk) * 32 * stride * sizeof(float) <= size_t(kSharedBytes))
     per_chunk *= 2;
   plan.chunk_channels = 32 * per_chunk;
   plan.chunks = (groups + per_chunk - 1) / per_chunk;

@@ -203,13 +203,30 @@ TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
     }
   }
   EXPECT_EQ(ran, 52);
-  // The plans the cases rely on, and the layers the kernel does not take.
-  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::up, 48, 64, 16}, 132, true).warp_splits, 2);
-  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 16, 8}, 132, true).warp_splits, 8);
-  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).rows_per_block, 128);
-  EXPECT_GT(ImplicitPlan::of({ImplicitKind::down, 512, 512, 4}, 132, true).chunks, 1);
+  // The plans the cases rely on, and the layers the kernels do not take: one 16-row tile a block and
+  // 8 warp splits, unless the split sums of 128-pixel bands need fewer splits; one chunk on one SM.
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).warp_splits, 8);
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).rows_per_block, 16);
+  EXPECT_LT(ImplicitPlan::of({ImplicitKind::up, 40, 100, 32}, 132, true).warp_splits, 8);
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 1, true).chunks, 1);
+  EXPECT_GT(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).chunks, 1);
   EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::up, 128, 1, 32}, 132, true).tensor_cores) << "one output channel";
-  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::same, 64, 64, 40}, 132, true).warp_splits, 2);
+  // The paper's levels and the policy's trunk: the card filled, each warp with at least 2 steps.
+  const std::vector<ImplicitLayer> paper = {
+      {ImplicitKind::down, 4, 64, 64},      {ImplicitKind::down, 64, 128, 32},   {ImplicitKind::down, 128, 256, 16},
+      {ImplicitKind::down, 256, 512, 8},    {ImplicitKind::down, 512, 512, 4},   {ImplicitKind::down, 512, 512, 2},
+      {ImplicitKind::up, 512, 512, 1},      {ImplicitKind::up, 1024, 512, 2},    {ImplicitKind::up, 1024, 256, 4},
+      {ImplicitKind::up, 512, 128, 8},      {ImplicitKind::up, 256, 64, 16},     {ImplicitKind::same, 64, 64, 40, true}};
+  for (const ImplicitLayer& l : paper) {
+    const ImplicitPlan plan = ImplicitPlan::of(l, 132, true);
+    ASSERT_TRUE(plan.tensor_cores) << l.describe();
+    const int64_t blocks = int64_t(plan.row_groups) * plan.bands * plan.chunks;
+    const bool centre_only = (l.kind == ImplicitKind::down && l.size == 2) || (l.kind == ImplicitKind::up && l.size == 1);
+    const double steps = l.kind == ImplicitKind::same ? plan.chunk_channels * 9 / 8.0
+                                                      : plan.chunk_channels * (centre_only ? 4 : 16) / 16.0;
+    EXPECT_GE(blocks, 132) << l.describe();
+    EXPECT_GE(steps / plan.warp_splits, 2) << l.describe();
+  }
   bool tensor_cores = true;
   implicit_output(*cpu, cases[0], false, 0, 1, false, true, &tensor_cores);
   EXPECT_FALSE(tensor_cores) << "a 4x4 layer in fp32 runs the lanes";
