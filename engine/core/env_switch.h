@@ -50,13 +50,16 @@ inline constexpr EnvSwitch kThinConvolution{"STREHL_THIN_CONV", true};
 inline constexpr EnvSwitch kForkedReconstruction{"STREHL_FORKED_RECON", true};
 
 // the GPU's dense products by measured cuBLASLt algorithms, the fastest of the heuristic's candidates and
-// cuBLAS's own call timed per shape on first use (engine/core/tuned_gemm.h). Not yet timed: off.
+// cuBLAS's own call timed per shape on first use (engine/core/tuned_gemm.h). Off: in the thirty-seventh
+// session's H100 call the bf16 critical path got 11-18 us slower with it, the fp32 one 5-21 us faster, the
+// SAC update and U-Net step moved by 1-3% (profiling/results/critical_path_h100.md, last section).
 inline constexpr EnvSwitch kTunedGemm{"STREHL_TUNED_GEMM", false};
 
 // the implicit convolution's products on tensor cores by mma.sync instead of the lanes' FMAs, which the
 // twenty-ninth session's ncu found it bound by (nn/implicit_convolution.h): the bf16 implicit U-Net's levels
 // (control.unet_conv: implicit) in bf16, and the batch-1 3x3 policy layers (with STREHL_IMPLICIT_CONV) in
-// 3xTF32. Not yet timed: off.
+// 3xTF32. Off: its first plan was correct on an H100 but slow (652 us path, 8-128 blocks a level); the
+// mended plan is not yet timed.
 inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
 
 inline bool env_switch(const EnvSwitch& s) {
