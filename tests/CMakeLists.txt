@@ -13,4 +13,6 @@ target_compile_definitions(strehl_tests PRIVATE STREHL_SOURCE_DIR_DEFAULT="${CMA
                            STREHL_BINARY_DEFAULT="$<TARGET_FILE:strehl>")
 add_dependencies(strehl_tests strehl)
 include(GoogleTest)
-gtest_discover_tests(strehl_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+# 900 s: the small-system learning test takes about 8 minutes on 2 cores beside another test (ctest -j2), and
+# hit 600 s once while the machine was busy with a build; a hang still ends well inside CI's budget.
+gtest_discover_tests(strehl_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
