@@ -397,6 +397,17 @@ __device__ __forceinline__ void mma_bf16(float (&d)[4], const uint4& a, unsigned
       : "r"(a.x), "r"(a.y), "r"(a.z), "r"(a.w), "r"(b0), "r"(b1));
 }
 
+// Stages a chunk's channels in shared memory, `stride` values a channel, value(channel in the chunk, p)
+// each; consecutive threads take consecutive input addresses (a channel's pixels, or a pixel's channels).
+template <class F>
+__device__ void stage_chunk(const Args& a, float* staged, int channels, int stride, F value) {
+  for (int i = threadIdx.x; i < channels * stride; i += kThreads) {
+    const int cl = a.channels_last ? i % channels : i / stride, p = a.channels_last ? i / channels : i % stride;
+    staged[cl * stride + p] = value(cl, p);
+  }
+  __syncthreads();
+}
+
 // After the products of a tensor-core block: the warp splits' tiles added in split order (fragment by
 // fragment in `parts`: the layout is the same in every warp), then the output (or the chunk's partial
 // sums, and the last block's sum of them) written from split 0's fragments. Every thread calls it.
@@ -449,11 +460,9 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
   dependent_kernel_prologue();
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
   const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
-  for (int i = threadIdx.x; i < channels * s.stride; i += kThreads) {
-    const int cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
-    staged[cl * s.stride + p] = p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
-  }
-  __syncthreads();
+  stage_chunk(a, staged, channels, s.stride, [&](int cl, int p) {
+    return p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
+  });
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
   const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
@@ -539,12 +548,10 @@ __global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTen
   dependent_kernel_prologue();
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
   const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
-  for (int i = threadIdx.x; i < channels * s.stride; i += kThreads) {
-    const int cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
-    staged[cl * s.stride + p] = p < s.in_pixels && s.in_image_columns(p)
-                                    ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size) : 0.f;
-  }
-  __syncthreads();
+  stage_chunk(a, staged, channels, s.stride, [&](int cl, int p) {
+    return p < s.in_pixels && s.in_image_columns(p) ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size)
+                                                    : 0.f;
+  });
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32, g = lane / 4, t = lane % 4;
   const int split = warp / tile_warps, splits = kWarps / tile_warps, tile = blockIdx.x * tile_warps + warp % tile_warps;
