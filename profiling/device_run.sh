@@ -470,10 +470,10 @@ PY
         2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_bf16" --frames 30 > "$OUT/timeline_path_bf16.md" 2>&1
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
-    mma-check)  # the bf16 implicit U-Net's products on tensor cores (STREHL_IMPLICIT_MMA, nn/implicit_convolution.h; about
-                # 2 min): its GPU cases (and the U-Net and closed-loop ones with the switch on), then the critical path of
-                # the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice, interleaved,
-                # and on tensor cores with the implicit policy (STREHL_IMPLICIT_CONV=1);
+    mma-check)  # the implicit convolution on tensor cores (STREHL_IMPLICIT_MMA, nn/implicit_convolution.h; about 3 min):
+                # its GPU cases (and the U-Net, closed-loop, policy and SAC ones with the switch on), then the critical path
+                # of the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice,
+                # interleaved, and on tensor cores with the implicit policy (STREHL_IMPLICIT_CONV=1: its 3x3 layers in 3xTF32);
                 # STREHL_BIN names another build folder (.devbuild)
       b=${STREHL_BIN:-.devbuild}
       $b/strehl_tests --gtest_brief=1 --gtest_filter='nnImplicit*' 2>&1 | tee "$OUT/gpu_tests_mma.log" | tail -5
