@@ -48,6 +48,12 @@ STREHL_HD constexpr int output_size(ImplicitKind kind, int size) {
   return kind == ImplicitKind::up ? 2 * size : kind == ImplicitKind::down ? size / 2 : size;
 }
 
+// The layers whose taps past the four centre ones only ever meet the zero padding: a 2 x 2 input's
+// convolution and a 1 x 1 input's transposed convolution.
+STREHL_HD constexpr bool centre_only_layer(ImplicitKind kind, int size) {
+  return (kind == ImplicitKind::down && size == 2) || (kind == ImplicitKind::up && size == 1);
+}
+
 // Output rows a band: all of them up to 64 output pixels; else 64 pixels' worth (even for a transposed
 // layer, so that a band starts on an even row; one row of the 64-wide convolution's 32).
 STREHL_HD constexpr int band_rows_of(ImplicitKind kind, int size) {
@@ -81,7 +87,7 @@ struct Shape {
   static constexpr int in_pixels = window * Hi, out_pixels = Band * out_size;  // per band
   static constexpr int rows = warp_rows(out_pixels);                      // a lane: <= 128 sums
   static constexpr int sums = power_of_two_at_least(rows * out_pixels);       // (the warp sum's count)
-  static constexpr bool centre_only = (K == ImplicitKind::down && Hi == 2) || (K == ImplicitKind::up && Hi == 1);
+  static constexpr bool centre_only = centre_only_layer(K, Hi);
   static constexpr int slots = four ? (centre_only ? 4 : 16) : 9;
   static constexpr int stride = in_pixels | 1;  // staged channels: an odd stride, no bank conflicts
   STREHL_HD static constexpr int tap(int s) { return four ? slot_tap(s) : s; }
@@ -176,6 +182,10 @@ struct TensorShape {
     if (exact) return 0;
     return up ? band * band_rows / 2 - 1 : 2 * band * band_rows - 1;
   }
+  // Staged value p of input channel c for band `band` (the zero slot and padding past in_pixels: 0).
+  STREHL_HD float staged(const Args& a, int c, int p, int band) const {
+    return p < in_pixels ? staged_value(a, c, window_base(band) + p / size, p % size, size) : 0.f;
+  }
   STREHL_HD int tap_offset(int band, int n, int ky, int kx) const {
     if (n >= band_pixels) return in_pixels;
     const int oy = band * band_rows + n / out_size, ox = n % out_size;
@@ -206,8 +216,12 @@ struct TensorShape {
 struct SameTensorShape {
   int size, band_rows, band_pixels, pitch, in_pixels, stride;
   STREHL_HD int window_base(int band) const { return band * band_rows - 1; }
-  // The staged value p of a channel, from image row window_base + p / pitch, column p % pitch - 1.
-  STREHL_HD bool in_image_columns(int p) const { return p % pitch >= 1 && p % pitch <= size; }
+  // Staged value p of input channel c for band `band`: image row window_base + p / pitch, column
+  // p % pitch - 1, zero on the border and past in_pixels.
+  STREHL_HD float staged(const Args& a, int c, int p, int band) const {
+    const int column = p % pitch - 1;
+    return p < in_pixels && column >= 0 && column < size ? staged_value(a, c, window_base(band) + p / pitch, column, size) : 0.f;
+  }
   // Where band pixel n's first tap is in a channel's window (0, unread, past the band).
   STREHL_HD int pixel_offset(int n) const { return n < band_pixels ? n / size * pitch + n % size : 0; }
   STREHL_HD int tap_offset(int k) const { return k / 9 * stride + k % 9 / 3 * pitch + k % 3; }
@@ -245,9 +259,6 @@ STREHL_HD inline void split_tf32(float x, float& big, float& small) {
   small = round_tf32(x - big);
 }
 
-STREHL_HD constexpr bool centre_only_layer(ImplicitKind kind, int size) {
-  return (kind == ImplicitKind::down && size == 2) || (kind == ImplicitKind::up && size == 1);
-}
 // n-tiles of 8 pixels a warp holds for a band (the kernels' template argument)
 STREHL_HD constexpr int pixel_tiles(int band_pixels) { return (band_pixels + 7) / 8; }
 STREHL_HD constexpr int tensor_stride(int in_pixels) { return (in_pixels + 1) | 1; }  // odd, with the zero slot
@@ -397,13 +408,14 @@ __device__ __forceinline__ void mma_bf16(float (&d)[4], const uint4& a, unsigned
       : "r"(a.x), "r"(a.y), "r"(a.z), "r"(a.w), "r"(b0), "r"(b1));
 }
 
-// Stages a chunk's channels in shared memory, `stride` values a channel, value(channel in the chunk, p)
-// each; consecutive threads take consecutive input addresses (a channel's pixels, or a pixel's channels).
-template <class F>
-__device__ void stage_chunk(const Args& a, float* staged, int channels, int stride, F value) {
-  for (int i = threadIdx.x; i < channels * stride; i += kThreads) {
-    const int cl = a.channels_last ? i % channels : i / stride, p = a.channels_last ? i / channels : i % stride;
-    staged[cl * stride + p] = value(cl, p);
+// Stages channels [c0, c0 + channels) of a band in shared memory, s.stride values a channel (s: a
+// TensorShape or SameTensorShape); consecutive threads take consecutive input addresses (a channel's
+// pixels, or a pixel's channels).
+template <class S>
+__device__ void stage_chunk(const Args& a, const S& s, int band, int c0, int channels, float* staged) {
+  for (int i = threadIdx.x; i < channels * s.stride; i += kThreads) {
+    const int cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
+    staged[cl * s.stride + p] = s.staged(a, c0 + cl, p, band);
   }
   __syncthreads();
 }
@@ -459,10 +471,8 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
   __shared__ bool finishing;
   dependent_kernel_prologue();
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
-  const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
-  stage_chunk(a, staged, channels, s.stride, [&](int cl, int p) {
-    return p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
-  });
+  const int band = blockIdx.z, first_pixel = band * s.band_pixels;
+  stage_chunk(a, s, band, c0, channels, staged);
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
   const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
@@ -547,11 +557,8 @@ __global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTen
   __shared__ bool finishing;
   dependent_kernel_prologue();
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
-  const int band = blockIdx.z, base = s.window_base(band), first_pixel = band * s.band_pixels;
-  stage_chunk(a, staged, channels, s.stride, [&](int cl, int p) {
-    return p < s.in_pixels && s.in_image_columns(p) ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size)
-                                                    : 0.f;
-  });
+  const int band = blockIdx.z, first_pixel = band * s.band_pixels;
+  stage_chunk(a, s, band, c0, channels, staged);
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32, g = lane / 4, t = lane % 4;
   const int split = warp / tile_warps, splits = kWarps / tile_warps, tile = blockIdx.x * tile_warps + warp % tile_warps;
@@ -651,6 +658,13 @@ void forward_shape_cpu(const ImplicitPlan& plan, const Args& a, const T* w) {
   }
 }
 
+// The CPU twins' staging: stage_chunk's values, channel by channel.
+template <class S>
+void stage_chunk_cpu(const Args& a, const S& s, int band, int c0, int channels, std::vector<float>& staged) {
+  for (int cl = 0; cl < channels; ++cl)
+    for (int p = 0; p < s.stride; ++p) staged[size_t(cl) * s.stride + p] = s.staged(a, c0 + cl, p, band);
+}
+
 // The CPU twins' output for a band: each tile's chunk sums ([chunk][tile][row][pixel]) added in chunk order.
 void write_tensor_sums(const ImplicitPlan& plan, const std::vector<float>& sums, int tiles, int tile_values, int NT,
                        int first_pixel, int band_pixels, int image_pixels, const Args& a) {
@@ -677,12 +691,10 @@ void forward_tensor_cpu(const ImplicitPlan& plan, const TensorShape& s, const Ar
   std::vector<float> staged(size_t(plan.chunk_channels) * s.stride);
   std::vector<float> sums(size_t(plan.chunks) * tiles * tile_values);  // [chunk][tile][row][pixel]
   for (int band = 0; band < plan.bands; ++band) {
-    const int base = s.window_base(band), first_pixel = band * s.band_pixels;
+    const int first_pixel = band * s.band_pixels;
     for (int chunk = 0; chunk < plan.chunks; ++chunk) {
       const int c0 = chunk * plan.chunk_channels, channels = std::min(plan.chunk_channels, plan.padded_in - c0);
-      for (int cl = 0; cl < channels; ++cl)
-        for (int p = 0; p < s.stride; ++p)
-          staged[size_t(cl) * s.stride + p] = p < s.in_pixels ? staged_value(a, c0 + cl, base + p / s.size, p % s.size, s.size) : 0.f;
+      stage_chunk_cpu(a, s, band, c0, channels, staged);
       const int split_steps = channels / step_channels / plan.warp_splits;
 #pragma omp parallel for schedule(static)
       for (int tile = 0; tile < tiles; ++tile) {
@@ -725,13 +737,10 @@ void forward_tf32_cpu(const ImplicitPlan& plan, const SameTensorShape& s, const 
   std::vector<float> staged(size_t(plan.chunk_channels) * s.stride);
   std::vector<float> sums(size_t(plan.chunks) * tiles * tile_values);  // [chunk][tile][row][pixel]
   for (int band = 0; band < plan.bands; ++band) {
-    const int base = s.window_base(band), first_pixel = band * s.band_pixels;
+    const int first_pixel = band * s.band_pixels;
     for (int chunk = 0; chunk < plan.chunks; ++chunk) {
       const int c0 = chunk * plan.chunk_channels, channels = std::min(plan.chunk_channels, plan.padded_in - c0);
-      for (int cl = 0; cl < channels; ++cl)
-        for (int p = 0; p < s.stride; ++p)
-          staged[size_t(cl) * s.stride + p] = p < s.in_pixels && s.in_image_columns(p)
-                                                  ? staged_value(a, c0 + cl, base + p / s.pitch, p % s.pitch - 1, s.size) : 0.f;
+      stage_chunk_cpu(a, s, band, c0, channels, staged);
       const int steps = channels * 9 / 8;
 #pragma omp parallel for schedule(static)
       for (int tile = 0; tile < tiles; ++tile) {

@@ -182,12 +182,19 @@ TEST(nnImplicit, UnbuiltSizesAndWrongInputsAreRefused) {
 // The tensor-core kernels' twins on the CPU (their fragments, steps, splits and chunks) equal the layer on
 // every built size, in one chunk and several, with partial row tiles (100 rows: 7 tiles of 16): the 4x4
 // layers in bf16, the 3x3 ones in fp32 (3xTF32, so within fp32's error of the layer).
+// The built sizes and three more output widths for the tensor-core kernels: 64, 16 and 20 rows (one tile,
+// and a partial second one).
+std::vector<Operands> tensor_core_cases() {
+  std::vector<Operands> cases = built_cases();
+  cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));
+  cases.push_back(operands({ImplicitKind::down, 40, 16, 8}, 40, 410));
+  cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420));
+  return cases;
+}
+
 TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
   auto cpu = strehl::testing::cpu_context();
-  std::vector<Operands> cases = built_cases();
-  cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));   // 4 tiles: 2 warp splits
-  cases.push_back(operands({ImplicitKind::down, 40, 16, 8}, 40, 410));  // 1 tile: 8 warp splits
-  cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420)); // 2 tiles (the second partial): 4 splits
+  const std::vector<Operands> cases = tensor_core_cases();
   int ran = 0;
   for (const Operands& o : cases) {
     const bool bf16 = o.layer.kind != ImplicitKind::same;
@@ -303,10 +310,7 @@ TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
 TEST(nnImplicitGpu, TensorCoreKernelFollowsItsCpuTwin) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
-  std::vector<Operands> cases = built_cases();
-  cases.push_back(operands({ImplicitKind::up, 48, 64, 16}, 32, 400));
-  cases.push_back(operands({ImplicitKind::down, 40, 16, 8}, 40, 410));
-  cases.push_back(operands({ImplicitKind::down, 40, 20, 64}, 40, 420));
+  std::vector<Operands> cases = tensor_core_cases();
   cases.push_back(operands({ImplicitKind::down, 4, 64, 64}, 4, 190));
   cases.push_back(operands({ImplicitKind::down, 64, 128, 32}, 64, 195));
   cases.push_back(operands({ImplicitKind::down, 128, 256, 16}, 128, 250));
