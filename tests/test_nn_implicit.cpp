@@ -267,26 +267,25 @@ TEST(nnImplicit, UNetLevelsFollowTheFusedForward) {
   EXPECT_EQ(levels, "") << "batch 2 runs the fused forward";
 }
 
+// The paper's U-Net levels of at least 16 output channels (width 64: chunks over many blocks, the
+// centre-only levels, bands) and the SAC policy's trunk acting on the 40 x 40 grid (NHWC).
+std::vector<Operands> paper_cases() {
+  return {operands({ImplicitKind::down, 4, 64, 64}, 4, 190),        operands({ImplicitKind::down, 64, 128, 32}, 64, 195),
+          operands({ImplicitKind::down, 128, 256, 16}, 128, 250),   operands({ImplicitKind::down, 256, 512, 8}, 256, 200),
+          operands({ImplicitKind::down, 512, 512, 4}, 512, 205),    operands({ImplicitKind::down, 512, 512, 2}, 512, 210),
+          operands({ImplicitKind::up, 512, 512, 1}, 512, 220),      operands({ImplicitKind::up, 1024, 512, 2}, 512, 230),
+          operands({ImplicitKind::up, 1024, 256, 4}, 512, 240),     operands({ImplicitKind::up, 512, 128, 8}, 256, 260),
+          operands({ImplicitKind::up, 256, 64, 16}, 128, 270),      operands({ImplicitKind::same, 10, 64, 40, true}, 10, 290),
+          operands({ImplicitKind::same, 64, 64, 40, true}, 64, 300)};
+}
+
 TEST(nnImplicitGpu, KernelFollowsTheCpuAndRepeatsItsBits) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
   std::vector<Operands> cases = built_cases();
-  // The paper's levels (width 64): chunks over many blocks, the centre-only levels, bands.
-  cases.push_back(operands({ImplicitKind::down, 4, 64, 64}, 4, 190));
-  cases.push_back(operands({ImplicitKind::down, 64, 128, 32}, 64, 195));
-  cases.push_back(operands({ImplicitKind::down, 256, 512, 8}, 256, 200));
-  cases.push_back(operands({ImplicitKind::down, 512, 512, 2}, 512, 210));
-  cases.push_back(operands({ImplicitKind::up, 512, 512, 1}, 512, 220));
-  cases.push_back(operands({ImplicitKind::up, 1024, 512, 2}, 512, 230));
-  cases.push_back(operands({ImplicitKind::up, 1024, 256, 4}, 512, 240));
-  cases.push_back(operands({ImplicitKind::down, 128, 256, 16}, 128, 250));
-  cases.push_back(operands({ImplicitKind::up, 512, 128, 8}, 256, 260));
-  cases.push_back(operands({ImplicitKind::up, 256, 64, 16}, 128, 270));
-  cases.push_back(operands({ImplicitKind::up, 128, 1, 32}, 64, 280));
-  // The SAC policy acting on the 40 x 40 grid (NHWC): the first layer, the trunk, a head.
-  cases.push_back(operands({ImplicitKind::same, 10, 64, 40, true}, 10, 290));
-  cases.push_back(operands({ImplicitKind::same, 64, 64, 40, true}, 64, 300));
-  cases.push_back(operands({ImplicitKind::same, 64, 1, 40, true}, 64, 310));
+  for (const Operands& o : paper_cases()) cases.push_back(o);
+  cases.push_back(operands({ImplicitKind::up, 128, 1, 32}, 64, 280));         // the U-Net's output level
+  cases.push_back(operands({ImplicitKind::same, 64, 1, 40, true}, 64, 310));  // a policy head
   for (const Operands& o : cases)
     for (bool bf16 : {false, true}) {
       if (bf16 && o.layer.kind == ImplicitKind::same) continue;  // fp32 only
@@ -311,19 +310,7 @@ TEST(nnImplicitGpu, TensorCoreKernelFollowsItsCpuTwin) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
   std::vector<Operands> cases = tensor_core_cases();
-  cases.push_back(operands({ImplicitKind::down, 4, 64, 64}, 4, 190));
-  cases.push_back(operands({ImplicitKind::down, 64, 128, 32}, 64, 195));
-  cases.push_back(operands({ImplicitKind::down, 128, 256, 16}, 128, 250));
-  cases.push_back(operands({ImplicitKind::down, 256, 512, 8}, 256, 200));
-  cases.push_back(operands({ImplicitKind::down, 512, 512, 4}, 512, 205));
-  cases.push_back(operands({ImplicitKind::down, 512, 512, 2}, 512, 210));
-  cases.push_back(operands({ImplicitKind::up, 512, 512, 1}, 512, 220));
-  cases.push_back(operands({ImplicitKind::up, 1024, 512, 2}, 512, 230));
-  cases.push_back(operands({ImplicitKind::up, 1024, 256, 4}, 512, 240));
-  cases.push_back(operands({ImplicitKind::up, 512, 128, 8}, 256, 260));
-  cases.push_back(operands({ImplicitKind::up, 256, 64, 16}, 128, 270));
-  cases.push_back(operands({ImplicitKind::same, 10, 64, 40, true}, 10, 290));  // the SAC policy's trunk
-  cases.push_back(operands({ImplicitKind::same, 64, 64, 40, true}, 64, 300));
+  for (const Operands& o : paper_cases()) cases.push_back(o);
   for (const Operands& o : cases) {
     const bool bf16 = o.layer.kind != ImplicitKind::same;
     for (int sms : {132, 1}) {
