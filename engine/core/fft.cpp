@@ -1,9 +1,8 @@
 #include "engine/core/fft.h"
 
 #include <fftw3.h>
-#include <omp.h>
 
-#include <mutex>
+#include "engine/core/fftw_planner.h"
 
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
@@ -19,13 +18,6 @@ struct Fft2d::Plan {
 #endif
 };
 
-namespace {
-std::mutex& fftw_planner_mutex() {  // FFTW's planner is not thread-safe
-  static std::mutex m;
-  return m;
-}
-}  // namespace
-
 Fft2d::Fft2d(const Context& ctx, int batch, int rows, int cols)
     : ctx_(ctx), batch_(batch), rows_(rows), cols_(cols), plan_(std::make_unique<Plan>()) {
   STREHL_REQUIRE(batch > 0 && rows > 0 && cols > 0, "FFT of shape ", batch, " x ", rows, " x ", cols);
@@ -38,9 +30,7 @@ Fft2d::Fft2d(const Context& ctx, int batch, int rows, int cols)
 #endif
     return;
   }
-  std::lock_guard<std::mutex> lock(fftw_planner_mutex());
-  static bool threads_ready = (fftwf_init_threads() != 0);
-  if (threads_ready) fftwf_plan_with_nthreads(omp_get_max_threads());
+  const auto lock = lock_fftw_planner();
   // Plan on a scratch array; execution uses the new-array interface on our 64-byte aligned buffers.
   std::size_t count = static_cast<std::size_t>(batch) * rows * cols;
   fftwf_complex* probe = fftwf_alloc_complex(count);
@@ -54,8 +44,11 @@ Fft2d::Fft2d(const Context& ctx, int batch, int rows, int cols)
 }
 
 Fft2d::~Fft2d() {
-  if (plan_->forward) fftwf_destroy_plan(plan_->forward);
-  if (plan_->inverse) fftwf_destroy_plan(plan_->inverse);
+  if (plan_->forward || plan_->inverse) {  // (CPU plans only)
+    const auto lock = lock_fftw_planner();
+    if (plan_->forward) fftwf_destroy_plan(plan_->forward);
+    if (plan_->inverse) fftwf_destroy_plan(plan_->inverse);
+  }
 #ifdef STREHL_WITH_CUDA
   if (plan_->has_cufft) cufftDestroy(plan_->cufft);
 #endif

@@ -1,10 +1,10 @@
 #include "engine/core/fft1d.h"
 
 #include <fftw3.h>
-#include <omp.h>
 
 #include <climits>
-#include <mutex>
+
+#include "engine/core/fftw_planner.h"
 
 #ifdef STREHL_WITH_CUDA
 #include "engine/core/cuda_check.h"
@@ -21,13 +21,6 @@ struct Fft1d::Plan {
 };
 
 namespace {
-// FFTW's planner is not thread-safe. Fft2d serialises its own planning with a lock of its own, so
-// ask FFTW to serialise every planner call (3.3.5+); the local lock orders the set-up itself.
-std::mutex& fftw_planner_mutex() {
-  static std::mutex m;
-  return m;
-}
-
 bool fits_int(int64_t v) { return v >= 0 && v <= INT_MAX; }
 }  // namespace
 
@@ -55,11 +48,7 @@ Fft1d::Fft1d(const Context& ctx, int length, int batch, FftLayout input, FftLayo
 #endif
     return;
   }
-  std::lock_guard<std::mutex> lock(fftw_planner_mutex());
-  static bool threads_ready = (fftwf_init_threads() != 0);  // idempotent, shared with Fft2d
-  static bool planner_safe = (fftwf_make_planner_thread_safe(), true);
-  (void)planner_safe;
-  if (threads_ready) fftwf_plan_with_nthreads(omp_get_max_threads());
+  const auto lock = lock_fftw_planner();
   // Plan on scratch arrays (FFTW_ESTIMATE does not touch them); execution uses the new-array
   // interface on our 64-byte aligned buffers.
   const bool in_place = placement == FftPlacement::in_place;
@@ -79,8 +68,11 @@ Fft1d::Fft1d(const Context& ctx, int length, int batch, FftLayout input, FftLayo
 }
 
 Fft1d::~Fft1d() {
-  if (plan_->forward) fftwf_destroy_plan(plan_->forward);
-  if (plan_->inverse) fftwf_destroy_plan(plan_->inverse);
+  if (plan_->forward || plan_->inverse) {  // (CPU plans only)
+    const auto lock = lock_fftw_planner();
+    if (plan_->forward) fftwf_destroy_plan(plan_->forward);
+    if (plan_->inverse) fftwf_destroy_plan(plan_->inverse);
+  }
 #ifdef STREHL_WITH_CUDA
   if (plan_->has_cufft) cufftDestroy(plan_->cufft);
 #endif
