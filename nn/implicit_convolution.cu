@@ -595,6 +595,7 @@ void launch_tensor_cores(const Context& ctx, const ImplicitPlan& plan, const Ten
     case 8: return launch_tensor_tiles<8>(ctx, plan, s, a, w, steps);
     case 16: return launch_tensor_tiles<16>(ctx, plan, s, a, w, steps);
   }
+  fail("internal: built_pixel_tiles lists ", pixel_tiles(s.band_pixels), " tiles, but no launch here takes them");
 }
 
 // d += a b on tensor cores in TF32: a 16 x 8 tile (this lane's fragment: rows g, g + 8, columns t,
@@ -669,6 +670,7 @@ void launch_tf32_tensor_cores(const Context& ctx, const ImplicitPlan& plan, cons
     case 5: return launch_tf32_tiles<5>(ctx, plan, s, a, w);
     case 8: return launch_tf32_tiles<8>(ctx, plan, s, a, w);
   }
+  fail("internal: built_pixel_tiles lists ", pixel_tiles(s.band_pixels), " 3x3 tiles, but no launch here takes them");
 }
 
 int device_sm_count() {
