@@ -10,6 +10,7 @@
 #include "engine/core/env_switch.h"
 #include "engine/core/error.h"
 #include "kernels/launch.h"
+#include "kernels/fast_divmod.h"
 #if defined(__CUDACC__)
 #include "kernels/warp_reduce.h"
 #endif
@@ -186,6 +187,7 @@ struct TensorShape {
   int size, out_size, band_rows, band_pixels, window, in_pixels, stride;
   int slots;  // taps a step reads per channel: 16, or the 4 centre ones (then 4 channels a step)
   bool exact;
+  FastDivmod by_size, by_out_size, by_stride;  // the index arithmetic's divisions (kernels/fast_divmod.h)
   STREHL_HD int window_base(int band) const {
     if (exact) return 0;
     return up ? band * band_rows / 2 - 1 : 2 * band * band_rows - 1;
@@ -193,12 +195,15 @@ struct TensorShape {
   // The image pixel (iy, ix) staged value p of band `band` holds; false for the zero slot, the padding
   // past in_pixels and rows off the image (0 there).
   STREHL_HD bool source(int p, int band, int& iy, int& ix) const {
-    iy = window_base(band) + p / size, ix = p % size;
+    by_size.divmod(p, iy, ix);
+    iy += window_base(band);
     return p < in_pixels && iy >= 0 && iy < size;
   }
   STREHL_HD int tap_offset(int band, int n, int ky, int kx) const {
     if (n >= band_pixels) return in_pixels;
-    const int oy = band * band_rows + n / out_size, ox = n % out_size;
+    int oy, ox;
+    by_out_size.divmod(n, oy, ox);
+    oy += band * band_rows;
     int iy, ix;
     if (up) {  // output 2 i - 1 + k
       const int ny = oy + 1 - ky, nx = ox + 1 - kx;
@@ -225,15 +230,22 @@ struct TensorShape {
 // first channel) is channel c's tap (tap / 3, tap % 3).
 struct SameTensorShape {
   int size, band_rows, band_pixels, pitch, in_pixels, stride;
+  FastDivmod by_size, by_pitch, by_stride;  // the index arithmetic's divisions (kernels/fast_divmod.h)
   STREHL_HD int window_base(int band) const { return band * band_rows - 1; }
   // The image pixel (iy, ix) staged value p of band `band` holds: row window_base + p / pitch, column
   // p % pitch - 1; false (0 there) on the border, off the image and past in_pixels.
   STREHL_HD bool source(int p, int band, int& iy, int& ix) const {
-    iy = window_base(band) + p / pitch, ix = p % pitch - 1;
+    by_pitch.divmod(p, iy, ix);
+    iy += window_base(band), ix -= 1;
     return p < in_pixels && ix >= 0 && ix < size && iy >= 0 && iy < size;
   }
   // Where band pixel n's first tap is in a channel's window (0, unread, past the band).
-  STREHL_HD int pixel_offset(int n) const { return n < band_pixels ? n / size * pitch + n % size : 0; }
+  STREHL_HD int pixel_offset(int n) const {
+    if (n >= band_pixels) return 0;
+    int row, column;
+    by_size.divmod(n, row, column);
+    return row * pitch + column;
+  }
   STREHL_HD int tap_offset(int k) const { return k / 9 * stride + k % 9 / 3 * pitch + k % 3; }
 };
 
@@ -245,6 +257,7 @@ SameTensorShape same_tensor_shape_of(const ImplicitLayer& l, const ImplicitPlan&
   s.pitch = l.size + 2;
   s.in_pixels = (plan.band_rows + 2) * s.pitch;
   s.stride = s.in_pixels | 1;
+  s.by_size = FastDivmod(s.size), s.by_pitch = FastDivmod(s.pitch), s.by_stride = FastDivmod(s.stride);
   return s;
 }
 
@@ -294,6 +307,7 @@ TensorShape tensor_shape_of(const ImplicitLayer& l, const ImplicitPlan& plan) {
   s.stride = tensor_stride(s.in_pixels);
   s.slots = centre_only_layer(l.kind, l.size) ? 4 : 16;
   s.exact = plan.band_rows == s.out_size;
+  s.by_size = FastDivmod(s.size), s.by_out_size = FastDivmod(s.out_size), s.by_stride = FastDivmod(s.stride);
   return s;
 }
 
@@ -326,8 +340,13 @@ STREHL_HD void stage_values(const Args& a, const S& s, int band, int c0, int cha
                             int threads) {
   const int count = channels * s.stride;
   const int64_t plane = int64_t(s.size) * s.size;
+  // Value i is channel cl's staged value p: i = cl * stride + p, or p * channels + cl channels last.
+  const FastDivmod by_minor = a.channels_last ? FastDivmod(channels) : s.by_stride;
   auto place = [&](int i, int& cl, int& p) {
-    cl = a.channels_last ? i % channels : i / s.stride, p = a.channels_last ? i / channels : i % s.stride;
+    if (a.channels_last)
+      by_minor.divmod(i, p, cl);
+    else
+      by_minor.divmod(i, cl, p);
   };
   for (int i0 = thread; i0 < count; i0 += kStageBatch * threads) {
     float raw[kStageBatch];

@@ -7,6 +7,7 @@
 #include "engine/core/env_switch.h"
 #include "engine/core/fft.h"
 #include "engine/core/gemm.h"
+#include "kernels/fast_divmod.h"
 #include "kernels/random.h"
 #include "kernels/reduce.h"
 #include "tests/test_support.h"
@@ -27,6 +28,45 @@ std::vector<float> poisson_samples(const Context& ctx, int64_t n, double base, d
   float* p = out.data();
   for_each(ctx, n, [=] STREHL_HD(int64_t i) { p[i] = float(poisson_sample({5u, 2u}, i, base + (i % 50) * step)); });
   return out.download();
+}
+
+// Quotients and remainders of n[i] by d[i] through FastDivmod on the context's driver.
+std::vector<int> fast_divmods(const Context& ctx, const std::vector<int>& n, const std::vector<int>& d) {
+  auto nb = Buffer<int>::from_host(ctx, {int64_t(n.size())}, n), db = Buffer<int>::from_host(ctx, {int64_t(d.size())}, d);
+  Buffer<int> out(ctx, {2 * int64_t(n.size())});
+  const int *np = nb.data(), *dp = db.data();
+  int* op = out.data();
+  for_each(ctx, int64_t(n.size()), [=] STREHL_HD(int64_t i) { FastDivmod(dp[i]).divmod(np[i], op[2 * i], op[2 * i + 1]); });
+  return out.download();
+}
+
+// Divisors 1-2048, powers of two and their neighbours up to 2^31 - 1, and primes; for each, the numerators
+// where a rounding error would show first (0, multiples of d and their neighbours, 2^31 - 1) and random ones.
+void divmod_cases(std::vector<int>& n, std::vector<int>& d) {
+  std::vector<int> divisors;
+  for (int v = 1; v <= 2048; ++v) divisors.push_back(v);
+  for (int k = 11; k <= 31; ++k)
+    for (int64_t v : {(int64_t(1) << k) - 1, int64_t(1) << k, (int64_t(1) << k) + 1})
+      if (v < (int64_t(1) << 31)) divisors.push_back(int(v));
+  for (int v : {4099, 65521, 1000003, 2147483629}) divisors.push_back(v);
+  uint64_t state = 12345;
+  auto next = [&] { return int((state = state * 6364136223846793005ull + 1442695040888963407ull) >> 33); };
+  const int64_t top = (int64_t(1) << 31) - 1;
+  for (int v : divisors) {
+    const int64_t m = top / v * v;
+    for (int64_t x : {int64_t(0), int64_t(1), int64_t(v) - 1, int64_t(v), int64_t(v) + 1, m - 1, m, top})
+      if (x >= 0 && x <= top) n.push_back(int(x)), d.push_back(v);
+    for (int r = 0; r < 24; ++r) n.push_back(next()), d.push_back(v);
+  }
+}
+
+void expect_exact_divmods(const std::vector<int>& got, const std::vector<int>& n, const std::vector<int>& d) {
+  int64_t wrong = 0;
+  for (size_t i = 0; i < n.size(); ++i)
+    if (got[2 * i] != n[i] / d[i] || got[2 * i + 1] != n[i] % d[i]) {
+      if (++wrong <= 5) ADD_FAILURE() << n[i] << " / " << d[i] << ": " << got[2 * i] << " r " << got[2 * i + 1];
+    }
+  EXPECT_EQ(wrong, 0) << "of " << n.size() << " divisions";
 }
 
 TEST(Core, BufferRoundTripAndMove) {
@@ -112,6 +152,12 @@ TEST(Core, FftOfDeltaIsFlatAndRoundTrips) {
   EXPECT_NEAR(back[n * n + 5].re / (n * n), 2.0, 1e-5);
 }
 
+TEST(Core, FastDivmodEqualsIntegerDivision) {
+  std::vector<int> n, d;
+  divmod_cases(n, d);
+  expect_exact_divmods(fast_divmods(*testing::cpu_context(), n, d), n, d);
+}
+
 TEST(Core, GemmMatchesNaiveProduct) {
   auto ctx = testing::cpu_context();
   const int m = 5, n = 3, k = 4;
@@ -182,6 +228,13 @@ TEST(CoreParity, NormalAndPoissonStreams) {
   int64_t differ = 0;
   for (int64_t i = 0; i < n; ++i) differ += pc[i] != pg[i];
   EXPECT_LE(differ, n / 10000) << "Poisson draws differing between CPU and GPU";
+}
+
+TEST(CoreParity, FastDivmodOnTheGpuEqualsIntegerDivision) {
+  STREHL_GPU_OR_SKIP(gpu);
+  std::vector<int> n, d;
+  divmod_cases(n, d);
+  expect_exact_divmods(fast_divmods(*gpu, n, d), n, d);
 }
 
 TEST(CoreParity, FftReductionGemm) {
