@@ -11,7 +11,7 @@
 namespace strehl {
 
 struct FastDivmod {
-  int divisor = 1;
+  int divisor = 1;  // 1 <= divisor < 2^31 (the shapes' sizes and strides, a chunk's channels)
   uint32_t multiplier = 0;  // 0 for divisor 1 (the quotient is n)
   uint32_t shift = 0;
 
@@ -32,7 +32,6 @@ struct FastDivmod {
     return int(uint32_t((uint64_t(uint32_t(n)) * multiplier) >> 32) >> shift);
 #endif
   }
-  STREHL_HD int mod(int n) const { return n - div(n) * divisor; }
   STREHL_HD void divmod(int n, int& quotient, int& remainder) const {
     quotient = div(n);
     remainder = n - quotient * divisor;
