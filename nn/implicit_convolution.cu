@@ -187,6 +187,7 @@ struct TensorShape {
   int size, out_size, band_rows, band_pixels, window, in_pixels, stride;
   int slots;  // taps a step reads per channel: 16, or the 4 centre ones (then 4 channels a step)
   bool exact;
+  STREHL_HD int step_shift() const { return slots == 16 ? 0 : 2; }  // log2 of the channels a step takes
   FastDivmod by_size, by_out_size, by_stride;  // the index arithmetic's divisions (kernels/fast_divmod.h)
   STREHL_HD int window_base(int band) const {
     if (exact) return 0;
@@ -219,8 +220,8 @@ struct TensorShape {
   // Where in a step's staged channels B's value q of `lane` for pixel tile j is: row k of a step is
   // channel k / slots, its tap k % slots (the centre taps in slot order when slots is 4).
   STREHL_HD int b_offset(int band, int j, int lane, int q) const {
-    const int k = b_row(lane, q), tap = slots == 16 ? k : slot_tap(k % 4);
-    return (k / slots) * stride + tap_offset(band, 8 * j + lane / 4, tap / 4, tap % 4);
+    const int k = b_row(lane, q), tap = slots == 16 ? k : slot_tap(k % 4), channel = slots == 16 ? 0 : k >> 2;
+    return channel * stride + tap_offset(band, 8 * j + lane / 4, tap / 4, tap % 4);
   }
 };
 
@@ -350,12 +351,14 @@ STREHL_HD void stage_values(const Args& a, const S& s, int band, int c0, int cha
   };
   for (int i0 = thread; i0 < count; i0 += kStageBatch * threads) {
     float raw[kStageBatch];
+    int channel[kStageBatch], at[kStageBatch];  // value b's channel (chunk-relative) and staged index
     unsigned real = 0;  // bit b: value b is an input value (else 0)
 #pragma unroll
     for (int b = 0; b < kStageBatch; ++b) {
       const int i = i0 + b * threads;
       int cl, p, iy, ix;
       place(i, cl, p);
+      channel[b] = cl, at[b] = cl * s.stride + p;
       raw[b] = 0.f;
       if (i < count && c0 + cl < a.in_channels && s.source(p, band, iy, ix)) {
         raw[b] = raw_input(a, c0 + cl, int64_t(iy) * s.size + ix, plane);
@@ -363,12 +366,8 @@ STREHL_HD void stage_values(const Args& a, const S& s, int band, int c0, int cha
       }
     }
 #pragma unroll
-    for (int b = 0; b < kStageBatch; ++b) {
-      const int i = i0 + b * threads;
-      int cl, p;
-      place(i, cl, p);
-      if (i < count) staged[cl * s.stride + p] = real >> b & 1u ? transformed_input(a, c0 + cl, raw[b]) : 0.f;
-    }
+    for (int b = 0; b < kStageBatch; ++b)
+      if (i0 + b * threads < count) staged[at[b]] = real >> b & 1u ? transformed_input(a, c0 + channel[b], raw[b]) : 0.f;
   }
 }
 
@@ -490,6 +489,16 @@ struct TensorBlock {
   int c0, channels, band, first_pixel;
 };
 
+// A warp's tile in its block and its split of the channels, for tile_warps tiles a block (a power of
+// two up to kWarps, so that its divisions are shifts).
+struct WarpRole {
+  int tile_in_block, split, splits, split_shift;  // splits = 1 << split_shift
+};
+__device__ inline WarpRole warp_role(int warp, int tile_warps) {
+  const int tile_shift = __ffs(tile_warps) - 1, split_shift = __ffs(kWarps) - 1 - tile_shift;
+  return {warp & (tile_warps - 1), warp >> tile_shift, 1 << split_shift, split_shift};
+}
+
 // The tensor-core kernels' common start: the dependent-launch prologue, the block's chunk and band,
 // and the chunk staged by every thread (stage_values), then a barrier.
 template <class S>
@@ -509,8 +518,9 @@ __device__ TensorBlock start_tensor_block(const Args& a, const S& s, float* stag
 template <int NT>
 __device__ void finish_tensor_tiles(const Args& a, float (&acc)[NT][4], float* parts, int tile_warps, int band_pixels,
                                     int first_pixel, int image_pixels, bool& finishing) {
-  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
-  const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
+  const int lane = threadIdx.x % 32;
+  const WarpRole role = warp_role(threadIdx.x / 32, tile_warps);  // (no structured binding: the lambda takes it)
+  const int tile_in_block = role.tile_in_block, split = role.split, splits = role.splits;
   const int tile = blockIdx.x * tile_warps + tile_in_block;
   if (splits > 1) {
     auto part = [&](int sp, int j, int e) -> float& {
@@ -554,18 +564,18 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
   __shared__ bool finishing;
   const auto [c0, channels, band, first_pixel] = start_tensor_block(a, s, staged);
 
-  const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
-  const int tile_in_block = warp % tile_warps, split = warp / tile_warps, splits = kWarps / tile_warps;
+  const int lane = threadIdx.x % 32;
+  const auto [tile_in_block, split, splits, split_shift] = warp_role(threadIdx.x / 32, tile_warps);
   const int tile = blockIdx.x * tile_warps + tile_in_block;
-  const int step_channels = 16 / s.slots;
+  const int step_shift = s.step_shift();
   int offset[NT][4];  // where this lane's B values are in a step's staged channels
 #pragma unroll
   for (int j = 0; j < NT; ++j)
 #pragma unroll
     for (int q = 0; q < 4; ++q) offset[j][q] = s.b_offset(band, j, lane, q);
-  const int split_steps = channels / step_channels / splits, first_step = split * split_steps;
-  const uint4* wp = w + (int64_t(tile) * steps + c0 / step_channels + first_step) * 32 + lane;
-  const float* x = staged + first_step * step_channels * s.stride;
+  const int split_steps = channels >> step_shift >> split_shift, first_step = split * split_steps;
+  const uint4* wp = w + (int64_t(tile) * steps + (c0 >> step_shift) + first_step) * 32 + lane;
+  const float* x = staged + (first_step << step_shift) * s.stride;
   float acc[NT][4];
 #pragma unroll
   for (int j = 0; j < NT; ++j) acc[j][0] = acc[j][1] = acc[j][2] = acc[j][3] = 0.f;
@@ -584,7 +594,7 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
 #pragma unroll
     for (int u = 0; u < U; ++u) {
       if (i0 + u >= split_steps) break;
-      const float* xs = x + (i0 + u) * step_channels * s.stride;
+      const float* xs = x + ((i0 + u) << step_shift) * s.stride;
 #pragma unroll
       for (int j = 0; j < NT; ++j)
         mma_bf16(acc[j], now[u], bf16_pair(xs[offset[j][0]], xs[offset[j][1]]), bf16_pair(xs[offset[j][2]], xs[offset[j][3]]));
@@ -638,11 +648,12 @@ __global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTen
   const auto [c0, channels, band, first_pixel] = start_tensor_block(a, s, staged);
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32, g = lane / 4, t = lane % 4;
-  const int split = warp / tile_warps, splits = kWarps / tile_warps, tile = blockIdx.x * tile_warps + warp % tile_warps;
+  const auto [tile_in_block, split, splits, split_shift] = warp_role(warp, tile_warps);
+  const int tile = blockIdx.x * tile_warps + tile_in_block;
   int pixel[NT];
 #pragma unroll
   for (int j = 0; j < NT; ++j) pixel[j] = s.pixel_offset(8 * j + g);
-  const int steps = channels * 9 / 8, first = split * steps / splits, last = (split + 1) * steps / splits;
+  const int steps = channels * 9 / 8, first = split * steps >> split_shift, last = (split + 1) * steps >> split_shift;
   const int64_t K = int64_t(a.in_channels) * 9;  // a row's weights
   const int r0 = tile * 16 + g, r1 = r0 + 8;
   const float* w0 = w + (r0 < a.out_channels ? r0 : 0) * K;
@@ -946,10 +957,13 @@ ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
                    : layer.kind == ImplicitKind::up ? std::max(2, 32 / out / 2 * 2)
                                                       : std::max(1, 32 / out);
   plan.bands = (out + plan.band_rows - 1) / plan.band_rows;
-  plan.padded_in = (layer.in_channels + 31) / 32 * 32;
+  const int slots = centre_only_layer(layer.kind, layer.size) ? 4 : 16, tiles = (layer.out_channels + 15) / 16;
+  // A step takes 1 channel (16 taps), 4 (their centre taps) or 8/9 of one (3x3), and a 4x4 layer's chunk
+  // of steps splits evenly over up to 8 warps: 16 channels suffice, 32 for the centre taps.
+  const int channel_multiple = slots == 4 ? 32 : 16;
+  plan.padded_in = (layer.in_channels + channel_multiple - 1) / channel_multiple * channel_multiple;
   const int stride = same ? ((plan.band_rows + 2) * (layer.size + 2)) | 1  // SameTensorShape
                           : tensor_stride(window_rows(layer.kind, layer.size, plan.band_rows) * layer.size);
-  const int slots = centre_only_layer(layer.kind, layer.size) ? 4 : 16, tiles = (layer.out_channels + 15) / 16;
   auto chunk_steps = [&](int c) { return same ? c * 9 / 8 : c * slots / 16; };
   for (int tile_warps = 1; tile_warps <= kWarps; tile_warps *= 2) {
     plan.rows_per_block = 16 * tile_warps;

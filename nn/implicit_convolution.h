@@ -74,8 +74,8 @@ struct ImplicitInput {
 struct ImplicitPlan {
   int rows_per_warp = 1, rows_per_block = 8, row_groups = 1;
   int band_rows = 1, bands = 1;  // output rows a block computes (all of them up to 64 pixels)
-  int padded_in = 32;        // in_channels rounded up to 32 (zero weights beyond)
-  int chunk_channels = 32;   // input channels a block sums over (a multiple of 32)
+  int padded_in = 32;        // in_channels rounded up to 32; on tensor cores to 16, or 32 for centre taps (zero weights beyond)
+  int chunk_channels = 32;   // input channels a block sums over (a multiple of 32; of 8 on tensor cores)
   int chunks = 1;
   bool tensor_cores = false;  // mma tiles: rows_per_warp 16, and warp_splits warps share a tile's channels
   int warp_splits = 1;

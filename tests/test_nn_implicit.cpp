@@ -218,6 +218,8 @@ TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
   EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 1, true).chunks, 1);
   EXPECT_GT(ImplicitPlan::of({ImplicitKind::down, 40, 100, 8}, 132, true).chunks, 1);
   EXPECT_FALSE(ImplicitPlan::of({ImplicitKind::up, 128, 1, 32}, 132, true).tensor_cores) << "one output channel";
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 4, 64, 64}, 132, true).padded_in, 16) << "not 32: a step is 1 channel";
+  EXPECT_EQ(ImplicitPlan::of({ImplicitKind::down, 4, 64, 64}, 132, true).chunks, 1);
   // The paper's levels and the policy's trunk: the card filled, each warp with at least 2 steps.
   const std::vector<ImplicitLayer> paper = {
       {ImplicitKind::down, 4, 64, 64},      {ImplicitKind::down, 64, 128, 32},   {ImplicitKind::down, 128, 256, 16},
@@ -231,7 +233,9 @@ TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
     const bool centre_only = (l.kind == ImplicitKind::down && l.size == 2) || (l.kind == ImplicitKind::up && l.size == 1);
     const double steps = l.kind == ImplicitKind::same ? plan.chunk_channels * 9 / 8.0
                                                       : plan.chunk_channels * (centre_only ? 4 : 16) / 16.0;
-    EXPECT_GE(blocks, 132) << l.describe();
+    // (the card filled, except by down.0: its 4 channels, padded to 16, make one chunk that halving would
+    // leave a warp 1 step of; its 128 blocks are one an SM)
+    EXPECT_GE(blocks, l.in_channels < 16 ? 128 : 132) << l.describe();
     EXPECT_GE(steps / plan.warp_splits, 2) << l.describe();
   }
   bool tensor_cores = true;
