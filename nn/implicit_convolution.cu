@@ -30,6 +30,7 @@ constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks
 constexpr int kSharedBytes = 46 * 1024;   // the staged chunk: under 48 KB with the static bytes, no opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
 constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernels' chunking aim: at least this many blocks an SM
+                                          // (1 with STREHL_MMA_ONE_BLOCK)
 
 // Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
 // input's convolution and a 1 x 1 input's transposed convolution reach), then the other twelve.
@@ -948,6 +949,7 @@ bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
 // nothing fits.
 namespace {
 ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
+  static const int blocks_per_sm = env_switch(kTensorOneBlockAnSm) ? 1 : kTensorBlocksPerSm;
   ImplicitPlan plan;
   plan.tensor_cores = true;
   plan.rows_per_warp = 16;
@@ -979,7 +981,7 @@ ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
     };
     int chunk = plan.padded_in;
     while ((!fits(chunk) && halvable(chunk, 1)) ||
-           (int64_t(plan.row_groups) * plan.bands * (plan.padded_in / chunk) < int64_t(kTensorBlocksPerSm) * sm_count &&
+           (int64_t(plan.row_groups) * plan.bands * (plan.padded_in / chunk) < int64_t(blocks_per_sm) * sm_count &&
             halvable(chunk, 2)))
       chunk /= 2;
     if (!fits(chunk)) continue;

@@ -62,6 +62,11 @@ inline constexpr EnvSwitch kTunedGemm{"STREHL_TUNED_GEMM", false};
 // mended one took 412 us on an H200 against gemm bf16's 249 (thirty-eighth session).
 inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
 
+// the tensor-core plans (STREHL_IMPLICIT_MMA) aim at one block an SM instead of two: about half the chunks,
+// so fewer cross-block sums and twice the steps a warp, where the forty-first session's ncu found the levels
+// waiting on each block's fixed chain of latencies (2 steps a warp). Not yet timed: off.
+inline constexpr EnvSwitch kTensorOneBlockAnSm{"STREHL_MMA_ONE_BLOCK", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -74,7 +79,7 @@ inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
-                             kImplicitTensorCores})
+                             kImplicitTensorCores, kTensorOneBlockAnSm})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
