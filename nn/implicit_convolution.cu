@@ -29,8 +29,8 @@ constexpr int kWarps = 8, kThreads = 32 * kWarps;
 constexpr int kBlocksPerSm = 4;           // the chunking aims at no more blocks than this, per SM
 constexpr int kSharedBytes = 46 * 1024;   // the staged chunk: under 48 KB with the static bytes, no opt-in
 constexpr int kCpuSmCount = 132;          // plans on the CPU: an H100's
-constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernels' chunking aim: at least this many blocks an SM
-                                          // (1 with STREHL_MMA_ONE_BLOCK)
+constexpr int kTensorBlocksPerSm = 2;     // the tensor-core kernels' chunking aim with STREHL_MMA_ONE_BLOCK=0:
+                                          // at least this many blocks an SM (1 by default)
 
 // Tap slot s -> tap ky * 4 + kx of a 4x4 kernel: the four centre taps first (the only ones a 2 x 2
 // input's convolution and a 1 x 1 input's transposed convolution reach), then the other twelve.
@@ -945,7 +945,7 @@ bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
 // The tensor-core kernels' split: bands of at most 32 pixels (4 pixel tiles a warp; 2 rows for a
 // transposed layer's output wider than 16), the fewest 16-row tiles a block whose split sums fit in
 // shared memory (one, with 8 warps splitting the channels), and the chunk halved while the card has
-// fewer than kTensorBlocksPerSm blocks an SM and each warp keeps 2 steps. {} (no tensor cores) when
+// fewer than one block an SM (kTensorBlocksPerSm with STREHL_MMA_ONE_BLOCK=0) and each warp keeps 2 steps. {} (no tensor cores) when
 // nothing fits.
 namespace {
 ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {

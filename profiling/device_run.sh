@@ -484,7 +484,7 @@ PY
     mma-check)  # the implicit convolution on tensor cores (STREHL_IMPLICIT_MMA, nn/implicit_convolution.h; about 3 min):
                 # its GPU cases (and the U-Net, closed-loop, policy and SAC ones with the switch on), then the critical path
                 # of the gemm bf16 U-Net (the default), the implicit bf16 U-Net on lanes and on tensor cores, twice,
-                # interleaved, with the tensor-core plans for one block an SM too (STREHL_MMA_ONE_BLOCK=1, its GPU cases first),
+                # interleaved, with the plans for two blocks an SM too (STREHL_MMA_ONE_BLOCK=0, its GPU cases first),
                 # and on tensor cores with the implicit policy (STREHL_IMPLICIT_CONV=1: its 3x3 layers in 3xTF32);
                 # STREHL_BIN names another build folder (.devbuild)
       b=${STREHL_BIN:-.devbuild}
@@ -493,14 +493,14 @@ PY
         2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
       STREHL_IMPLICIT_MMA=1 STREHL_IMPLICIT_CONV=1 $b/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnImplicitGpu.Policy*:SacTrainingGpu.*:*SacParity*' 2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
-      echo "STREHL_MMA_ONE_BLOCK=1" >> "$OUT/gpu_tests_mma.log"
-      STREHL_IMPLICIT_MMA=1 STREHL_MMA_ONE_BLOCK=1 $b/strehl_tests --gtest_brief=1 \
+      echo "STREHL_MMA_ONE_BLOCK=0" >> "$OUT/gpu_tests_mma.log"
+      STREHL_IMPLICIT_MMA=1 STREHL_MMA_ONE_BLOCK=0 $b/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnImplicitGpu.*:UNetLoopParity.Implicit*' 2>&1 | tee -a "$OUT/gpu_tests_mma.log" | tail -4
       export STREHL_CACHE="$PWD/.devstate/cache"
       for r in 1 2; do
         time_critical_path "" --set control.unet_math=bf16
         for t in 0 1; do time_critical_path "STREHL_IMPLICIT_MMA=$t" --set control.unet_conv=implicit --set control.unet_math=bf16; done
-        time_critical_path "STREHL_IMPLICIT_MMA=1 STREHL_MMA_ONE_BLOCK=1" --set control.unet_conv=implicit --set control.unet_math=bf16
+        time_critical_path "STREHL_IMPLICIT_MMA=1 STREHL_MMA_ONE_BLOCK=0" --set control.unet_conv=implicit --set control.unet_math=bf16
       done
       time_critical_path "STREHL_IMPLICIT_MMA=1 STREHL_IMPLICIT_CONV=1" --set control.unet_conv=implicit --set control.unet_math=bf16
       STREHL_IMPLICIT_MMA=1 $b/strehl bench critical-path --set control.unet_conv=implicit --set control.unet_math=bf16 \

@@ -21,7 +21,7 @@ if [ $# -gt 0 ] && [ "$1" != "--" ]; then range=$1; shift; fi
 OUT=runs/ncu
 if [ $# -gt 0 ] && [ "$1" != "--" ]; then OUT=$1; shift; fi
 [ "${1:-}" = "--" ] && shift
-BIN=${STREHL_BINARY:-$(ls -t build/strehl .devbuild/strehl build-*/strehl 2>/dev/null | head -1)}
+BIN=${STREHL_BINARY:-$(ls -t build/strehl .devbuild/strehl build-*/strehl 2>/dev/null | head -1 || true)}  # ls fails on a missing one
 [ -x "$BIN" ] || { echo "ncu.sh: no strehl binary (set STREHL_BINARY)" >&2; exit 2; }
 command -v ncu >/dev/null || { echo "ncu.sh: Nsight Compute (ncu) not on the PATH" >&2; exit 2; }
 mkdir -p "$OUT"
