@@ -65,7 +65,7 @@ inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
 // the tensor-core plans (STREHL_IMPLICIT_MMA) aim at one block an SM instead of two: about half the chunks,
 // so fewer cross-block sums and twice the steps a warp, where the forty-first session's ncu found the levels
 // waiting on each block's fixed chain of latencies (2 steps a warp). On: on an H200 it took the tensor-core
-// path from 402 to 353 us, every level as fast or faster under ncu (forty-second session); =0 plans for two.
+// path from 402 to 353 us, the levels it replans 5-17 us faster under ncu (forty-second session); =0 plans for two.
 inline constexpr EnvSwitch kTensorOneBlockAnSm{"STREHL_MMA_ONE_BLOCK", true};
 
 inline bool env_switch(const EnvSwitch& s) {
