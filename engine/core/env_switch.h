@@ -31,11 +31,14 @@ inline constexpr EnvSwitch kSacUpdateGraph{"STREHL_SAC_GRAPH", true};
 inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", true};
 
 // our kernels as programmatic dependent launches (kernels/dependent_launch.h): each may be scheduled
-// while the one before it drains. Not yet timed: off.
+// while the one before it drains. Off: on an H100 it saved 3-5 us on the gemm paths and cost 9-11 us on the
+// implicit ones (twenty-ninth session; profiling/results/critical_path_h100.md).
 inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
 
 // batch-1 3x3 convolutions (the SAC policy acting: trunk and heads) by the implicit kernel, bias and
-// ReLU in its epilogue (nn/implicit_convolution.h), instead of im2col + GEMM. Not yet timed: off.
+// ReLU in its epilogue (nn/implicit_convolution.h), instead of im2col + GEMM. Off: with the implicit U-Net it
+// took the fp32 path from 349-350 to 334-339 us on an H100 (twenty-ninth session), but the gemm U-Net with the
+// gemm policy is faster still (profiling/README.md).
 inline constexpr EnvSwitch kImplicitConvolution{"STREHL_IMPLICIT_CONV", false};
 
 // strict-fp32 NCHW 3x3 layers from at most 16 channels at a training batch (the SAC networks' first
