@@ -945,8 +945,8 @@ bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
 // The tensor-core kernels' split: bands of at most 32 pixels (4 pixel tiles a warp; 2 rows for a
 // transposed layer's output wider than 16), the fewest 16-row tiles a block whose split sums fit in
 // shared memory (one, with 8 warps splitting the channels), and the chunk halved while the card has
-// fewer than one block an SM (kTensorBlocksPerSm with STREHL_MMA_ONE_BLOCK=0) and each warp keeps 2 steps. {} (no tensor cores) when
-// nothing fits.
+// fewer than one block an SM (kTensorBlocksPerSm with STREHL_MMA_ONE_BLOCK=0) and each warp keeps 2
+// steps. {} (no tensor cores) when nothing fits.
 namespace {
 ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
   static const int blocks_per_sm = env_switch(kTensorOneBlockAnSm) ? 1 : kTensorBlocksPerSm;
