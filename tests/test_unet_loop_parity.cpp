@@ -79,5 +79,28 @@ TEST(UNetLoopParity, ImplicitUNetGraphReplayEqualsDirectLaunches) {
   EXPECT_NEAR(graph[0], oracle[0], 0.02 * oracle[0]);
 }
 
+// control.unet_conv: streamed (the deep levels' products by our weight-streaming kernel; faster than gemm
+// in fp32 at batch 1 on an H100: profiling/results/critical_path_h100.md), one env and two: graph replays
+// equal direct launches, which follow the gemm formulation and the CPU.
+TEST(UNetLoopParity, StreamedUNetGraphReplayEqualsDirectLaunches) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  SystemConfig c = testing::small_config();
+  Calibration cal = testing::calibrate(*cpu, c);
+  TrainedUNet gemm = narrow_random_unet(), streamed = gemm;
+  c.control.unet_conv = "streamed";
+  set_loop_inference(streamed.net, c.control);
+  ASSERT_TRUE(streamed.net.streamed);
+  for (int envs : {1, 2}) {
+    const auto graph = unet_loop(*gpu, c, cal, streamed, 30, true, envs);
+    EXPECT_EQ(graph, unet_loop(*gpu, c, cal, streamed, 30, false, envs)) << envs << " envs";
+    const auto reference = unet_loop(*gpu, c, cal, gemm, 30, false, envs), oracle = unet_loop(*cpu, c, cal, streamed, 30, false, envs);
+    for (int e = 0; e < envs; ++e) {
+      EXPECT_NEAR(graph[e], reference[e], 1e-4 * reference[e]) << envs << " envs, env " << e;
+      EXPECT_NEAR(graph[e], oracle[e], 0.02 * oracle[e]) << envs << " envs, env " << e;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace strehl
