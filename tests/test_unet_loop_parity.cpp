@@ -45,6 +45,22 @@ std::vector<float> unet_loop(const Context& ctx, const SystemConfig& c, const Ca
   return out;
 }
 
+// The small system with control.unet_conv set to `conv`, and the narrow U-Net twice: as UNetConfig's
+// defaults run it (cuDNN's convolutions) and as `conv` runs it.
+struct FormulationCase {
+  SystemConfig config;
+  Calibration cal;
+  TrainedUNet cudnn, other;
+};
+FormulationCase formulation_case(const Context& cpu, const std::string& conv) {
+  FormulationCase f{testing::small_config(), {}, narrow_random_unet(), {}};
+  f.cal = testing::calibrate(cpu, f.config);
+  f.other = f.cudnn;
+  f.config.control.unet_conv = conv;
+  set_loop_inference(f.other.net, f.config.control);
+  return f;
+}
+
 TEST(UNetLoopParity, GraphReplayEqualsDirectLaunchesAndFollowsCpu) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
@@ -61,40 +77,38 @@ TEST(UNetLoopParity, GraphReplayEqualsDirectLaunchesAndFollowsCpu) {
 }
 
 // One env (batch 1) with control.unet_conv: implicit, every U-Net level one kernel of ours: graph
-// replays (the kernels' arrival counters reset in each) equal direct launches, which follow the gemm
-// formulation and the CPU.
+// replays (the kernels' arrival counters reset in each) equal direct launches, which follow cuDNN's
+// convolutions and the CPU.
 TEST(UNetLoopParity, ImplicitUNetGraphReplayEqualsDirectLaunches) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
-  SystemConfig c = testing::small_config();
-  Calibration cal = testing::calibrate(*cpu, c);
-  TrainedUNet gemm = narrow_random_unet(), implicit = gemm;
-  c.control.unet_conv = "implicit";
-  set_loop_inference(implicit.net, c.control);
+  const FormulationCase f = formulation_case(*cpu, "implicit");
+  const SystemConfig& c = f.config;
+  const Calibration& cal = f.cal;
+  const TrainedUNet &cudnn = f.cudnn, &implicit = f.other;
   ASSERT_TRUE(implicit.net.implicit);
   const auto graph = unet_loop(*gpu, c, cal, implicit, 30, true, 1), direct = unet_loop(*gpu, c, cal, implicit, 30, false, 1);
   EXPECT_EQ(graph, direct);
-  const auto reference = unet_loop(*gpu, c, cal, gemm, 30, false, 1), oracle = unet_loop(*cpu, c, cal, implicit, 30, false, 1);
+  const auto reference = unet_loop(*gpu, c, cal, cudnn, 30, false, 1), oracle = unet_loop(*cpu, c, cal, implicit, 30, false, 1);
   EXPECT_NEAR(graph[0], reference[0], 1e-4 * reference[0]);
   EXPECT_NEAR(graph[0], oracle[0], 0.02 * oracle[0]);
 }
 
 // control.unet_conv: streamed (the deep levels' products by our weight-streaming kernel; faster than gemm
 // in fp32 at batch 1 on an H100: profiling/results/critical_path_h100.md), one env and two: graph replays
-// equal direct launches, which follow the gemm formulation and the CPU.
+// equal direct launches, which follow cuDNN's convolutions and the CPU.
 TEST(UNetLoopParity, StreamedUNetGraphReplayEqualsDirectLaunches) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
-  SystemConfig c = testing::small_config();
-  Calibration cal = testing::calibrate(*cpu, c);
-  TrainedUNet gemm = narrow_random_unet(), streamed = gemm;
-  c.control.unet_conv = "streamed";
-  set_loop_inference(streamed.net, c.control);
+  const FormulationCase f = formulation_case(*cpu, "streamed");
+  const SystemConfig& c = f.config;
+  const Calibration& cal = f.cal;
+  const TrainedUNet &cudnn = f.cudnn, &streamed = f.other;
   ASSERT_TRUE(streamed.net.streamed);
   for (int envs : {1, 2}) {
     const auto graph = unet_loop(*gpu, c, cal, streamed, 30, true, envs);
     EXPECT_EQ(graph, unet_loop(*gpu, c, cal, streamed, 30, false, envs)) << envs << " envs";
-    const auto reference = unet_loop(*gpu, c, cal, gemm, 30, false, envs), oracle = unet_loop(*cpu, c, cal, streamed, 30, false, envs);
+    const auto reference = unet_loop(*gpu, c, cal, cudnn, 30, false, envs), oracle = unet_loop(*cpu, c, cal, streamed, 30, false, envs);
     for (int e = 0; e < envs; ++e) {
       EXPECT_NEAR(graph[e], reference[e], 1e-4 * reference[e]) << envs << " envs, env " << e;
       EXPECT_NEAR(graph[e], oracle[e], 0.02 * oracle[e]) << envs << " envs, env " << e;
