@@ -51,6 +51,10 @@ struct FormulationCase {
   SystemConfig config;
   Calibration cal;
   TrainedUNet cudnn, other;
+  // 30 frames of the loop with `other` (`cudnn` when asked), as unet_loop() returns them
+  std::vector<float> run(const Context& ctx, bool graphs, int envs, bool with_cudnn = false) const {
+    return unet_loop(ctx, config, cal, with_cudnn ? cudnn : other, 30, graphs, envs);
+  }
 };
 FormulationCase formulation_case(const Context& cpu, const std::string& conv) {
   FormulationCase f{testing::small_config(), {}, narrow_random_unet(), {}};
@@ -83,13 +87,10 @@ TEST(UNetLoopParity, ImplicitUNetGraphReplayEqualsDirectLaunches) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
   const FormulationCase f = formulation_case(*cpu, "implicit");
-  const SystemConfig& c = f.config;
-  const Calibration& cal = f.cal;
-  const TrainedUNet &cudnn = f.cudnn, &implicit = f.other;
-  ASSERT_TRUE(implicit.net.implicit);
-  const auto graph = unet_loop(*gpu, c, cal, implicit, 30, true, 1), direct = unet_loop(*gpu, c, cal, implicit, 30, false, 1);
+  ASSERT_TRUE(f.other.net.implicit);
+  const auto graph = f.run(*gpu, true, 1), direct = f.run(*gpu, false, 1);
   EXPECT_EQ(graph, direct);
-  const auto reference = unet_loop(*gpu, c, cal, cudnn, 30, false, 1), oracle = unet_loop(*cpu, c, cal, implicit, 30, false, 1);
+  const auto reference = f.run(*gpu, false, 1, true), oracle = f.run(*cpu, false, 1);
   EXPECT_NEAR(graph[0], reference[0], 1e-4 * reference[0]);
   EXPECT_NEAR(graph[0], oracle[0], 0.02 * oracle[0]);
 }
@@ -101,14 +102,11 @@ TEST(UNetLoopParity, StreamedUNetGraphReplayEqualsDirectLaunches) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();
   const FormulationCase f = formulation_case(*cpu, "streamed");
-  const SystemConfig& c = f.config;
-  const Calibration& cal = f.cal;
-  const TrainedUNet &cudnn = f.cudnn, &streamed = f.other;
-  ASSERT_TRUE(streamed.net.streamed);
+  ASSERT_TRUE(f.other.net.streamed);
   for (int envs : {1, 2}) {
-    const auto graph = unet_loop(*gpu, c, cal, streamed, 30, true, envs);
-    EXPECT_EQ(graph, unet_loop(*gpu, c, cal, streamed, 30, false, envs)) << envs << " envs";
-    const auto reference = unet_loop(*gpu, c, cal, cudnn, 30, false, envs), oracle = unet_loop(*cpu, c, cal, streamed, 30, false, envs);
+    const auto graph = f.run(*gpu, true, envs);
+    EXPECT_EQ(graph, f.run(*gpu, false, envs)) << envs << " envs";
+    const auto reference = f.run(*gpu, false, envs, true), oracle = f.run(*cpu, false, envs);
     for (int e = 0; e < envs; ++e) {
       EXPECT_NEAR(graph[e], reference[e], 1e-4 * reference[e]) << envs << " envs, env " << e;
       EXPECT_NEAR(graph[e], oracle[e], 0.02 * oracle[e]) << envs << " envs, env " << e;
