@@ -947,9 +947,14 @@ bool ImplicitPlan::tensor_cores_take(const ImplicitLayer& layer) {
 // shared memory (one, with 8 warps splitting the channels), and the chunk halved while the card has
 // fewer than one block an SM (kTensorBlocksPerSm with STREHL_MMA_ONE_BLOCK=0) and each warp keeps 2
 // steps. {} (no tensor cores) when nothing fits.
+int ImplicitPlan::tensor_blocks_per_sm() {
+  static const int blocks_per_sm = env_switch(kTensorOneBlockAnSm) ? 1 : kTensorBlocksPerSm;
+  return blocks_per_sm;
+}
+
 namespace {
 ImplicitPlan tensor_plan(const ImplicitLayer& layer, int sm_count) {
-  static const int blocks_per_sm = env_switch(kTensorOneBlockAnSm) ? 1 : kTensorBlocksPerSm;
+  const int blocks_per_sm = ImplicitPlan::tensor_blocks_per_sm();
   ImplicitPlan plan;
   plan.tensor_cores = true;
   plan.rows_per_warp = 16;

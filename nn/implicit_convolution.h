@@ -82,6 +82,8 @@ struct ImplicitPlan {
   static ImplicitPlan of(const ImplicitLayer& layer, int sm_count, bool tensor_cores = false);
   // Whether the tensor-core kernels take the layer: a built size, at least 16 output channels.
   static bool tensor_cores_take(const ImplicitLayer& layer);
+  // The blocks an SM the tensor-core plans aim at: 1, or 2 with STREHL_MMA_ONE_BLOCK=0 (read once a process).
+  static int tensor_blocks_per_sm();
 };
 
 class ImplicitConvolution {

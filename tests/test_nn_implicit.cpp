@@ -239,8 +239,8 @@ TEST(nnImplicit, TensorCoreTwinsEqualTheLayerOnEveryBuiltSize) {
     EXPECT_GE(steps / plan.warp_splits, 2) << l.describe();
     // the U-Net's levels aim at one block an SM by default (two with STREHL_MMA_ONE_BLOCK=0): a chunk halved
     // once more would double the blocks (the 3x3 layer's chunks are halved to fit shared memory instead)
-    const int blocks_per_sm = strehl::env_switch(strehl::kTensorOneBlockAnSm) ? 1 : 2;
-    if (plan.chunks > 1 && l.kind != ImplicitKind::same) EXPECT_LT(blocks, 2 * blocks_per_sm * 132) << l.describe();
+    if (plan.chunks > 1 && l.kind != ImplicitKind::same)
+      EXPECT_LT(blocks, 2 * ImplicitPlan::tensor_blocks_per_sm() * 132) << l.describe();
   }
   bool tensor_cores = true;
   implicit_output(*cpu, cases[0], false, 0, 1, false, true, &tensor_cores);
