@@ -124,7 +124,7 @@ void bench_nn(const BenchNnOptions& o) {
   std::printf("  training step, batch %d: median %.3f ms (%.0f samples/s), mean %.3f, std %.3f, p99 %.3f ms, %d steps\n", B,
               train.median, B * 1e3 / train.median, train.mean, train.std, train.p99, steps);
   std::printf("  batch 1 as in the loop: %s convolutions, %s\n", s.config.control.unet_math.c_str(),
-              s.config.control.unet_conv.c_str());
+              s.config.control.unet_conv_in_effect().c_str());
   std::printf("  inference, batch 1, eval, no graph: median %.1f us, mean %.1f, std %.1f, p99 %.1f us (%d runs after %d)\n",
               infer.median, infer.mean, infer.std, infer.p99, runs, warmup);
   for (const auto& [label, t] : {std::pair<const char*, const Summary&>{"eager", path_eager}, {"CUDA graph", path_graph}})
@@ -138,7 +138,7 @@ void bench_nn(const BenchNnOptions& o) {
     const std::string training = "_" + s.config.unet.math + (s.config.unet.conv == "cudnn" ? "" : "_" + s.config.unet.conv);
     csv.row({"unet_train_step_batch" + std::to_string(B) + training, device_name(ctx.device()), csv_value(train.median),
              csv_value(train.mean), csv_value(train.std), csv_value(train.p99), "ms", csv_value(steps)});
-    const std::string loop = "_" + s.config.control.unet_math + "_" + s.config.control.unet_conv;
+    const std::string loop = "_" + s.config.control.unet_math + "_" + s.config.control.unet_conv_in_effect();
     csv.row({"unet_inference_batch1" + loop, device_name(ctx.device()), csv_value(infer.median), csv_value(infer.mean),
              csv_value(infer.std), csv_value(infer.p99), "us", csv_value(runs)});
     csv.row({"unet_policy_batch1_eager" + loop, device_name(ctx.device()), csv_value(path_eager.median), csv_value(path_eager.mean),

@@ -470,10 +470,10 @@ PY
                  # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
       export STREHL_CACHE="$PWD/.devstate/cache"
       for switches in "" "STREHL_IMPLICIT_CONV=1"; do
-        time_critical_path "$switches" --set control.unet_math=bf16
-        time_critical_path "$switches" --set control.unet_math=fp32
+        time_critical_path "$switches" --set control.unet_conv=gemm --set control.unet_math=bf16
+        time_critical_path "$switches" --set control.unet_conv=gemm --set control.unet_math=fp32
       done
-      time_critical_path "" --set control.unet_conv=streamed
+      time_critical_path "" --set control.unet_conv=streamed  # fp32's default (control.unet_conv: auto)
       time_critical_path "" --set control.unet_conv=streamed --set control.unet_math=bf16  # the deep levels' products streamed
       time_critical_path "" --set control.unet_math=bf16 --set sac.math=tf32  # the policy's GEMMs on TF32 tensor cores
       [ -f /usr/local/cuda/lib64/libcupti.so.13 ] && export STREHL_CUPTI=/usr/local/cuda/lib64/libcupti.so.13

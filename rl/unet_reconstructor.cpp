@@ -12,15 +12,16 @@
 namespace strehl {
 
 void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
-  net.gemm = loop.unet_conv == "gemm" || loop.unet_conv == "streamed" || loop.unet_conv == "implicit";
+  const std::string conv = loop.unet_conv_in_effect();
+  net.gemm = conv == "gemm" || conv == "streamed" || conv == "implicit";
   if (loop.unet_math == "bf16" && !net.gemm)
-    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: gemm, streamed or implicit), not '",
+    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: auto, gemm, streamed or implicit), not '",
          loop.unet_conv, "'");
   net.tf32 = loop.unet_math == "tf32";
   net.bf16 = loop.unet_math == "bf16";
-  net.measured = loop.unet_conv == "measured";
-  net.streamed = loop.unet_conv == "streamed";
-  net.implicit = loop.unet_conv == "implicit";
+  net.measured = conv == "measured";
+  net.streamed = conv == "streamed";
+  net.implicit = conv == "implicit";
   net.fused = loop.unet_fused;
 }
 

@@ -155,6 +155,30 @@ TEST(nnTrainUNet, TrainingNetworkTakesTheMathAndTheConvolutions) {
   EXPECT_NE(bad.output.find("gemm"), std::string::npos) << bad.output;
 }
 
+// control.unet_conv: auto (the default) takes the formulation measured fastest for the loop's math;
+// a named one is kept as it is.
+TEST(nnTrainUNet, LoopInferenceResolvesAutoByTheMath) {
+  ControlConfig loop;
+  ASSERT_EQ(loop.unet_conv, "auto");
+  const auto resolved = [&](const std::string& math) {
+    loop.unet_math = math;
+    nn::UNetConfig net;
+    set_loop_inference(net, loop);
+    return net;
+  };
+  nn::UNetConfig net = resolved("fp32");
+  EXPECT_TRUE(net.gemm && net.streamed && !net.implicit && !net.bf16 && !net.tf32) << "fp32: streamed";
+  net = resolved("bf16");
+  EXPECT_TRUE(net.gemm && !net.streamed && !net.implicit && net.bf16) << "bf16: gemm";
+  net = resolved("tf32");
+  EXPECT_TRUE(net.gemm && !net.streamed && net.tf32) << "tf32: gemm";
+  loop.unet_conv = "gemm";
+  EXPECT_FALSE(resolved("fp32").streamed) << "a named formulation is kept";
+  loop.unet_conv = "heuristic";
+  EXPECT_FALSE(resolved("fp32").gemm);
+  EXPECT_EQ(loop.unet_conv_in_effect(), "heuristic");
+}
+
 }  // namespace
 }  // namespace strehl
 

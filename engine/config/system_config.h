@@ -128,8 +128,15 @@ struct ControlConfig {
   // measured ones (timed once per shape), im2col + cuBLAS GEMM (fp32 or bf16; tf32 is cuDNN's only), or
   // streamed: gemm with the deep layers' products by our weight-streaming kernel (nn/streamed_gemm.h).
   // implicit: gemm with each level at batch 1 in one kernel (nn/implicit_convolution.h; the
-  // GPU's formulation: the CPU runs its sums serially, slowly). gemm is the default: 2.5x faster than cuDNN's heuristics at batch 1 (H100, profiling/results/critical_path_h100.md).
-  std::string unet_conv = "gemm";
+  // GPU's formulation: the CPU runs its sums serially, slowly). auto (the default): the fastest
+  // measured for unet_math at batch 1 (unet_conv_in_effect(); profiling/results/critical_path_h100.md).
+  std::string unet_conv = "auto";
+  // unet_conv with auto resolved: streamed in fp32 (291 against gemm's 351 us on an H200, 306 against
+  // 361 on an H100), gemm in bf16 (249 against streamed's 258 us, H200) and tf32 (streamed's kernel is fp32).
+  std::string unet_conv_in_effect() const {
+    if (unet_conv != "auto") return unet_conv;
+    return unet_math == "fp32" ? "streamed" : "gemm";
+  }
   // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
   // next to it (nn/unet.h, UNetConfig::fused; the same bits). false: layer by layer, for comparison.
   bool unet_fused = true;
@@ -146,7 +153,7 @@ struct ControlConfig {
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
     v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop",
-            v.one_of({"heuristic", "measured", "gemm", "streamed", "implicit"}));
+            v.one_of({"auto", "heuristic", "measured", "gemm", "streamed", "implicit"}));
     v.field("unet_fused", unet_fused, "U-Net eval forward with fused BatchNorm and activations (gemm, streamed, implicit)", v.any());
     v.field("delay_frames", delay_frames, "frames from WFS exposure to mirror (0: same-frame reference)", v.range(0, 3));
     v.field("clip_v", clip_v, "HDDM command clip in volts", v.positive());
