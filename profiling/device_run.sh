@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -15,7 +15,7 @@ steps=${*:-tests bench torch}
 time_critical_path() {
   local switches=$1; shift
   env $switches ${STREHL_BIN:-.devbuild}/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
-    | sed "s|^|[critical path ${*:-gemm fp32}, $switches] |" | tee -a "$OUT/critical_path.log"
+    | sed "s|^|[critical path ${*:-at the defaults}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
 [ "$steps" = help ] || { nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu \
   --format=csv > "$OUT/gpu.txt" 2>&1; cat "$OUT/gpu.txt"; }
@@ -466,6 +466,18 @@ PY
       .devbuild/strehl bench sac --set sac.layout=nhwc --set sac.math=tf32 --agents 3 --runs 100 --warmup 10 --frames 20 2>&1 | tail -1
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py sac 2>&1 | tee "$OUT/torch_sac.log"
       rm -rf "$OUT/cache"; unset STREHL_CACHE ;;
+    default-check)  # the loop's defaults (about 2 min): the loop and formulation cases, the critical path at the
+                    # defaults (fp32: streamed, control.unet_conv: auto) and with the bf16 U-Net (gemm), ncu of the fp32 one
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='UNetLoopParity.*:nnStreamed*:nnTrainUNet.LoopInference*' 2>&1 \
+        | tee "$OUT/default_tests.log" | tail -3
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_critical_path ""
+      time_critical_path "" --set control.unet_math=bf16
+      bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_default_fp32" 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_default_fp32/critical-path.csv" --kernels --over-us 1 \
+        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_default_fp32.md" | head -12
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_default.tgz ncu_default_fp32 && rm -rf ncu_default_fp32) ;;
     path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the
                  # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
       export STREHL_CACHE="$PWD/.devstate/cache"
