@@ -62,11 +62,11 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
     STREHL_REQUIRE(prepared_, "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
     auto* columns = reinterpret_cast<bfloat16_bits*>(work);
     im2col(ctx, g, x.data, columns, input);
-    weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials);
+    weight_product(ctx, streamed_counts(), out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials);
   } else {
     auto* columns = reinterpret_cast<float*>(work);
     im2col(ctx, g, x.data, columns, input);
-    weight_product(ctx, config_.streamed, out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
+    weight_product(ctx, streamed_counts(), out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
                    result, partials, gemm_on_tf32());
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);

@@ -17,6 +17,7 @@
 #include "nn/implicit_convolution.h"
 #include "nn/layer.h"
 #include "nn/parameter_slab.h"
+#include "nn/streamed_gemm.h"
 #include "nn/tap_convolution.h"
 #include "nn/tensor.h"
 #include "nn/thin_convolution.h"
@@ -123,6 +124,7 @@ class Conv2d {
   bool gemm_on_tf32() const { return config_.tf32 && config_.gemm; }
   // Whether the GPU runs this layer's forward and gradients as GEMMs, not cuDNN (`gemm` is NCHW only).
   bool gemm_formulation() const { return config_.gemm && !config_.channels_last; }
+  StreamedGemmCounts* streamed_counts() { return config_.streamed ? &streamed_counts_ : nullptr; }  // weight_product's
   // backward()'s checks, then dy through the fused ReLU (when there is one); with `params` also
   // accumulates the bias gradient (on the GPU in the ReLU's pass).
   ConstTensor output_gradient(const Context& ctx, ConstTensor x, ConstTensor dy, bool params);
@@ -177,6 +179,7 @@ class Conv2d {
   Buffer<bfloat16_bits> weight_krsc_bf16_, weight_grad_krsc_bf16_;     // (GPU: cuDNN's bf16 operands)
   TensorStorage weight_rounded_, weight_grad_staging_, bf16_staging_;  // (CPU: the fp32 twin; dz in fp32)
   bool prepared_ = false;                                        // prepare_inference() has run
+  StreamedGemmCounts streamed_counts_;                           // streamed: the split product's arrivals
   const float* fused_output_ = nullptr;  // the output buffer cuDNN's fused bias + ReLU last wrote (zeroed once)
   CudnnConvolution cudnn_;
   std::unique_ptr<ImplicitConvolution> implicit_;  // implicit_forward's, for the last input size

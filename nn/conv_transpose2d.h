@@ -45,6 +45,7 @@ class ConvTranspose2d {
   TensorStorage output_, input_grad_;
   Buffer<bfloat16_bits> weight_bf16_;  // bf16 (laid out as weight_rows_ when streamed)
   Buffer<float> weight_rows_;          // streamed: (out k k) x in
+  StreamedGemmCounts streamed_counts_; // streamed: the split product's arrivals
   bool prepared_ = false;
   CudnnConvolution cudnn_;
 };

@@ -59,11 +59,14 @@ __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__l
 
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
-// column as one conflict-free 16-byte load. The block writes its partial sums to out + by * m * n.
+// column as one conflict-free 16-byte load. Unsplit (gridDim.y 1), the block writes its sums to y.
+// Split, it writes its partial sums to partials + by * m * n, and the last of the row block's chunks
+// to arrive (counts[bx]) sums them in chunk order into y and sets the count back to zero.
 template <class T, int N>
 __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
                                                                   const T* __restrict__ w, const T* __restrict__ x,
-                                                                  float* __restrict__ out) {
+                                                                  float* __restrict__ partials, float* __restrict__ y,
+                                                                  unsigned* __restrict__ counts) {
   extern __shared__ float4 shared_x4[];
   dependent_kernel_prologue();
   float* xs = reinterpret_cast<float*>(shared_x4);
@@ -101,46 +104,59 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   using Sums = ScatteredSums<V>;
   constexpr int held = Sums::held;
   warp_reduce_scatter<V, 16>(acc, lane);
-  if (!Sums::holds(lane)) return;
-  const int first = Sums::first(lane);  // the lane's values: first .. first + held - 1
-  float* block_out = out + int64_t(blockIdx.y) * m * n;
+  const int splits = gridDim.y;
+  if (Sums::holds(lane)) {
+    const int first = Sums::first(lane);  // the lane's values: first .. first + held - 1
+    float* block_out = splits == 1 ? y : partials + int64_t(blockIdx.y) * m * n;
 #pragma unroll
-  for (int j = 0; j < held; ++j) {
-    const int r = (first + j) / N, p = (first + j) % N;
-    if (row0 + r < m && p < n) block_out[int64_t(row0 + r) * n + p] = acc[j];
+    for (int j = 0; j < held; ++j) {
+      const int r = (first + j) / N, p = (first + j) % N;
+      if (row0 + r < m && p < n) block_out[int64_t(row0 + r) * n + p] = acc[j];
+    }
   }
+  if (splits == 1) return;
+  // The other chunks' blocks see this one's partials before its arrival (the fence), and the last to arrive sums them.
+  __threadfence();
+  __syncthreads();
+  bool arrived_last = false;
+  if (threadIdx.x == 0) arrived_last = atomicAdd(counts + blockIdx.x, 1u) == unsigned(splits - 1);
+  if (!__syncthreads_or(arrived_last)) return;  // (a barrier too; no static shared memory beside x's chunk)
+  __threadfence();
+  const int64_t size = int64_t(m) * n, begin = int64_t(blockIdx.x) * kRowsPerBlock * n;
+  const int values = int(min(int64_t(kRowsPerBlock) * n, size - begin));
+  for (int i = threadIdx.x; i < values; i += kThreads) {
+    float sum = 0.f;
+    for (int c = 0; c < splits; ++c) sum += __ldcg(partials + c * size + begin + i);  // L2: written by other blocks
+    y[begin + i] = sum;
+  }
+  if (threadIdx.x == 0) counts[blockIdx.x] = 0u;  // for the next product (a graph's next replay)
 }
 
 template <class T, int N>
-void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x, float* out) {
+void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x, float* partials,
+                   float* y, unsigned* counts) {
   const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
   launch_dependent(streamed_gemm_kernel<T, N>, grid, dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n,
-                   k, chunk, w, x, out);
+                   k, chunk, w, x, partials, y, counts);
 }
 
 template <class T>
-bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, float* y, void* workspace) {
+bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, float* y, void* workspace,
+            StreamedGemmCounts& arrivals) {
   const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
   if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
   const Split s = plan_split(sm_count(), m, n, k);
-  float* out = s.splits > 1 ? static_cast<float*>(workspace) : y;
-  STREHL_REQUIRE(out != nullptr, "streamed_gemm: no workspace for a product split ", s.splits, " ways");
-  const dim3 grid((m + kRowsPerBlock - 1) / kRowsPerBlock, s.splits);
-  if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, out);
-  else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, out);
-  else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, out);
-  else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, out);
-  else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, out);
-  if (s.splits > 1) {  // the chunks' partial sums in chunk order
-    const int64_t size = int64_t(m) * n;
-    const int splits = s.splits;
-    const float* partial = out;
-    for_each(ctx, size, [=] STREHL_HD(int64_t i) {
-      float sum = 0.f;
-      for (int c = 0; c < splits; ++c) sum += partial[c * size + i];
-      y[i] = sum;
-    });
-  }
+  const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
+  float* partials = s.splits > 1 ? static_cast<float*>(workspace) : nullptr;
+  STREHL_REQUIRE(s.splits == 1 || partials != nullptr, "streamed_gemm: no workspace for a product split ", s.splits,
+                 " ways");
+  unsigned* counts = s.splits > 1 ? arrivals.reserve(ctx, row_blocks) : nullptr;
+  const dim3 grid(row_blocks, s.splits);
+  if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   return true;
 }
 
@@ -151,31 +167,40 @@ std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int 
   const Split s = plan_split(sm_count(), m, n, k);
   return s.splits > 1 ? sizeof(float) * size_t(s.splits) * m * n : 0;
 }
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace) {
-  return launch(ctx, m, n, k, w, x, y, workspace);
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace,
+                   StreamedGemmCounts& counts) {
+  return launch(ctx, m, n, k, w, x, y, workspace, counts);
 }
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
-                   void* workspace) {
-  return launch(ctx, m, n, k, w, x, y, workspace);
+                   void* workspace, StreamedGemmCounts& counts) {
+  return launch(ctx, m, n, k, w, x, y, workspace, counts);
 }
 #else
 std::size_t streamed_gemm_workspace_bytes(const Context&, int, int, int) { return 0; }
-bool streamed_gemm(const Context&, int, int, int, const float*, const float*, float*, void*) { return false; }
-bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*, void*) {
+bool streamed_gemm(const Context&, int, int, int, const float*, const float*, float*, void*, StreamedGemmCounts&) {
+  return false;
+}
+bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*, void*,
+                   StreamedGemmCounts&) {
   return false;
 }
 #endif
 
+unsigned* StreamedGemmCounts::reserve(const Context& ctx, int64_t count) {
+  if (counts_.size() < count) counts_ = Buffer<unsigned>::zeros(ctx, {count});
+  return counts_.data();
+}
+
 // Row-major y = w x is column-major y^T = x^T w^T: the GEMM's first operand is x.
-void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
-                    void* workspace, bool tf32) {
-  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace)))
+void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const float* w,
+                    const float* x, float* y, void* workspace, bool tf32) {
+  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace, *streamed)))
     gemm_in_math(ctx, tf32, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
 }
 
-void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,
+void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const bfloat16_bits* w,
                     const bfloat16_bits* x, float* y, void* workspace) {
-  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace)))
+  if (!(streamed && streamed_gemm(ctx, m, n, k, w, x, y, workspace, *streamed)))
     gemm_bf16(ctx, Transpose::no, Transpose::no, n, m, k, 1.f, x, n, w, k, 0.f, y, n);
 }
 

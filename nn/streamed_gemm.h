@@ -3,33 +3,47 @@
 // of a deep U-Net layer at batch 1 (m output rows of 8192 weights each against 1-16 pixels), where
 // cuBLAS's split-K kernels read the weights at a tenth of HBM speed (results/critical_path_h100.md).
 // K is split over enough blocks to fill the card; each warp reads four rows of w once, coalesced,
-// against x staged in shared memory; the partial sums are reduced in a fixed order (deterministic).
+// against x staged in shared memory; the last block of each row block to finish sums the partial sums in
+// chunk order (deterministic), in the same kernel.
 // GPU only: returns false (and does nothing) on the CPU, for n > 16, or for unaligned rows, where
 // the caller runs gemm() / gemm_bf16() instead, which compute the same sums.
 #pragma once
 #include <cstddef>
 #include <cstdint>
 
+#include "engine/core/buffer.h"
 #include "engine/core/context.h"
 #include "kernels/bfloat16.h"
 
 namespace strehl::nn {
 
+// A split product's arrival counts, one per block of rows, zero between products: the last block of a
+// row block to finish sums the chunks' partials into y (in chunk order), so the split needs no second
+// kernel. Each caller (a layer) owns one, since two products in flight at once must not share it. It is
+// allocated, zeroed, on the first product of its size: before a CUDA graph captures the product.
+class StreamedGemmCounts {
+ public:
+  unsigned* reserve(const Context& ctx, int64_t count);
+ private:
+  Buffer<unsigned> counts_;
+};
+
 // Bytes of device workspace the product of this shape needs (the split partial sums; 0 on the CPU or
 // when K is not split). Pass at least that much, 16-byte aligned, as `workspace`.
 std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int k);
 
-bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace);
+bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace,
+                   StreamedGemmCounts& counts);
 // w and x in bfloat16, sums in fp32 (the bf16 U-Net).
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
-                   void* workspace);
+                   void* workspace, StreamedGemmCounts& counts);
 
-// y (m x n) = w (m x k) x (k x n), the layouts above: by the streaming kernel when `streamed` and it
-// takes the shape, else by gemm() / gemm_bf16() (the CPU, wide products; gemm_tf32() with tf32). The
-// convolutions' forward.
-void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const float* w, const float* x, float* y,
-                    void* workspace, bool tf32 = false);
-void weight_product(const Context& ctx, bool streamed, int m, int n, int k, const bfloat16_bits* w,
+// y (m x n) = w (m x k) x (k x n), the layouts above: by the streaming kernel when `streamed` (the
+// caller's counts) is given and the kernel takes the shape, else by gemm() / gemm_bf16() (the CPU, wide
+// products; gemm_tf32() with tf32). The convolutions' forward.
+void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const float* w,
+                    const float* x, float* y, void* workspace, bool tf32 = false);
+void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const bfloat16_bits* w,
                     const bfloat16_bits* x, float* y, void* workspace);
 
 // out (cols x rows, row-major) = in (rows x cols, row-major) transposed: a transposed convolution's

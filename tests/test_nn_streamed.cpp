@@ -43,7 +43,9 @@ TEST(nnStreamed, TransposedConvRowsLayoutMatchesTheGemmForward) {
   EXPECT_THROW(ConvTranspose2d(slab, "b", c), Error);
 }
 
-// The kernel against cuBLAS on the same operands, fp32 and bf16 (cuBLAS widens bf16 to fp32 sums too).
+// The kernel against cuBLAS on the same operands, fp32 and bf16 (cuBLAS widens bf16 to fp32 sums too),
+// one after the other on the same arrival counts: a split product that left them nonzero would leave
+// the zeroed output as it was for the second.
 void expect_kernel_equals_cublas(const Context& gpu, int m, int n, int k) {
   const auto w = testing::random_values(int64_t(m) * k, 1), x = testing::random_values(int64_t(k) * n, 2);
   auto bw = Buffer<float>::from_host(gpu, {int64_t(m) * k}, w), bx = Buffer<float>::from_host(gpu, {int64_t(k) * n}, x);
@@ -51,13 +53,16 @@ void expect_kernel_equals_cublas(const Context& gpu, int m, int n, int k) {
   const size_t partial_bytes = streamed_gemm_workspace_bytes(gpu, m, n, k);
   Buffer<float> partials(gpu, {int64_t(partial_bytes / sizeof(float)) + 1});
   const std::string shape = "m " + std::to_string(m) + ", n " + std::to_string(n) + ", k " + std::to_string(k);
-  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, bw.data(), bx.data(), streamed.data(), partials.data())) << shape;
+  StreamedGemmCounts counts;
+  streamed.fill_zero();
+  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, bw.data(), bx.data(), streamed.data(), partials.data(), counts)) << shape;
   gemm(gpu, Transpose::no, Transpose::no, n, m, k, 1.f, bx.data(), n, bw.data(), k, 0.f, reference.data(), n);
   EXPECT_LT(relative_l2(streamed.download(), reference.download()), 1e-5) << "fp32, " << shape;
   Buffer<bfloat16_bits> hw(gpu, {int64_t(m) * k}), hx(gpu, {int64_t(k) * n});
   convert_to_bfloat16(gpu, int64_t(m) * k, bw.data(), hw.data());
   convert_to_bfloat16(gpu, int64_t(k) * n, bx.data(), hx.data());
-  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, hw.data(), hx.data(), streamed.data(), partials.data())) << shape;
+  streamed.fill_zero();
+  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, hw.data(), hx.data(), streamed.data(), partials.data(), counts)) << shape;
   gemm_bf16(gpu, Transpose::no, Transpose::no, n, m, k, 1.f, hx.data(), n, hw.data(), k, 0.f, reference.data(), n);
   EXPECT_LT(relative_l2(streamed.download(), reference.download()), 1e-5) << "bf16, " << shape;
 }
@@ -71,8 +76,11 @@ TEST(nnStreamedGpu, KernelEqualsCublasForEveryColumnCount) {
   expect_kernel_equals_cublas(*gpu, 8192, 1, 512);
   expect_kernel_equals_cublas(*gpu, 5, 3, 8);
   Buffer<float> any(*gpu, {64 * 17});
-  EXPECT_FALSE(streamed_gemm(*gpu, 4, 17, 16, any.data(), any.data(), any.data(), any.data())) << "more than 16 columns";
-  EXPECT_FALSE(streamed_gemm(*gpu, 4, 2, 18, any.data(), any.data(), any.data(), any.data())) << "k not a multiple of 4";
+  StreamedGemmCounts counts;
+  EXPECT_FALSE(streamed_gemm(*gpu, 4, 17, 16, any.data(), any.data(), any.data(), any.data(), counts))
+      << "more than 16 columns";
+  EXPECT_FALSE(streamed_gemm(*gpu, 4, 2, 18, any.data(), any.data(), any.data(), any.data(), counts))
+      << "k not a multiple of 4";
 }
 
 TEST(nnStreamedGpu, UNetEvalFollowsTheCpu) {
