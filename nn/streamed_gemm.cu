@@ -1,5 +1,6 @@
 #include "nn/streamed_gemm.h"
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
 #include "kernels/warp_reduce.h"
@@ -60,8 +61,8 @@ __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__l
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
 // column as one conflict-free 16-byte load. Unsplit (gridDim.y 1), the block writes its sums to y.
-// Split, it writes its partial sums to partials + by * m * n, and the last of the row block's chunks
-// to arrive (counts[bx]) sums them in chunk order into y and sets the count back to zero.
+// Split, it writes its partial sums to partials + by * m * n; given counts, the last of the row block's
+// chunks to arrive (counts[bx]) sums them in chunk order into y and sets the count back to zero.
 template <class T, int N>
 __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
                                                                   const T* __restrict__ w, const T* __restrict__ x,
@@ -114,7 +115,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
       if (row0 + r < m && p < n) block_out[int64_t(row0 + r) * n + p] = acc[j];
     }
   }
-  if (splits == 1) return;
+  if (splits == 1 || counts == nullptr) return;  // (no counts: a second kernel sums the chunks)
   // The other chunks' blocks see this one's partials before its arrival (the fence), and the last to arrive sums them.
   __threadfence();
   __syncthreads();
@@ -150,13 +151,23 @@ bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, flo
   float* partials = s.splits > 1 ? static_cast<float*>(workspace) : nullptr;
   STREHL_REQUIRE(s.splits == 1 || partials != nullptr, "streamed_gemm: no workspace for a product split ", s.splits,
                  " ways");
-  unsigned* counts = s.splits > 1 ? arrivals.reserve(ctx, row_blocks) : nullptr;
+  static const bool one_kernel = env_switch(kStreamedOneKernel);
+  unsigned* counts = s.splits > 1 && one_kernel ? arrivals.reserve(ctx, row_blocks) : nullptr;
   const dim3 grid(row_blocks, s.splits);
   if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  if (s.splits > 1 && !counts) {  // the chunks' partial sums in chunk order, as the kernel's last block would
+    const int64_t size = int64_t(m) * n;
+    const int splits = s.splits;
+    for_each(ctx, size, [=] STREHL_HD(int64_t i) {
+      float sum = 0.f;
+      for (int c = 0; c < splits; ++c) sum += partials[c * size + i];
+      y[i] = sum;
+    });
+  }
   return true;
 }
 

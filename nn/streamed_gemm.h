@@ -3,8 +3,8 @@
 // of a deep U-Net layer at batch 1 (m output rows of 8192 weights each against 1-16 pixels), where
 // cuBLAS's split-K kernels read the weights at a tenth of HBM speed (results/critical_path_h100.md).
 // K is split over enough blocks to fill the card; each warp reads four rows of w once, coalesced,
-// against x staged in shared memory; the last block of each row block to finish sums the partial sums in
-// chunk order (deterministic), in the same kernel.
+// against x staged in shared memory; the partial sums are reduced in chunk order (deterministic): by a
+// second kernel, or with STREHL_STREAMED_ONE_KERNEL=1 by the last block of each row block to finish.
 // GPU only: returns false (and does nothing) on the CPU, for n > 16, or for unaligned rows, where
 // the caller runs gemm() / gemm_bf16() instead, which compute the same sums.
 #pragma once
@@ -17,10 +17,11 @@
 
 namespace strehl::nn {
 
-// A split product's arrival counts, one per block of rows, zero between products: the last block of a
-// row block to finish sums the chunks' partials into y (in chunk order), so the split needs no second
-// kernel. Each caller (a layer) owns one, since two products in flight at once must not share it. It is
-// allocated, zeroed, on the first product of its size: before a CUDA graph captures the product.
+// A split product's arrival counts, one per block of rows, zero between products: with
+// STREHL_STREAMED_ONE_KERNEL=1 the last block of a row block to finish sums the chunks' partials into y
+// (in chunk order), so the split needs no second kernel. Each caller (a layer) owns one, since two
+// products in flight at once must not share it. It is allocated, zeroed, on the first product of its
+// size: before a CUDA graph captures the product.
 class StreamedGemmCounts {
  public:
   unsigned* reserve(const Context& ctx, int64_t count);

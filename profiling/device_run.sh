@@ -478,14 +478,20 @@ PY
         --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_default_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_default.tgz ncu_default_fp32 && rm -rf ncu_default_fp32) ;;
-    streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 1.5 min): its GPU cases and the
-                     # loop's, then the critical path streamed and gemm, fp32 and bf16, twice, interleaved (gemm: the baseline)
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' 2>&1 \
-        | tee "$OUT/streamed_tests.log" | tail -3
+    streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2 min): its GPU cases and the loop's
+                     # with STREHL_STREAMED_ONE_KERNEL=0 and 1, then the critical path streamed both ways and gemm (the
+                     # baseline), fp32 and bf16, twice, interleaved
+      for one in 0 1; do
+        STREHL_STREAMED_ONE_KERNEL=$one .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' 2>&1 | tee "$OUT/streamed_tests_$one.log" | tail -2
+      done
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
         for m in fp32 bf16; do
-          for f in streamed gemm; do time_critical_path "" --set control.unet_conv=$f --set control.unet_math=$m; done
+          for one in 0 1; do
+            time_critical_path "STREHL_STREAMED_ONE_KERNEL=$one" --set control.unet_conv=streamed --set control.unet_math=$m
+          done
+          time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
         done
       done ;;
     path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the

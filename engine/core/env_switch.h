@@ -71,6 +71,11 @@ inline constexpr EnvSwitch kImplicitTensorCores{"STREHL_IMPLICIT_MMA", false};
 // path from 402 to 353 us, the levels it replans 5-17 us faster under ncu (forty-second session); =0 plans for two.
 inline constexpr EnvSwitch kTensorOneBlockAnSm{"STREHL_MMA_ONE_BLOCK", true};
 
+// the streamed product's split sums by the last block of each row block to finish, in the product's own kernel
+// (nn/streamed_gemm.h), instead of a second kernel after it: under ncu those took 3-4 us each, six times in the
+// streamed fp32 path (H200, forty-third session). Off until a GPU call has run its cases and timed it.
+inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -83,7 +88,7 @@ inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
-                             kImplicitTensorCores, kTensorOneBlockAnSm})
+                             kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
