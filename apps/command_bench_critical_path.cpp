@@ -78,8 +78,8 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   const Summary graph = gpu ? time_control(true, warmup, runs) : eager;
   std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s, %s convolutions; linear; "
               "SAC policy width %d, %s), 1 env, %s\n", config.unet.base_width, config.unet.levels,
-              config.control.unet_math.c_str(), config.control.unet_conv_in_effect().c_str(), config.sac.hidden, config.sac.math.c_str(),
-              describe_device(ctx.device()).c_str());
+              config.control.unet_math.c_str(), config.control.unet_conv_in_effect().c_str(), config.sac.hidden,
+              config.sac.math.c_str(), describe_device(ctx.device()).c_str());
   const std::string build = strehl_version();
   std::printf("  build: %s\n", build.c_str());
   const std::string clocks = gpu ? describe_gpu_clocks(ctx.device()) : "-";  // right after the timed runs

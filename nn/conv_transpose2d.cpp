@@ -67,9 +67,11 @@ void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cn
   STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
                  "': bf16 or streamed forward before prepare_inference()");
   if (streamed) {
-    if (config_.bf16) weight_product(ctx, &streamed_counts_, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work);
-    else weight_product(ctx, &streamed_counts_, int(rows), int(cols), in, weight_rows_.data(), x_cnhw, columns, work,
-                        config_.tf32);
+    if (config_.bf16)
+      weight_product(ctx, &streamed_counts_, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work);
+    else
+      weight_product(ctx, &streamed_counts_, int(rows), int(cols), in, weight_rows_.data(), x_cnhw, columns, work,
+                     config_.tf32);
   } else if (config_.bf16) {
     gemm_bf16(ctx, Transpose::no, Transpose::yes, int(cols), int(rows), in, 1.f, x_bf16, int(cols), weight_bf16_.data(),
               int(rows), 0.f, columns, int(cols));

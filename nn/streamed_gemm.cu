@@ -134,8 +134,8 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
 }
 
 template <class T, int N>
-void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x, float* partials,
-                   float* y, unsigned* counts) {
+void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x,
+                   float* partials, float* y, unsigned* counts) {
   const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
   launch_dependent(streamed_gemm_kernel<T, N>, grid, dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n,
                    k, chunk, w, x, partials, y, counts);

@@ -15,8 +15,8 @@ void set_loop_inference(nn::UNetConfig& net, const ControlConfig& loop) {
   const std::string conv = loop.unet_conv_in_effect();
   net.gemm = conv == "gemm" || conv == "streamed" || conv == "implicit";
   if (loop.unet_math == "bf16" && !net.gemm)
-    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: auto, gemm, streamed or implicit), not '",
-         loop.unet_conv, "'");
+    fail("control.unet_math: bf16 runs on the GEMM formulations only (control.unet_conv: auto, gemm, streamed or ",
+         "implicit), not '", loop.unet_conv, "'");
   net.tf32 = loop.unet_math == "tf32";
   net.bf16 = loop.unet_math == "bf16";
   net.measured = conv == "measured";
