@@ -1,6 +1,6 @@
 """Learning curves of strehl train-rl runs (experiments 4, 6 and 7): the long-exposure Strehl per logged
 window against the frame, mean +- spread (min to max) over the seeds for each role (rl, baseline and,
-with a change of conditions, scratch), one panel per run. A dotted line marks the end of sampled
+with a change of conditions, scratch), one panel per run, at most three in a row. A dotted line marks the end of sampled
 actions, a dashed one the change of conditions.
 Usage: python3 rl_curves.py OUT.png TITLE LABEL=METRICS.csv [LABEL=METRICS.csv ...]"""
 import csv
@@ -32,8 +32,12 @@ def curves(path):
 
 
 def main(out, title, runs):
-    fig, axes = plt.subplots(1, len(runs), figsize=(5.5 * len(runs), 4.2), squeeze=False)
-    for ax, run in zip(axes[0], runs):
+    columns = min(3, len(runs))  # rows of at most three panels
+    rows = (len(runs) + columns - 1) // columns
+    fig, axes = plt.subplots(rows, columns, figsize=(5.5 * columns, 4.2 * rows), squeeze=False)
+    for ax in axes.flat[len(runs):]:
+        ax.set_visible(False)
+    for ax, run in zip(axes.flat, runs):
         label, path = run.split("=", 1)
         roles, change, explore_end = curves(path)
         for role, windows in roles.items():
