@@ -386,14 +386,9 @@ __device__ inline void load_group(const bfloat16_bits* p, float* v) {
 // The last block of a row group and band to arrive (of the chunks' blocks) adds the chunks' partial
 // sums in chunk order and writes rows [first_row, + rows) of the band's pixels; every thread calls it.
 __device__ void add_chunks_in_order(const Args& a, int first_row, int rows, int first_pixel, int band_pixels,
-                                    int image_pixels, bool& finishing) {
+                                    int image_pixels) {
   unsigned* arrivals = a.arrivals + blockIdx.z * gridDim.x + blockIdx.x;
-  __threadfence();
-  __syncthreads();
-  if (threadIdx.x == 0) finishing = atomicAdd(arrivals, 1u) == unsigned(a.chunks - 1);
-  __syncthreads();
-  if (!finishing) return;
-  __threadfence();
+  if (!arrived_last(arrivals, a.chunks)) return;
   for (int i = threadIdx.x; i < rows * band_pixels; i += kThreads) {
     const int row = first_row + i / band_pixels, p = first_pixel + i % band_pixels;
     if (row >= a.out_channels || p >= image_pixels) continue;
@@ -410,7 +405,6 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
   using S = Shape<K, Hi, Band>;
   constexpr int R = S::rows, P = S::out_pixels, V = S::sums, image_pixels = S::out_size * S::out_size;
   extern __shared__ float staged[];
-  __shared__ bool finishing;
   dependent_kernel_prologue();
   const int c0 = blockIdx.y * a.chunk_channels, channels = min(a.chunk_channels, a.padded_in - c0);
   const int base = S::window_base(blockIdx.z), first_pixel = blockIdx.z * P;  // the band's window row, output pixel
@@ -459,7 +453,7 @@ __global__ void __launch_bounds__(kThreads) implicit_convolution_kernel(Args a, 
     }
   }
   if (a.chunks == 1) return;
-  add_chunks_in_order(a, blockIdx.x * kWarps * R, kWarps * R, first_pixel, P, image_pixels, finishing);
+  add_chunks_in_order(a, blockIdx.x * kWarps * R, kWarps * R, first_pixel, P, image_pixels);
 }
 
 template <ImplicitKind K, int Hi, int Band, class T>
@@ -518,7 +512,7 @@ __device__ TensorBlock start_tensor_block(const Args& a, const S& s, float* stag
 // sums, and the last block's sum of them) written from split 0's fragments. Every thread calls it.
 template <int NT>
 __device__ void finish_tensor_tiles(const Args& a, float (&acc)[NT][4], float* parts, int tile_warps, int band_pixels,
-                                    int first_pixel, int image_pixels, bool& finishing) {
+                                    int first_pixel, int image_pixels) {
   const int lane = threadIdx.x % 32;
   const WarpRole role = warp_role(threadIdx.x / 32, tile_warps);  // (no structured binding: the lambda takes it)
   const int tile_in_block = role.tile_in_block, split = role.split, splits = role.splits;
@@ -551,7 +545,7 @@ __device__ void finish_tensor_tiles(const Args& a, float (&acc)[NT][4], float* p
         else a.partials[(int64_t(blockIdx.y) * a.out_channels + row) * image_pixels + p] = acc[j][e];
       }
   if (a.chunks == 1) return;
-  add_chunks_in_order(a, blockIdx.x * tile_warps * 16, tile_warps * 16, first_pixel, band_pixels, image_pixels, finishing);
+  add_chunks_in_order(a, blockIdx.x * tile_warps * 16, tile_warps * 16, first_pixel, band_pixels, image_pixels);
 }
 
 // The tensor-core kernel: block (row group bx, chunk by, band bz) of tile_warps 16-row tiles, each
@@ -562,7 +556,6 @@ template <int NT>
 __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorShape s, int tile_warps, int steps,
                                                                 const uint4* __restrict__ w) {
   extern __shared__ float staged[];
-  __shared__ bool finishing;
   const auto [c0, channels, band, first_pixel] = start_tensor_block(a, s, staged);
 
   const int lane = threadIdx.x % 32;
@@ -604,7 +597,7 @@ __global__ void __launch_bounds__(kThreads) implicit_mma_kernel(Args a, TensorSh
     for (int u = 0; u < U; ++u) now[u] = next[u];
   }
   finish_tensor_tiles<NT>(a, acc, staged + a.chunk_channels * s.stride, tile_warps, s.band_pixels, first_pixel,
-                          s.out_size * s.out_size, finishing);
+                          s.out_size * s.out_size);
 }
 
 template <int NT>
@@ -645,7 +638,6 @@ template <int NT>
 __global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTensorShape s, int tile_warps,
                                                                  const float* __restrict__ w) {
   extern __shared__ float staged[];
-  __shared__ bool finishing;
   const auto [c0, channels, band, first_pixel] = start_tensor_block(a, s, staged);
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32, g = lane / 4, t = lane % 4;
@@ -684,7 +676,7 @@ __global__ void __launch_bounds__(kThreads) implicit_tf32_kernel(Args a, SameTen
     }
   }
   finish_tensor_tiles<NT>(a, acc, staged + a.chunk_channels * s.stride, tile_warps, s.band_pixels, first_pixel,
-                          s.size * s.size, finishing);
+                          s.size * s.size);
 }
 
 template <int NT>
@@ -1094,7 +1086,7 @@ void ImplicitConvolution::prepare(const Context& ctx, const float* weight, bool 
   const int64_t partial_count = plan_.chunks > 1 ? int64_t(plan_.chunks) * l.out_channels * out_pixels_of(l) : 1;
   if (partials_.size() != partial_count) partials_ = Buffer<float>(ctx, {partial_count});
   const int64_t counters = int64_t(plan_.row_groups) * plan_.bands;
-  if (arrivals_.size() != counters) arrivals_ = Buffer<unsigned>::zeros(ctx, {counters});
+  arrivals_.reserve(ctx, counters);
   prepared_ = true;
 }
 

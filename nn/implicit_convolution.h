@@ -37,6 +37,7 @@
 
 #include "engine/core/buffer.h"
 #include "engine/core/context.h"
+#include "kernels/arrival_counts.h"
 #include "kernels/bfloat16.h"
 #include "nn/channel_transform.h"
 #include "nn/tensor.h"
@@ -113,7 +114,7 @@ class ImplicitConvolution {
   Buffer<float> weight_;                // packed fp32
   Buffer<bfloat16_bits> weight_bf16_;   // packed bf16 (for the lanes or, with tensor cores, as mma fragments)
   Buffer<float> partials_;              // chunks x out_channels x out pixels (chunks > 1)
-  Buffer<unsigned> arrivals_;           // per row group: blocks done (reset by the last one)
+  ArrivalCounts arrivals_;              // per row group and band: blocks done (reset by the last one)
 };
 
 }  // namespace strehl::nn

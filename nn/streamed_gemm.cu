@@ -116,13 +116,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
     }
   }
   if (splits == 1 || counts == nullptr) return;  // (no counts: a second kernel sums the chunks)
-  // The other chunks' blocks see this one's partials before its arrival (the fence), and the last to arrive sums them.
-  __threadfence();
-  __syncthreads();
-  bool arrived_last = false;
-  if (threadIdx.x == 0) arrived_last = atomicAdd(counts + blockIdx.x, 1u) == unsigned(splits - 1);
-  if (!__syncthreads_or(arrived_last)) return;  // (a barrier too; no static shared memory beside x's chunk)
-  __threadfence();
+  if (!arrived_last(counts + blockIdx.x, splits)) return;
   const int64_t size = int64_t(m) * n, begin = int64_t(blockIdx.x) * kRowsPerBlock * n;
   const int values = int(min(int64_t(kRowsPerBlock) * n, size - begin));
   for (int i = threadIdx.x; i < values; i += kThreads) {
@@ -196,11 +190,6 @@ bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bf
   return false;
 }
 #endif
-
-unsigned* StreamedGemmCounts::reserve(const Context& ctx, int64_t count) {
-  if (counts_.size() < count) counts_ = Buffer<unsigned>::zeros(ctx, {count});
-  return counts_.data();
-}
 
 // Row-major y = w x is column-major y^T = x^T w^T: the GEMM's first operand is x.
 void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const float* w,

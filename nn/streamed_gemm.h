@@ -11,23 +11,16 @@
 #include <cstddef>
 #include <cstdint>
 
-#include "engine/core/buffer.h"
 #include "engine/core/context.h"
+#include "kernels/arrival_counts.h"
 #include "kernels/bfloat16.h"
 
 namespace strehl::nn {
 
-// A split product's arrival counts, one per block of rows, zero between products: with
-// STREHL_STREAMED_ONE_KERNEL=1 the last block of a row block to finish sums the chunks' partials into y
-// (in chunk order), so the split needs no second kernel. Each caller (a layer) owns one, since two
-// products in flight at once must not share it. It is allocated, zeroed, on the first product of its
-// size: before a CUDA graph captures the product.
-class StreamedGemmCounts {
- public:
-  unsigned* reserve(const Context& ctx, int64_t count);
- private:
-  Buffer<unsigned> counts_;
-};
+// The caller's arrival counts (kernels/arrival_counts.h), one per block of rows: with
+// STREHL_STREAMED_ONE_KERNEL=1 the last block of a row block to finish sums the chunks' partials into y,
+// so the split needs no second kernel.
+using StreamedGemmCounts = ArrivalCounts;
 
 // Bytes of device workspace the product of this shape needs (the split partial sums; 0 on the CPU or
 // when K is not split). Pass at least that much, 16-byte aligned, as `workspace`.

@@ -478,12 +478,17 @@ PY
         --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_default_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_default.tgz ncu_default_fp32 && rm -rf ncu_default_fp32) ;;
-    streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2 min): its GPU cases and the loop's
-                     # with STREHL_STREAMED_ONE_KERNEL=0 and 1, then the critical path streamed both ways and gemm (the
-                     # baseline), fp32 and bf16, twice, interleaved
+    streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
+                     # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
+                     # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved
       for one in 0 1; do
         STREHL_STREAMED_ONE_KERNEL=$one .devbuild/strehl_tests --gtest_brief=1 \
           --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' 2>&1 | tee "$OUT/streamed_tests_$one.log" | tail -2
+      done
+      # the implicit kernels' split sums share the arrival step (kernels/arrival_counts.h): their cases, lanes and tensor cores
+      for mma in 0 1; do
+        STREHL_IMPLICIT_MMA=$mma STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='nnImplicit*:UNetLoopParity.Implicit*' 2>&1 | tee "$OUT/implicit_tests_$mma.log" | tail -2
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
