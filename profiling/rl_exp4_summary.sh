@@ -11,7 +11,7 @@ cases=(
   "M9, r0 0.16 m=rl_exp4_session34_h100/m9_r16/metrics.csv"
   "M0, r0 0.08 m=rl_exp4_session38_h200/m0_r8/metrics.csv"
   "M0, r0 0.12 m=rl_exp4_session43_h200/m0_r12/metrics.csv"
-  "M0, r0 0.16 m (1 seed, 12k frames)=rl_exp4_session30_h100/m0_r16/metrics.csv"
+  "M0, r0 0.16 m=rl_exp4_session44_h200/m0_r16/metrics.csv"
 )
 py=${PYTHON:-python3}
 {
