@@ -73,7 +73,10 @@ inline constexpr EnvSwitch kTensorOneBlockAnSm{"STREHL_MMA_ONE_BLOCK", true};
 
 // the streamed product's split sums by the last block of each row block to finish, in the product's own kernel
 // (nn/streamed_gemm.h), instead of a second kernel after it: under ncu those took 3-4 us each, six times in the
-// streamed fp32 path (H200, forty-third session). Off until a GPU call has run its cases and timed it.
+// streamed fp32 path (H200, forty-third session). Its cases pass on the GPU, but it is slower: on an H200 the path
+// took 293.6 / 293.8 us with it against 292.3 / 289.9 us without in fp32, 261.0 / 260.5 against 258.0 / 257.8 in bf16
+// (forty-fourth session, twice each): one block summing a row block's chunks serially costs more than the second
+// kernel, which sums every value in parallel and whose launch the graph's dependent launch hides. So off.
 inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", false};
 
 inline bool env_switch(const EnvSwitch& s) {
