@@ -18,26 +18,20 @@ void copy_channels(const Context& ctx, Dims part, int whole_c, int first, const 
 }
 
 template <class T>
-void concat_transformed_into(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
-                             const float* b, int cb, const ChannelTransform& tb, T* out) {
-  const ChannelTransform fa = ta, fb = tb;
-  for_each(ctx, int64_t(ca + cb) * n * plane, [=] STREHL_HD(int64_t i) {
-    const int64_t p = i % plane, sample = i / plane % n;
-    const int ch = int(i / (plane * n));
-    store_as(out[i], ch < ca ? fa(ch, a[(sample * ca + ch) * plane + p])
-                             : fb(ch - ca, b[(sample * cb + ch - ca) * plane + p]));
-  });
+void concat_transformed_into(const Context& ctx, const ConcatOperand& operand, T* out) {
+  STREHL_REQUIRE(operand.columns() < (int64_t(1) << 31), "concat: ", operand.columns(), " columns, over 2^31");
+  const ConcatOperand x = operand;
+  const int64_t cols = x.columns();
+  for_each(ctx, x.rows() * cols, [=] STREHL_HD(int64_t i) { store_as(out[i], x(int(i / cols), int(i % cols))); });
 }
 
 }  // namespace
 
-void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
-                             const float* b, int cb, const ChannelTransform& tb, float* out) {
-  concat_transformed_into(ctx, n, plane, a, ca, ta, b, cb, tb, out);
+void concat_transformed_cnhw(const Context& ctx, const ConcatOperand& x, float* out) {
+  concat_transformed_into(ctx, x, out);
 }
-void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
-                             const float* b, int cb, const ChannelTransform& tb, bfloat16_bits* out) {
-  concat_transformed_into(ctx, n, plane, a, ca, ta, b, cb, tb, out);
+void concat_transformed_cnhw(const Context& ctx, const ConcatOperand& x, bfloat16_bits* out) {
+  concat_transformed_into(ctx, x, out);
 }
 
 ConstTensor ChannelConcat::forward(const Context& ctx, ConstTensor a, ConstTensor b) {

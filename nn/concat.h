@@ -4,7 +4,7 @@
 #include <utility>
 
 #include "kernels/bfloat16.h"
-#include "nn/channel_transform.h"
+#include "nn/gathered_operand.h"
 #include "nn/tensor.h"
 
 namespace strehl::nn {
@@ -20,12 +20,10 @@ class ChannelConcat {
   TensorStorage output_, grad_a_, grad_b_;
 };
 
-// A transposed convolution's input in the U-Net's fused inference forward: the channels of a (n x ca
-// x plane, NCHW, each value through ta), then those of b (n x cb x plane through tb; b null when cb
-// is 0), written CNHW (the GEMM's operand; NCHW at batch 1) as floats or rounded to bfloat16.
-void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
-                             const float* b, int cb, const ChannelTransform& tb, float* out);
-void concat_transformed_cnhw(const Context& ctx, int n, int64_t plane, const float* a, int ca, const ChannelTransform& ta,
-                             const float* b, int cb, const ChannelTransform& tb, bfloat16_bits* out);
+// A transposed convolution's input in the U-Net's fused inference forward (gathered_operand.h's
+// ConcatOperand: the channels of a, then those of b, each through its transform), written CNHW (the
+// GEMM's operand; NCHW at batch 1) as floats or rounded to bfloat16.
+void concat_transformed_cnhw(const Context& ctx, const ConcatOperand& x, float* out);
+void concat_transformed_cnhw(const Context& ctx, const ConcatOperand& x, bfloat16_bits* out);
 
 }  // namespace strehl::nn

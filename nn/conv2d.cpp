@@ -57,17 +57,26 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   char* work = static_cast<char*>(ctx.scratch(column_bytes + result_bytes + partial_bytes));
   float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
   void* partials = work + column_bytes + result_bytes;
-  // result (out x cols) = w (out x rows) * columns (rows x cols)
+  // result (out x cols) = w (out x rows) * columns (rows x cols); the streamed kernel gathers the columns itself
+  // where it takes the shape, else im2col writes them first.
+  static const bool gather_switch = env_switch(kStreamedGather);
+  const bool gather = config_.streamed && gather_switch;
+  const Im2colOperand gathered(g, x.data, input);
   if (config_.bf16) {
     STREHL_REQUIRE(prepared_, "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");
-    auto* columns = reinterpret_cast<bfloat16_bits*>(work);
-    im2col(ctx, g, x.data, columns, input);
-    weight_product(ctx, streamed_counts(), out, int(cols), int(rows), weight_bf16_.data(), columns, result, partials);
+    const bfloat16_bits* w = weight_bf16_.data();
+    if (!(gather && streamed_gemm_gathered(ctx, out, w, gathered, result, partials, streamed_counts_))) {
+      auto* columns = reinterpret_cast<bfloat16_bits*>(work);
+      im2col(ctx, g, x.data, columns, input);
+      weight_product(ctx, streamed_counts(), out, int(cols), int(rows), w, columns, result, partials);
+    }
   } else {
-    auto* columns = reinterpret_cast<float*>(work);
-    im2col(ctx, g, x.data, columns, input);
-    weight_product(ctx, streamed_counts(), out, int(cols), int(rows), weight ? weight : slab_.value(weight_), columns,
-                   result, partials, gemm_on_tf32());
+    const float* w = weight ? weight : slab_.value(weight_);
+    if (!(gather && streamed_gemm_gathered(ctx, out, w, gathered, result, partials, streamed_counts_))) {
+      auto* columns = reinterpret_cast<float*>(work);
+      im2col(ctx, g, x.data, columns, input);
+      weight_product(ctx, streamed_counts(), out, int(cols), int(rows), w, columns, result, partials, gemm_on_tf32());
+    }
   }
   if (yd.n > 1) cnhw_to_nchw(ctx, yd.n, yd.c, yd.plane(), result, y);
 }

@@ -1,5 +1,6 @@
 #include "nn/conv_transpose2d.h"
 
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "nn/channel_bias.h"
 #include "nn/im2col.h"
@@ -118,20 +119,41 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
   return y;
 }
 
-ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const float* x_cnhw,
-                                               const bfloat16_bits* x_bf16, ChannelTransform output) {
-  STREHL_REQUIRE(config_.gemm, "transposed conv '", slab_.tensor(weight_).name,
-                 "': the fused inference forward is for GEMM layers (gemm)");
-  STREHL_REQUIRE(config_.bf16 ? x_bf16 != nullptr : x_cnhw != nullptr, "transposed conv '", slab_.tensor(weight_).name,
-                 "': the fused inference forward takes its input ", config_.bf16 ? "in bfloat16" : "as floats");
-  STREHL_REQUIRE(!output.bias, "transposed conv '", slab_.tensor(weight_).name, "': the layer adds its own bias");
+ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const ConcatOperand& operand,
+                                               ChannelTransform output) {
+  const std::string& name = slab_.tensor(weight_).name;
+  STREHL_REQUIRE(config_.gemm, "transposed conv '", name, "': the fused inference forward is for GEMM layers (gemm)");
+  STREHL_REQUIRE(!output.bias, "transposed conv '", name, "': the layer adds its own bias");
+  STREHL_REQUIRE(prepared_ || !(config_.bf16 || config_.streamed), "transposed conv '", name,
+                 "': bf16 or streamed forward before prepare_inference()");
   check_input(x);
+  STREHL_REQUIRE(operand.rows() == x.c && operand.columns() == int64_t(x.n) * x.plane(), "transposed conv '", name,
+                 "': the operand's ", operand.rows(), " x ", operand.columns(),
+                 " values do not match the input ", x.str());
   Tensor y = output_.resize(ctx, output_dims(x));
   const ConvGeometry g = adjoint_geometry(x);
+  const int rows = int(g.rows());
   const size_t column_bytes = aligned_bytes(sizeof(float) * g.rows() * g.columns());
   char* work = static_cast<char*>(ctx.scratch(column_bytes + gemm_work_bytes(ctx, x)));
   float* columns = reinterpret_cast<float*>(work);
-  gemm_columns(ctx, x, x_cnhw, x_bf16, columns, work + column_bytes);
+  void* partials = work + column_bytes;
+  // The streamed kernel gathers the operand itself where it takes the shape, else the concat writes it first.
+  static const bool gather_switch = env_switch(kStreamedGather);
+  const bool gather = config_.streamed && gather_switch;
+  bool gathered = false;
+  if (gather && config_.bf16)
+    gathered = streamed_gemm_gathered(ctx, rows, weight_bf16_.data(), operand, columns, partials, streamed_counts_);
+  else if (gather)
+    gathered = streamed_gemm_gathered(ctx, rows, weight_rows_.data(), operand, columns, partials, streamed_counts_);
+  if (!gathered && config_.bf16) {
+    if (operand_bf16_.size() < x.count()) operand_bf16_ = Buffer<bfloat16_bits>(ctx, {x.count()});
+    concat_transformed_cnhw(ctx, operand, operand_bf16_.data());
+    gemm_columns(ctx, x, nullptr, operand_bf16_.data(), columns, partials);
+  } else if (!gathered) {
+    Tensor stored = operand_.resize(ctx, x);
+    concat_transformed_cnhw(ctx, operand, stored.data);
+    gemm_columns(ctx, x, stored.data, nullptr, columns, partials);
+  }
   if (bias_ >= 0) output.bias = slab_.value(bias_);
   col2im(ctx, g, columns, y.data, output);
   return y;

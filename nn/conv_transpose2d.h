@@ -6,6 +6,7 @@
 #pragma once
 #include <string>
 
+#include "nn/concat.h"
 #include "nn/conv2d.h"
 #include "nn/im2col.h"
 
@@ -21,10 +22,10 @@ class ConvTranspose2d {
   ConstTensor backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad = InputGrad::compute);
   const Conv2dConfig& config() const { return config_; }
   // forward() as output(conv^T(x) + b) (channel_transform.h) with the transform inside col2im, on an
-  // input already laid out CNHW (NCHW at batch 1) as the GEMM reads it: floats, or bfloat16 for bf16
-  // layers (the other pointer null). The U-Net's fused inference forward; GEMM layers only.
-  ConstTensor forward_inference(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16,
-                                ChannelTransform output);
+  // input of dims x given as the U-Net's transformed concat (gathered_operand.h): the streamed kernel gathers
+  // it as it reads it, other products read it written CNHW (NCHW at batch 1), as floats or, for bf16 layers,
+  // bfloat16. The U-Net's fused inference forward; GEMM layers only.
+  ConstTensor forward_inference(const Context& ctx, Dims x, const ConcatOperand& operand, ChannelTransform output);
   // bf16 and streamed layers (Conv2dConfig): the weights as those forwards read them (bfloat16; laid out
   // as (out k k) x in); again after every change to the weights.
   void prepare_inference(const Context& ctx);
@@ -46,6 +47,8 @@ class ConvTranspose2d {
   Buffer<bfloat16_bits> weight_bf16_;  // bf16 (laid out as weight_rows_ when streamed)
   Buffer<float> weight_rows_;          // streamed: (out k k) x in
   StreamedGemmCounts streamed_counts_; // streamed: the split product's arrivals
+  TensorStorage operand_;              // forward_inference: the operand, written where it is not gathered
+  Buffer<bfloat16_bits> operand_bf16_; // the same for bf16 layers
   bool prepared_ = false;
   CudnnConvolution cudnn_;
 };

@@ -58,21 +58,36 @@ __device__ inline void load4(const bfloat16_bits* p, float v[4]) {
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 
+// x as the kernel reads it: stored (x[row * n + col]) or gathered (gathered_operand.h).
+template <class T>
+struct StoredOperand {
+  const T* x;
+  int n;
+  __device__ float operator()(int row, int col) const { return load1(x + int64_t(row) * n + col); }
+};
+// A value of x in the product's math: bf16 products take x rounded to bfloat16, as the stored operand holds it
+// (a no-op on a stored bf16 operand).
+template <class T>
+__device__ inline float as_operand(float v) {
+  if constexpr (sizeof(T) == sizeof(float)) return v;
+  else return from_bfloat16(to_bfloat16(v));
+}
+
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
 // column as one conflict-free 16-byte load. Unsplit (gridDim.y 1), the block writes its sums to y.
 // Split, it writes its partial sums to partials + by * m * n; given counts, the last of the row block's
 // chunks to arrive (counts[bx]) sums them in chunk order into y and sets the count back to zero.
-template <class T, int N>
+template <class T, int N, class Operand>
 __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
-                                                                  const T* __restrict__ w, const T* __restrict__ x,
+                                                                  const T* __restrict__ w, const Operand x,
                                                                   float* __restrict__ partials, float* __restrict__ y,
                                                                   unsigned* __restrict__ counts) {
   extern __shared__ float4 shared_x4[];
   dependent_kernel_prologue();
   float* xs = reinterpret_cast<float*>(shared_x4);
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
-  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = load1(x + int64_t(k0) * n + i);
+  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = as_operand<T>(x(k0 + i / n, i % n));
   __syncthreads();
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
@@ -127,16 +142,16 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   if (threadIdx.x == 0) counts[blockIdx.x] = 0u;  // for the next product (a graph's next replay)
 }
 
-template <class T, int N>
-void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const T* x,
+template <class T, int N, class Operand>
+void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const Operand& x,
                    float* partials, float* y, unsigned* counts) {
   const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
-  launch_dependent(streamed_gemm_kernel<T, N>, grid, dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n,
-                   k, chunk, w, x, partials, y, counts);
+  launch_dependent(streamed_gemm_kernel<T, N, Operand>, grid, dim3(kThreads), shared,
+                   static_cast<cudaStream_t>(ctx.stream()), m, n, k, chunk, w, x, partials, y, counts);
 }
 
-template <class T>
-bool launch(const Context& ctx, int m, int n, int k, const T* w, const T* x, float* y, void* workspace,
+template <class T, class Operand>
+bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
             StreamedGemmCounts& arrivals) {
   const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
   if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
@@ -174,11 +189,17 @@ std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int 
 }
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace,
                    StreamedGemmCounts& counts) {
-  return launch(ctx, m, n, k, w, x, y, workspace, counts);
+  return launch(ctx, m, n, k, w, StoredOperand<float>{x, n}, y, workspace, counts);
 }
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
                    void* workspace, StreamedGemmCounts& counts) {
-  return launch(ctx, m, n, k, w, x, y, workspace, counts);
+  return launch(ctx, m, n, k, w, StoredOperand<bfloat16_bits>{x, n}, y, workspace, counts);
+}
+template <class W, class Operand>
+bool streamed_gemm_gathered(const Context& ctx, int m, const W* w, const Operand& x, float* y, void* workspace,
+                            StreamedGemmCounts& counts) {
+  if (x.columns() > 16 || x.rows() > (int64_t(1) << 30)) return false;
+  return launch(ctx, m, int(x.columns()), int(x.rows()), w, x, y, workspace, counts);
 }
 #else
 std::size_t streamed_gemm_workspace_bytes(const Context&, int, int, int) { return 0; }
@@ -189,7 +210,19 @@ bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bf
                    StreamedGemmCounts&) {
   return false;
 }
+template <class W, class Operand>
+bool streamed_gemm_gathered(const Context&, int, const W*, const Operand&, float*, void*, StreamedGemmCounts&) {
+  return false;
+}
 #endif
+template bool streamed_gemm_gathered(const Context&, int, const float*, const Im2colOperand&, float*, void*,
+                                     StreamedGemmCounts&);
+template bool streamed_gemm_gathered(const Context&, int, const bfloat16_bits*, const Im2colOperand&, float*, void*,
+                                     StreamedGemmCounts&);
+template bool streamed_gemm_gathered(const Context&, int, const float*, const ConcatOperand&, float*, void*,
+                                     StreamedGemmCounts&);
+template bool streamed_gemm_gathered(const Context&, int, const bfloat16_bits*, const ConcatOperand&, float*, void*,
+                                     StreamedGemmCounts&);
 
 // Row-major y = w x is column-major y^T = x^T w^T: the GEMM's first operand is x.
 void weight_product(const Context& ctx, StreamedGemmCounts* streamed, int m, int n, int k, const float* w,

@@ -14,6 +14,7 @@
 #include "engine/core/context.h"
 #include "kernels/arrival_counts.h"
 #include "kernels/bfloat16.h"
+#include "nn/gathered_operand.h"
 
 namespace strehl::nn {
 
@@ -31,6 +32,13 @@ bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, cons
 // w and x in bfloat16, sums in fp32 (the bf16 U-Net).
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
                    void* workspace, StreamedGemmCounts& counts);
+// The same product with x gathered as the kernel reads it (gathered_operand.h: Im2colOperand,
+// ConcatOperand; n = x.columns(), k = x.rows()), w in float or bfloat16: no kernel writes x first. The same
+// sums as over the stored operand, bit for bit (bf16 products round each value of x to bfloat16 as the stored
+// operand does). False, as above, where the kernel does not take the shape: the caller stores x and goes on.
+template <class W, class Operand>
+bool streamed_gemm_gathered(const Context& ctx, int m, const W* w, const Operand& x, float* y, void* workspace,
+                            StreamedGemmCounts& counts);
 
 // y (m x n) = w (m x k) x (k x n), the layouts above: by the streaming kernel when `streamed` (the
 // caller's counts) is given and the kernel takes the shape, else by gemm() / gemm_bf16() (the CPU, wide

@@ -115,9 +115,10 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
 }
 
 // Down: each level's convolution alone (conv_out), its BatchNorm and the next LeakyReLU applied by
-// the next level's im2col. Up: one kernel builds the transposed convolution's operand, ReLU(concat
-// of the skip's BatchNorm output and the deeper level's output), then the GEMM and col2im with this
-// level's BatchNorm (or bias and tanh) inside.
+// the next level's im2col. Up: the transposed convolution's operand is ReLU(concat of the skip's
+// BatchNorm output and the deeper level's output), built by one kernel, then the GEMM and col2im with
+// this level's BatchNorm (or bias and tanh) inside. Where the streamed kernel takes a level (the deep
+// ones), it gathers the im2col and the concat itself (gathered_operand.h), and those kernels do not run.
 ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   const int levels = config_.levels;
   auto skip_norm = [&](int i) { return down_[i].bn ? down_[i].bn->eval_transform() : ChannelTransform{}; };
@@ -147,18 +148,8 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
       u.input = u.relu_out = u.conv_out = {};
       continue;
     }
-    const float* x_float = nullptr;
-    const bfloat16_bits* x_bf16 = nullptr;
-    if (config_.bf16) {
-      if (u.fused_input_bf16.size() < in.count()) u.fused_input_bf16 = Buffer<bfloat16_bits>(ctx, {in.count()});
-      concat_transformed_cnhw(ctx, in.n, in.plane(), a.data, a.dims.c, ta, b.data, cb, relu, u.fused_input_bf16.data());
-      x_bf16 = u.fused_input_bf16.data();
-    } else {
-      Tensor operand = u.fused_input.resize(ctx, in);
-      concat_transformed_cnhw(ctx, in.n, in.plane(), a.data, a.dims.c, ta, b.data, cb, relu, operand.data);
-      x_float = operand.data;
-    }
-    u.out = u.conv->forward_inference(ctx, in, x_float, x_bf16, out);
+    const ConcatOperand operand(in.n, int(in.plane()), a.data, a.dims.c, ta, b.data, cb, relu);
+    u.out = u.conv->forward_inference(ctx, in, operand, out);
     u.input = u.relu_out = u.conv_out = {};
   }
   return up_[0].out;

@@ -83,8 +83,6 @@ class UNet {
     std::unique_ptr<BatchNorm2d> bn;              // absent on level 0
     std::unique_ptr<ElementwiseActivation> tanh;  // level 0 only
     ConstTensor input, relu_out, conv_out, out;
-    TensorStorage fused_input;                 // the fused forward's transposed-convolution operand
-    Buffer<bfloat16_bits> fused_input_bf16;    // the same for bf16 layers
     std::unique_ptr<ImplicitConvolution> implicit;
     TensorStorage implicit_out;
     bool ran_implicit = false;

@@ -499,6 +499,23 @@ PY
           time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
         done
       done ;;
+    gather-check)  # the streamed product gathering its operand (nn/gathered_operand.h; about 2 min): the streamed and loop
+                   # cases with STREHL_STREAMED_GATHER=0 and 1, then the critical path streamed both ways and gemm (the
+                   # baseline), fp32 and bf16, twice, interleaved
+      for gather in 0 1; do
+        STREHL_STREAMED_GATHER=$gather .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' 2>&1 \
+          | tee "$OUT/gather_tests_$gather.log" | tail -2
+      done
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for gather in 0 1; do
+            time_critical_path "STREHL_STREAMED_GATHER=$gather" --set control.unet_conv=streamed --set control.unet_math=$m
+          done
+          time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
+        done
+      done ;;
     path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the
                  # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
       export STREHL_CACHE="$PWD/.devstate/cache"

@@ -1,8 +1,11 @@
 // The streamed formulation (control.unet_conv: streamed): the transposed convolutions' prepared
 // (out k k) x in weight layout gives the same forward as the plain GEMM one on the CPU (fp32 and
 // bf16), and on the GPU the weight-streaming kernel equals cuBLAS for every column count it takes
-// and the streamed U-Net follows the CPU (GPU cases skip without a GPU).
+// and the streamed U-Net follows the CPU (GPU cases skip without a GPU). The gathered operands
+// (gathered_operand.h) hold im2col's and the concat's values, and the kernel gives the same bits over them.
 #include "engine/core/gemm.h"
+#include "nn/concat.h"
+#include "nn/gathered_operand.h"
 #include "nn/streamed_gemm.h"
 #include "tests/nn_cases.h"
 #include "tests/test_inputs.h"
@@ -81,6 +84,119 @@ TEST(nnStreamedGpu, KernelEqualsCublasForEveryColumnCount) {
       << "more than 16 columns";
   EXPECT_FALSE(streamed_gemm(*gpu, 4, 2, 18, any.data(), any.data(), any.data(), any.data(), counts))
       << "k not a multiple of 4";
+}
+
+// An eval BatchNorm over `channels` then `op`, its statistics in buffers of ctx (kept alive by `keep`).
+ChannelTransform batch_norm_transform(const Context& ctx, int channels, PointwiseOp op, unsigned seed,
+                                      std::vector<Buffer<float>>& keep) {
+  keep.push_back(Buffer<float>::from_host(ctx, {channels}, testing::random_values(channels, seed)));
+  keep.push_back(Buffer<float>::from_host(ctx, {channels}, testing::random_values(channels, seed + 1, 0.5f, 2.f)));
+  keep.push_back(Buffer<float>::from_host(ctx, {channels}, testing::random_values(channels, seed + 2)));
+  keep.push_back(Buffer<float>::from_host(ctx, {channels}, testing::random_values(channels, seed + 3)));
+  ChannelTransform t;
+  const size_t last = keep.size();
+  t.mean = keep[last - 4].data(), t.var = keep[last - 3].data(), t.gamma = keep[last - 2].data();
+  t.beta = keep[last - 1].data(), t.eps = 1e-5f;
+  return t.with_op(op, 0.2f);
+}
+
+// The down convolutions' shapes (4x4, stride 2, padding 1) to 4x4, 2x2 and 1x1 outputs, batch 1 and 2, and a 3x3.
+const ConvGeometry kGeometries[] = {{1, 32, 8, 8, 4, 4, 2, 1}, {1, 64, 4, 4, 4, 4, 2, 1}, {1, 64, 2, 2, 4, 4, 2, 1},
+                                    {2, 8, 4, 4, 4, 4, 2, 1}, {1, 4, 5, 3, 3, 3, 1, 1}};
+
+TEST(nnStreamed, GatheredOperandsHoldTheStoredValues) {
+  auto cpu = strehl::testing::cpu_context();
+  std::vector<Buffer<float>> keep;
+  for (const ConvGeometry& g : kGeometries) {
+    const auto image = testing::random_values(int64_t(g.n) * g.c * g.h * g.w, 7);
+    const auto bi = Buffer<float>::from_host(*cpu, {int64_t(image.size())}, image);
+    const ChannelTransform f = batch_norm_transform(*cpu, g.c, PointwiseOp::leaky_relu, 11, keep);
+    Buffer<float> columns(*cpu, {g.rows() * g.columns()});
+    im2col(*cpu, g, bi.data(), columns.data(), f);
+    const auto stored = columns.download();
+    const Im2colOperand gathered(g, bi.data(), f);
+    ASSERT_EQ(gathered.rows(), g.rows());
+    ASSERT_EQ(gathered.columns(), g.columns());
+    int64_t differ = 0;
+    for (int r = 0; r < g.rows(); ++r)
+      for (int c = 0; c < g.columns(); ++c) differ += gathered(r, c) != stored[r * g.columns() + c];
+    EXPECT_EQ(differ, 0) << "im2col of " << g.c << " x " << g.h << " x " << g.w << ", batch " << g.n;
+  }
+  for (int cb : {0, 6})
+    for (int n : {1, 2}) {
+      const int ca = 5, plane = 12;
+      const auto a = testing::random_values(int64_t(n) * ca * plane, 3);
+      const auto b = testing::random_values(int64_t(n) * 6 * plane, 4);
+      const auto ba = Buffer<float>::from_host(*cpu, {int64_t(a.size())}, a);
+      const auto bb = Buffer<float>::from_host(*cpu, {int64_t(b.size())}, b);
+      const ConcatOperand gathered(n, plane, ba.data(), ca, batch_norm_transform(*cpu, ca, PointwiseOp::relu, 21, keep),
+                                   cb ? bb.data() : nullptr, cb, ChannelTransform{}.with_op(PointwiseOp::relu));
+      Buffer<float> out(*cpu, {gathered.rows() * gathered.columns()});
+      Buffer<bfloat16_bits> out16(*cpu, {gathered.rows() * gathered.columns()});
+      concat_transformed_cnhw(*cpu, gathered, out.data());
+      concat_transformed_cnhw(*cpu, gathered, out16.data());
+      const auto stored = out.download();
+      const auto stored16 = out16.download();
+      // CNHW: channel-major, then sample, then pixel; the stored values against the inputs by hand
+      EXPECT_EQ(stored[(1 * n + 0) * plane + 3], std::max(0.f, gathered.ta(1, a[(0 * ca + 1) * plane + 3])));
+      if (cb) EXPECT_EQ(stored[((ca + 2) * n + n - 1) * plane + 7], std::max(0.f, b[((n - 1) * cb + 2) * plane + 7]));
+      int64_t differ = 0;
+      for (int r = 0; r < gathered.rows(); ++r)
+        for (int c = 0; c < gathered.columns(); ++c) {
+          const float v = gathered(r, c);
+          differ += v != stored[r * gathered.columns() + c] || to_bfloat16(v) != stored16[r * gathered.columns() + c];
+        }
+      EXPECT_EQ(differ, 0) << "concat of " << ca << " + " << cb << " channels, batch " << n;
+    }
+}
+
+// The kernel over a gathered operand against the kernel over the same operand stored first: the same bits,
+// fp32 and bf16 (whose products round each gathered value to bfloat16 as the stored operand is rounded).
+template <class Operand, class Store>
+void expect_gathered_equals_stored(const Context& gpu, int m, const Operand& x, Store store, const std::string& what) {
+  const int n = int(x.columns()), k = int(x.rows());
+  const auto w = testing::random_values(int64_t(m) * k, 5);
+  auto bw = Buffer<float>::from_host(gpu, {int64_t(m) * k}, w);
+  Buffer<bfloat16_bits> hw(gpu, {int64_t(m) * k});
+  convert_to_bfloat16(gpu, int64_t(m) * k, bw.data(), hw.data());
+  Buffer<float> xs(gpu, {int64_t(k) * n}), stored(gpu, {int64_t(m) * n}), gathered(gpu, {int64_t(m) * n});
+  Buffer<bfloat16_bits> xs16(gpu, {int64_t(k) * n});
+  store(xs.data(), xs16.data());
+  Buffer<float> partials(gpu, {int64_t(streamed_gemm_workspace_bytes(gpu, m, n, k) / sizeof(float)) + 1});
+  StreamedGemmCounts counts;
+  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, bw.data(), xs.data(), stored.data(), partials.data(), counts)) << what;
+  ASSERT_TRUE(streamed_gemm_gathered(gpu, m, bw.data(), x, gathered.data(), partials.data(), counts)) << what;
+  EXPECT_EQ(gathered.download(), stored.download()) << "fp32, " << what;
+  ASSERT_TRUE(streamed_gemm(gpu, m, n, k, hw.data(), xs16.data(), stored.data(), partials.data(), counts)) << what;
+  ASSERT_TRUE(streamed_gemm_gathered(gpu, m, hw.data(), x, gathered.data(), partials.data(), counts)) << what;
+  EXPECT_EQ(gathered.download(), stored.download()) << "bf16, " << what;
+}
+
+TEST(nnStreamedGpu, GatheredOperandGivesTheStoredOperandsBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  std::vector<Buffer<float>> keep;
+  for (const ConvGeometry& g : kGeometries) {
+    if (g.columns() > 16) continue;
+    const auto image = Buffer<float>::from_host(*gpu, {int64_t(g.n) * g.c * g.h * g.w},
+                                                testing::random_values(int64_t(g.n) * g.c * g.h * g.w, 8));
+    const ChannelTransform f = batch_norm_transform(*gpu, g.c, PointwiseOp::leaky_relu, 31, keep);
+    const Im2colOperand x(g, image.data(), f);
+    expect_gathered_equals_stored(*gpu, 37, x, [&](float* to, bfloat16_bits* to16) {
+      im2col(*gpu, g, image.data(), to, f);
+      im2col(*gpu, g, image.data(), to16, f);
+    }, "im2col, " + std::to_string(g.c) + " channels, " + std::to_string(g.columns()) + " columns");
+  }
+  for (int plane : {1, 4, 16}) {
+    const int ca = 64, cb = 64;
+    const auto a = Buffer<float>::from_host(*gpu, {ca * plane}, testing::random_values(ca * plane, 9));
+    const auto b = Buffer<float>::from_host(*gpu, {cb * plane}, testing::random_values(cb * plane, 10));
+    const ChannelTransform ta = batch_norm_transform(*gpu, ca, PointwiseOp::relu, 41, keep);
+    const ConcatOperand x(1, plane, a.data(), ca, ta, b.data(), cb, ChannelTransform{}.with_op(PointwiseOp::relu));
+    expect_gathered_equals_stored(*gpu, 300, x, [&](float* to, bfloat16_bits* to16) {
+      concat_transformed_cnhw(*gpu, x, to);
+      concat_transformed_cnhw(*gpu, x, to16);
+    }, "concat, " + std::to_string(plane) + " pixels");
+  }
 }
 
 TEST(nnStreamedGpu, UNetEvalFollowsTheCpu) {
