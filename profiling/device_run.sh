@@ -17,6 +17,18 @@ time_critical_path() {
   env $switches ${STREHL_BIN:-.devbuild}/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
     | sed "s|^|[critical path ${*:-at the defaults}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
+# The critical path streamed with switch $1 at 0 and at 1, beside gemm (the baseline), fp32 and bf16, twice, interleaved.
+time_streamed_both_ways() {
+  local switch=$1 run m value
+  for run in 1 2; do
+    for m in fp32 bf16; do
+      for value in 0 1; do
+        time_critical_path "$switch=$value" --set control.unet_conv=streamed --set control.unet_math=$m
+      done
+      time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
+    done
+  done
+}
 [ "$steps" = help ] || { nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu \
   --format=csv > "$OUT/gpu.txt" 2>&1; cat "$OUT/gpu.txt"; }
 for step in $steps; do
@@ -491,14 +503,7 @@ PY
           --gtest_filter='nnImplicit*:UNetLoopParity.Implicit*' 2>&1 | tee "$OUT/implicit_tests_$mma.log" | tail -2
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          for one in 0 1; do
-            time_critical_path "STREHL_STREAMED_ONE_KERNEL=$one" --set control.unet_conv=streamed --set control.unet_math=$m
-          done
-          time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
-        done
-      done ;;
+      time_streamed_both_ways STREHL_STREAMED_ONE_KERNEL ;;
     gather-check)  # the streamed product gathering its operand (nn/gathered_operand.h; about 2 min): the streamed and loop
                    # cases with STREHL_STREAMED_GATHER=0 and 1, then the critical path streamed both ways and gemm (the
                    # baseline), fp32 and bf16, twice, interleaved
@@ -508,14 +513,7 @@ PY
           | tee "$OUT/gather_tests_$gather.log" | tail -2
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          for gather in 0 1; do
-            time_critical_path "STREHL_STREAMED_GATHER=$gather" --set control.unet_conv=streamed --set control.unet_math=$m
-          done
-          time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
-        done
-      done ;;
+      time_streamed_both_ways STREHL_STREAMED_GATHER ;;
     path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the
                  # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
       export STREHL_CACHE="$PWD/.devstate/cache"
