@@ -59,7 +59,7 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   void* partials = work + column_bytes + result_bytes;
   // result (out x cols) = w (out x rows) * columns (rows x cols); the streamed kernel gathers the columns itself
   // where it takes the shape, else im2col writes them first.
-  static const bool gather_switch = env_switch(kStreamedGather);
+  static const bool gather_switch = env_switch(kStreamedGatherIm2col);
   const bool gather = config_.streamed && gather_switch;
   const Im2colOperand gathered(g, x.data, input);
   if (config_.bf16) {

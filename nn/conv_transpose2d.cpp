@@ -138,7 +138,7 @@ ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const
   float* columns = reinterpret_cast<float*>(work);
   void* partials = work + column_bytes;
   // The streamed kernel gathers the operand itself where it takes the shape, else the concat writes it first.
-  static const bool gather_switch = env_switch(kStreamedGather);
+  static const bool gather_switch = env_switch(kStreamedGatherConcat);
   const bool gather = config_.streamed && gather_switch;
   bool gathered = false;
   if (gather && config_.bf16)

@@ -504,16 +504,25 @@ PY
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_streamed_both_ways STREHL_STREAMED_ONE_KERNEL ;;
-    gather-check)  # the streamed product gathering its operand (nn/gathered_operand.h; about 2 min): the streamed and loop
-                   # cases with STREHL_STREAMED_GATHER=0 and 1, then the critical path streamed both ways and gemm (the
-                   # baseline), fp32 and bf16, twice, interleaved
+    gather-check)  # the streamed product gathering its operand (nn/gathered_operand.h; about 3 min): the streamed, fused and
+                   # loop cases with both gathers off and on, then the critical path streamed with neither, the im2col
+                   # gather, the concat gather and both, beside gemm (the baseline), fp32 and bf16, twice, interleaved
       for gather in 0 1; do
-        STREHL_STREAMED_GATHER=$gather .devbuild/strehl_tests --gtest_brief=1 \
+        STREHL_STREAMED_GATHER_IM2COL=$gather STREHL_STREAMED_GATHER_CONCAT=$gather .devbuild/strehl_tests --gtest_brief=1 \
           --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' 2>&1 \
           | tee "$OUT/gather_tests_$gather.log" | tail -2
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
-      time_streamed_both_ways STREHL_STREAMED_GATHER ;;
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for gathers in "0 0" "1 0" "0 1" "1 1"; do
+            read -r im2col concat <<< "$gathers"
+            time_critical_path "STREHL_STREAMED_GATHER_IM2COL=$im2col STREHL_STREAMED_GATHER_CONCAT=$concat" \
+              --set control.unet_conv=streamed --set control.unet_math=$m
+          done
+          time_critical_path "" --set control.unet_conv=gemm --set control.unet_math=$m
+        done
+      done ;;
     path-check)  # the critical path since the thirty-fifth session (about 1.5 min): gemm bf16 and fp32, streamed fp32, the
                  # policy through the implicit kernel (STREHL_IMPLICIT_CONV=1) beside the gemm U-Net, and a bf16 timeline
       export STREHL_CACHE="$PWD/.devstate/cache"

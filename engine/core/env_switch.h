@@ -80,12 +80,14 @@ inline constexpr EnvSwitch kTensorOneBlockAnSm{"STREHL_MMA_ONE_BLOCK", true};
 inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", false};
 
 // the streamed product gathers its operand as it reads it (nn/gathered_operand.h): the columns of the U-Net's deep
-// convolutions (im2col) and the transformed concat its deep transposed convolutions take, so that those six kernels
-// (9.9 us of concat and 22.7 us of im2col under ncu, H200, forty-third session) do not run. The same bits (its GPU
-// cases pass), but the path is 10 us slower on an H200 (302 against 292 us in fp32, 271 against 261 streamed bf16;
-// forty-fourth session): every row block of a product gathers and transforms the same chunk of x again (16 row
-// blocks on a deep convolution, 128-256 on a deep transposed one), before its weights start to stream. So off.
-inline constexpr EnvSwitch kStreamedGather{"STREHL_STREAMED_GATHER", false};
+// convolutions (im2col: _IM2COL) and the transformed concat its deep transposed convolutions take (_CONCAT), so that
+// those kernels (22.7 us of im2col and 9.9 us of concat under ncu, H200, forty-third session) do not run. The same
+// bits (its GPU cases pass), but with both on the path is 10 us slower on an H200 (302 against 292 us in fp32, 271
+// against 261 streamed bf16; forty-fourth session): every row block of a product gathers and transforms the same chunk
+// of x again before its weights start to stream. That is 16 row blocks on a deep convolution, but 128-256 on a deep
+// transposed one, so the two are apart: `gather-check` times each alone. Off until one of them measures faster.
+inline constexpr EnvSwitch kStreamedGatherIm2col{"STREHL_STREAMED_GATHER_IM2COL", false};
+inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT", false};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
@@ -99,7 +101,8 @@ inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
-                             kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel, kStreamedGather})
+                             kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
+                             kStreamedGatherIm2col, kStreamedGatherConcat})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
