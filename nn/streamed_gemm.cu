@@ -65,13 +65,12 @@ struct StoredOperand {
   int n;
   __device__ float operator()(int row, int col) const { return load1(x + int64_t(row) * n + col); }
 };
-// A value of x in the product's math: bf16 products take x rounded to bfloat16, as the stored operand holds it
-// (a no-op on a stored bf16 operand).
-template <class T>
-__device__ inline float as_operand(float v) {
-  if constexpr (sizeof(T) == sizeof(float)) return v;
-  else return from_bfloat16(to_bfloat16(v));
-}
+// A gathered operand's values rounded to bfloat16, as a stored bf16 operand holds them: the bf16 products' x.
+template <class Operand>
+struct RoundedToBfloat16 {
+  Operand x;
+  __device__ float operator()(int row, int col) const { return from_bfloat16(to_bfloat16(x(row, col))); }
+};
 
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
@@ -87,7 +86,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   dependent_kernel_prologue();
   float* xs = reinterpret_cast<float*>(shared_x4);
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
-  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = as_operand<T>(x(k0 + i / n, i % n));
+  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = x(k0 + i / n, i % n);
   __syncthreads();
 
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
@@ -199,7 +198,9 @@ template <class W, class Operand>
 bool streamed_gemm_gathered(const Context& ctx, int m, const W* w, const Operand& x, float* y, void* workspace,
                             StreamedGemmCounts& counts) {
   if (x.columns() > 16 || x.rows() > (int64_t(1) << 30)) return false;
-  return launch(ctx, m, int(x.columns()), int(x.rows()), w, x, y, workspace, counts);
+  const int n = int(x.columns()), k = int(x.rows());
+  if constexpr (sizeof(W) == sizeof(float)) return launch(ctx, m, n, k, w, x, y, workspace, counts);
+  else return launch(ctx, m, n, k, w, RoundedToBfloat16<Operand>{x}, y, workspace, counts);
 }
 #else
 std::size_t streamed_gemm_workspace_bytes(const Context&, int, int, int) { return 0; }
