@@ -5,7 +5,7 @@
 // - ConcatOperand: a transposed convolution's input in the U-Net's fused forward, the channels of a then those
 //   of b, each through its transform, laid out CNHW (concat.h).
 // The streamed product (streamed_gemm.h) takes both, which saves the U-Net's deep levels their im2col and concat
-// kernels (STREHL_STREAMED_GATHER_IM2COL and _CONCAT; off: both on measured slower, env_switch.h). Each value is the one the stored
+// kernels (STREHL_STREAMED_GATHER_IM2COL, on, and _CONCAT, off: it measured slower; env_switch.h). Each value is the one the stored
 // operand holds (the same arithmetic), so the sums are the same bits. The concat kernel reads its values this way.
 // Host and device: the CPU tests read the operands value by value against im2col() and the concat.
 #pragma once

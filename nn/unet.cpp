@@ -117,8 +117,9 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
 // Down: each level's convolution alone (conv_out), its BatchNorm and the next LeakyReLU applied by
 // the next level's im2col. Up: the transposed convolution's operand is ReLU(concat of the skip's
 // BatchNorm output and the deeper level's output), built by one kernel, then the GEMM and col2im with
-// this level's BatchNorm (or bias and tanh) inside. With STREHL_STREAMED_GATHER_IM2COL=1 / _CONCAT=1, where the
-// streamed kernel takes a level (the deep ones), it gathers the im2col / the concat itself (gathered_operand.h).
+// this level's BatchNorm (or bias and tanh) inside. Where the streamed kernel takes a level (the deep ones), it
+// gathers the im2col itself (STREHL_STREAMED_GATHER_IM2COL, on) and, with STREHL_STREAMED_GATHER_CONCAT=1, the concat
+// (gathered_operand.h).
 ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   const int levels = config_.levels;
   auto skip_norm = [&](int i) { return down_[i].bn ? down_[i].bn->eval_transform() : ChannelTransform{}; };

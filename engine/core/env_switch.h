@@ -82,11 +82,12 @@ inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", fals
 // the streamed product gathers its operand as it reads it (nn/gathered_operand.h): the columns of the U-Net's deep
 // convolutions (im2col: _IM2COL) and the transformed concat its deep transposed convolutions take (_CONCAT), so that
 // those kernels (22.7 us of im2col and 9.9 us of concat under ncu, H200, forty-third session) do not run. The same
-// bits (its GPU cases pass), but with both on the path is 10 us slower on an H200 (302 against 292 us in fp32, 271
-// against 261 streamed bf16; forty-fourth session): every row block of a product gathers and transforms the same chunk
-// of x again before its weights start to stream. That is 16 row blocks on a deep convolution, but 128-256 on a deep
-// transposed one, so the two are apart: `gather-check` times each alone. Off until one of them measures faster.
-inline constexpr EnvSwitch kStreamedGatherIm2col{"STREHL_STREAMED_GATHER_IM2COL", false};
+// bits either way (its GPU cases pass). Every row block of a product gathers and transforms the same chunk of x again
+// before its weights stream: 16 row blocks on a deep convolution, 128-256 on a deep transposed one. Timed each alone
+// on an H200 (forty-fifth session, twice, CUDA graph median): the im2col gather takes the fp32 path from 293.7 / 293.5
+// to 291.3 / 287.0 us and streamed bf16 from 262.4 / 260.3 to 258.1 / 255.5, so it is on; the concat gather makes
+// them 313.3 / 311.3 and 278.3 / 277.8, so it is off.
+inline constexpr EnvSwitch kStreamedGatherIm2col{"STREHL_STREAMED_GATHER_IM2COL", true};
 inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT", false};
 
 inline bool env_switch(const EnvSwitch& s) {
