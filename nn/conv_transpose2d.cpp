@@ -121,6 +121,28 @@ ConstTensor ConvTranspose2d::forward(const Context& ctx, ConstTensor x) {
 
 ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const ConcatOperand& operand,
                                                ChannelTransform output) {
+  check_inference(x, operand, output);
+  const ConvGeometry g = adjoint_geometry(x);
+  const size_t column_bytes = aligned_bytes(sizeof(float) * g.rows() * g.columns());
+  char* work = static_cast<char*>(ctx.scratch(column_bytes + gemm_work_bytes(ctx, x)));
+  float* columns = reinterpret_cast<float*>(work);
+  const Col2imImage image = product_inference(ctx, x, operand, output, columns, work + column_bytes);
+  Tensor y = output_.resize(ctx, output_dims(x));
+  col2im(ctx, g, columns, y.data, image.f);
+  return y;
+}
+
+Col2imImage ConvTranspose2d::forward_inference_columns(const Context& ctx, Dims x, const ConcatOperand& operand,
+                                                       ChannelTransform output) {
+  check_inference(x, operand, output);
+  const ConvGeometry g = adjoint_geometry(x);
+  STREHL_REQUIRE(g.columns() < (int64_t(1) << 31) && output_dims(x).count() < (int64_t(1) << 31), "transposed conv '",
+                 slab_.tensor(weight_).name, "': input ", x.str(), " is too large to be read as columns (2^31 values)");
+  if (columns_.size() < g.rows() * g.columns()) columns_ = Buffer<float>(ctx, {g.rows() * g.columns()});
+  return product_inference(ctx, x, operand, output, columns_.data(), ctx.scratch(gemm_work_bytes(ctx, x)));
+}
+
+void ConvTranspose2d::check_inference(Dims x, const ConcatOperand& operand, const ChannelTransform& output) const {
   const std::string& name = slab_.tensor(weight_).name;
   STREHL_REQUIRE(config_.gemm, "transposed conv '", name, "': the fused inference forward is for GEMM layers (gemm)");
   STREHL_REQUIRE(!output.bias, "transposed conv '", name, "': the layer adds its own bias");
@@ -130,13 +152,13 @@ ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const
   STREHL_REQUIRE(operand.rows() == x.c && operand.columns() == int64_t(x.n) * x.plane(), "transposed conv '", name,
                  "': the operand's ", operand.rows(), " x ", operand.columns(),
                  " values do not match the input ", x.str());
-  Tensor y = output_.resize(ctx, output_dims(x));
+}
+
+// The product of the fused inference forward into columns, and the image they make with `output` and the bias.
+Col2imImage ConvTranspose2d::product_inference(const Context& ctx, Dims x, const ConcatOperand& operand,
+                                               ChannelTransform output, float* columns, void* partials) {
   const ConvGeometry g = adjoint_geometry(x);
   const int rows = int(g.rows());
-  const size_t column_bytes = aligned_bytes(sizeof(float) * g.rows() * g.columns());
-  char* work = static_cast<char*>(ctx.scratch(column_bytes + gemm_work_bytes(ctx, x)));
-  float* columns = reinterpret_cast<float*>(work);
-  void* partials = work + column_bytes;
   // The streamed kernel gathers the operand itself where it takes the shape, else the concat writes it first.
   static const bool gather_switch = env_switch(kStreamedGatherConcat);
   const bool gather = config_.streamed && gather_switch;
@@ -155,8 +177,7 @@ ConstTensor ConvTranspose2d::forward_inference(const Context& ctx, Dims x, const
     gemm_columns(ctx, x, stored.data, nullptr, columns, partials);
   }
   if (bias_ >= 0) output.bias = slab_.value(bias_);
-  col2im(ctx, g, columns, y.data, output);
-  return y;
+  return Col2imImage(g, columns, output);
 }
 
 ConstTensor ConvTranspose2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad) {

@@ -3,7 +3,8 @@
 // - Im2colOperand: a convolution's columns, im2col(image) with a ChannelTransform on each value read
 //   (im2col.h's layout: row (c, ky, kx), column (n, oy, ox), zero in the padding);
 // - ConcatOperand: a transposed convolution's input in the U-Net's fused forward, the channels of a then those
-//   of b, each through its transform, laid out CNHW (concat.h).
+//   of b, each through its transform, laid out CNHW (concat.h). b is stored, or is the deeper level's output still
+//   as its transposed convolution's columns (Col2imImage), so that no col2im kernel writes it first.
 // The streamed product (streamed_gemm.h) takes both, which saves the U-Net's deep levels their im2col and concat
 // kernels (STREHL_STREAMED_GATHER_IM2COL, on, and _CONCAT, off: it measured slower; env_switch.h). Each value is the one the stored
 // operand holds (the same arithmetic), so the sums are the same bits. The concat kernel reads its values this way.
@@ -13,7 +14,9 @@
 
 #include "kernels/fast_divmod.h"
 #include "nn/channel_transform.h"
+#include "nn/col2im_taps.h"
 #include "nn/im2col.h"
+#include "nn/tensor.h"
 
 namespace strehl::nn {
 
@@ -45,29 +48,59 @@ struct Im2colOperand {
   FastDivmod taps_, kw_, oh_, ow_;
 };
 
+// The image col2im(columns) would write, f on each value (im2col.h's col2im, the same sum: col2im_taps.h), read
+// value by value. geo is the image side (the transposed convolution's output); columns and pixels below 2^31.
+struct Col2imImage {
+  ConvGeometry geo{};
+  const float* columns = nullptr;  // geo.rows() x geo.columns()
+  ChannelTransform f{};
+
+  Col2imImage() = default;
+  Col2imImage(const ConvGeometry& g, const float* cols, const ChannelTransform& t)
+      : geo(g), columns(cols), f(t), oh_(g.out_h()), ow_(g.out_w()), cols_(int(g.columns())), w_(g.w) {}
+  Dims dims() const { return {geo.n, geo.c, geo.h, geo.w}; }
+
+  STREHL_TRANSFORM_HD float operator()(int n, int c, int pixel) const {
+    int iy, ix;
+    w_.divmod(pixel, iy, ix);
+    return f(c, col2im_tap_sum<int>(geo, oh_, ow_, cols_, columns, n, c, iy, ix));
+  }
+
+ private:
+  int oh_ = 0, ow_ = 0, cols_ = 0;
+  FastDivmod w_;
+};
+
 struct ConcatOperand {
   int n = 0;          // samples
   int plane = 0;      // pixels a sample
   const float* a = nullptr;  // n x ca x plane
   int ca = 0;
   ChannelTransform ta{};
-  const float* b = nullptr;  // n x cb x plane; null when cb is 0
+  const float* b = nullptr;  // n x cb x plane; null when cb is 0 or b is b_image
   int cb = 0;
   ChannelTransform tb{};
+  Col2imImage b_image{};     // b, where b is null and cb > 0
 
   ConcatOperand() = default;
   ConcatOperand(int samples, int pixels, const float* a_values, int a_channels, const ChannelTransform& a_transform,
                 const float* b_values, int b_channels, const ChannelTransform& b_transform)
       : n(samples), plane(pixels), a(a_values), ca(a_channels), ta(a_transform), b(b_values), cb(b_channels),
         tb(b_transform), plane_(pixels) {}
+  // b as the image col2im would write (b_image.dims(): n x cb x plane).
+  ConcatOperand(int samples, int pixels, const float* a_values, int a_channels, const ChannelTransform& a_transform,
+                const Col2imImage& b_columns, const ChannelTransform& b_transform)
+      : n(samples), plane(pixels), a(a_values), ca(a_channels), ta(a_transform), cb(b_columns.geo.c), tb(b_transform),
+        b_image(b_columns), plane_(pixels) {}
   int64_t rows() const { return ca + cb; }
   int64_t columns() const { return int64_t(n) * plane; }
 
   STREHL_TRANSFORM_HD float operator()(int row, int col) const {
     int sample, p;
     plane_.divmod(col, sample, p);
-    return row < ca ? ta(row, a[(int64_t(sample) * ca + row) * plane + p])
-                    : tb(row - ca, b[(int64_t(sample) * cb + row - ca) * plane + p]);
+    if (row < ca) return ta(row, a[(int64_t(sample) * ca + row) * plane + p]);
+    const int c = row - ca;
+    return tb(c, b ? b[(int64_t(sample) * cb + c) * plane + p] : b_image(sample, c, p));
   }
 
  private:

@@ -1,6 +1,7 @@
 #include "nn/im2col.h"
 
 #include "kernels/launch.h"
+#include "nn/col2im_taps.h"
 
 namespace strehl::nn {
 
@@ -67,10 +68,6 @@ void im2col(const Context& ctx, const ConvGeometry& g, const float* image, bfloa
 namespace {
 // col2im's image pixel e, with the index arithmetic in Index: int where the sizes allow (the 64-bit
 // divisions made the U-Net's col2im at batch 1 take 7-14 us for a few hundred thousand pixels; ncu, H100).
-// The taps that reach a pixel are found directly, output row y = (py - ky) / stride for the rows whose ky
-// lies in the kernel, instead of testing every tap with a modulo: the per-tap divisions kept the kernel
-// instruction-bound at 4.5-9.5 us a call (thirty-fifth session's H100 timeline). The rows and columns
-// run downwards, so ky and kx rise as before: the same sum in the same order.
 template <class Index>
 struct Col2imPixel {
   ConvGeometry geo;
@@ -78,27 +75,10 @@ struct Col2imPixel {
   const float* columns;
   float* image;
   ChannelTransform f;
-  // The first and last output row (or column) whose tap reaches padded position p, in [0, out).
-  STREHL_HD static void reaching(Index p, int kernel, int stride, Index out, Index& first, Index& last) {
-    const Index low = p - kernel + 1;  // the smallest stride * y with p - stride * y < kernel
-    first = low <= 0 ? 0 : (low + stride - 1) / stride;
-    last = p / stride;
-    if (last > out - 1) last = out - 1;
-  }
   STREHL_HD void operator()(int64_t e) const {
     const Index i = Index(e), w = geo.w, h = geo.h, ch = geo.c;
     const Index ix = i % w, rest = i / w, iy = rest % h, c = rest / h % ch, n = rest / h / ch;
-    const Index py = iy + geo.padding, px = ix + geo.padding;
-    Index y0, y1, x0, x1;
-    reaching(py, geo.kh, geo.stride, oh, y0, y1);
-    reaching(px, geo.kw, geo.stride, ow, x0, x1);
-    float sum = 0.f;
-    for (Index y = y1; y >= y0; --y) {
-      const Index ky = py - y * geo.stride;
-      const float* row = columns + ((c * geo.kh + ky) * geo.kw) * cols + (n * oh + y) * ow;
-      for (Index x = x1; x >= x0; --x) sum += row[(px - x * geo.stride) * cols + x];
-    }
-    image[e] = f(int(c), sum);
+    image[e] = f(int(c), col2im_tap_sum<Index>(geo, oh, ow, cols, columns, n, c, iy, ix));
   }
 };
 }  // namespace

@@ -1,5 +1,7 @@
 #include "nn/unet.h"
 
+#include "engine/core/env_switch.h"
+
 namespace strehl::nn {
 
 UNet::UNet(ParameterSlab& slab, const UNetConfig& config) : config_(config) {
@@ -119,7 +121,8 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
 // BatchNorm output and the deeper level's output), built by one kernel, then the GEMM and col2im with
 // this level's BatchNorm (or bias and tanh) inside. Where the streamed kernel takes a level (the deep ones), it
 // gathers the im2col itself (STREHL_STREAMED_GATHER_IM2COL, on) and, with STREHL_STREAMED_GATHER_CONCAT=1, the concat
-// (gathered_operand.h).
+// (gathered_operand.h). With STREHL_CONCAT_COL2IM=1 a level below the top leaves its output as its columns and the
+// next level's concat sums their taps as it reads them (Col2imImage): no col2im kernel between them.
 ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   const int levels = config_.levels;
   auto skip_norm = [&](int i) { return down_[i].bn ? down_[i].bn->eval_transform() : ChannelTransform{}; };
@@ -134,24 +137,32 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     t = d.conv_out;
   }
   const ChannelTransform relu = ChannelTransform{}.with_op(PointwiseOp::relu);
+  static const bool concat_col2im = env_switch(kConcatCol2im);
+  Col2imImage deeper_columns{};  // the deeper level's output, where it is left as columns (columns null: stored)
   for (int i = levels - 1; i >= 0; --i) {
     Up& u = up_[i];
     const ConstTensor a = down_[i].conv_out, b = u.concat ? up_[i + 1].out : ConstTensor{};
-    const Dims in{a.dims.n, a.dims.c + (b.data ? b.dims.c : 0), a.dims.h, a.dims.w};
+    const int cb = !u.concat ? 0 : deeper_columns.columns ? deeper_columns.geo.c : b.dims.c;
+    const Dims in{a.dims.n, a.dims.c + cb, a.dims.h, a.dims.w};
     const ChannelTransform ta = skip_norm(i).with_op(PointwiseOp::relu);
-    const int cb = b.data ? b.dims.c : 0;
     const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
-    u.ran_implicit = u.implicit && u.implicit->takes(in);
+    u.input = u.relu_out = u.conv_out = {};
+    u.ran_implicit = u.implicit && u.implicit->takes(in) && !deeper_columns.columns;
     if (u.ran_implicit) {
       ChannelTransform written = out;
       if (!u.bn) written.bias = u.conv->bias_values();  // the output layer: bias, then tanh
       u.out = implicit_level(ctx, *u.implicit, u.implicit_out, {a.data, a.dims.c, ta, b.data, relu}, written);
-      u.input = u.relu_out = u.conv_out = {};
       continue;
     }
-    const ConcatOperand operand(in.n, int(in.plane()), a.data, a.dims.c, ta, b.data, cb, relu);
-    u.out = u.conv->forward_inference(ctx, in, operand, out);
-    u.input = u.relu_out = u.conv_out = {};
+    const ConcatOperand operand = deeper_columns.columns
+                                      ? ConcatOperand(in.n, int(in.plane()), a.data, a.dims.c, ta, deeper_columns, relu)
+                                      : ConcatOperand(in.n, int(in.plane()), a.data, a.dims.c, ta, b.data, cb, relu);
+    // The next level reads this one's output from its columns unless it runs its implicit kernel, which reads it stored.
+    const bool leave_columns = concat_col2im && i > 0 && !up_[i - 1].implicit;
+    deeper_columns = {};
+    u.out = {};
+    if (leave_columns) deeper_columns = u.conv->forward_inference_columns(ctx, in, operand, out);
+    else u.out = u.conv->forward_inference(ctx, in, operand, out);
   }
   return up_[0].out;
 }

@@ -490,6 +490,29 @@ PY
         --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_default_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_default.tgz ncu_default_fp32 && rm -rf ncu_default_fp32) ;;
+    col2im-check)  # the concat reading the deeper level's columns (STREHL_CONCAT_COL2IM, nn/gathered_operand.h's Col2imImage;
+                   # about 4 min): the U-Net, streamed, concat and loop cases with it at 0 and 1, the critical path streamed
+                   # and gemm, fp32 and bf16, each both ways, twice, interleaved, then ncu of the fp32 default with it on
+      for v in 0 1; do
+        STREHL_CONCAT_COL2IM=$v .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*:UNetSplit*' 2>&1 \
+          | tee "$OUT/col2im_tests_$v.log" | tail -2
+      done
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for conv in streamed gemm; do
+            for v in 0 1; do
+              time_critical_path "STREHL_CONCAT_COL2IM=$v" --set control.unet_conv=$conv --set control.unet_math=$m
+            done
+          done
+        done
+      done
+      STREHL_CONCAT_COL2IM=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_col2im_fp32" 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_col2im_fp32/critical-path.csv" --kernels --over-us 0 \
+        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_col2im_fp32.md" | head -12
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_col2im.tgz ncu_col2im_fp32 && rm -rf ncu_col2im_fp32) ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
                      # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved

@@ -150,6 +150,55 @@ TEST(nnStreamed, GatheredOperandsHoldTheStoredValues) {
     }
 }
 
+// The concat whose deeper part is left as a transposed convolution's columns (Col2imImage) against the concat of
+// the image col2im() writes from them: the same values, fp32 and bf16, value by value and by the concat kernel.
+void expect_concat_of_columns_equals_stored(const Context& ctx) {
+  std::vector<Buffer<float>> keep;
+  for (const ConvGeometry& g : {ConvGeometry{1, 6, 4, 4, 4, 4, 2, 1}, ConvGeometry{2, 5, 8, 8, 4, 4, 2, 1},
+                                ConvGeometry{1, 3, 6, 4, 3, 3, 1, 1}, ConvGeometry{1, 64, 32, 32, 4, 4, 2, 1}}) {
+    const int ca = 7, plane = g.h * g.w;
+    const auto columns = Buffer<float>::from_host(ctx, {g.rows() * g.columns()}, testing::random_values(g.rows() * g.columns(), 13));
+    const auto a = Buffer<float>::from_host(ctx, {int64_t(g.n) * ca * plane}, testing::random_values(int64_t(g.n) * ca * plane, 14));
+    const ChannelTransform f = batch_norm_transform(ctx, g.c, PointwiseOp::identity, 51, keep);
+    const ChannelTransform ta = batch_norm_transform(ctx, ca, PointwiseOp::relu, 61, keep);
+    const ChannelTransform relu = ChannelTransform{}.with_op(PointwiseOp::relu);
+    Buffer<float> image(ctx, {int64_t(g.n) * g.c * plane});
+    col2im(ctx, g, columns.data(), image.data(), f);
+    const ConcatOperand stored(g.n, plane, a.data(), ca, ta, image.data(), g.c, relu);
+    const ConcatOperand read(g.n, plane, a.data(), ca, ta, Col2imImage(g, columns.data(), f), relu);
+    ASSERT_EQ(read.rows(), stored.rows());
+    ASSERT_EQ(read.columns(), stored.columns());
+    const std::string what = std::to_string(g.c) + " x " + std::to_string(g.h) + " x " + std::to_string(g.w) +
+                             ", batch " + std::to_string(g.n);
+    Buffer<float> out(ctx, {stored.rows() * stored.columns()}), out_read(ctx, {stored.rows() * stored.columns()});
+    Buffer<bfloat16_bits> out16(ctx, {stored.rows() * stored.columns()}), out16_read(ctx, {stored.rows() * stored.columns()});
+    concat_transformed_cnhw(ctx, stored, out.data());
+    concat_transformed_cnhw(ctx, read, out_read.data());
+    concat_transformed_cnhw(ctx, stored, out16.data());
+    concat_transformed_cnhw(ctx, read, out16_read.data());
+    const auto values = out.download();
+    EXPECT_EQ(out_read.download(), values) << "fp32, " << what;
+    EXPECT_EQ(out16_read.download(), out16.download()) << "bf16, " << what;
+    int64_t positive = 0;
+    for (float v : values) positive += v > 0.f;
+    EXPECT_GT(positive, int64_t(values.size()) / 4) << "a non-trivial concat, " << what;
+    if (ctx.on_gpu()) continue;
+    int64_t differ = 0;
+    for (int r = 0; r < stored.rows(); ++r)
+      for (int c = 0; c < stored.columns(); ++c) differ += read(r, c) != stored(r, c);
+    EXPECT_EQ(differ, 0) << what;
+  }
+}
+
+TEST(nnStreamed, ConcatReadsTheDeeperOutputFromItsColumns) {
+  expect_concat_of_columns_equals_stored(*strehl::testing::cpu_context());
+}
+
+TEST(nnStreamedGpu, ConcatReadsTheDeeperOutputFromItsColumns) {
+  STREHL_GPU_OR_SKIP(gpu);
+  expect_concat_of_columns_equals_stored(*gpu);
+}
+
 // The kernel over a gathered operand against the kernel over the same operand stored first: the same bits,
 // fp32 and bf16 (whose products round each gathered value to bfloat16 as the stored operand is rounded).
 template <class Operand, class Store>

@@ -90,6 +90,11 @@ inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", fals
 inline constexpr EnvSwitch kStreamedGatherIm2col{"STREHL_STREAMED_GATHER_IM2COL", true};
 inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT", false};
 
+// the U-Net's fused inference forward leaves a deep-to-shallow level's output as its transposed convolution's columns,
+// and the next level's concat sums each value's taps as it reads it (nn/gathered_operand.h's Col2imImage): five
+// col2im kernels fewer a frame (4.4-5.2 us each under ncu, H200, forty-third session). The same bits. Not yet timed.
+inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -103,7 +108,7 @@ inline std::string describe_env_switches() {
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
-                             kStreamedGatherIm2col, kStreamedGatherConcat})
+                             kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
