@@ -121,7 +121,7 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
 // BatchNorm output and the deeper level's output), built by one kernel, then the GEMM and col2im with
 // this level's BatchNorm (or bias and tanh) inside. Where the streamed kernel takes a level (the deep ones), it
 // gathers the im2col itself (STREHL_STREAMED_GATHER_IM2COL, on) and, with STREHL_STREAMED_GATHER_CONCAT=1, the concat
-// (gathered_operand.h). With STREHL_CONCAT_COL2IM=1 a level below the top leaves its output as its columns and the
+// (gathered_operand.h). With STREHL_CONCAT_COL2IM (on) a level below the top leaves its output as its columns and the
 // next level's concat sums their taps as it reads them (Col2imImage): no col2im kernel between them.
 ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   const int levels = config_.levels;

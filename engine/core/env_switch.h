@@ -92,8 +92,10 @@ inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT"
 
 // the U-Net's fused inference forward leaves a deep-to-shallow level's output as its transposed convolution's columns,
 // and the next level's concat sums each value's taps as it reads it (nn/gathered_operand.h's Col2imImage): five
-// col2im kernels fewer a frame (4.4-5.2 us each under ncu, H200, forty-third session). The same bits. Not yet timed.
-inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", false};
+// col2im kernels fewer a frame (4.4-5.2 us each under ncu, H200, forty-third session). The same bits (its GPU cases
+// pass both ways). On an H200 (forty-fifth session, twice, CUDA graph median) it takes 8-9 us off every formulation:
+// streamed fp32 285.0 / 285.8 -> 276.5 / 277.1 us, gemm bf16 247.2 / 246.7 -> 238.3 / 237.9 us. So on.
+inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
