@@ -189,6 +189,36 @@ bool Conv2d::implicit_forward(const Context& ctx, ConstTensor x, const float* bi
   return true;
 }
 
+bool Conv2d::forward_is_im2col_gemm(const Context& ctx, Dims x) const {
+  const bool small_batch = config_.small_batch_gemm && x.n <= Conv2dConfig::kSmallBatch;
+  if (config_.channels_last || config_.bf16 || uses_taps(ctx) || uses_thin(ctx, x)) return false;
+  if (!ctx.on_gpu()) return true;
+  static const bool direct_on = env_switch(kDirectConvolution), implicit_on = env_switch(kImplicitConvolution);
+  return small_batch ? !direct_on && !implicit_on : gemm_formulation();
+}
+
+ConstTensor Conv2d::forward_transformed(const Context& ctx, ConstTensor x, const ChannelTransform& input,
+                                        bool own_output) {
+  STREHL_REQUIRE(forward_is_im2col_gemm(ctx, x.dims), "conv '", slab_.tensor(weight_).name,
+                 "': forward_transformed() of ", x.dims.str(), " where the forward is not im2col + GEMM");
+  check_input(x.dims);
+  Tensor y = output_.resize(ctx, output_dims(x.dims));
+  gemm_forward(ctx, x, y.data, input);
+  if (!own_output) return y;
+  const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
+  if (config_.relu)
+    add_channel_bias_relu(ctx, y, bias, false);
+  else if (bias)
+    add_channel_bias(ctx, y, bias, false);
+  return y;
+}
+
+ChannelTransform Conv2d::output_transform() const {
+  ChannelTransform t;
+  if (bias_ >= 0) t.bias = slab_.value(bias_);
+  return config_.relu ? t.with_op(PointwiseOp::relu) : t;
+}
+
 ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input) {
   STREHL_REQUIRE(config_.gemm && !config_.channels_last && !config_.relu && bias_ < 0 && !uses_taps(ctx), "conv '",
                  slab_.tensor(weight_).name, "': the fused inference forward is for NCHW GEMM layers without bias or ReLU");

@@ -81,6 +81,13 @@ class Conv2d {
   // forward() of input(x) (channel_transform.h), with the transform applied inside im2col: the U-Net's
   // fused inference forward. GEMM layers only (gemm, NCHW, no bias or ReLU).
   ConstTensor forward_inference(const Context& ctx, ConstTensor x, const ChannelTransform& input);
+  // Whether forward() of x runs im2col + GEMM then the bias (+ ReLU) pass, so that forward_transformed() may stand in.
+  bool forward_is_im2col_gemm(const Context& ctx, Dims x) const;
+  // That forward of input(x) (the transform inside im2col), with this layer's bias and ReLU applied (`own_output`)
+  // or left for the next layer (then output_transform() is what the next layer's input needs): the acting policy's
+  // trunk (ConvReluStack::forward_inference). Only where forward_is_im2col_gemm().
+  ConstTensor forward_transformed(const Context& ctx, ConstTensor x, const ChannelTransform& input, bool own_output);
+  ChannelTransform output_transform() const;  // + bias, then ReLU where the layer has them
   // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
   void prepare_inference(const Context& ctx);
   const float* weight_values() const { return slab_.value(weight_); }  // out x in x k x k, in the slab

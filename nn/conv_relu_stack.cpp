@@ -32,7 +32,28 @@ bool ConvReluStack::runs_bf16(Dims x) const {
   return config_.bf16 && !(config_.small_batch_gemm && x.n <= Conv2dConfig::kSmallBatch);
 }
 
+ConstTensor ConvReluStack::forward_inference(const Context& ctx, ConstTensor x) {
+  Dims d = x.dims;
+  for (const Stage& s : stages_) {
+    if (!s.conv->forward_is_im2col_gemm(ctx, d)) return forward(ctx, x);
+    d = s.conv->output_dims(d);
+  }
+  last_bf16_ = false;
+  last_folded_ = true;
+  ChannelTransform input{};  // the stage before's bias and ReLU
+  for (size_t i = 0; i < stages_.size(); ++i) {
+    Stage& s = stages_[i];
+    const bool last = i + 1 == stages_.size();
+    s.input = s.output = {};
+    x = s.conv->forward_transformed(ctx, x, input, last);
+    input = s.conv->output_transform();
+  }
+  stages_.back().output = x;
+  return x;
+}
+
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
+  last_folded_ = false;
   last_bf16_ = runs_bf16(x.dims);
   if (last_bf16_) {
     const int stored = stages_[0].conv->bf16_input_channels();  // padded for cuDNN's tensor cores
@@ -63,6 +84,11 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   return x;
 }
 
+void ConvReluStack::refuse_after_folded_forward() const {
+  STREHL_REQUIRE(!last_folded_, "conv stack backward after forward_inference(), which keeps no stage outputs: "
+                 "run forward() before a backward");
+}
+
 ConstTensor ConvReluStack::backward_to_first_stage(const Context& ctx, ConstTensor dy, ParamGrad param_grad) {
   STREHL_REQUIRE(stages_.back().output.data && dy.dims == stages_.back().output.dims,
                  "conv stack backward: gradient ", dy.dims.str(), " does not match the last forward's output ",
@@ -85,6 +111,7 @@ ConstBf16Tensor ConvReluStack::backward_to_first_stage_bf16(const Context& ctx, 
 }
 
 ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
+  refuse_after_folded_forward();
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
     const Stage& first = stages_[0];
@@ -108,6 +135,7 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
 }
 
 ConstTensor ConvReluStack::input_channel_backward(const Context& ctx, ConstTensor dy, int channel, ParamGrad param_grad) {
+  refuse_after_folded_forward();
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
     const Stage& first = stages_[0];

@@ -30,6 +30,10 @@ class ConvReluStack {
 
   // The last stage's ReLU output, valid until the next forward.
   ConstTensor forward(const Context& ctx, ConstTensor x);
+  // The same output where no backward follows (the policy acting): where every stage's forward is im2col + GEMM
+  // (a small batch on the GPU, or the CPU), each stage's bias and ReLU run inside the next stage's im2col instead of
+  // a pass of their own (the same arithmetic, so the same bits); else forward(). A backward after it is refused.
+  ConstTensor forward_inference(const Context& ctx, ConstTensor x);
   // dy: the gradient of the last forward's output. Returns dx unless skipped.
   ConstTensor backward(const Context& ctx, ConstTensor dy, InputGrad input_grad,
                        ParamGrad param_grad = ParamGrad::accumulate);
@@ -51,8 +55,10 @@ class ConvReluStack {
   // bf16: down to the first stage's output gradient; empty for a one-stage stack (its stage takes dy in fp32)
   ConstBf16Tensor backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
   bool runs_bf16(Dims x) const;  // bf16, except the batches small_batch_gemm serves
+  void refuse_after_folded_forward() const;
   ConvReluStackConfig config_;
   bool last_bf16_ = false;  // the last forward ran the bf16 stages
+  bool last_folded_ = false;  // the last forward was forward_inference() with the passes folded: no stage outputs kept
   std::vector<Stage> stages_;
   TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_;
   Bf16TensorStorage input_bf16_;

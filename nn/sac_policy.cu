@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/core/env_switch.h"
 #include "kernels/launch.h"
 #include "kernels/random.h"
 
@@ -72,7 +73,8 @@ GaussianPolicy::Sample GaussianPolicy::sample(const Context& ctx, ConstTensor st
 
 ConstTensor GaussianPolicy::deterministic_action(const Context& ctx, ConstTensor state) {
   const Dims m = map_dims(state.dims);
-  trunk_out_ = trunk_.forward(ctx, state);
+  static const bool folded = env_switch(kFoldedTrunkPasses);  // no backward follows this forward
+  trunk_out_ = folded ? trunk_.forward_inference(ctx, state) : trunk_.forward(ctx, state);
   mean_ = mean_head_->forward(ctx, trunk_out_);
   log_std_ = {};
   Tensor action = action_.resize(ctx, m);

@@ -513,6 +513,20 @@ PY
         --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_col2im_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_col2im.tgz ncu_col2im_fp32 && rm -rf ncu_col2im_fp32) ;;
+    trunk-check)  # the acting policy's trunk with its bias + ReLU passes inside the next im2col (STREHL_FOLDED_TRUNK,
+                  # ConvReluStack::forward_inference; about 2.5 min): the SAC, loop and path cases with it at 0 and 1, then
+                  # the critical path at the defaults (streamed fp32) and with the bf16 U-Net (gemm), both ways, twice, interleaved
+      for v in 0 1; do
+        STREHL_FOLDED_TRUNK=$v .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='SacParity.*:SacNetworks.*:SacUpdate.*:UNetLoopParity.*:*Gpu*Sac*:*Sac*Gpu*' 2>&1 \
+          | tee "$OUT/trunk_tests_$v.log" | tail -2
+      done
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=$m; done
+        done
+      done ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
                      # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved

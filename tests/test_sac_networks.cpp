@@ -8,6 +8,7 @@
 
 #include "kernels/random.h"
 #include "nn/concat.h"
+#include "nn/conv_relu_stack.h"
 #include "nn/sac_critic.h"
 #include "nn/sac_policy.h"
 #include "tests/nn_harness.h"
@@ -303,6 +304,39 @@ void expect_runs_agree(const testing::LayerRun& gpu, const testing::LayerRun& cp
   EXPECT_LT(relative_l2(gpu.input_grad, cpu.input_grad), testing::kLayerParity) << name << ": input gradient";
   EXPECT_LT(relative_l2(gpu.parameter_grads, cpu.parameter_grads), testing::kLayerParity) << name << ": gradients";
   EXPECT_LT(relative_l2(gpu.values, cpu.values), 1e-6) << name << ": initial values";
+}
+
+// The acting trunk with each stage's bias and ReLU inside the next stage's im2col (ConvReluStack::forward_inference)
+// against forward(): the same bits at batches 1 and 4, on ctx; a backward after it is refused.
+void expect_folded_trunk_gives_the_same_bits(const Context& ctx) {
+  ConvReluStackConfig c{kSacChannels, 8, 3};
+  c.small_batch_gemm = true;  // as the policy's trunk
+  ParameterSlab slab;
+  ConvReluStack stack(slab, "pi_list", c);
+  slab.allocate(ctx);
+  slab.initialise(9);
+  shift_biases(ctx, slab);  // biases of either sign, so the ReLUs cut
+  for (int n : {1, 4}) {
+    const Dims x{n, kSacChannels, kSacGrid, kSacGrid};
+    const auto in = Buffer<float>::from_host(ctx, {x.count()}, testing::random_values(x.count(), 23));
+    const std::vector<float> plain = to_host(ctx, stack.forward(ctx, {in.data(), x}).data, int64_t(n) * 8 * kSacGrid * kSacGrid);
+    const ConstTensor f = stack.forward_inference(ctx, {in.data(), x});
+    ASSERT_EQ(f.dims, (Dims{n, 8, kSacGrid, kSacGrid}));
+    const std::vector<float> folded = to_host(ctx, f.data, f.dims.count());
+    EXPECT_EQ(folded, plain) << "batch " << n;
+    int64_t zeros = 0;
+    for (float v : plain) zeros += v == 0.f;
+    EXPECT_GT(zeros, 0) << "the ReLUs cut";
+    EXPECT_LT(zeros, int64_t(plain.size())) << "a non-trivial output";
+    EXPECT_THROW(stack.backward(ctx, f, InputGrad::skip), Error) << "backward after forward_inference()";
+  }
+}
+
+TEST(SacNetworks, FoldedTrunkGivesTheSameBits) { expect_folded_trunk_gives_the_same_bits(*strehl::testing::cpu_context()); }
+
+TEST(SacParity, FoldedTrunkGivesTheSameBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  expect_folded_trunk_gives_the_same_bits(*gpu);
 }
 
 TEST(SacParity, NetworksForwardAndBackward) {

@@ -97,6 +97,11 @@ inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT"
 // streamed fp32 285.0 / 285.8 -> 276.5 / 277.1 us, gemm bf16 247.2 / 246.7 -> 238.3 / 237.9 us. So on.
 inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", true};
 
+// the acting policy's deterministic action (the critical path): each trunk stage's bias and ReLU inside the next
+// stage's im2col (ConvReluStack::forward_inference), two bias + ReLU passes fewer (2.5-2.8 us each under ncu, H200,
+// forty-fifth session). The same bits. Not yet timed.
+inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -110,7 +115,7 @@ inline std::string describe_env_switches() {
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
-                             kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im})
+                             kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kFoldedTrunkPasses})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
