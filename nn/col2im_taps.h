@@ -19,11 +19,11 @@ STREHL_HD inline void col2im_reaching(Index p, int kernel, int stride, Index out
   if (last > out - 1) last = out - 1;
 }
 
-// Image pixel (n, c, iy, ix) of geometry g (the image side) from columns (g.rows() x cols, cols = g.columns()),
-// with oh x ow = g.out_h() x g.out_w().
-template <class Index>
-STREHL_HD inline float col2im_tap_sum(const ConvGeometry& g, Index oh, Index ow, Index cols, const float* columns,
-                                      Index n, Index c, Index iy, Index ix) {
+// Image pixel (n, c, iy, ix) of geometry g (the image side) from the columns (g.rows() x cols, cols = g.columns()),
+// with oh x ow = g.out_h() x g.out_w(). entry(offset) is the column entry at that offset (row * cols + column).
+template <class Index, class Entry>
+STREHL_HD inline float col2im_tap_sum(const ConvGeometry& g, Index oh, Index ow, Index cols, const Entry& entry, Index n,
+                                      Index c, Index iy, Index ix) {
   const Index py = iy + g.padding, px = ix + g.padding;
   Index y0, y1, x0, x1;
   col2im_reaching(py, g.kh, g.stride, oh, y0, y1);
@@ -31,10 +31,17 @@ STREHL_HD inline float col2im_tap_sum(const ConvGeometry& g, Index oh, Index ow,
   float sum = 0.f;
   for (Index y = y1; y >= y0; --y) {
     const Index ky = py - y * g.stride;
-    const float* row = columns + ((c * g.kh + ky) * g.kw) * cols + (n * oh + y) * ow;
-    for (Index x = x1; x >= x0; --x) sum += row[(px - x * g.stride) * cols + x];
+    const Index row = ((c * g.kh + ky) * g.kw) * cols + (n * oh + y) * ow;
+    for (Index x = x1; x >= x0; --x) sum += entry(row + (px - x * g.stride) * cols + x);
   }
   return sum;
 }
+
+// The columns as stored.
+struct StoredColumns {
+  const float* columns;
+  template <class Index>
+  STREHL_HD float operator()(Index offset) const { return columns[offset]; }
+};
 
 }  // namespace strehl::nn

@@ -60,13 +60,20 @@ void ConvTranspose2d::prepare_inference(const Context& ctx) {
 // bfloat16. Streamed layers hold w^T itself (rows x in, prepare_inference()) for the streamed
 // product. `work`: at least gemm_work_bytes() past the columns' floats.
 void ConvTranspose2d::gemm_columns(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16,
-                                   float* columns, void* work) {
+                                   float* columns, void* work, SplitSums* unsummed) {
   const ConvGeometry g = adjoint_geometry(x);
   const int64_t rows = g.rows(), cols = g.columns();
   const int in = config_.in_channels;
   const bool streamed = config_.streamed;
   STREHL_REQUIRE(prepared_ || !(config_.bf16 || streamed), "transposed conv '", slab_.tensor(weight_).name,
                  "': bf16 or streamed forward before prepare_inference()");
+  if (unsummed) *unsummed = SplitSums{columns, 1, rows * cols};
+  if (streamed && unsummed) {  // the split product's chunk sums left for the reader, where the kernel takes the shape
+    const bool ran = config_.bf16
+                         ? streamed_gemm_unsummed(ctx, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work, *unsummed)
+                         : streamed_gemm_unsummed(ctx, int(rows), int(cols), in, weight_rows_.data(), x_cnhw, columns, work, *unsummed);
+    if (ran) return;
+  }
   if (streamed) {
     if (config_.bf16)
       weight_product(ctx, &streamed_counts_, int(rows), int(cols), in, weight_bf16_.data(), x_bf16, columns, work);
@@ -139,7 +146,12 @@ Col2imImage ConvTranspose2d::forward_inference_columns(const Context& ctx, Dims 
   STREHL_REQUIRE(g.columns() < (int64_t(1) << 31) && output_dims(x).count() < (int64_t(1) << 31), "transposed conv '",
                  slab_.tensor(weight_).name, "': input ", x.str(), " is too large to be read as columns (2^31 values)");
   if (columns_.size() < g.rows() * g.columns()) columns_ = Buffer<float>(ctx, {g.rows() * g.columns()});
-  return product_inference(ctx, x, operand, output, columns_.data(), ctx.scratch(gemm_work_bytes(ctx, x)));
+  // The split sums stay in the workspace until the next level's concat has read them: this layer's own.
+  const int64_t work_floats = int64_t(gemm_work_bytes(ctx, x) / sizeof(float));
+  if (work_floats > 0 && columns_work_.size() < work_floats) columns_work_ = Buffer<float>(ctx, {work_floats});
+  static const bool leave_split = env_switch(kConcatSplitSums);
+  SplitSums sums;
+  return product_inference(ctx, x, operand, output, columns_.data(), columns_work_.data(), leave_split ? &sums : nullptr);
 }
 
 void ConvTranspose2d::check_inference(Dims x, const ConcatOperand& operand, const ChannelTransform& output) const {
@@ -156,7 +168,8 @@ void ConvTranspose2d::check_inference(Dims x, const ConcatOperand& operand, cons
 
 // The product of the fused inference forward into columns, and the image they make with `output` and the bias.
 Col2imImage ConvTranspose2d::product_inference(const Context& ctx, Dims x, const ConcatOperand& operand,
-                                               ChannelTransform output, float* columns, void* partials) {
+                                               ChannelTransform output, float* columns, void* partials,
+                                               SplitSums* unsummed) {
   const ConvGeometry g = adjoint_geometry(x);
   const int rows = int(g.rows());
   // The streamed kernel gathers the operand itself where it takes the shape, else the concat writes it first.
@@ -170,14 +183,14 @@ Col2imImage ConvTranspose2d::product_inference(const Context& ctx, Dims x, const
   if (!gathered && config_.bf16) {
     if (operand_bf16_.size() < x.count()) operand_bf16_ = Buffer<bfloat16_bits>(ctx, {x.count()});
     concat_transformed_cnhw(ctx, operand, operand_bf16_.data());
-    gemm_columns(ctx, x, nullptr, operand_bf16_.data(), columns, partials);
+    gemm_columns(ctx, x, nullptr, operand_bf16_.data(), columns, partials, unsummed);
   } else if (!gathered) {
     Tensor stored = operand_.resize(ctx, x);
     concat_transformed_cnhw(ctx, operand, stored.data);
-    gemm_columns(ctx, x, stored.data, nullptr, columns, partials);
+    gemm_columns(ctx, x, stored.data, nullptr, columns, partials, unsummed);
   }
   if (bias_ >= 0) output.bias = slab_.value(bias_);
-  return Col2imImage(g, columns, output);
+  return Col2imImage(g, unsummed && !gathered ? *unsummed : SplitSums{columns, 1, g.rows() * g.columns()}, output);
 }
 
 ConstTensor ConvTranspose2d::backward(const Context& ctx, ConstTensor x, ConstTensor dy, InputGrad input_grad) {

@@ -26,8 +26,9 @@ class ConvTranspose2d {
   // it as it reads it, other products read it written CNHW (NCHW at batch 1), as floats or, for bf16 layers,
   // bfloat16. The U-Net's fused inference forward; GEMM layers only.
   ConstTensor forward_inference(const Context& ctx, Dims x, const ConcatOperand& operand, ChannelTransform output);
-  // The same without its col2im: the product's columns (held by the layer until its next call) and the image
-  // they make, read value by value by the next level's concat (ConcatOperand's b_image), so that no kernel writes it.
+  // The same without its col2im: the product's columns (held by the layer until its next call; a split streamed
+  // product's chunk sums, unsummed) and the image they make, read value by value by the next level's concat
+  // (ConcatOperand's b_image), so that no kernel writes it nor adds the chunks.
   Col2imImage forward_inference_columns(const Context& ctx, Dims x, const ConcatOperand& operand, ChannelTransform output);
   // bf16 and streamed layers (Conv2dConfig): the weights as those forwards read them (bfloat16; laid out
   // as (out k k) x in); again after every change to the weights.
@@ -40,12 +41,13 @@ class ConvTranspose2d {
   // The convolution this layer is the adjoint of: from our output (big) to our input (small).
   ConvolutionShape adjoint_shape(Dims x) const;
   ConvGeometry adjoint_geometry(Dims x) const;
+  // unsummed (forward_inference_columns): a split streamed product's chunk sums are left in `work`, *unsummed says where
   void gemm_columns(const Context& ctx, Dims x, const float* x_cnhw, const bfloat16_bits* x_bf16, float* columns,
-                    void* work);
+                    void* work, SplitSums* unsummed = nullptr);
   size_t gemm_work_bytes(const Context& ctx, Dims x) const;  // the streamed product's workspace
   void check_inference(Dims x, const ConcatOperand& operand, const ChannelTransform& output) const;
   Col2imImage product_inference(const Context& ctx, Dims x, const ConcatOperand& operand, ChannelTransform output,
-                                float* columns, void* partials);
+                                float* columns, void* partials, SplitSums* unsummed = nullptr);
   ParameterSlab& slab_;
   Conv2dConfig config_;
   int weight_ = -1, bias_ = -1;
@@ -56,6 +58,7 @@ class ConvTranspose2d {
   TensorStorage operand_;              // forward_inference: the operand, written where it is not gathered
   Buffer<bfloat16_bits> operand_bf16_; // the same for bf16 layers
   Buffer<float> columns_;              // forward_inference_columns: the product's columns
+  Buffer<float> columns_work_;         // and its split product's chunk sums (SplitSums), read by the next level
   bool prepared_ = false;
   CudnnConvolution cudnn_;
 };

@@ -48,22 +48,42 @@ struct Im2colOperand {
   FastDivmod taps_, kw_, oh_, ow_;
 };
 
+// A product's values y (size of them) as the split streamed product leaves them (streamed_gemm_unsummed()): y[i] is
+// the sum over the chunks c < splits, in chunk order from 0, of values[c * size + i], as the kernel that would add
+// them computes it (the same bits); with one chunk, values is y.
+struct SplitSums {
+  const float* values = nullptr;
+  int splits = 1;
+  int64_t size = 0;
+  STREHL_TRANSFORM_HD float operator()(int64_t i) const {
+    if (splits == 1) return values[i];
+    float sum = 0.f;
+    for (int c = 0; c < splits; ++c) sum += values[c * size + i];
+    return sum;
+  }
+};
+
 // The image col2im(columns) would write, f on each value (im2col.h's col2im, the same sum: col2im_taps.h), read
-// value by value. geo is the image side (the transposed convolution's output); columns and pixels below 2^31.
+// value by value; the columns as stored or as a split product's chunk sums. geo is the image side (the transposed
+// convolution's output); columns and pixels below 2^31.
 struct Col2imImage {
   ConvGeometry geo{};
-  const float* columns = nullptr;  // geo.rows() x geo.columns()
+  SplitSums columns{};  // geo.rows() x geo.columns()
   ChannelTransform f{};
 
   Col2imImage() = default;
-  Col2imImage(const ConvGeometry& g, const float* cols, const ChannelTransform& t)
+  Col2imImage(const ConvGeometry& g, const SplitSums& cols, const ChannelTransform& t)
       : geo(g), columns(cols), f(t), oh_(g.out_h()), ow_(g.out_w()), cols_(int(g.columns())), w_(g.w) {}
+  Col2imImage(const ConvGeometry& g, const float* cols, const ChannelTransform& t)
+      : Col2imImage(g, SplitSums{cols, 1, g.rows() * g.columns()}, t) {}
   Dims dims() const { return {geo.n, geo.c, geo.h, geo.w}; }
+  bool empty() const { return !columns.values; }
 
   STREHL_TRANSFORM_HD float operator()(int n, int c, int pixel) const {
     int iy, ix;
     w_.divmod(pixel, iy, ix);
-    return f(c, col2im_tap_sum<int>(geo, oh_, ow_, cols_, columns, n, c, iy, ix));
+    return columns.splits == 1 ? f(c, col2im_tap_sum<int>(geo, oh_, ow_, cols_, StoredColumns{columns.values}, n, c, iy, ix))
+                               : f(c, col2im_tap_sum<int>(geo, oh_, ow_, cols_, columns, n, c, iy, ix));
   }
 
  private:

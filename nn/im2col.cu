@@ -78,7 +78,7 @@ struct Col2imPixel {
   STREHL_HD void operator()(int64_t e) const {
     const Index i = Index(e), w = geo.w, h = geo.h, ch = geo.c;
     const Index ix = i % w, rest = i / w, iy = rest % h, c = rest / h % ch, n = rest / h / ch;
-    image[e] = f(int(c), col2im_tap_sum<Index>(geo, oh, ow, cols, columns, n, c, iy, ix));
+    image[e] = f(int(c), col2im_tap_sum<Index>(geo, oh, ow, cols, StoredColumns{columns}, n, c, iy, ix));
   }
 };
 }  // namespace

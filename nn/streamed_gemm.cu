@@ -149,9 +149,10 @@ void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk
                    static_cast<cudaStream_t>(ctx.stream()), m, n, k, chunk, w, x, partials, y, counts);
 }
 
+// unsummed: leave a split product's chunk sums in the workspace and say where (no counts, no second kernel).
 template <class T, class Operand>
 bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
-            StreamedGemmCounts& arrivals) {
+            StreamedGemmCounts* arrivals, SplitSums* unsummed = nullptr) {
   const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
   if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
   const Split s = plan_split(sm_count(), m, n, k);
@@ -160,13 +161,17 @@ bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& 
   STREHL_REQUIRE(s.splits == 1 || partials != nullptr, "streamed_gemm: no workspace for a product split ", s.splits,
                  " ways");
   static const bool one_kernel = env_switch(kStreamedOneKernel);
-  unsigned* counts = s.splits > 1 && one_kernel ? arrivals.reserve(ctx, row_blocks) : nullptr;
+  unsigned* counts = s.splits > 1 && one_kernel && arrivals && !unsummed ? arrivals->reserve(ctx, row_blocks) : nullptr;
   const dim3 grid(row_blocks, s.splits);
   if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
   else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  if (unsummed) {
+    *unsummed = s.splits > 1 ? SplitSums{partials, s.splits, int64_t(m) * n} : SplitSums{y, 1, int64_t(m) * n};
+    return true;
+  }
   if (s.splits > 1 && !counts) {  // the chunks' partial sums in chunk order, as the kernel's last block would
     const int64_t size = int64_t(m) * n;
     const int splits = s.splits;
@@ -188,19 +193,27 @@ std::size_t streamed_gemm_workspace_bytes(const Context& ctx, int m, int n, int 
 }
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y, void* workspace,
                    StreamedGemmCounts& counts) {
-  return launch(ctx, m, n, k, w, StoredOperand<float>{x, n}, y, workspace, counts);
+  return launch(ctx, m, n, k, w, StoredOperand<float>{x, n}, y, workspace, &counts);
 }
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
                    void* workspace, StreamedGemmCounts& counts) {
-  return launch(ctx, m, n, k, w, StoredOperand<bfloat16_bits>{x, n}, y, workspace, counts);
+  return launch(ctx, m, n, k, w, StoredOperand<bfloat16_bits>{x, n}, y, workspace, &counts);
+}
+bool streamed_gemm_unsummed(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y,
+                            void* workspace, SplitSums& sums) {
+  return launch(ctx, m, n, k, w, StoredOperand<float>{x, n}, y, workspace, nullptr, &sums);
+}
+bool streamed_gemm_unsummed(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x,
+                            float* y, void* workspace, SplitSums& sums) {
+  return launch(ctx, m, n, k, w, StoredOperand<bfloat16_bits>{x, n}, y, workspace, nullptr, &sums);
 }
 template <class W, class Operand>
 bool streamed_gemm_gathered(const Context& ctx, int m, const W* w, const Operand& x, float* y, void* workspace,
                             StreamedGemmCounts& counts) {
   if (x.columns() > 16 || x.rows() > (int64_t(1) << 30)) return false;
   const int n = int(x.columns()), k = int(x.rows());
-  if constexpr (sizeof(W) == sizeof(float)) return launch(ctx, m, n, k, w, x, y, workspace, counts);
-  else return launch(ctx, m, n, k, w, RoundedToBfloat16<Operand>{x}, y, workspace, counts);
+  if constexpr (sizeof(W) == sizeof(float)) return launch(ctx, m, n, k, w, x, y, workspace, &counts);
+  else return launch(ctx, m, n, k, w, RoundedToBfloat16<Operand>{x}, y, workspace, &counts);
 }
 #else
 std::size_t streamed_gemm_workspace_bytes(const Context&, int, int, int) { return 0; }
@@ -209,6 +222,13 @@ bool streamed_gemm(const Context&, int, int, int, const float*, const float*, fl
 }
 bool streamed_gemm(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*, void*,
                    StreamedGemmCounts&) {
+  return false;
+}
+bool streamed_gemm_unsummed(const Context&, int, int, int, const float*, const float*, float*, void*, SplitSums&) {
+  return false;
+}
+bool streamed_gemm_unsummed(const Context&, int, int, int, const bfloat16_bits*, const bfloat16_bits*, float*, void*,
+                            SplitSums&) {
   return false;
 }
 template <class W, class Operand>

@@ -32,6 +32,13 @@ bool streamed_gemm(const Context& ctx, int m, int n, int k, const float* w, cons
 // w and x in bfloat16, sums in fp32 (the bf16 U-Net).
 bool streamed_gemm(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x, float* y,
                    void* workspace, StreamedGemmCounts& counts);
+// streamed_gemm() that leaves a split product's chunk sums in `workspace` for its reader to add as it reads them
+// (gathered_operand.h's SplitSums: Col2imImage), without the kernel that adds them into y. `sums` says where the
+// values are: y itself where the product is not split. The workspace must then live until the reader has run.
+bool streamed_gemm_unsummed(const Context& ctx, int m, int n, int k, const float* w, const float* x, float* y,
+                            void* workspace, SplitSums& sums);
+bool streamed_gemm_unsummed(const Context& ctx, int m, int n, int k, const bfloat16_bits* w, const bfloat16_bits* x,
+                            float* y, void* workspace, SplitSums& sums);
 // The same product with x gathered as the kernel reads it (gathered_operand.h: Im2colOperand,
 // ConcatOperand; n = x.columns(), k = x.rows()), w in float or bfloat16: no kernel writes x first. The same
 // sums as over the stored operand, bit for bit (bf16 products round each value of x to bfloat16 as the stored

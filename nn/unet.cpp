@@ -138,23 +138,23 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
   }
   const ChannelTransform relu = ChannelTransform{}.with_op(PointwiseOp::relu);
   static const bool concat_col2im = env_switch(kConcatCol2im);
-  Col2imImage deeper_columns{};  // the deeper level's output, where it is left as columns (columns null: stored)
+  Col2imImage deeper_columns{};  // the deeper level's output, where it is left as columns (empty: stored)
   for (int i = levels - 1; i >= 0; --i) {
     Up& u = up_[i];
     const ConstTensor a = down_[i].conv_out, b = u.concat ? up_[i + 1].out : ConstTensor{};
-    const int cb = !u.concat ? 0 : deeper_columns.columns ? deeper_columns.geo.c : b.dims.c;
+    const int cb = !u.concat ? 0 : !deeper_columns.empty() ? deeper_columns.geo.c : b.dims.c;
     const Dims in{a.dims.n, a.dims.c + cb, a.dims.h, a.dims.w};
     const ChannelTransform ta = skip_norm(i).with_op(PointwiseOp::relu);
     const ChannelTransform out = u.bn ? u.bn->eval_transform() : ChannelTransform{}.with_op(PointwiseOp::tanh);
     u.input = u.relu_out = u.conv_out = {};
-    u.ran_implicit = u.implicit && u.implicit->takes(in) && !deeper_columns.columns;
+    u.ran_implicit = u.implicit && u.implicit->takes(in) && deeper_columns.empty();
     if (u.ran_implicit) {
       ChannelTransform written = out;
       if (!u.bn) written.bias = u.conv->bias_values();  // the output layer: bias, then tanh
       u.out = implicit_level(ctx, *u.implicit, u.implicit_out, {a.data, a.dims.c, ta, b.data, relu}, written);
       continue;
     }
-    const ConcatOperand operand = deeper_columns.columns
+    const ConcatOperand operand = !deeper_columns.empty()
                                       ? ConcatOperand(in.n, int(in.plane()), a.data, a.dims.c, ta, deeper_columns, relu)
                                       : ConcatOperand(in.n, int(in.plane()), a.data, a.dims.c, ta, b.data, cb, relu);
     // The next level reads this one's output from its columns unless it runs its implicit kernel, which reads it stored.

@@ -527,6 +527,16 @@ PY
           for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=$m; done
         done
       done ;;
+    split-check)  # the deep transposed levels' split chunk sums added by the next concat (STREHL_CONCAT_SPLIT_SUMS; about
+                  # 2.5 min): the streamed, U-Net and loop cases with it at 0 and 1, then the critical path streamed fp32 (the
+                  # default) and bf16 both ways, beside gemm, twice, interleaved
+      for v in 0 1; do
+        STREHL_CONCAT_SPLIT_SUMS=$v .devbuild/strehl_tests --gtest_brief=1 \
+          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' 2>&1 \
+          | tee "$OUT/split_tests_$v.log" | tail -2
+      done
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_streamed_both_ways STREHL_CONCAT_SPLIT_SUMS ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
                      # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved

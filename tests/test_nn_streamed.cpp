@@ -2,7 +2,10 @@
 // (out k k) x in weight layout gives the same forward as the plain GEMM one on the CPU (fp32 and
 // bf16), and on the GPU the weight-streaming kernel equals cuBLAS for every column count it takes
 // and the streamed U-Net follows the CPU (GPU cases skip without a GPU). The gathered operands
-// (gathered_operand.h) hold im2col's and the concat's values, and the kernel gives the same bits over them.
+// (gathered_operand.h) hold im2col's and the concat's values, and the kernel gives the same bits over them; a concat
+// reads a transposed convolution's columns, stored or as unsummed split chunks, as the image col2im writes.
+#include <array>
+
 #include "engine/core/gemm.h"
 #include "nn/concat.h"
 #include "nn/gathered_operand.h"
@@ -86,6 +89,13 @@ TEST(nnStreamedGpu, KernelEqualsCublasForEveryColumnCount) {
       << "k not a multiple of 4";
 }
 
+// n floats at a device address, on the host.
+std::vector<float> to_host_floats(const Context& ctx, const float* p, int64_t n) {
+  std::vector<float> h(n);
+  ctx.copy_to_host(h.data(), p, sizeof(float) * n);
+  return h;
+}
+
 // An eval BatchNorm over `channels` then `op`, its statistics in buffers of ctx (kept alive by `keep`).
 ChannelTransform batch_norm_transform(const Context& ctx, int channels, PointwiseOp op, unsigned seed,
                                       std::vector<Buffer<float>>& keep) {
@@ -150,14 +160,25 @@ TEST(nnStreamed, GatheredOperandsHoldTheStoredValues) {
     }
 }
 
-// The concat whose deeper part is left as a transposed convolution's columns (Col2imImage) against the concat of
-// the image col2im() writes from them: the same values, fp32 and bf16, value by value and by the concat kernel.
+// The concat whose deeper part is left as a transposed convolution's columns (Col2imImage), stored or as a split
+// product's chunk sums (SplitSums), against the concat of the image col2im() writes from them: the same values, fp32
+// and bf16, value by value and by the concat kernel.
 void expect_concat_of_columns_equals_stored(const Context& ctx) {
   std::vector<Buffer<float>> keep;
   for (const ConvGeometry& g : {ConvGeometry{1, 6, 4, 4, 4, 4, 2, 1}, ConvGeometry{2, 5, 8, 8, 4, 4, 2, 1},
                                 ConvGeometry{1, 3, 6, 4, 3, 3, 1, 1}, ConvGeometry{1, 64, 32, 32, 4, 4, 2, 1}}) {
     const int ca = 7, plane = g.h * g.w;
-    const auto columns = Buffer<float>::from_host(ctx, {g.rows() * g.columns()}, testing::random_values(g.rows() * g.columns(), 13));
+    // The columns as a product split three ways leaves them (SplitSums), and summed in chunk order.
+    const int64_t size = g.rows() * g.columns();
+    const auto chunks = testing::random_values(3 * size, 13);
+    std::vector<float> summed(size);
+    for (int64_t i = 0; i < size; ++i) {
+      float sum = 0.f;
+      for (int c = 0; c < 3; ++c) sum += chunks[c * size + i];
+      summed[i] = sum;
+    }
+    const auto columns = Buffer<float>::from_host(ctx, {size}, summed);
+    const auto split = Buffer<float>::from_host(ctx, {3 * size}, chunks);
     const auto a = Buffer<float>::from_host(ctx, {int64_t(g.n) * ca * plane}, testing::random_values(int64_t(g.n) * ca * plane, 14));
     const ChannelTransform f = batch_norm_transform(ctx, g.c, PointwiseOp::identity, 51, keep);
     const ChannelTransform ta = batch_norm_transform(ctx, ca, PointwiseOp::relu, 61, keep);
@@ -166,6 +187,7 @@ void expect_concat_of_columns_equals_stored(const Context& ctx) {
     col2im(ctx, g, columns.data(), image.data(), f);
     const ConcatOperand stored(g.n, plane, a.data(), ca, ta, image.data(), g.c, relu);
     const ConcatOperand read(g.n, plane, a.data(), ca, ta, Col2imImage(g, columns.data(), f), relu);
+    const ConcatOperand read_split(g.n, plane, a.data(), ca, ta, Col2imImage(g, SplitSums{split.data(), 3, size}, f), relu);
     ASSERT_EQ(read.rows(), stored.rows());
     ASSERT_EQ(read.columns(), stored.columns());
     const std::string what = std::to_string(g.c) + " x " + std::to_string(g.h) + " x " + std::to_string(g.w) +
@@ -179,13 +201,17 @@ void expect_concat_of_columns_equals_stored(const Context& ctx) {
     const auto values = out.download();
     EXPECT_EQ(out_read.download(), values) << "fp32, " << what;
     EXPECT_EQ(out16_read.download(), out16.download()) << "bf16, " << what;
+    concat_transformed_cnhw(ctx, read_split, out_read.data());
+    concat_transformed_cnhw(ctx, read_split, out16_read.data());
+    EXPECT_EQ(out_read.download(), values) << "fp32, split three ways, " << what;
+    EXPECT_EQ(out16_read.download(), out16.download()) << "bf16, split three ways, " << what;
     int64_t positive = 0;
     for (float v : values) positive += v > 0.f;
     EXPECT_GT(positive, int64_t(values.size()) / 4) << "a non-trivial concat, " << what;
     if (ctx.on_gpu()) continue;
     int64_t differ = 0;
     for (int r = 0; r < stored.rows(); ++r)
-      for (int c = 0; c < stored.columns(); ++c) differ += read(r, c) != stored(r, c);
+      for (int c = 0; c < stored.columns(); ++c) differ += read(r, c) != stored(r, c) || read_split(r, c) != stored(r, c);
     EXPECT_EQ(differ, 0) << what;
   }
 }
@@ -246,6 +272,41 @@ TEST(nnStreamedGpu, GatheredOperandGivesTheStoredOperandsBits) {
       concat_transformed_cnhw(*gpu, x, to16);
     }, "concat, " + std::to_string(plane) + " pixels");
   }
+}
+
+// The product that leaves its split chunk sums (streamed_gemm_unsummed) against the one that adds them: summed in
+// chunk order (SplitSums) they are the same bits, fp32 and bf16, on the deep transposed convolutions' shapes.
+TEST(nnStreamedGpu, UnsummedChunksAddUpToTheSummedProduct) {
+  STREHL_GPU_OR_SKIP(gpu);
+  int split_shapes = 0;
+  for (const auto& [m, n, k] : {std::array<int, 3>{8192, 1, 512}, {8192, 4, 1024}, {4096, 16, 1024}, {64, 2, 64}}) {
+    const auto w = Buffer<float>::from_host(*gpu, {int64_t(m) * k}, testing::random_values(int64_t(m) * k, 15));
+    const auto x = Buffer<float>::from_host(*gpu, {int64_t(k) * n}, testing::random_values(int64_t(k) * n, 16));
+    Buffer<bfloat16_bits> w16(*gpu, {int64_t(m) * k}), x16(*gpu, {int64_t(k) * n});
+    convert_to_bfloat16(*gpu, int64_t(m) * k, w.data(), w16.data());
+    convert_to_bfloat16(*gpu, int64_t(k) * n, x.data(), x16.data());
+    Buffer<float> y(*gpu, {int64_t(m) * n}), y_unsummed(*gpu, {int64_t(m) * n});
+    Buffer<float> partials(*gpu, {int64_t(streamed_gemm_workspace_bytes(*gpu, m, n, k) / sizeof(float)) + 1});
+    StreamedGemmCounts counts;
+    for (bool bf16 : {false, true}) {
+      const std::string what = std::to_string(m) + " x " + std::to_string(n) + " x " + std::to_string(k) + (bf16 ? ", bf16" : ", fp32");
+      SplitSums sums;
+      ASSERT_TRUE(bf16 ? streamed_gemm(*gpu, m, n, k, w16.data(), x16.data(), y.data(), partials.data(), counts)
+                       : streamed_gemm(*gpu, m, n, k, w.data(), x.data(), y.data(), partials.data(), counts)) << what;
+      ASSERT_TRUE(bf16 ? streamed_gemm_unsummed(*gpu, m, n, k, w16.data(), x16.data(), y_unsummed.data(), partials.data(), sums)
+                       : streamed_gemm_unsummed(*gpu, m, n, k, w.data(), x.data(), y_unsummed.data(), partials.data(), sums))
+          << what;
+      ASSERT_EQ(sums.size, int64_t(m) * n) << what;
+      ASSERT_EQ(sums.values, sums.splits > 1 ? partials.data() : y_unsummed.data()) << what;
+      split_shapes += sums.splits > 1;
+      const auto chunks = to_host_floats(*gpu, sums.values, sums.splits * sums.size);
+      const SplitSums on_host{chunks.data(), sums.splits, sums.size};
+      std::vector<float> added(sums.size);
+      for (int64_t i = 0; i < sums.size; ++i) added[i] = on_host(i);
+      EXPECT_EQ(added, y.download()) << what << ", " << sums.splits << " chunks";
+    }
+  }
+  EXPECT_GT(split_shapes, 0) << "some shape is split";
 }
 
 TEST(nnStreamedGpu, UNetEvalFollowsTheCpu) {

@@ -96,6 +96,10 @@ inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT"
 // pass both ways). On an H200 (forty-fifth session, twice, CUDA graph median) it takes 8-9 us off every formulation:
 // streamed fp32 285.0 / 285.8 -> 276.5 / 277.1 us, gemm bf16 247.2 / 246.7 -> 238.3 / 237.9 us. So on.
 inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", true};
+// with it, a streamed transposed convolution whose columns the next concat reads leaves its split product's chunk sums
+// unsummed, and the concat adds them as it reads them (SplitSums, nn/gathered_operand.h): the three deep levels' second
+// kernels (2.7-3.2 us each under ncu, H200, forty-fifth session) do not run. The same bits. Not yet timed.
+inline constexpr EnvSwitch kConcatSplitSums{"STREHL_CONCAT_SPLIT_SUMS", false};
 
 // the acting policy's deterministic action (the critical path): each trunk stage's bias and ReLU inside the next
 // stage's im2col (ConvReluStack::forward_inference), two bias + ReLU passes fewer (2.5-2.8 us each under ncu, H200,
@@ -115,7 +119,8 @@ inline std::string describe_env_switches() {
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
-                             kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kFoldedTrunkPasses})
+                             kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
+                             kFoldedTrunkPasses})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
