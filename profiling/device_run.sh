@@ -537,6 +537,20 @@ PY
       done
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_streamed_both_ways STREHL_CONCAT_SPLIT_SUMS ;;
+    fold-check)  # trunk-check and split-check in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
+                 # with both switches at 1, then the critical path streamed fp32 (the default) with neither, each and both,
+                 # and gemm bf16 with STREHL_FOLDED_TRUNK at 0 and 1, twice, interleaved
+      STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=1 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='SacParity.*:nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' 2>&1 \
+        | tee "$OUT/fold_tests.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_FOLDED_TRUNK=0 STREHL_CONCAT_SPLIT_SUMS=0" "STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=0" \
+                        "STREHL_FOLDED_TRUNK=0 STREHL_CONCAT_SPLIT_SUMS=1" "STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=1"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=bf16; done
+      done ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
                      # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved
