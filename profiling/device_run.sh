@@ -17,6 +17,14 @@ time_critical_path() {
   env $switches ${STREHL_BIN:-.devbuild}/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
     | sed "s|^|[critical path ${*:-at the defaults}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
+# The cases of gtest filter $2 with switch $1 at 0 and at 1 (logs $OUT/$3_0.log and $OUT/$3_1.log).
+tests_both_ways() {
+  local switch=$1 filter=$2 log=$3 value
+  for value in 0 1; do
+    env "$switch=$value" .devbuild/strehl_tests --gtest_brief=1 --gtest_filter="$filter" 2>&1 \
+      | tee "$OUT/${log}_$value.log" | tail -2
+  done
+}
 # The critical path streamed with switch $1 at 0 and at 1, beside gemm (the baseline), fp32 and bf16, twice, interleaved.
 time_streamed_both_ways() {
   local switch=$1 run m value
@@ -493,11 +501,8 @@ PY
     col2im-check)  # the concat reading the deeper level's columns (STREHL_CONCAT_COL2IM, nn/gathered_operand.h's Col2imImage;
                    # about 4 min): the U-Net, streamed, concat and loop cases with it at 0 and 1, the critical path streamed
                    # and gemm, fp32 and bf16, each both ways, twice, interleaved, then ncu of the fp32 default with it on
-      for v in 0 1; do
-        STREHL_CONCAT_COL2IM=$v .devbuild/strehl_tests --gtest_brief=1 \
-          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*:UNetSplit*' 2>&1 \
-          | tee "$OUT/col2im_tests_$v.log" | tail -2
-      done
+      tests_both_ways STREHL_CONCAT_COL2IM 'nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*:UNetSplit*' \
+        col2im_tests
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
         for m in fp32 bf16; do
@@ -516,11 +521,7 @@ PY
     trunk-check)  # the acting policy's trunk with its bias + ReLU passes inside the next im2col (STREHL_FOLDED_TRUNK,
                   # ConvReluStack::forward_inference; about 2.5 min): the SAC, loop and path cases with it at 0 and 1, then
                   # the critical path at the defaults (streamed fp32) and with the bf16 U-Net (gemm), both ways, twice, interleaved
-      for v in 0 1; do
-        STREHL_FOLDED_TRUNK=$v .devbuild/strehl_tests --gtest_brief=1 \
-          --gtest_filter='SacParity.*:SacNetworks.*:SacUpdate.*:UNetLoopParity.*:*Gpu*Sac*:*Sac*Gpu*' 2>&1 \
-          | tee "$OUT/trunk_tests_$v.log" | tail -2
-      done
+      tests_both_ways STREHL_FOLDED_TRUNK 'SacParity.*:SacNetworks.*:SacUpdate.*:UNetLoopParity.*:*Gpu*Sac*:*Sac*Gpu*' trunk_tests
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
         for m in fp32 bf16; do
@@ -530,11 +531,7 @@ PY
     split-check)  # the deep transposed levels' split chunk sums added by the next concat (STREHL_CONCAT_SPLIT_SUMS; about
                   # 2.5 min): the streamed, U-Net and loop cases with it at 0 and 1, then the critical path streamed fp32 (the
                   # default) and bf16 both ways, beside gemm, twice, interleaved
-      for v in 0 1; do
-        STREHL_CONCAT_SPLIT_SUMS=$v .devbuild/strehl_tests --gtest_brief=1 \
-          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' 2>&1 \
-          | tee "$OUT/split_tests_$v.log" | tail -2
-      done
+      tests_both_ways STREHL_CONCAT_SPLIT_SUMS 'nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' split_tests
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_streamed_both_ways STREHL_CONCAT_SPLIT_SUMS ;;
     fold-check)  # trunk-check and split-check in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
@@ -554,10 +551,7 @@ PY
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the
                      # critical path streamed both ways and gemm (the baseline), fp32 and bf16, twice, interleaved
-      for one in 0 1; do
-        STREHL_STREAMED_ONE_KERNEL=$one .devbuild/strehl_tests --gtest_brief=1 \
-          --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' 2>&1 | tee "$OUT/streamed_tests_$one.log" | tail -2
-      done
+      tests_both_ways STREHL_STREAMED_ONE_KERNEL 'nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' streamed_tests
       # the implicit kernels' split sums share the arrival step (kernels/arrival_counts.h): their cases, lanes and tensor cores
       for mma in 0 1; do
         STREHL_IMPLICIT_MMA=$mma STREHL_IMPLICIT_CONV=1 .devbuild/strehl_tests --gtest_brief=1 \
