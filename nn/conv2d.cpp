@@ -157,10 +157,7 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
   } else {
     gemm_forward(ctx, x, y.data);
   }
-  if (config_.relu)
-    add_channel_bias_relu(ctx, y, bias, last);
-  else if (bias)
-    add_channel_bias(ctx, y, bias, last);
+  add_own_output(ctx, y, bias, last);
   return y;
 }
 
@@ -204,13 +201,15 @@ ConstTensor Conv2d::forward_transformed(const Context& ctx, ConstTensor x, const
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   gemm_forward(ctx, x, y.data, input);
-  if (!own_output) return y;
-  const float* bias = bias_ >= 0 ? slab_.value(bias_) : nullptr;
-  if (config_.relu)
-    add_channel_bias_relu(ctx, y, bias, false);
-  else if (bias)
-    add_channel_bias(ctx, y, bias, false);
+  if (own_output) add_own_output(ctx, y, bias_ >= 0 ? slab_.value(bias_) : nullptr, false);
   return y;
+}
+
+void Conv2d::add_own_output(const Context& ctx, Tensor y, const float* bias, bool channels_last) const {
+  if (config_.relu)
+    add_channel_bias_relu(ctx, y, bias, channels_last);
+  else if (bias)
+    add_channel_bias(ctx, y, bias, channels_last);
 }
 
 ChannelTransform Conv2d::output_transform() const {

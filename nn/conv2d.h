@@ -120,6 +120,8 @@ class Conv2d {
  private:
   void check_input(Dims x) const;
   ConvolutionShape shape(Dims x) const;
+  // forward()'s bias (+ ReLU) pass over its GEMM's output y (none without bias or ReLU)
+  void add_own_output(const Context& ctx, Tensor y, const float* bias, bool channels_last) const;
   // NCHW, im2col (of input(x)) + GEMM, CPU or GPU; fp32 weights other than the slab's may be given
   void gemm_forward(const Context& ctx, ConstTensor x, float* y, const ChannelTransform& input = {},
                     const float* weight = nullptr);

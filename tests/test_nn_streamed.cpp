@@ -89,13 +89,6 @@ TEST(nnStreamedGpu, KernelEqualsCublasForEveryColumnCount) {
       << "k not a multiple of 4";
 }
 
-// n floats at a device address, on the host.
-std::vector<float> to_host_floats(const Context& ctx, const float* p, int64_t n) {
-  std::vector<float> h(n);
-  ctx.copy_to_host(h.data(), p, sizeof(float) * n);
-  return h;
-}
-
 // An eval BatchNorm over `channels` then `op`, its statistics in buffers of ctx (kept alive by `keep`).
 ChannelTransform batch_norm_transform(const Context& ctx, int channels, PointwiseOp op, unsigned seed,
                                       std::vector<Buffer<float>>& keep) {
@@ -299,7 +292,7 @@ TEST(nnStreamedGpu, UnsummedChunksAddUpToTheSummedProduct) {
       ASSERT_EQ(sums.size, int64_t(m) * n) << what;
       ASSERT_EQ(sums.values, sums.splits > 1 ? partials.data() : y_unsummed.data()) << what;
       split_shapes += sums.splits > 1;
-      const auto chunks = to_host_floats(*gpu, sums.values, sums.splits * sums.size);
+      const auto chunks = strehl::testing::download(*gpu, sums.values, size_t(sums.splits * sums.size));
       const SplitSums on_host{chunks.data(), sums.splits, sums.size};
       std::vector<float> added(sums.size);
       for (int64_t i = 0; i < sums.size; ++i) added[i] = on_host(i);
