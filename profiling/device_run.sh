@@ -518,23 +518,7 @@ PY
         --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_col2im_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_col2im.tgz ncu_col2im_fp32 && rm -rf ncu_col2im_fp32) ;;
-    trunk-check)  # the acting policy's trunk with its bias + ReLU passes inside the next im2col (STREHL_FOLDED_TRUNK,
-                  # ConvReluStack::forward_inference; about 2.5 min): the SAC, loop and path cases with it at 0 and 1, then
-                  # the critical path at the defaults (streamed fp32) and with the bf16 U-Net (gemm), both ways, twice, interleaved
-      tests_both_ways STREHL_FOLDED_TRUNK 'SacParity.*:SacNetworks.*:SacUpdate.*:UNetLoopParity.*:*Gpu*Sac*:*Sac*Gpu*' trunk_tests
-      export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=$m; done
-        done
-      done ;;
-    split-check)  # the deep transposed levels' split chunk sums added by the next concat (STREHL_CONCAT_SPLIT_SUMS; about
-                  # 2.5 min): the streamed, U-Net and loop cases with it at 0 and 1, then the critical path streamed fp32 (the
-                  # default) and bf16 both ways, beside gemm, twice, interleaved
-      tests_both_ways STREHL_CONCAT_SPLIT_SUMS 'nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*:nnUNetFused*' split_tests
-      export STREHL_CACHE="$PWD/.devstate/cache"
-      time_streamed_both_ways STREHL_CONCAT_SPLIT_SUMS ;;
-    fold-check)  # trunk-check and split-check in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
+    fold-check)  # the folded trunk and the split sums in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
                  # with both switches at 1, then the critical path streamed fp32 (the default) with neither, each and both,
                  # and gemm bf16 with STREHL_FOLDED_TRUNK at 0 and 1, twice, interleaved
       STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=1 .devbuild/strehl_tests --gtest_brief=1 \
