@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -531,6 +531,16 @@ PY
           time_critical_path "$switches" --set control.unet_math=fp32
         done
         for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=bf16; done
+      done ;;
+    policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16
+                    # with the implicit kernel (lanes, then 3xTF32 tensor cores), the tuned cuBLASLt products, the direct
+                    # kernel and dependent launches, each alone, twice, interleaved
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "" "STREHL_IMPLICIT_CONV=1" "STREHL_IMPLICIT_CONV=1 STREHL_IMPLICIT_MMA=1" "STREHL_TUNED_GEMM=1" \
+                        "STREHL_DIRECT_CONV=1" "STREHL_PDL=1"; do
+          for m in fp32 bf16; do time_critical_path "STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=1 $switches" --set control.unet_math=$m; done
+        done
       done ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's
                      # with STREHL_STREAMED_ONE_KERNEL=0 and 1, the implicit cases (lanes, tensor cores), then the

@@ -114,9 +114,11 @@ TEST(TunedGemmGpu, KeptAlgorithmsGiveTheCublasProductAndTheSameBitsEveryCall) {
         const std::vector<float> replayed = product(*gpu, math, s, beta, true);
         const std::vector<float> elsewhere = product(*other, math, s, beta);
         ++products;
-        // Both sides round the operands alike (fp32, TF32 or bf16 products, exact in fp32 for bf16) and
-        // sum in fp32 in different orders; a wrong layout or transpose would be off by O(1).
-        const double tolerance = math == GemmMath::tf32 ? 1e-4 : 1e-5;
+        // fp32 and bf16 (products exact in fp32): both sides sum in fp32 in different orders. TF32: cuBLAS may
+        // run a shape on an fp32 SIMT kernel (it did for 64 x 1600 x 576 on an H200), so one side's operands are
+        // rounded to TF32 (unit roundoff 2^-11 = 4.9e-4; 3e-4 measured) and the other's are not. A wrong layout
+        // or transpose would be off by O(1).
+        const double tolerance = math == GemmMath::tf32 ? 2e-3 : 1e-5;
         EXPECT_LT(testing::relative_l2(first, reference), tolerance);
         EXPECT_EQ(again, first);
         EXPECT_EQ(replayed, first);

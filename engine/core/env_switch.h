@@ -98,13 +98,16 @@ inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT"
 inline constexpr EnvSwitch kConcatCol2im{"STREHL_CONCAT_COL2IM", true};
 // with it, a streamed transposed convolution whose columns the next concat reads leaves its split product's chunk sums
 // unsummed, and the concat adds them as it reads them (SplitSums, nn/gathered_operand.h): the three deep levels' second
-// kernels (2.7-3.2 us each under ncu, H200, forty-fifth session) do not run. The same bits. Not yet timed.
-inline constexpr EnvSwitch kConcatSplitSums{"STREHL_CONCAT_SPLIT_SUMS", false};
+// kernels (2.7-3.2 us each under ncu, H200, forty-fifth session) do not run. The same bits (its GPU cases pass). On an
+// H200 (forty-sixth session, twice) it takes the fp32 path from 276.7 / 278.9 to 275.2 / 274.8 us alone, and to 272.0 /
+// 270.0 us with the folded trunk below. So on.
+inline constexpr EnvSwitch kConcatSplitSums{"STREHL_CONCAT_SPLIT_SUMS", true};
 
 // the acting policy's deterministic action (the critical path): each trunk stage's bias and ReLU inside the next
 // stage's im2col (ConvReluStack::forward_inference), two bias + ReLU passes fewer (2.5-2.8 us each under ncu, H200,
-// forty-fifth session). The same bits. Not yet timed.
-inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", false};
+// forty-fifth session). The same bits (its GPU cases pass). On an H200 (forty-sixth session, twice) it takes the fp32
+// path from 276.7 / 278.9 to 274.8 / 274.7 us alone, and gemm bf16 from 239.6 / 240.0 to 236.9 / 235.4 us. So on.
+inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
