@@ -7,6 +7,7 @@
 #include "nn/elementwise.h"
 #include "nn/im2col.h"
 #include "nn/streamed_gemm.h"
+#include "nn/tiled_conv3x3.h"
 
 namespace strehl::nn {
 
@@ -130,6 +131,11 @@ ConstTensor Conv2d::forward(const Context& ctx, ConstTensor x) {
     direct_conv_forward(ctx, g, x.data, slab_.value(weight_), bias, c.relu, y.data);
     return y;
   }
+  if (uses_tiled(ctx, x.dims)) {
+    tiled_conv3x3_forward(ctx, {x.dims.n, x.dims.c, x.dims.h, x.dims.w, config_.out_channels}, x.data,
+                          slab_.value(weight_), bias, config_.relu, y.data);
+    return y;
+  }
   thin_forward_ = uses_thin(ctx, x.dims);
   if (thin_forward_) {
     thin_conv_forward(ctx, thin_geometry(x.dims), x.data, slab_.value(weight_), bias, config_.relu, y.data);
@@ -169,6 +175,14 @@ bool Conv2d::uses_thin(const Context& ctx, Dims x) const {
          c.stride == 1 && c.padding == 1 && thin_geometry(x).fits();
 }
 
+bool Conv2d::uses_tiled(const Context& ctx, Dims x) const {
+  static const bool on = env_switch(kTiledConv3x3);
+  const Conv2dConfig& c = config_;
+  const bool small_batch = c.small_batch_gemm && x.n <= Conv2dConfig::kSmallBatch;
+  return on && ctx.on_gpu() && small_batch && !c.tf32 && !c.channels_last && !c.bf16 && c.kernel == 3 && c.stride == 1 &&
+         c.padding == 1 && TiledConv3x3Geometry{x.n, x.c, x.h, x.w, c.out_channels}.fits();
+}
+
 bool Conv2d::implicit_forward(const Context& ctx, ConstTensor x, const float* bias, Tensor y) {
   const Conv2dConfig& c = config_;
   const ImplicitLayer layer{ImplicitKind::same, c.in_channels, c.out_channels, x.dims.h, c.channels_last};
@@ -191,7 +205,7 @@ bool Conv2d::forward_is_im2col_gemm(const Context& ctx, Dims x) const {
   if (config_.channels_last || config_.bf16 || uses_taps(ctx) || uses_thin(ctx, x)) return false;
   if (!ctx.on_gpu()) return true;
   static const bool direct_on = env_switch(kDirectConvolution), implicit_on = env_switch(kImplicitConvolution);
-  return small_batch ? !direct_on && !implicit_on : gemm_formulation();
+  return small_batch ? !direct_on && !implicit_on && !uses_tiled(ctx, x) : gemm_formulation();
 }
 
 ConstTensor Conv2d::forward_transformed(const Context& ctx, ConstTensor x, const ChannelTransform& input,

@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -532,6 +532,22 @@ PY
         done
         for v in 0 1; do time_critical_path "STREHL_FOLDED_TRUNK=$v" --set control.unet_math=bf16; done
       done ;;
+    tiled-check)  # the policy trunk by the tiled 3x3 kernel (STREHL_TILED_CONV3X3, nn/tiled_conv3x3.h; about 3 min): its
+                  # cases, the SAC and loop cases with it at 0 and 1, the critical path fp32 and bf16 both ways, twice,
+                  # interleaved, then ncu of the fp32 path with it on
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledConv3x3*' 2>&1 | tee "$OUT/tiled_tests.log" | tail -2
+      tests_both_ways STREHL_TILED_CONV3X3 'SacParity.*:UNetLoopParity.*:SacNetworks*' tiled_sac_tests
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for v in 0 1; do time_critical_path "STREHL_TILED_CONV3X3=$v" --set control.unet_math=$m; done
+        done
+      done
+      STREHL_TILED_CONV3X3=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_tiled_fp32" 2>&1 | tail -1
+      python3 profiling/ncu_breakdown.py "$OUT/ncu_tiled_fp32/critical-path.csv" --kernels --over-us 0 \
+        > "$OUT/ncu_tiled_fp32.md" 2>&1; tail -3 "$OUT/ncu_tiled_fp32.md"
+      find "$OUT" -name "*.ncu-rep" -delete
+      (cd "$OUT" && tar czf ncu_tiled.tgz ncu_tiled_fp32 && rm -rf ncu_tiled_fp32) ;;
     policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16
                     # with the implicit kernel (lanes, then 3xTF32 tensor cores), the tuned cuBLASLt products, the direct
                     # kernel and dependent launches, each alone, twice, interleaved

@@ -109,6 +109,11 @@ inline constexpr EnvSwitch kConcatSplitSums{"STREHL_CONCAT_SPLIT_SUMS", true};
 // path from 276.7 / 278.9 to 274.8 / 274.7 us alone, and gemm bf16 from 239.6 / 240.0 to 236.9 / 235.4 us. So on.
 inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", true};
 
+// the acting policy's strict-fp32 3x3 trunk layers at a small batch by the tiled kernel, bias and ReLU in its epilogue
+// (nn/tiled_conv3x3.h), instead of im2col + a cuBLAS SIMT GEMM + split-K + the bias pass (22-25 us a 64 -> 64 layer under
+// ncu, H200, forty-fifth session). Not yet timed.
+inline constexpr EnvSwitch kTiledConv3x3{"STREHL_TILED_CONV3X3", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -123,7 +128,7 @@ inline std::string describe_env_switches() {
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
-                             kFoldedTrunkPasses})
+                             kFoldedTrunkPasses, kTiledConv3x3})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }

@@ -1,0 +1,160 @@
+#include "nn/tiled_conv3x3.h"
+
+#include <cmath>
+
+#include "kernels/launch.h"
+
+namespace strehl::nn {
+
+namespace {
+using G = TiledConv3x3Geometry;
+constexpr int kTile = 8;                             // a block's output tile: kTile x kTile pixels
+constexpr int kTilePixels = kTile * kTile;
+constexpr int kPatchRows = kTile + 2;                // the tile's input rows, one beyond each edge
+constexpr int kPatchStride = 12;                     // a staged row: columns -1 .. 8 and two spare, 16-byte aligned
+constexpr int kPatchPlane = kPatchRows * kPatchStride;
+constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
+constexpr int kLaneOutputs = 4, kLanePixels = 4;     // a lane's sums: 4 output channels x 4 pixels of a row
+
+STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
+STREHL_HD inline float finish(float sum, float bias, bool relu) {
+  const float r = sum + bias;
+  return relu && !(r > 0.f) ? 0.f : r;
+}
+
+// The CPU twin, output i = (n, k, y, x) in NCHW order: each group's sum, then the groups in order, as the GPU.
+struct TiledOutput {
+  G g;
+  const float* x;
+  const float* w;
+  const float* bias;
+  bool relu;
+  float* y;
+  STREHL_HD void operator()(int64_t i) const {
+    const int px = int(i % g.w), py = int(i / g.w % g.h), k = int(i / (int64_t(g.w) * g.h) % g.out_channels);
+    const int64_t n = i / (int64_t(g.w) * g.h * g.out_channels);
+    const int C = g.channels, per_group = channels_per_group(C);
+    const float* xn = x + n * C * g.h * g.w;
+    float total = 0.f;
+    for (int group = 0; group < G::kChannelGroups; ++group) {
+      float sum = 0.f;
+      for (int c = group * per_group; c < C && c < (group + 1) * per_group; ++c)
+        for (int ky = 0; ky < 3; ++ky)
+          for (int kx = 0; kx < 3; ++kx) {
+            const int iy = py + ky - 1, ix = px + kx - 1;
+            const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[(int64_t(c) * g.h + iy) * g.w + ix] : 0.f;
+            sum = fmaf(w[((int64_t(k) * C + c) * 3 + ky) * 3 + kx], v, sum);
+          }
+      total = group == 0 ? sum : total + sum;
+    }
+    y[i] = finish(total, bias ? bias[k] : 0.f, relu);
+  }
+};
+
+size_t shared_floats(int channels) {
+  const size_t staged = size_t(channels) * (kPatchPlane + 9 * G::kOutputGroup);
+  const size_t partials = size_t(G::kChannelGroups) * G::kOutputGroup * kTilePixels;  // reuses the staging
+  return staged > partials ? staged : partials;
+}
+
+#if defined(__CUDACC__)
+// Block (tile, group of kOutputGroup output channels, sample). It stages the tile's patch of every input
+// channel (zero outside the image) and the group's weights laid out [c][ky][kx][k], so that a lane reads its
+// 4 weights of a tap as one 16-byte load shared with half its warp. Warp `group` sums input channels
+// [group * per_group, ...); lane (half, strip): output channels half * 4 .. + 3 of the group, pixels
+// strip * 4 .. + 3 of the tile in row-major order (a row is two strips).
+__global__ void __launch_bounds__(kThreads)
+    tiled_conv3x3_kernel(G g, int tiles_x, const float* __restrict__ x, const float* __restrict__ w,
+                         const float* __restrict__ bias, bool relu, float* __restrict__ y) {
+  extern __shared__ float4 shared4[];
+  dependent_kernel_prologue();
+  const int C = g.channels, t = threadIdx.x;
+  float* patch = reinterpret_cast<float*>(shared4);
+  float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
+  const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
+  const int k0 = int(blockIdx.y) * G::kOutputGroup;
+  const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
+  const float* xn = x + n * C * plane;
+  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile - 1;
+  for (int i = t; i < C * kPatchPlane; i += kThreads) {
+    const int c = i / kPatchPlane, r = i % kPatchPlane / kPatchStride, col = i % kPatchStride;
+    const int iy = iy0 + r, ix = ix0 + col;
+    patch[i] = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[c * plane + iy * g.w + ix] : 0.f;
+  }
+  const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
+  for (int i = t; i < G::kOutputGroup * C * 9; i += kThreads) weights[i % (C * 9) * G::kOutputGroup + i / (C * 9)] = wk[i];
+  __syncthreads();
+
+  const int group = t / 32, lane = t % 32, half = lane / 16, strip = lane % 16;
+  const int row = strip / 2, col0 = strip % 2 * kLanePixels;
+  const int per_group = channels_per_group(C), c_begin = group * per_group;
+  const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
+  float sum[kLaneOutputs][kLanePixels];
+#pragma unroll
+  for (int j = 0; j < kLaneOutputs; ++j)
+#pragma unroll
+    for (int q = 0; q < kLanePixels; ++q) sum[j][q] = 0.f;
+  for (int c = c_begin; c < c_end; ++c) {
+#pragma unroll
+    for (int ky = 0; ky < 3; ++ky) {
+      const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + col0;
+      const float4 a = *reinterpret_cast<const float4*>(p);
+      const float2 b = *reinterpret_cast<const float2*>(p + 4);
+      const float v[kLanePixels + 2] = {a.x, a.y, a.z, a.w, b.x, b.y};
+#pragma unroll
+      for (int kx = 0; kx < 3; ++kx) {
+        const float4 w4 =
+            *reinterpret_cast<const float4*>(weights + ((c * 3 + ky) * 3 + kx) * G::kOutputGroup + half * kLaneOutputs);
+        const float wj[kLaneOutputs] = {w4.x, w4.y, w4.z, w4.w};
+#pragma unroll
+        for (int j = 0; j < kLaneOutputs; ++j)
+#pragma unroll
+          for (int q = 0; q < kLanePixels; ++q) sum[j][q] = fmaf(wj[j], v[q + kx], sum[j][q]);
+      }
+    }
+  }
+  __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
+  float* partials = patch;
+#pragma unroll
+  for (int j = 0; j < kLaneOutputs; ++j)
+    *reinterpret_cast<float4*>(partials + (group * G::kOutputGroup + half * kLaneOutputs + j) * kTilePixels +
+                               strip * kLanePixels) = make_float4(sum[j][0], sum[j][1], sum[j][2], sum[j][3]);
+  __syncthreads();
+  for (int i = t; i < G::kOutputGroup * kTilePixels; i += kThreads) {
+    const int k = i / kTilePixels, p = i % kTilePixels, oy = tile_y * kTile + p / kTile, ox = tile_x * kTile + p % kTile;
+    float total = partials[i];
+#pragma unroll
+    for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * G::kOutputGroup * kTilePixels + i];
+    if (oy < g.h && ox < g.w)
+      y[(n * g.out_channels + k0 + k) * plane + oy * g.w + ox] = finish(total, bias ? bias[k0 + k] : 0.f, relu);
+  }
+}
+#endif
+}  // namespace
+
+bool TiledConv3x3Geometry::fits() const {
+  return n >= 1 && h >= 1 && w >= 1 && channels >= 1 && channels <= kMaxChannels && out_channels >= kOutputGroup &&
+         out_channels % kOutputGroup == 0;
+}
+
+void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, const float* x, const float* w,
+                           const float* bias, bool relu, float* y) {
+  STREHL_REQUIRE(g.fits(), "tiled 3x3 convolution: input ", g.n, " x ", g.channels, " x ", g.h, " x ", g.w, " -> ",
+                 g.out_channels, " channels; it takes 1 to ", G::kMaxChannels, " input channels and a multiple of ",
+                 G::kOutputGroup, " outputs");
+  if (ctx.on_gpu()) {
+#if defined(__CUDACC__)
+    const int tiles_x = (g.w + kTile - 1) / kTile, tiles = tiles_x * ((g.h + kTile - 1) / kTile);
+    STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
+    const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / G::kOutputGroup), unsigned(g.n)};
+    launch_dependent(tiled_conv3x3_kernel, blocks, dim3(kThreads), sizeof(float) * shared_floats(g.channels),
+                     static_cast<cudaStream_t>(ctx.stream()), g, tiles_x, x, w, bias, relu, y);
+#else
+    fail("internal: a GPU launch from a translation unit compiled without CUDA");
+#endif
+    return;
+  }
+  for_each(ctx, int64_t(g.n) * g.out_channels * g.h * g.w, TiledOutput{g, x, w, bias, relu, y});
+}
+
+}  // namespace strehl::nn

@@ -1,0 +1,94 @@
+// The tiled 3x3 kernel (nn/tiled_conv3x3.h; the acting policy's trunk on the GPU with STREHL_TILED_CONV3X3=1):
+// its CPU twin against the layer's im2col + GEMM forward, the GPU kernel against the twin bit for bit, and the
+// shapes it refuses.
+#include <cmath>
+
+#include "tests/nn_cases.h"
+
+namespace strehl::nn {
+namespace {
+
+using G = TiledConv3x3Geometry;
+
+std::vector<float> tiled_output(const Context& ctx, const G& g, const std::vector<float>& x, const std::vector<float>& w,
+                                const float* bias_or_null, const std::vector<float>& bias, bool relu) {
+  auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x), bw = Buffer<float>::from_host(ctx, {int64_t(w.size())}, w);
+  auto bb = Buffer<float>::from_host(ctx, {int64_t(bias.size())}, bias);
+  Buffer<float> y(ctx, {int64_t(g.n) * g.out_channels * g.h * g.w});
+  tiled_conv3x3_forward(ctx, g, bx.data(), bw.data(), bias_or_null ? bb.data() : nullptr, relu, y.data());
+  return y.download();
+}
+
+// The policy's shapes (10 -> 64 and 64 -> 64 on 40 x 40), partial tiles, fewer input channels than the kernel's
+// eight groups, one group of outputs, a small batch.
+const G kCases[] = {{1, 64, 40, 40, 64}, {1, 10, 40, 40, 64}, {2, 5, 9, 11, 16}, {3, 64, 7, 13, 8}, {1, 17, 16, 3, 24}};
+
+std::string describe(const G& g) {
+  return std::to_string(g.n) + " x " + std::to_string(g.channels) + " x " + std::to_string(g.h) + " x " +
+         std::to_string(g.w) + " -> " + std::to_string(g.out_channels);
+}
+
+TEST(nnTiledConv3x3, CpuTwinEqualsTheGemmForward) {
+  auto ctx = strehl::testing::cpu_context();
+  for (const G& g : kCases)
+    for (int variant = 0; variant < 3; ++variant) {  // bias + ReLU, ReLU without bias, bias without ReLU
+      const bool bias = variant != 1, relu = variant != 2;
+      ParameterSlab slab;
+      Conv2dConfig config{g.channels, g.out_channels, 3, 1, 1, bias, Initialiser::normal(0.f, 0.3f),
+                          Initialiser::normal(0.f, 0.3f)};
+      config.relu = relu;
+      config.small_batch_gemm = true;
+      Conv2d conv(slab, "conv", config);
+      slab.allocate(*ctx);
+      slab.initialise(3);
+      const Dims xd{g.n, g.channels, g.h, g.w};
+      auto x = testing::random_values(xd.count(), 4);
+      ConstTensor want = conv.forward(*ctx, {x.data(), xd});
+      std::vector<float> got(want.dims.count(), -7.f);
+      tiled_conv3x3_forward(*ctx, g, x.data(), slab.value(slab.find("conv.weight")),
+                            bias ? slab.value(slab.find("conv.bias")) : nullptr, relu, got.data());
+      int positive = 0, negative = 0;
+      for (int64_t i = 0; i < want.dims.count(); ++i) {
+        ASSERT_NEAR(got[i], want.data[i], 1e-5f * (1.f + std::fabs(want.data[i]))) << describe(g) << ", output " << i;
+        positive += want.data[i] > 0.f;
+        negative += want.data[i] < 0.f;
+      }
+      EXPECT_GT(positive, 0) << describe(g);
+      EXPECT_EQ(negative > 0, !relu) << describe(g) << ": ReLU " << relu;
+    }
+}
+
+TEST(nnTiledConv3x3, RefusesShapesItDoesNotTake) {
+  auto ctx = strehl::testing::cpu_context();
+  EXPECT_TRUE((G{1, 64, 40, 40, 64}.fits()));
+  EXPECT_FALSE((G{1, 65, 40, 40, 64}.fits()));  // the patch and weights would not fit shared memory
+  EXPECT_FALSE((G{1, 64, 40, 40, 12}.fits()));  // not a multiple of the block's 8 outputs
+  EXPECT_FALSE((G{1, 64, 40, 40, 1}.fits()));
+  std::vector<float> x(65 * 4 * 4), w(8 * 65 * 9), y(8 * 4 * 4);
+  try {
+    tiled_conv3x3_forward(*ctx, {1, 65, 4, 4, 8}, x.data(), w.data(), nullptr, false, y.data());
+    ADD_FAILURE() << "65 input channels were taken";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("1 to 64 input channels"), std::string::npos) << e.what();
+  }
+}
+
+TEST(nnTiledConv3x3Gpu, KernelGivesItsCpuTwinsBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = strehl::testing::cpu_context();
+  for (const G& g : kCases) {
+    const auto x = testing::random_values(int64_t(g.n) * g.channels * g.h * g.w, 7);
+    const auto w = testing::random_values(int64_t(g.out_channels) * g.channels * 9, 8, -0.3f, 0.3f);
+    const auto bias = testing::random_values(g.out_channels, 9);
+    for (bool relu : {false, true})
+      for (bool with_bias : {false, true}) {
+        const float* b = with_bias ? bias.data() : nullptr;
+        const auto want = tiled_output(*cpu, g, x, w, b, bias, relu), got = tiled_output(*gpu, g, x, w, b, bias, relu);
+        EXPECT_EQ(got, want) << describe(g) << (relu ? ", ReLU" : "") << (with_bias ? ", bias" : "") << ": "
+                             << strehl::testing::worst_difference(got, want, 0.0);
+      }
+  }
+}
+
+}  // namespace
+}  // namespace strehl::nn
