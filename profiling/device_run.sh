@@ -545,7 +545,7 @@ PY
       done
       STREHL_TILED_CONV3X3=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_tiled_fp32" 2>&1 | tail -1
       python3 profiling/ncu_breakdown.py "$OUT/ncu_tiled_fp32/critical-path.csv" --kernels --over-us 0 \
-        > "$OUT/ncu_tiled_fp32.md" 2>&1; tail -3 "$OUT/ncu_tiled_fp32.md"
+        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_tiled_fp32.md" | head -12
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_tiled.tgz ncu_tiled_fp32 && rm -rf ncu_tiled_fp32) ;;
     policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16
