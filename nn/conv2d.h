@@ -52,8 +52,9 @@ struct Conv2dConfig {
   // policy acting: 41 us a layer on an H100, ncu); with STREHL_DIRECT_CONV=1 by the direct kernel
   // (direct_convolution.h; strict fp32, bias and ReLU included); with STREHL_IMPLICIT_CONV=1 a batch of
   // one 3x3 layer by the implicit kernel (implicit_convolution.h; the same); with STREHL_TILED_CONV3X3=1 a
-  // strict-fp32 NCHW 3x3 'same' layer to a multiple of 8 channels by the tiled kernel (tiled_conv3x3.h; the
-  // same). One-channel layers (the heads) take the tap convolution without a switch. Training batches stay cuDNN's.
+  // strict-fp32 NCHW 3x3 'same' layer (to a multiple of 8 channels or to one: the heads) by the tiled kernel
+  // (tiled_conv3x3.h; the same). One-channel layers (the heads) take the tap convolution otherwise. Training
+  // batches stay cuDNN's.
   bool small_batch_gemm = false;
   static constexpr int kSmallBatch = 4;
   // GPU, channels_last layers to one channel (the SAC heads' tap convolutions): their GEMMs on TF32

@@ -35,11 +35,15 @@ bool ConvReluStack::runs_bf16(Dims x) const {
 ConstTensor ConvReluStack::forward_inference(const Context& ctx, ConstTensor x) {
   Dims d = x.dims;
   for (const Stage& s : stages_) {
-    if (!s.conv->forward_is_im2col_gemm(ctx, d)) return forward(ctx, x);
+    if (!s.conv->forward_is_im2col_gemm(ctx, d)) {
+      const ConstTensor y = forward(ctx, x);
+      last_inference_ = true;  // refused either way, so that a caller cannot come to rely on the fallback
+      return y;
+    }
     d = s.conv->output_dims(d);
   }
   last_bf16_ = false;
-  last_folded_ = true;
+  last_inference_ = true;
   ChannelTransform input{};  // the stage before's bias and ReLU
   for (size_t i = 0; i < stages_.size(); ++i) {
     Stage& s = stages_[i];
@@ -53,7 +57,7 @@ ConstTensor ConvReluStack::forward_inference(const Context& ctx, ConstTensor x) 
 }
 
 ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
-  last_folded_ = false;
+  last_inference_ = false;
   last_bf16_ = runs_bf16(x.dims);
   if (last_bf16_) {
     const int stored = stages_[0].conv->bf16_input_channels();  // padded for cuDNN's tensor cores
@@ -84,8 +88,8 @@ ConstTensor ConvReluStack::forward(const Context& ctx, ConstTensor x) {
   return x;
 }
 
-void ConvReluStack::refuse_after_folded_forward() const {
-  STREHL_REQUIRE(!last_folded_, "conv stack backward after forward_inference(), which keeps no stage outputs: "
+void ConvReluStack::refuse_after_inference_forward() const {
+  STREHL_REQUIRE(!last_inference_, "conv stack backward after forward_inference(), which may keep no stage outputs: "
                  "run forward() before a backward");
 }
 
@@ -111,7 +115,7 @@ ConstBf16Tensor ConvReluStack::backward_to_first_stage_bf16(const Context& ctx, 
 }
 
 ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGrad input_grad, ParamGrad param_grad) {
-  refuse_after_folded_forward();
+  refuse_after_inference_forward();
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
     const Stage& first = stages_[0];
@@ -135,7 +139,7 @@ ConstTensor ConvReluStack::backward(const Context& ctx, ConstTensor dy, InputGra
 }
 
 ConstTensor ConvReluStack::input_channel_backward(const Context& ctx, ConstTensor dy, int channel, ParamGrad param_grad) {
-  refuse_after_folded_forward();
+  refuse_after_inference_forward();
   if (last_bf16_) {
     const ConstBf16Tensor h = backward_to_first_stage_bf16(ctx, dy, param_grad);
     const Stage& first = stages_[0];

@@ -55,10 +55,10 @@ class ConvReluStack {
   // bf16: down to the first stage's output gradient; empty for a one-stage stack (its stage takes dy in fp32)
   ConstBf16Tensor backward_to_first_stage_bf16(const Context& ctx, ConstTensor dy, ParamGrad param_grad);
   bool runs_bf16(Dims x) const;  // bf16, except the batches small_batch_gemm serves
-  void refuse_after_folded_forward() const;
+  void refuse_after_inference_forward() const;
   ConvReluStackConfig config_;
   bool last_bf16_ = false;  // the last forward ran the bf16 stages
-  bool last_folded_ = false;  // the last forward was forward_inference() with the passes folded: no stage outputs kept
+  bool last_inference_ = false;  // the last forward was forward_inference(): a backward is refused (folded, it kept no stage outputs)
   std::vector<Stage> stages_;
   TensorStorage input_nhwc_, input_grad_nchw_, output_fp32_;
   Bf16TensorStorage input_bf16_;

@@ -4,6 +4,10 @@
 
 #include "kernels/launch.h"
 
+#if defined(__CUDACC__)
+#include <cuda_pipeline.h>
+#endif
+
 namespace strehl::nn {
 
 namespace {
@@ -14,7 +18,6 @@ constexpr int kPatchRows = kTile + 2;                // the tile's input rows, o
 constexpr int kPatchStride = 12;                     // a staged row: columns -1 .. 8 and two spare, 16-byte aligned
 constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
-constexpr int kLaneOutputs = 4, kLanePixels = 4;     // a lane's sums: 4 output channels x 4 pixels of a row
 
 STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
 STREHL_HD inline float finish(float sum, float bias, bool relu) {
@@ -51,80 +54,103 @@ struct TiledOutput {
   }
 };
 
-size_t shared_floats(int channels) {
-  const size_t staged = size_t(channels) * (kPatchPlane + 9 * G::kOutputGroup);
-  const size_t partials = size_t(G::kChannelGroups) * G::kOutputGroup * kTilePixels;  // reuses the staging
+size_t shared_floats(int channels, int outputs) {
+  const size_t staged = size_t(channels) * (kPatchPlane + 9 * outputs);
+  const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
 #if defined(__CUDACC__)
-// Block (tile, group of kOutputGroup output channels, sample). It stages the tile's patch of every input
-// channel (zero outside the image) and the group's weights laid out [c][ky][kx][k], so that a lane reads its
-// 4 weights of a tap as one 16-byte load shared with half its warp. Warp `group` sums input channels
-// [group * per_group, ...); lane (half, strip): output channels half * 4 .. + 3 of the group, pixels
-// strip * 4 .. + 3 of the tile in row-major order (a row is two strips).
+// Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). It
+// stages the tile's patch of every input channel (zero outside the image) and the group's weights laid out
+// [c][ky][kx][k] by asynchronous copies, all in flight at once, so that a lane reads its weights of a tap as one
+// load shared with the lanes of its half warp. Warp `group` sums input channels [group * per_group, ...); lane
+// (half, strip): LaneOutputs output channels from half * LaneOutputs, the LanePixels pixels of strip `strip` of
+// the tile in row-major order.
+template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, const float* __restrict__ x, const float* __restrict__ w,
                          const float* __restrict__ bias, bool relu, float* __restrict__ y) {
+  constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs == 1 ? 2 : 4;
+  constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTile / LanePixels;  // a half warp's, a row's
+  static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
   extern __shared__ float4 shared4[];
   dependent_kernel_prologue();
   const int C = g.channels, t = threadIdx.x;
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
-  const int k0 = int(blockIdx.y) * G::kOutputGroup;
+  const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
   const float* xn = x + n * C * plane;
   const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile - 1;
   for (int i = t; i < C * kPatchPlane; i += kThreads) {
     const int c = i / kPatchPlane, r = i % kPatchPlane / kPatchStride, col = i % kPatchStride;
     const int iy = iy0 + r, ix = ix0 + col;
-    patch[i] = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[c * plane + iy * g.w + ix] : 0.f;
+    const bool inside = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
+    // outside the image: 4 bytes of zeros, nothing read
+    __pipeline_memcpy_async(patch + i, inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
   }
   const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
-  for (int i = t; i < G::kOutputGroup * C * 9; i += kThreads) weights[i % (C * 9) * G::kOutputGroup + i / (C * 9)] = wk[i];
+  for (int ct = t; ct < C * 9; ct += kThreads)
+#pragma unroll
+    for (int j = 0; j < Outputs; ++j) __pipeline_memcpy_async(weights + ct * Outputs + j, wk + j * C * 9 + ct, sizeof(float));
+  __pipeline_commit();
+  __pipeline_wait_prior(0);
   __syncthreads();
 
-  const int group = t / 32, lane = t % 32, half = lane / 16, strip = lane % 16;
-  const int row = strip / 2, col0 = strip % 2 * kLanePixels;
+  const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
+  const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
   const int per_group = channels_per_group(C), c_begin = group * per_group;
   const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
-  float sum[kLaneOutputs][kLanePixels];
+  float sum[LaneOutputs][LanePixels];
 #pragma unroll
-  for (int j = 0; j < kLaneOutputs; ++j)
+  for (int j = 0; j < LaneOutputs; ++j)
 #pragma unroll
-    for (int q = 0; q < kLanePixels; ++q) sum[j][q] = 0.f;
+    for (int q = 0; q < LanePixels; ++q) sum[j][q] = 0.f;
   for (int c = c_begin; c < c_end; ++c) {
 #pragma unroll
     for (int ky = 0; ky < 3; ++ky) {
       const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + col0;
-      const float4 a = *reinterpret_cast<const float4*>(p);
-      const float2 b = *reinterpret_cast<const float2*>(p + 4);
-      const float v[kLanePixels + 2] = {a.x, a.y, a.z, a.w, b.x, b.y};
+      float v[LanePixels + 2];
+      if constexpr (LanePixels == 4) {
+        const float4 a = *reinterpret_cast<const float4*>(p);
+        const float2 b = *reinterpret_cast<const float2*>(p + 4);
+        v[0] = a.x, v[1] = a.y, v[2] = a.z, v[3] = a.w, v[4] = b.x, v[5] = b.y;
+      } else {
+        const float2 a = *reinterpret_cast<const float2*>(p), b = *reinterpret_cast<const float2*>(p + 2);
+        v[0] = a.x, v[1] = a.y, v[2] = b.x, v[3] = b.y;
+      }
 #pragma unroll
       for (int kx = 0; kx < 3; ++kx) {
-        const float4 w4 =
-            *reinterpret_cast<const float4*>(weights + ((c * 3 + ky) * 3 + kx) * G::kOutputGroup + half * kLaneOutputs);
-        const float wj[kLaneOutputs] = {w4.x, w4.y, w4.z, w4.w};
+        const float* wt = weights + ((c * 3 + ky) * 3 + kx) * Outputs + half * LaneOutputs;
+        float wj[LaneOutputs];
+        if constexpr (LaneOutputs == 4) {
+          const float4 w4 = *reinterpret_cast<const float4*>(wt);
+          wj[0] = w4.x, wj[1] = w4.y, wj[2] = w4.z, wj[3] = w4.w;
+        } else {
+          wj[0] = wt[0];
+        }
 #pragma unroll
-        for (int j = 0; j < kLaneOutputs; ++j)
+        for (int j = 0; j < LaneOutputs; ++j)
 #pragma unroll
-          for (int q = 0; q < kLanePixels; ++q) sum[j][q] = fmaf(wj[j], v[q + kx], sum[j][q]);
+          for (int q = 0; q < LanePixels; ++q) sum[j][q] = fmaf(wj[j], v[q + kx], sum[j][q]);
       }
     }
   }
   __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
   float* partials = patch;
 #pragma unroll
-  for (int j = 0; j < kLaneOutputs; ++j)
-    *reinterpret_cast<float4*>(partials + (group * G::kOutputGroup + half * kLaneOutputs + j) * kTilePixels +
-                               strip * kLanePixels) = make_float4(sum[j][0], sum[j][1], sum[j][2], sum[j][3]);
+  for (int j = 0; j < LaneOutputs; ++j)
+#pragma unroll
+    for (int q = 0; q < LanePixels; ++q)
+      partials[(group * Outputs + half * LaneOutputs + j) * kTilePixels + strip * LanePixels + q] = sum[j][q];
   __syncthreads();
-  for (int i = t; i < G::kOutputGroup * kTilePixels; i += kThreads) {
+  for (int i = t; i < Outputs * kTilePixels; i += kThreads) {
     const int k = i / kTilePixels, p = i % kTilePixels, oy = tile_y * kTile + p / kTile, ox = tile_x * kTile + p % kTile;
     float total = partials[i];
 #pragma unroll
-    for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * G::kOutputGroup * kTilePixels + i];
+    for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * Outputs * kTilePixels + i];
     if (oy < g.h && ox < g.w)
       y[(n * g.out_channels + k0 + k) * plane + oy * g.w + ox] = finish(total, bias ? bias[k0 + k] : 0.f, relu);
   }
@@ -133,22 +159,28 @@ __global__ void __launch_bounds__(kThreads)
 }  // namespace
 
 bool TiledConv3x3Geometry::fits() const {
-  return n >= 1 && h >= 1 && w >= 1 && channels >= 1 && channels <= kMaxChannels && out_channels >= kOutputGroup &&
-         out_channels % kOutputGroup == 0;
+  return n >= 1 && h >= 1 && w >= 1 && channels >= 1 && channels <= kMaxChannels &&
+         (out_channels == 1 || (out_channels >= kOutputGroup && out_channels % kOutputGroup == 0));
 }
 
 void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, const float* x, const float* w,
                            const float* bias, bool relu, float* y) {
   STREHL_REQUIRE(g.fits(), "tiled 3x3 convolution: input ", g.n, " x ", g.channels, " x ", g.h, " x ", g.w, " -> ",
-                 g.out_channels, " channels; it takes 1 to ", G::kMaxChannels, " input channels and a multiple of ",
-                 G::kOutputGroup, " outputs");
+                 g.out_channels, " channels; it takes 1 to ", G::kMaxChannels, " input channels and 1 output channel or a multiple of ",
+                 G::kOutputGroup);
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     const int tiles_x = (g.w + kTile - 1) / kTile, tiles = tiles_x * ((g.h + kTile - 1) / kTile);
     STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
-    const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / G::kOutputGroup), unsigned(g.n)};
-    launch_dependent(tiled_conv3x3_kernel, blocks, dim3(kThreads), sizeof(float) * shared_floats(g.channels),
-                     static_cast<cudaStream_t>(ctx.stream()), g, tiles_x, x, w, bias, relu, y);
+    const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
+    const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
+    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
+    auto stream = static_cast<cudaStream_t>(ctx.stream());
+    if (outputs == 1)
+      launch_dependent(tiled_conv3x3_kernel<1>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x, w, bias, relu, y);
+    else
+      launch_dependent(tiled_conv3x3_kernel<G::kOutputGroup>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x,
+                       w, bias, relu, y);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

@@ -1,13 +1,14 @@
 // 3x3 'same' convolutions (stride 1, padding 1) at a small batch, strict fp32, NCHW, bias and ReLU
-// included: the SAC policy's trunk acting in the critical path (10 -> 64 and 64 -> 64 on 40 x 40 at
-// batch 1). There im2col + a cuBLAS SIMT GEMM (26-50 blocks) + its split-K reduce + a bias pass take
-// 22-25 us a 64 -> 64 layer under ncu (H200, forty-fifth session) for 59 M FMAs, about 2 us of the
-// card's FMA rate.
-// On the GPU a block computes an 8 x 8 pixel tile of 8 output channels of one sample (200 blocks on the
-// policy's layers): it stages the tile's input patch and the group's weights of every input channel in
-// shared memory, and each of its 8 warps sums one eighth of the input channels. A lane keeps 4 output
-// channels x 4 pixels of a row in registers: per input channel and kernel row it reads 6 input values
-// and 3 x 4 weights and adds 48 products. The warps' partial sums then meet in shared memory.
+// included: the SAC policy acting in the critical path (trunk 10 -> 64 and 64 -> 64, mean head 64 -> 1, on
+// 40 x 40 at batch 1). There im2col + a cuBLAS SIMT GEMM (26-50 blocks) + its split-K reduce + a bias pass
+// take 22-25 us a 64 -> 64 layer under ncu (H200, forty-fifth session) for 59 M FMAs, about 2 us of the
+// card's FMA rate; the head's tap convolution takes three kernels.
+// On the GPU a block computes an 8 x 8 pixel tile of 8 output channels (or the one) of one sample (200
+// blocks on the policy's trunk layers): it stages the tile's input patch and the group's weights of every
+// input channel in shared memory by asynchronous copies, and each of its 8 warps sums one eighth of the
+// input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
+// channel): per input channel and kernel row it reads 6 input values and 3 x 4 weights and adds 48
+// products. The warps' partial sums then meet in shared memory.
 //   y[n, k, p] = finish(((s_0 + s_1) + ... + s_7) + bias[k]), finish = ReLU or nothing, where s_g is
 //   group g's sum over its input channels c, then ky, then kx, by fmaf from 0 (the padding's taps add
 //   0 x w); group g holds channels [g * ceil(C / 8), (g + 1) * ceil(C / 8)).
@@ -22,10 +23,10 @@ namespace strehl::nn {
 
 struct TiledConv3x3Geometry {
   int n, channels, h, w, out_channels;
-  static constexpr int kOutputGroup = 8;   // output channels a block computes
+  static constexpr int kOutputGroup = 8;   // output channels a block computes (of a layer with more than one)
   static constexpr int kChannelGroups = 8; // the block's warps, each over its share of the input channels
   static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit 48 KB
-  // Whether the kernel takes this shape: 1 to kMaxChannels inputs, outputs a multiple of kOutputGroup.
+  // Whether the kernel takes this shape: 1 to kMaxChannels inputs, 1 output or a multiple of kOutputGroup.
   bool fits() const;
 };
 

@@ -19,9 +19,10 @@ std::vector<float> tiled_output(const Context& ctx, const G& g, const std::vecto
   return y.download();
 }
 
-// The policy's shapes (10 -> 64 and 64 -> 64 on 40 x 40), partial tiles, fewer input channels than the kernel's
-// eight groups, one group of outputs, a small batch.
-const G kCases[] = {{1, 64, 40, 40, 64}, {1, 10, 40, 40, 64}, {2, 5, 9, 11, 16}, {3, 64, 7, 13, 8}, {1, 17, 16, 3, 24}};
+// The policy's shapes (10 -> 64, 64 -> 64 and the heads' 64 -> 1 on 40 x 40), partial tiles, fewer input channels
+// than the kernel's eight groups, one group of outputs, one output channel, a small batch.
+const G kCases[] = {{1, 64, 40, 40, 64}, {1, 10, 40, 40, 64}, {1, 64, 40, 40, 1}, {2, 5, 9, 11, 16},
+                    {3, 64, 7, 13, 8},   {1, 17, 16, 3, 24},  {4, 3, 11, 6, 1}};
 
 std::string describe(const G& g) {
   return std::to_string(g.n) + " x " + std::to_string(g.channels) + " x " + std::to_string(g.h) + " x " +
@@ -63,7 +64,7 @@ TEST(nnTiledConv3x3, RefusesShapesItDoesNotTake) {
   EXPECT_TRUE((G{1, 64, 40, 40, 64}.fits()));
   EXPECT_FALSE((G{1, 65, 40, 40, 64}.fits()));  // the patch and weights would not fit shared memory
   EXPECT_FALSE((G{1, 64, 40, 40, 12}.fits()));  // not a multiple of the block's 8 outputs
-  EXPECT_FALSE((G{1, 64, 40, 40, 1}.fits()));
+  EXPECT_TRUE((G{1, 64, 40, 40, 1}.fits()));  // the policy's heads
   std::vector<float> x(65 * 4 * 4), w(8 * 65 * 9), y(8 * 4 * 4);
   try {
     tiled_conv3x3_forward(*ctx, {1, 65, 4, 4, 8}, x.data(), w.data(), nullptr, false, y.data());
