@@ -534,12 +534,10 @@ PY
       done ;;
     tiled-check)  # the policy's trunk and head by the tiled 3x3 kernel (STREHL_TILED_CONV3X3, nn/tiled_conv3x3.h) and
                   # dependent launches (STREHL_PDL; about 5 min): its cases, the SAC and loop cases with it at 0 and 1,
-                  # every GPU case with both on, the critical path fp32 and bf16 with neither, each and both, twice,
-                  # interleaved, the SAC update with PDL at 0 and 1, then ncu of the fp32 path with the tiled kernel
+                  # the critical path fp32 and bf16 with neither, each and both, twice, interleaved, every GPU case with
+                  # both on, the SAC update with PDL at 0 and 1, then ncu of the fp32 path with the tiled kernel
       .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledConv3x3*' 2>&1 | tee "$OUT/tiled_tests.log" | tail -2
       tests_both_ways STREHL_TILED_CONV3X3 'SacParity.*:UNetLoopParity.*:SacNetworks*' tiled_sac_tests
-      STREHL_TILED_CONV3X3=1 STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 \
-        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_tiled_pdl.log" | tail -3
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
         for m in fp32 bf16; do
@@ -549,6 +547,8 @@ PY
           done
         done
       done
+      STREHL_TILED_CONV3X3=1 STREHL_PDL=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*' 2>&1 \
+        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_tiled_pdl.log" | tail -3
       for run in 1 2; do
         for pdl in 0 1; do
           STREHL_PDL=$pdl .devbuild/strehl bench sac --runs 100 --warmup 10 --frames 10 2>&1 | grep -E "SAC update|frame" \
