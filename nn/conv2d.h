@@ -51,7 +51,7 @@ struct Conv2dConfig {
   // 64 -> 64 layer at batch 1) instead of cuDNN, whose kernels run such a layer at 3 TFLOP/s (the SAC
   // policy acting: 41 us a layer on an H100, ncu); with STREHL_DIRECT_CONV=1 by the direct kernel
   // (direct_convolution.h; strict fp32, bias and ReLU included); with STREHL_IMPLICIT_CONV=1 a batch of
-  // one 3x3 layer by the implicit kernel (implicit_convolution.h; the same); with STREHL_TILED_CONV3X3=1 a
+  // one 3x3 layer by the implicit kernel (implicit_convolution.h; the same); unless STREHL_TILED_CONV3X3=0 a
   // strict-fp32 NCHW 3x3 'same' layer (to a multiple of 8 channels or to one: the heads) by the tiled kernel
   // (tiled_conv3x3.h; the same). One-channel layers (the heads) take the tap convolution otherwise. Training
   // batches stay cuDNN's.
@@ -173,7 +173,7 @@ class Conv2d {
   bool uses_thin(const Context& ctx, Dims x) const;
   ThinConvGeometry thin_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.out_channels}; }
   // The GPU's strict-fp32 NCHW 3x3 'same' layers at a small batch (the policy acting) by tiled_conv3x3.h, bias
-  // and ReLU included, with STREHL_TILED_CONV3X3=1.
+  // and ReLU included, unless STREHL_TILED_CONV3X3=0.
   bool uses_tiled(const Context& ctx, Dims x) const;
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};

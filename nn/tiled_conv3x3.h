@@ -13,7 +13,9 @@
 //   group g's sum over its input channels c, then ky, then kx, by fmaf from 0 (the padding's taps add
 //   0 x w); group g holds channels [g * ceil(C / 8), (g + 1) * ceil(C / 8)).
 // The CPU runs the same sums in the same order (the GPU's twin, for the parity cases: the same bits).
-// Conv2d uses the GPU kernel for a small batch with STREHL_TILED_CONV3X3 (conv2d.h).
+// Conv2d uses the GPU kernel for a small batch unless STREHL_TILED_CONV3X3=0 (conv2d.h). Under ncu on an H200 a
+// 64 -> 64 layer takes 12.3-12.6 us and the head 7.5 us, caches flushed (forty-sixth session): still 4-6x the FMA
+// time, so staging the channels in chunks that overlap the sums is the next step.
 #pragma once
 #include <cstdint>
 

@@ -515,7 +515,7 @@ PY
       done
       STREHL_CONCAT_COL2IM=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_col2im_fp32" 2>&1 | tail -1
       python3 profiling/ncu_breakdown.py "$OUT/ncu_col2im_fp32/critical-path.csv" --kernels --over-us 0 \
-        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_col2im_fp32.md" | head -12
+        --end "integrate(const float *)::[lambda(long) (instance 2)" > "$OUT/ncu_col2im_fp32.md" 2>&1; head -12 "$OUT/ncu_col2im_fp32.md"
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_col2im.tgz ncu_col2im_fp32 && rm -rf ncu_col2im_fp32) ;;
     fold-check)  # the folded trunk and the split sums in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
@@ -557,7 +557,7 @@ PY
       done
       STREHL_TILED_CONV3X3=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_tiled_fp32" 2>&1 | tail -1
       python3 profiling/ncu_breakdown.py "$OUT/ncu_tiled_fp32/critical-path.csv" --kernels --over-us 0 \
-        --end "integrate(const float *)::[lambda(long) (instance 2)" 2>&1 | tee "$OUT/ncu_tiled_fp32.md" | head -12
+        --end "integrate(const float *)::[lambda(long) (instance 2)" > "$OUT/ncu_tiled_fp32.md" 2>&1; head -12 "$OUT/ncu_tiled_fp32.md"
       find "$OUT" -name "*.ncu-rep" -delete
       (cd "$OUT" && tar czf ncu_tiled.tgz ncu_tiled_fp32 && rm -rf ncu_tiled_fp32) ;;
     policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16

@@ -32,7 +32,9 @@ inline constexpr EnvSwitch kTf32Heads{"STREHL_TF32_HEADS", true};
 
 // our kernels as programmatic dependent launches (kernels/dependent_launch.h): each may be scheduled
 // while the one before it drains. Off: on an H100 it saved 3-5 us on the gemm paths and cost 9-11 us on the
-// implicit ones (twenty-ninth session; profiling/results/critical_path_h100.md).
+// implicit ones (twenty-ninth session; profiling/results/critical_path_h100.md). In the forty-sixth session it
+// took 8-9 us off the default paths on an H100 and 5-8 us on an H200, but with the tiled policy kernel (below)
+// it made them 6-12 us slower (H200: fp32 248 -> 254 us, bf16 212 -> 224 us), and the SAC update 0.5% faster.
 inline constexpr EnvSwitch kDependentLaunch{"STREHL_PDL", false};
 
 // batch-1 3x3 convolutions (the SAC policy acting: trunk and heads) by the implicit kernel, bias and
@@ -109,10 +111,13 @@ inline constexpr EnvSwitch kConcatSplitSums{"STREHL_CONCAT_SPLIT_SUMS", true};
 // path from 276.7 / 278.9 to 274.8 / 274.7 us alone, and gemm bf16 from 239.6 / 240.0 to 236.9 / 235.4 us. So on.
 inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", true};
 
-// the acting policy's strict-fp32 3x3 trunk layers at a small batch by the tiled kernel, bias and ReLU in its epilogue
-// (nn/tiled_conv3x3.h), instead of im2col + a cuBLAS SIMT GEMM + split-K + the bias pass (22-25 us a 64 -> 64 layer under
-// ncu, H200, forty-fifth session). Not yet timed.
-inline constexpr EnvSwitch kTiledConv3x3{"STREHL_TILED_CONV3X3", false};
+// the acting policy's strict-fp32 3x3 layers at a small batch (trunk and heads) by the tiled kernel, bias and ReLU in its
+// epilogue (nn/tiled_conv3x3.h), instead of im2col + a cuBLAS SIMT GEMM + split-K + the bias pass (22-25 us a 64 -> 64
+// layer under ncu, H200, forty-fifth session) and the heads' tap convolutions. The same bits as its CPU twin (its GPU
+// cases pass). On an H200 (forty-sixth session, twice, CUDA graph median) it takes the fp32 path from 270.7 / 269.4 to
+// 248.2 / 247.1 us and gemm bf16 from 235.9 / 235.4 to 212.1 / 212.0 us; under ncu a 64 -> 64 layer takes 12.3-12.6 us,
+// the policy 40 us instead of 82. So on.
+inline constexpr EnvSwitch kTiledConv3x3{"STREHL_TILED_CONV3X3", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
