@@ -17,6 +17,16 @@ time_critical_path() {
   env $switches ${STREHL_BIN:-.devbuild}/strehl bench critical-path --runs 1000 --warmup 100 "$@" 2>&1 | grep graph \
     | sed "s|^|[critical path ${*:-at the defaults}, $switches] |" | tee -a "$OUT/critical_path.log"
 }
+# ncu of one critical path under switches $1 (every kernel, caches flushed), its one-repetition breakdown in $OUT/$2.md
+# (head shown), the CSV as $OUT/$3.tgz. Usage: ncu_critical_path "STREHL_X=1" ncu_x_fp32 ncu_x
+ncu_critical_path() {
+  local switches=$1 name=$2 archive=$3
+  env $switches bash profiling/ncu.sh critical-path "critical path" "$OUT/$name" 2>&1 | tail -1
+  python3 profiling/ncu_breakdown.py "$OUT/$name/critical-path.csv" --kernels --over-us 0 \
+    --end "integrate(const float *)::[lambda(long) (instance 2)" > "$OUT/$name.md" 2>&1; head -12 "$OUT/$name.md"
+  find "$OUT" -name "*.ncu-rep" -delete
+  (cd "$OUT" && tar czf "$archive.tgz" "$name" && rm -rf "$name")
+}
 # The cases of gtest filter $2 with switch $1 at 0 and at 1 (logs $OUT/$3_0.log and $OUT/$3_1.log).
 tests_both_ways() {
   local switch=$1 filter=$2 log=$3 value
@@ -513,11 +523,7 @@ PY
           done
         done
       done
-      STREHL_CONCAT_COL2IM=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_col2im_fp32" 2>&1 | tail -1
-      python3 profiling/ncu_breakdown.py "$OUT/ncu_col2im_fp32/critical-path.csv" --kernels --over-us 0 \
-        --end "integrate(const float *)::[lambda(long) (instance 2)" > "$OUT/ncu_col2im_fp32.md" 2>&1; head -12 "$OUT/ncu_col2im_fp32.md"
-      find "$OUT" -name "*.ncu-rep" -delete
-      (cd "$OUT" && tar czf ncu_col2im.tgz ncu_col2im_fp32 && rm -rf ncu_col2im_fp32) ;;
+      ncu_critical_path "STREHL_CONCAT_COL2IM=1" ncu_col2im_fp32 ncu_col2im ;;
     fold-check)  # the folded trunk and the split sums in one short call (about 2.5 min): the SAC, streamed, U-Net and loop cases
                  # with both switches at 1, then the critical path streamed fp32 (the default) with neither, each and both,
                  # and gemm bf16 with STREHL_FOLDED_TRUNK at 0 and 1, twice, interleaved
@@ -555,11 +561,7 @@ PY
             | sed "s/^/[PDL=$pdl] /" | tee -a "$OUT/sac_pdl.log"
         done
       done
-      STREHL_TILED_CONV3X3=1 bash profiling/ncu.sh critical-path "critical path" "$OUT/ncu_tiled_fp32" 2>&1 | tail -1
-      python3 profiling/ncu_breakdown.py "$OUT/ncu_tiled_fp32/critical-path.csv" --kernels --over-us 0 \
-        --end "integrate(const float *)::[lambda(long) (instance 2)" > "$OUT/ncu_tiled_fp32.md" 2>&1; head -12 "$OUT/ncu_tiled_fp32.md"
-      find "$OUT" -name "*.ncu-rep" -delete
-      (cd "$OUT" && tar czf ncu_tiled.tgz ncu_tiled_fp32 && rm -rf ncu_tiled_fp32) ;;
+      ncu_critical_path "STREHL_TILED_CONV3X3=1" ncu_tiled_fp32 ncu_tiled ;;
     policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16
                     # with the implicit kernel (lanes, then 3xTF32 tensor cores), the tuned cuBLASLt products, the direct
                     # kernel and dependent launches, each alone, twice, interleaved
