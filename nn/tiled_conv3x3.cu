@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/core/env_switch.h"
 #include "kernels/launch.h"
 
 #if defined(__CUDACC__)
@@ -61,13 +62,33 @@ size_t shared_floats(int channels, int outputs) {
 }
 
 #if defined(__CUDACC__)
-// Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). It
-// stages the tile's patch of every input channel (zero outside the image) and the group's weights laid out
-// [c][ky][kx][k] by asynchronous copies, all in flight at once, so that a lane reads its weights of a tap as one
-// load shared with the lanes of its half warp. Warp `group` sums input channels [group * per_group, ...); lane
-// (half, strip): LaneOutputs output channels from half * LaneOutputs, the LanePixels pixels of strip `strip` of
-// the tile in row-major order.
+// Starts the asynchronous copies of input channels [c0, c1) of the tile's patch (zero outside the image) and of the
+// group's weights, laid out [c][ky][kx][k], by threads first, first + stride, ...
 template <int Outputs>
+__device__ void stage_channels(const G& g, const float* xn, int iy0, int ix0, const float* wk, int c0, int c1, int first,
+                               int stride, float* patch, float* weights) {
+  const int64_t plane = int64_t(g.h) * g.w;
+  for (int i = c0 * kPatchPlane + first; i < c1 * kPatchPlane; i += stride) {
+    const int c = i / kPatchPlane, r = i % kPatchPlane / kPatchStride, col = i % kPatchStride;
+    const int iy = iy0 + r, ix = ix0 + col;
+    const bool inside = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
+    // outside the image: 4 bytes of zeros, nothing read
+    __pipeline_memcpy_async(patch + i, inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
+  }
+  const int C9 = g.channels * 9;
+  for (int ct = c0 * 9 + first; ct < c1 * 9; ct += stride)
+#pragma unroll
+    for (int j = 0; j < Outputs; ++j) __pipeline_memcpy_async(weights + ct * Outputs + j, wk + j * C9 + ct, sizeof(float));
+}
+
+// Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). The
+// tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous copies,
+// so that a lane reads its weights of a tap as one load shared with the lanes of its half warp. Warp `group` sums
+// input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
+// the LanePixels pixels of strip `strip` of the tile in row-major order.
+// WarpStaged false: the block stages every channel, all copies in flight at once, then syncs. True: each warp stages
+// its own channels in two halves and sums the first while the second arrives, syncing only itself (the same sums).
+template <int Outputs, bool WarpStaged>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, const float* __restrict__ x, const float* __restrict__ w,
                          const float* __restrict__ bias, bool relu, float* __restrict__ y) {
@@ -83,60 +104,68 @@ __global__ void __launch_bounds__(kThreads)
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
   const float* xn = x + n * C * plane;
-  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile - 1;
-  for (int i = t; i < C * kPatchPlane; i += kThreads) {
-    const int c = i / kPatchPlane, r = i % kPatchPlane / kPatchStride, col = i % kPatchStride;
-    const int iy = iy0 + r, ix = ix0 + col;
-    const bool inside = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
-    // outside the image: 4 bytes of zeros, nothing read
-    __pipeline_memcpy_async(patch + i, inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
-  }
   const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
-  for (int ct = t; ct < C * 9; ct += kThreads)
-#pragma unroll
-    for (int j = 0; j < Outputs; ++j) __pipeline_memcpy_async(weights + ct * Outputs + j, wk + j * C * 9 + ct, sizeof(float));
-  __pipeline_commit();
-  __pipeline_wait_prior(0);
-  __syncthreads();
-
+  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile - 1;
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
-  const int per_group = channels_per_group(C), c_begin = group * per_group;
+  const int per_group = channels_per_group(C);
+  const int c_begin = group * per_group < C ? group * per_group : C;
   const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
   float sum[LaneOutputs][LanePixels];
 #pragma unroll
   for (int j = 0; j < LaneOutputs; ++j)
 #pragma unroll
     for (int q = 0; q < LanePixels; ++q) sum[j][q] = 0.f;
-  for (int c = c_begin; c < c_end; ++c) {
+  auto add_products = [&](int c0, int c1) {
+    for (int c = c0; c < c1; ++c) {
 #pragma unroll
-    for (int ky = 0; ky < 3; ++ky) {
-      const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + col0;
-      float v[LanePixels + 2];
-      if constexpr (LanePixels == 4) {
-        const float4 a = *reinterpret_cast<const float4*>(p);
-        const float2 b = *reinterpret_cast<const float2*>(p + 4);
-        v[0] = a.x, v[1] = a.y, v[2] = a.z, v[3] = a.w, v[4] = b.x, v[5] = b.y;
-      } else {
-        const float2 a = *reinterpret_cast<const float2*>(p), b = *reinterpret_cast<const float2*>(p + 2);
-        v[0] = a.x, v[1] = a.y, v[2] = b.x, v[3] = b.y;
-      }
-#pragma unroll
-      for (int kx = 0; kx < 3; ++kx) {
-        const float* wt = weights + ((c * 3 + ky) * 3 + kx) * Outputs + half * LaneOutputs;
-        float wj[LaneOutputs];
-        if constexpr (LaneOutputs == 4) {
-          const float4 w4 = *reinterpret_cast<const float4*>(wt);
-          wj[0] = w4.x, wj[1] = w4.y, wj[2] = w4.z, wj[3] = w4.w;
+      for (int ky = 0; ky < 3; ++ky) {
+        const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + col0;
+        float v[LanePixels + 2];
+        if constexpr (LanePixels == 4) {
+          const float4 a = *reinterpret_cast<const float4*>(p);
+          const float2 b = *reinterpret_cast<const float2*>(p + 4);
+          v[0] = a.x, v[1] = a.y, v[2] = a.z, v[3] = a.w, v[4] = b.x, v[5] = b.y;
         } else {
-          wj[0] = wt[0];
+          const float2 a = *reinterpret_cast<const float2*>(p), b = *reinterpret_cast<const float2*>(p + 2);
+          v[0] = a.x, v[1] = a.y, v[2] = b.x, v[3] = b.y;
         }
 #pragma unroll
-        for (int j = 0; j < LaneOutputs; ++j)
+        for (int kx = 0; kx < 3; ++kx) {
+          const float* wt = weights + ((c * 3 + ky) * 3 + kx) * Outputs + half * LaneOutputs;
+          float wj[LaneOutputs];
+          if constexpr (LaneOutputs == 4) {
+            const float4 w4 = *reinterpret_cast<const float4*>(wt);
+            wj[0] = w4.x, wj[1] = w4.y, wj[2] = w4.z, wj[3] = w4.w;
+          } else {
+            wj[0] = wt[0];
+          }
 #pragma unroll
-          for (int q = 0; q < LanePixels; ++q) sum[j][q] = fmaf(wj[j], v[q + kx], sum[j][q]);
+          for (int j = 0; j < LaneOutputs; ++j)
+#pragma unroll
+            for (int q = 0; q < LanePixels; ++q) sum[j][q] = fmaf(wj[j], v[q + kx], sum[j][q]);
+        }
       }
     }
+  };
+  if constexpr (WarpStaged) {
+    const int c_mid = c_begin + (c_end - c_begin + 1) / 2;
+    stage_channels<Outputs>(g, xn, iy0, ix0, wk, c_begin, c_mid, lane, 32, patch, weights);
+    __pipeline_commit();
+    stage_channels<Outputs>(g, xn, iy0, ix0, wk, c_mid, c_end, lane, 32, patch, weights);
+    __pipeline_commit();
+    __pipeline_wait_prior(1);
+    __syncwarp();
+    add_products(c_begin, c_mid);
+    __pipeline_wait_prior(0);
+    __syncwarp();
+    add_products(c_mid, c_end);
+  } else {
+    stage_channels<Outputs>(g, xn, iy0, ix0, wk, 0, C, t, kThreads, patch, weights);
+    __pipeline_commit();
+    __pipeline_wait_prior(0);
+    __syncthreads();
+    add_products(c_begin, c_end);
   }
   __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
   float* partials = patch;
@@ -176,11 +205,14 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
     const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
+    static const bool warp_staged = env_switch(kTiledWarpStaging);
+    auto launch = [&](auto kernel) {
+      launch_dependent(kernel, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x, w, bias, relu, y);
+    };
     if (outputs == 1)
-      launch_dependent(tiled_conv3x3_kernel<1>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x, w, bias, relu, y);
+      warp_staged ? launch(tiled_conv3x3_kernel<1, true>) : launch(tiled_conv3x3_kernel<1, false>);
     else
-      launch_dependent(tiled_conv3x3_kernel<G::kOutputGroup>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x,
-                       w, bias, relu, y);
+      warp_staged ? launch(tiled_conv3x3_kernel<G::kOutputGroup, true>) : launch(tiled_conv3x3_kernel<G::kOutputGroup, false>);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

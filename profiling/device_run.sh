@@ -2,7 +2,7 @@
 # Run ON THE DEVICE machine (after profiling/build_for_device.sh here, carrying .devbuild and .bench):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [warp-check] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -562,6 +562,17 @@ PY
         done
       done
       ncu_critical_path "STREHL_TILED_CONV3X3=1" ncu_tiled_fp32 ncu_tiled ;;
+    warp-check)  # the tiled kernel's warps staging their own channels (STREHL_TILED_WARP_STAGING; about 2.5 min): its cases
+                 # and the SAC and loop cases with it at 0 and 1, the critical path fp32 and bf16 both ways, twice,
+                 # interleaved, then ncu of the fp32 path with it on
+      tests_both_ways STREHL_TILED_WARP_STAGING 'nnTiledConv3x3*:SacParity.*:UNetLoopParity.*:SacNetworks*' warp_tests
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for v in 0 1; do time_critical_path "STREHL_TILED_WARP_STAGING=$v" --set control.unet_math=$m; done
+        done
+      done
+      ncu_critical_path "STREHL_TILED_WARP_STAGING=1" ncu_warp_fp32 ncu_warp ;;
     policy-survey)  # the acting policy's formulations beside the default (about 2 min): the critical path in fp32 and bf16
                     # with the implicit kernel (lanes, then 3xTF32 tensor cores), the tuned cuBLASLt products, the direct
                     # kernel and dependent launches, each alone, twice, interleaved

@@ -119,6 +119,12 @@ inline constexpr EnvSwitch kFoldedTrunkPasses{"STREHL_FOLDED_TRUNK", true};
 // the policy 40 us instead of 82. So on.
 inline constexpr EnvSwitch kTiledConv3x3{"STREHL_TILED_CONV3X3", true};
 
+// the tiled kernel's warps each stage their own input channels in two halves and sum the first while the second
+// arrives, syncing only themselves, instead of the block staging every channel before any sum (nn/tiled_conv3x3.h):
+// under ncu a 64 -> 64 layer took 12.3-12.6 us, 4-6x its FMA time (H200, forty-sixth session). The same sums. Not yet
+// run on a GPU.
+inline constexpr EnvSwitch kTiledWarpStaging{"STREHL_TILED_WARP_STAGING", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -133,7 +139,7 @@ inline std::string describe_env_switches() {
                             kTf32Heads, kDependentLaunch, kImplicitConvolution, kThinConvolution, kForkedReconstruction, kTunedGemm,
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
-                             kFoldedTrunkPasses, kTiledConv3x3})
+                             kFoldedTrunkPasses, kTiledConv3x3, kTiledWarpStaging})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
