@@ -15,7 +15,8 @@
 // The CPU runs the same sums in the same order (the GPU's twin, for the parity cases: the same bits).
 // Conv2d uses the GPU kernel for a small batch unless STREHL_TILED_CONV3X3=0 (conv2d.h). Under ncu on an H200 a
 // 64 -> 64 layer takes 12.3-12.6 us and the head 7.5 us, caches flushed (forty-sixth session): still 4-6x the FMA
-// time, so staging the channels in chunks that overlap the sums is the next step.
+// time. STREHL_TILED_WARP_STAGING=1 (not yet run on a GPU) has each warp stage its own channels in two halves
+// and sum the first while the second arrives: the same sums.
 #pragma once
 #include <cstdint>
 

@@ -580,7 +580,7 @@ PY
       for run in 1 2; do
         for switches in "" "STREHL_IMPLICIT_CONV=1" "STREHL_IMPLICIT_CONV=1 STREHL_IMPLICIT_MMA=1" "STREHL_TUNED_GEMM=1" \
                         "STREHL_DIRECT_CONV=1" "STREHL_PDL=1"; do
-          for m in fp32 bf16; do time_critical_path "STREHL_FOLDED_TRUNK=1 STREHL_CONCAT_SPLIT_SUMS=1 $switches" --set control.unet_math=$m; done
+          for m in fp32 bf16; do time_critical_path "$switches" --set control.unet_math=$m; done
         done
       done ;;
     streamed-check)  # the streamed product (nn/streamed_gemm.h) after a change (about 2.5 min): its GPU cases and the loop's

@@ -11,11 +11,11 @@ namespace {
 using G = TiledConv3x3Geometry;
 
 std::vector<float> tiled_output(const Context& ctx, const G& g, const std::vector<float>& x, const std::vector<float>& w,
-                                const float* bias_or_null, const std::vector<float>& bias, bool relu) {
+                                const std::vector<float>& bias, bool with_bias, bool relu) {
   auto bx = Buffer<float>::from_host(ctx, {int64_t(x.size())}, x), bw = Buffer<float>::from_host(ctx, {int64_t(w.size())}, w);
   auto bb = Buffer<float>::from_host(ctx, {int64_t(bias.size())}, bias);
   Buffer<float> y(ctx, {int64_t(g.n) * g.out_channels * g.h * g.w});
-  tiled_conv3x3_forward(ctx, g, bx.data(), bw.data(), bias_or_null ? bb.data() : nullptr, relu, y.data());
+  tiled_conv3x3_forward(ctx, g, bx.data(), bw.data(), with_bias ? bb.data() : nullptr, relu, y.data());
   return y.download();
 }
 
@@ -83,8 +83,8 @@ TEST(nnTiledConv3x3Gpu, KernelGivesItsCpuTwinsBits) {
     const auto bias = testing::random_values(g.out_channels, 9);
     for (bool relu : {false, true})
       for (bool with_bias : {false, true}) {
-        const float* b = with_bias ? bias.data() : nullptr;
-        const auto want = tiled_output(*cpu, g, x, w, b, bias, relu), got = tiled_output(*gpu, g, x, w, b, bias, relu);
+        const auto want = tiled_output(*cpu, g, x, w, bias, with_bias, relu);
+        const auto got = tiled_output(*gpu, g, x, w, bias, with_bias, relu);
         EXPECT_EQ(got, want) << describe(g) << (relu ? ", ReLU" : "") << (with_bias ? ", bias" : "") << ": "
                              << strehl::testing::worst_difference(got, want, 0.0);
       }
