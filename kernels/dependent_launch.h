@@ -17,11 +17,21 @@
 
 namespace strehl {
 
-__device__ __forceinline__ void dependent_kernel_prologue() {
+// The prologue's two halves, for a kernel with work to start between them that reads nothing an earlier kernel
+// may still be writing (the streamed product's L2 prefetch of its weights: nn/streamed_gemm.cu).
+__device__ __forceinline__ void dependent_kernel_release() {
 #if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
   asm volatile("griddepcontrol.launch_dependents;" ::: "memory");
+#endif
+}
+__device__ __forceinline__ void dependent_kernel_wait() {
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
   asm volatile("griddepcontrol.wait;" ::: "memory");
 #endif
+}
+__device__ __forceinline__ void dependent_kernel_prologue() {
+  dependent_kernel_release();
+  dependent_kernel_wait();
 }
 
 inline bool dependent_launch_enabled() {
@@ -29,11 +39,12 @@ inline bool dependent_launch_enabled() {
   return enabled;
 }
 
-// kernel<<<grid, block, shared_bytes, stream>>>(args...), as a programmatic dependent launch where
-// STREHL_PDL is on. The kernel must call dependent_kernel_prologue() first, in every thread.
+// kernel<<<grid, block, shared_bytes, stream>>>(args...), as a programmatic dependent launch where `dependent`.
+// The kernel must call dependent_kernel_prologue() first, in every thread (or its two halves, with only reads of
+// memory no earlier kernel writes between them).
 template <class... Params, class... Args>
-void launch_dependent(void (*kernel)(Params...), dim3 grid, dim3 block, size_t shared_bytes, cudaStream_t stream,
-                      Args&&... args) {
+void launch_maybe_dependent(bool dependent, void (*kernel)(Params...), dim3 grid, dim3 block, size_t shared_bytes,
+                            cudaStream_t stream, Args&&... args) {
   cudaLaunchAttribute attribute{};
   attribute.id = cudaLaunchAttributeProgrammaticStreamSerialization;
   attribute.val.programmaticStreamSerializationAllowed = 1;
@@ -43,9 +54,17 @@ void launch_dependent(void (*kernel)(Params...), dim3 grid, dim3 block, size_t s
   config.dynamicSmemBytes = shared_bytes;
   config.stream = stream;
   config.attrs = &attribute;
-  config.numAttrs = dependent_launch_enabled() ? 1 : 0;  // none: a plain launch
+  config.numAttrs = dependent ? 1 : 0;  // none: a plain launch
   STREHL_CUDA_CHECK(cudaLaunchKernelEx(&config, kernel, std::forward<Args>(args)...));
   STREHL_LAUNCH_CHECK();
+}
+
+// launch_maybe_dependent() as a programmatic dependent launch where STREHL_PDL is on.
+template <class... Params, class... Args>
+void launch_dependent(void (*kernel)(Params...), dim3 grid, dim3 block, size_t shared_bytes, cudaStream_t stream,
+                      Args&&... args) {
+  launch_maybe_dependent(dependent_launch_enabled(), kernel, grid, block, shared_bytes, stream,
+                         std::forward<Args>(args)...);
 }
 
 }  // namespace strehl

@@ -35,8 +35,9 @@ void for_each(const Context& ctx, int64_t n, F f) {
     constexpr int threads = 256;
     int64_t blocks = (n + threads - 1) / threads;
     if (blocks > 65535 * 8) blocks = 65535 * 8;
-    launch_dependent(for_each_kernel<F>, dim3(static_cast<unsigned>(blocks)), dim3(threads), 0,
-                     static_cast<cudaStream_t>(ctx.stream()), n, f);
+    static const bool dependent = dependent_launch_enabled() || env_switch(kDependentElementwise);
+    launch_maybe_dependent(dependent, for_each_kernel<F>, dim3(static_cast<unsigned>(blocks)), dim3(threads), 0,
+                           static_cast<cudaStream_t>(ctx.stream()), n, f);
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

@@ -33,16 +33,24 @@ struct Im2colOperand {
   int64_t rows() const { return geo.rows(); }
   int64_t columns() const { return geo.columns(); }
 
-  STREHL_TRANSFORM_HD float operator()(int row, int col) const {
+  // A value in two steps, so that a kernel can have several loads in flight before it transforms any:
+  // fetch() loads the image value (channel -1: the padding), finish() applies the transform.
+  struct Fetched {
+    float value;
+    int channel;
+  };
+  STREHL_TRANSFORM_HD Fetched fetch(int row, int col) const {
     int c, tap, ky, kx, x, rest, y, n;
     taps_.divmod(row, c, tap);
     kw_.divmod(tap, ky, kx);
     ow_.divmod(col, rest, x);
     oh_.divmod(rest, n, y);
     const int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
-    if (iy < 0 || iy >= geo.h || ix < 0 || ix >= geo.w) return 0.f;
-    return f(c, image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix]);
+    if (iy < 0 || iy >= geo.h || ix < 0 || ix >= geo.w) return {0.f, -1};
+    return {image[((int64_t(n) * geo.c + c) * geo.h + iy) * geo.w + ix], c};
   }
+  STREHL_TRANSFORM_HD float finish(Fetched v) const { return v.channel < 0 ? 0.f : f(v.channel, v.value); }
+  STREHL_TRANSFORM_HD float operator()(int row, int col) const { return finish(fetch(row, col)); }
 
  private:
   FastDivmod taps_, kw_, oh_, ow_;

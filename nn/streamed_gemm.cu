@@ -22,11 +22,14 @@ struct Split {
   int chunk = 0, splits = 1;
 };
 
-Split plan_split(int sm_count, int m, int n, int k) {
+// blocks_per_sm: kBlocksPerSm, or with one_wave the kernel's resident blocks an SM (at most kBlocksPerSm), and then
+// no more blocks than the card holds at once (where the rows allow). Fewer blocks an SM never split K more ways.
+Split plan_split(int sm_count, int m, int n, int k, int blocks_per_sm = kBlocksPerSm, bool one_wave = false) {
   const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
   const int spans = (k + kWarpSpan - 1) / kWarpSpan;
   const int max_spans = (kSharedBytes / (4 * n) - 4) / kWarpSpan;  // chunk + 4 padding floats per column
-  int want = (kBlocksPerSm * sm_count + row_blocks - 1) / row_blocks;
+  const int slots = blocks_per_sm * sm_count;
+  int want = one_wave ? slots / row_blocks : (slots + row_blocks - 1) / row_blocks;
   want = want < 1 ? 1 : want > spans ? spans : want;
   int per_chunk = (spans + want - 1) / want;
   if (per_chunk > max_spans) per_chunk = max_spans;
@@ -54,6 +57,13 @@ __device__ inline void widen4(uint2 q, float v[4]) {
   v[0] = from_bfloat16(bfloat16_bits(q.x & 0xffffu)), v[1] = from_bfloat16(bfloat16_bits(q.x >> 16));
   v[2] = from_bfloat16(bfloat16_bits(q.y & 0xffffu)), v[3] = from_bfloat16(bfloat16_bits(q.y >> 16));
 }
+// Hopper: ask L2 for `bytes` (a multiple of 16) from p (16-byte aligned), without waiting for them.
+__device__ inline void prefetch_to_l2(const void* p, unsigned bytes) {
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+  asm volatile("cp.async.bulk.prefetch.L2.global [%0], %1;" ::"l"(p), "r"(bytes) : "memory");
+#endif
+}
+
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 
@@ -71,6 +81,92 @@ struct RoundedToBfloat16 {
   __device__ float operator()(int row, int col) const { return from_bfloat16(to_bfloat16(x(row, col))); }
 };
 
+// x's chunk into shared memory, transposed: xs[p * ld + r] = x(k0 + r, p) for r < len, p < n. Each thread's values
+// one after the other: each waits for its load (and, for an im2col operand, its transform) before the next.
+template <class Operand>
+__device__ inline void stage_each(const Operand& x, int k0, int len, int n, int ld, float* xs) {
+  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = x(k0 + i / n, i % n);
+}
+
+// Value i of a row-major block `width` wide: row i / width, column i % width (shifts where width is W).
+template <int W>
+__device__ inline void block_place(int i, int width, int& row, int& col) {
+  if (width == W) row = i / W, col = i % W;
+  else row = i / width, col = i % width;
+}
+
+// The same values with several loads in flight a thread (STREHL_STREAMED_STAGE_AHEAD). Any other operand: stage_each.
+template <int N, class Operand>
+__device__ inline void stage_ahead(const Operand& x, int k0, int len, int n, int ld, float* xs) {
+  stage_each(x, k0, len, n, ld, xs);
+}
+// Stored: each row's n values are consecutive, loaded four at a time, four loads a thread before any store (where they
+// align to four; else stage_each).
+template <int N, class T>
+__device__ inline void stage_ahead(const StoredOperand<T>& x, int k0, int len, int n, int ld, float* xs) {
+  const T* src = x.x + int64_t(k0) * n;
+  if constexpr (N < 4) {
+    return stage_each(x, k0, len, n, ld, xs);
+  } else {
+    if (reinterpret_cast<uintptr_t>(src) % (4 * sizeof(T)) != 0 || n % 4 != 0) return stage_each(x, k0, len, n, ld, xs);
+    using Raw = decltype(raw4(src));
+    constexpr int U = 4;
+    const int per_row = n / 4, total = len * per_row;
+    for (int q0 = threadIdx.x; q0 < total; q0 += U * kThreads) {
+      Raw raw[U];
+#pragma unroll
+      for (int u = 0; u < U; ++u) {
+        int row, quad;
+        block_place<N / 4>(q0 + u * kThreads, per_row, row, quad);
+        raw[u] = q0 + u * kThreads < total ? raw4(src + int64_t(row) * n + 4 * quad) : Raw{};
+      }
+#pragma unroll
+      for (int u = 0; u < U; ++u) {
+        if (q0 + u * kThreads >= total) break;
+        int row, quad;
+        block_place<N / 4>(q0 + u * kThreads, per_row, row, quad);
+        float v[4];
+        widen4(raw[u], v);
+#pragma unroll
+        for (int j = 0; j < 4; ++j) xs[(4 * quad + j) * ld + row] = v[j];
+      }
+    }
+  }
+}
+// Im2col: eight image values fetched a thread before their transforms (`finish`) and stores.
+template <int N, class Finish>
+__device__ inline void stage_im2col_ahead(const Im2colOperand& x, Finish finish, int k0, int len, int n, int ld,
+                                          float* xs) {
+  constexpr int U = 8;
+  const int total = len * n;
+  for (int i0 = threadIdx.x; i0 < total; i0 += U * kThreads) {
+    Im2colOperand::Fetched v[U];
+#pragma unroll
+    for (int u = 0; u < U; ++u) {
+      int row, col;
+      block_place<N>(i0 + u * kThreads, n, row, col);
+      v[u] = i0 + u * kThreads < total ? x.fetch(k0 + row, col) : Im2colOperand::Fetched{0.f, -1};
+    }
+#pragma unroll
+    for (int u = 0; u < U; ++u) {
+      if (i0 + u * kThreads >= total) break;
+      int row, col;
+      block_place<N>(i0 + u * kThreads, n, row, col);
+      xs[col * ld + row] = finish(v[u]);
+    }
+  }
+}
+template <int N>
+__device__ inline void stage_ahead(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs) {
+  stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) { return x.finish(v); }, k0, len, n, ld, xs);
+}
+template <int N>
+__device__ inline void stage_ahead(const RoundedToBfloat16<Im2colOperand>& x, int k0, int len, int n, int ld,
+                                   float* xs) {
+  stage_im2col_ahead<N>(x.x, [&](Im2colOperand::Fetched v) { return from_bfloat16(to_bfloat16(x.x.finish(v))); }, k0,
+                        len, n, ld, xs);
+}
+
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
 // transposed (column p's values contiguous, padded) so that a lane reads its four k values of one
 // column as one conflict-free 16-byte load. Unsplit (gridDim.y 1), the block writes its sums to y.
@@ -83,11 +179,20 @@ template <class T, int N, class Operand>
 __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
                                                                   const T* __restrict__ w, const Operand x,
                                                                   float* __restrict__ partials, float* __restrict__ y,
-                                                                  unsigned* __restrict__ counts) {
+                                                                  unsigned* __restrict__ counts, bool prefetch,
+                                                                  bool stage_ahead_of_stores) {
   extern __shared__ float4 shared_x4[];
-  dependent_kernel_prologue();
-  float* xs = reinterpret_cast<float*>(shared_x4);
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
+  dependent_kernel_release();
+  // (prefetch: a programmatic launch, resident while the kernel before it may still run; each of the block's rows asks
+  // L2 for its chunk of weights. Not a read: the weights are loaded after the wait.)
+  if (prefetch && threadIdx.x < kRowsPerBlock && blockIdx.x * kRowsPerBlock + threadIdx.x < m) {
+    const T* row = w + int64_t(blockIdx.x * kRowsPerBlock + threadIdx.x) * k + k0;
+    const unsigned bytes = unsigned(len * sizeof(T));
+    if (reinterpret_cast<uintptr_t>(row) % 16 == 0 && bytes % 16 == 0) prefetch_to_l2(row, bytes);
+  }
+  dependent_kernel_wait();
+  float* xs = reinterpret_cast<float*>(shared_x4);
   const int lane = threadIdx.x % 32, warp = threadIdx.x / 32;
   const int row0 = blockIdx.x * kRowsPerBlock + warp * kRowsPerWarp;
   using Raw = decltype(raw4(w));
@@ -97,7 +202,8 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   };
   Raw ahead[kRowsPerWarp];
   load_step(lane * 4, ahead);
-  for (int i = threadIdx.x; i < len * n; i += kThreads) xs[(i % n) * ld + i / n] = x(k0 + i / n, i % n);
+  if (stage_ahead_of_stores) stage_ahead<N>(x, k0, len, n, ld, xs);
+  else stage_each(x, k0, len, n, ld, xs);
   __syncthreads();
 
   float acc[kRowsPerWarp * N];
@@ -151,21 +257,27 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   if (threadIdx.x == 0) counts[blockIdx.x] = 0u;  // for the next product (a graph's next replay)
 }
 
+// The blocks of this kernel one SM holds at once (registers bound them: 121 a thread for fp32's 16 columns), at most
+// kBlocksPerSm; with the largest chunk's shared memory, which never binds first.
 template <class T, int N, class Operand>
-void launch_kernel(const Context& ctx, dim3 grid, int m, int n, int k, int chunk, const T* w, const Operand& x,
-                   float* partials, float* y, unsigned* counts) {
-  const size_t shared = sizeof(float) * size_t(chunk + 4) * n;
-  launch_dependent(streamed_gemm_kernel<T, N, Operand>, grid, dim3(kThreads), shared,
-                   static_cast<cudaStream_t>(ctx.stream()), m, n, k, chunk, w, x, partials, y, counts);
+int resident_blocks_per_sm() {
+  static const int blocks = [] {
+    int b = 0;
+    STREHL_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&b, streamed_gemm_kernel<T, N, Operand>, kThreads,
+                                                                    kSharedBytes));
+    return b < 1 ? 1 : b > kBlocksPerSm ? kBlocksPerSm : b;
+  }();
+  return blocks;
 }
 
 // unsummed: leave a split product's chunk sums in the workspace and say where (no counts, no second kernel).
-template <class T, class Operand>
-bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
-            StreamedGemmCounts* arrivals, SplitSums* unsummed = nullptr) {
-  const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
-  if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
-  const Split s = plan_split(sm_count(), m, n, k);
+template <class T, int N, class Operand>
+void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
+                    StreamedGemmCounts* arrivals, SplitSums* unsummed) {
+  static const bool one_wave = env_switch(kStreamedOneWave), prefetch = env_switch(kStreamedPrefetch),
+                    staged_ahead = env_switch(kStreamedStageAhead);
+  const Split s = one_wave ? plan_split(sm_count(), m, n, k, resident_blocks_per_sm<T, N, Operand>(), true)
+                           : plan_split(sm_count(), m, n, k);
   const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
   float* partials = s.splits > 1 ? static_cast<float*>(workspace) : nullptr;
   STREHL_REQUIRE(s.splits == 1 || partials != nullptr, "streamed_gemm: no workspace for a product split ", s.splits,
@@ -173,14 +285,13 @@ bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& 
   static const bool one_kernel = env_switch(kStreamedOneKernel);
   unsigned* counts = s.splits > 1 && one_kernel && arrivals && !unsummed ? arrivals->reserve(ctx, row_blocks) : nullptr;
   const dim3 grid(row_blocks, s.splits);
-  if (n == 1) launch_kernel<T, 1>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
-  else if (n == 2) launch_kernel<T, 2>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
-  else if (n <= 4) launch_kernel<T, 4>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
-  else if (n <= 8) launch_kernel<T, 8>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
-  else launch_kernel<T, 16>(ctx, grid, m, n, k, s.chunk, w, x, partials, y, counts);
+  const size_t shared = sizeof(float) * size_t(s.chunk + 4) * n;
+  launch_maybe_dependent(prefetch || dependent_launch_enabled(), streamed_gemm_kernel<T, N, Operand>, grid,
+                         dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n, k, s.chunk, w, x,
+                         partials, y, counts, prefetch, staged_ahead);
   if (unsummed) {
     *unsummed = s.splits > 1 ? SplitSums{partials, s.splits, int64_t(m) * n} : SplitSums{y, 1, int64_t(m) * n};
-    return true;
+    return;
   }
   if (s.splits > 1 && !counts) {  // the chunks' partial sums in chunk order, as the kernel's last block would
     const int64_t size = int64_t(m) * n;
@@ -191,6 +302,18 @@ bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& 
       y[i] = sum;
     });
   }
+}
+
+template <class T, class Operand>
+bool launch(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
+            StreamedGemmCounts* arrivals, SplitSums* unsummed = nullptr) {
+  const bool aligned = reinterpret_cast<uintptr_t>(w) % (4 * sizeof(T)) == 0;
+  if (!ctx.on_gpu() || !shape_supported(m, n, k) || !aligned) return false;
+  if (n == 1) launch_columns<T, 1>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
+  else if (n == 2) launch_columns<T, 2>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
+  else if (n <= 4) launch_columns<T, 4>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
+  else if (n <= 8) launch_columns<T, 8>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
+  else launch_columns<T, 16>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
   return true;
 }
 

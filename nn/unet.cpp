@@ -119,7 +119,7 @@ std::string UNet::implicit_levels() const {
   return out;
 }
 
-ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
+ConstTensor UNet::forward(const Context& ctx, ConstTensor x, const std::function<void()>& midway) {
   const int levels = config_.levels, multiple = 1 << levels;
   STREHL_REQUIRE(x.dims.c == config_.in_channels && x.dims.n > 0 && x.dims.h > 0 && x.dims.w > 0 &&
                      x.dims.h % multiple == 0 && x.dims.w % multiple == 0,
@@ -129,7 +129,7 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
   for (Down& d : down_) d.ran_implicit = false;
   for (Up& u : up_) u.ran_implicit = false;
   last_was_fused_ = fused_inference();
-  if (last_was_fused_) return fused_forward(ctx, x);
+  if (last_was_fused_) return fused_forward(ctx, x, midway);
   ConstTensor t = x;
   for (int i = 0; i < levels; ++i) {
     Down& d = down_[i];
@@ -144,6 +144,7 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
     u.relu_out = u.relu->forward(ctx, u.input);
     u.conv_out = u.conv->forward(ctx, u.relu_out);
     u.out = u.bn ? u.bn->forward(ctx, u.conv_out) : u.tanh->forward(ctx, u.conv_out);
+    if (midway && i == midway_level()) midway();
   }
   return up_[0].out;
 }
@@ -155,7 +156,7 @@ ConstTensor UNet::forward(const Context& ctx, ConstTensor x) {
 // gathers the im2col itself (STREHL_STREAMED_GATHER_IM2COL, on) and, with STREHL_STREAMED_GATHER_CONCAT=1, the concat
 // (gathered_operand.h). With STREHL_CONCAT_COL2IM (on) a level below the top leaves its output as its columns and the
 // next level's concat sums their taps as it reads them (Col2imImage): no col2im kernel between them.
-ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
+ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x, const std::function<void()>& midway) {
   const int levels = config_.levels;
   auto skip_norm = [&](int i) { return down_[i].bn ? down_[i].bn->eval_transform() : ChannelTransform{}; };
   // The innermost level's layers trimmed to their live taps, where prepared for this input (STREHL_LIVE_TAPS).
@@ -187,6 +188,7 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
       ChannelTransform written = out;
       if (!u.bn) written.bias = u.conv->bias_values();  // the output layer: bias, then tanh
       u.out = implicit_level(ctx, *u.implicit, u.implicit_out, {a.data, a.dims.c, ta, b.data, relu}, written);
+      if (midway && i == midway_level()) midway();
       continue;
     }
     const ConcatOperand operand = !deeper_columns.empty()
@@ -199,6 +201,7 @@ ConstTensor UNet::fused_forward(const Context& ctx, ConstTensor x) {
     ConvTranspose2d& conv = live && i == levels - 1 ? *live_->up : *u.conv;
     if (leave_columns) deeper_columns = conv.forward_inference_columns(ctx, in, operand, out);
     else u.out = conv.forward_inference(ctx, in, operand, out);
+    if (midway && i == midway_level()) midway();
   }
   return up_[0].out;
 }

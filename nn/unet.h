@@ -6,6 +6,7 @@
 // and up.{i}.conv / up.{i}.bn for the transposed convolution back to that level's input size; up.0 is
 // the output layer (the only transposed convolution with a bias, then tanh).
 #pragma once
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -58,16 +59,20 @@ class UNet {
   std::string implicit_levels() const;
   // x: (n, in_channels, h, w) with h and w multiples of 2^levels. Output (n, out_channels, h, w) in
   // [-1, 1], valid until the next forward.
-  ConstTensor forward(const Context& ctx, ConstTensor x);  // the fused one when fused_inference()
+  // midway (if any) is called once, after the up levels from the innermost to kMidwayLevel have been enqueued: from
+  // there on the levels stream little (UNetReconstructor runs the linear reconstruction beside them).
+  ConstTensor forward(const Context& ctx, ConstTensor x, const std::function<void()>& midway = {});
   // dy: gradient of the loss with respect to the last forward's output. Accumulates into the slab.
   void backward(const Context& ctx, ConstTensor dy);
   const UNetConfig& config() const { return config_; }
   bool fused_inference() const { return config_.fused && config_.gemm && !training_; }
 
   static constexpr float kLeakySlope = 0.2f;  // LeakyReLU going down (pix2pix)
+  static constexpr int kMidwayLevel = 3;      // forward()'s midway: after up.3 (the paper's: 4.2 M weights; up.2: 1 M)
 
  private:
-  ConstTensor fused_forward(const Context& ctx, ConstTensor x);
+  ConstTensor fused_forward(const Context& ctx, ConstTensor x, const std::function<void()>& midway);
+  int midway_level() const { return config_.levels > kMidwayLevel ? kMidwayLevel : config_.levels - 1; }
   struct Down {
     std::unique_ptr<ElementwiseActivation> leaky_relu;  // absent on level 0
     std::unique_ptr<Conv2d> conv;

@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -593,6 +593,95 @@ PY
       STREHL_CUBLAS_WORKSPACE=1 .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
         --timeline "$OUT/tl/path_fp32_workspace" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       (cd "$OUT" && tar czf timelines.tgz tl graphs && rm -rf tl graphs) ;;
+    wave-check)  # the streamed product in one wave of blocks (STREHL_STREAMED_ONE_WAVE) and its weights prefetched into L2
+                 # as a dependent launch (STREHL_STREAMED_PREFETCH; about 3 min): every GPU case with both, the critical
+                 # path fp32 (streamed) with neither, each and both, bf16 streamed with neither and both beside gemm,
+                 # twice, interleaved, then a timeline of the fp32 path with both. (Its first run also held the linear
+                 # product to 8-32 SMs, cublasSetSmCountTarget, beside the U-Net: slower, removed.)
+      both="STREHL_STREAMED_ONE_WAVE=1 STREHL_STREAMED_PREFETCH=1"
+      env $both .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnStreamed*' \
+        2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_wave.log" | tail -3
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=0" "STREHL_STREAMED_ONE_WAVE=1 STREHL_STREAMED_PREFETCH=0" \
+                        "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=1" "$both"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        for switches in "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=0" "$both"; do
+          time_critical_path "$switches" --set control.unet_math=bf16 --set control.unet_conv=streamed
+        done
+        time_critical_path "" --set control.unet_math=bf16
+      done
+      env $both .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
+        --timeline "$OUT/tl/path_fp32_wave" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      { echo "## fp32, $both: 30 frames"; python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32_wave" --frames 30; } \
+        >> "$OUT/timeline_path.md" 2>&1
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    stage-check)  # the streamed product's staging with its loads ahead of its stores (STREHL_STREAMED_STAGE_AHEAD),
+                  # products of up to 256 columns (STREHL_STREAMED_WIDE, the shallow levels too: removed after this run) and the linear product
+                  # begun after the U-Net's deep levels (STREHL_LINEAR_MIDWAY; about 7 min): every GPU case with the
+                  # first two, the streamed and loop cases with each alone, the loop cases with the third, the critical
+                  # path fp32 (streamed) with neither, each and both, bf16 streamed with neither and both beside gemm,
+                  # then fp32 and bf16 with the third at 0 and 1, twice, interleaved, then a timeline of the fp32 path
+      both="STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=1"
+      env $both .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnStreamed*' \
+        2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_stage.log" | tail -3
+      for one in "STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=0" "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=1"; do
+        env $one .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' \
+          2>&1 | tee -a "$OUT/stage_tests_each.log" | tail -2
+      done
+      STREHL_LINEAR_MIDWAY=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='UNetLoopParity.*:ClosedLoopParity*' 2>&1 \
+        | tee "$OUT/midway_tests.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=0" "STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=0" \
+                        "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=1" "$both"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        for switches in "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=0" "$both"; do
+          time_critical_path "$switches" --set control.unet_math=bf16 --set control.unet_conv=streamed
+        done
+        time_critical_path "" --set control.unet_math=bf16
+      done
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for v in 0 1; do time_critical_path "$both STREHL_LINEAR_MIDWAY=$v" --set control.unet_math=$m; done
+        done
+      done
+      env $both STREHL_LINEAR_MIDWAY=1 .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
+        --timeline "$OUT/tl/path_fp32_stage" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    check-48)  # the forty-eighth session's defaults (about 6 min): every GPU case, the critical path fp32 and bf16 at the
+               # defaults, with the staging one value at a time (STREHL_STREAMED_STAGE_AHEAD=0), the linear product at the
+               # fork (STREHL_LINEAR_MIDWAY=0), the element passes as dependent launches (STREHL_PDL_ELEMENTWISE=1) and
+               # every kernel so (STREHL_PDL=1), and bf16 streamed, twice, interleaved; ncu's details of the fp32 path's
+               # streamed kernels (stall reasons, occupancy, memory); a timeline of the fp32 path, one replay listed
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*' 2>&1 \
+        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      STREHL_PDL_ELEMENTWISE=1 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnStreamed*:UNetLoopParity.*:ClosedLoopParity*:SacParity.*:nnTrainUNet.LoopInference*' 2>&1 \
+        | tee "$OUT/pdl_elementwise_tests.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for switches in "" "STREHL_STREAMED_STAGE_AHEAD=0" "STREHL_LINEAR_MIDWAY=0" "STREHL_PDL_ELEMENTWISE=1" "STREHL_PDL=1"; do
+            time_critical_path "$switches" --set control.unet_math=$m
+          done
+        done
+        time_critical_path "" --set control.unet_math=bf16 --set control.unet_conv=streamed
+      done
+      ncu --nvtx --nvtx-include "critical path/" -k "regex:streamed_gemm_kernel" --clock-control none --launch-count 9 \
+        --section SpeedOfLight --section Occupancy --section LaunchStats --section WarpStateStats --section SchedulerStats \
+        --section MemoryWorkloadAnalysis --force-overwrite -o "$OUT/streamed" .devbuild/strehl bench critical-path \
+        --runs 1 --warmup 3 --set control.unet_math=fp32 > "$OUT/ncu_streamed_run.log" 2>&1
+      ncu --import "$OUT/streamed.ncu-rep" --page details > "$OUT/ncu_streamed_details.txt" 2>&1
+      grep -E "streamed_gemm_kernel|Duration|Achieved Occupancy|Registers Per|Block Limit Reg|Stall|Warp Cycles Per Issued|Memory Throughput|DRAM Throughput|Issue Slots Busy|No Eligible|Waves Per SM|Grid Size" \
+        "$OUT/ncu_streamed_details.txt" | head -150
+      rm -f "$OUT/streamed.ncu-rep"
+      .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
+        --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     final-check)  # the forty-seventh session's defaults (about 3 min): every GPU case and the SAC networks' cases, the
                   # critical path fp32 and bf16 at the defaults and with the previous im2col (STREHL_IM2COL_FIXED_TAPS=0),
                   # twice, interleaved, then ncu of the fp32 path (every kernel)

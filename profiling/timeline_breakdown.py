@@ -7,8 +7,10 @@ time by kernel class per replay (from timeline.json, whose graph nodes carry the
 Unlike ncu, which times each kernel alone with cold caches, these are the kernels as they ran, side
 by side on their streams.
 
-Usage: python3 profiling/timeline_breakdown.py DIR [--frames N]
+Usage: python3 profiling/timeline_breakdown.py DIR [--frames N] [--replay GRAPH]
   N: the frames the recording holds (5 for bench sac, 30 for bench critical-path), to give per-frame times.
+  GRAPH: also list one replay of that graph (the middle one) node by node: start, duration, the gap after the
+  previous node's end (negative: the two overlapped), its stream and kernel.
 """
 import argparse
 import csv
@@ -29,6 +31,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dir")
     ap.add_argument("--frames", type=int, default=1)
+    ap.add_argument("--replay", type=int, default=None)
     a = ap.parse_args()
     if a.frames < 1:
         sys.exit("timeline_breakdown: --frames must be at least 1")
@@ -73,6 +76,43 @@ def main():
             print("|---|---|")
             for label, us in sorted(classes.items(), key=lambda kv: -kv[1]):
                 print(f"| {label} | {us / replays:.1f} |")
+    if a.replay is not None:
+        print_replay(os.path.join(a.dir, "timeline.json"), a.replay)
+
+
+def short_name(name):
+    """A kernel's name without its parameter list; a for_each kernel by the functor it runs."""
+    marker = "for_each_kernel<"
+    if marker in name:
+        return "for_each " + name[name.index(marker) + len(marker):][:100]
+    if name.startswith("std::enable_if") and "::type " in name:  # cuBLAS's kernels: the name after the return type
+        name = name[name.index("::type ") + len("::type "):]
+    return name.split("(")[0][:110]
+
+
+def print_replay(trace_path, graph):
+    """The middle replay of `graph`, node by node, in order of start."""
+    if not os.path.exists(trace_path):
+        sys.exit(f"timeline_breakdown: no {trace_path}")
+    with open(trace_path) as f:
+        events = json.load(f)["traceEvents"]
+    replays = {}
+    for e in events:
+        ids = e.get("args", {})
+        if e.get("ph") == "X" and ids.get("graph") == graph:
+            replays.setdefault(ids["launch"], []).append(e)
+    if not replays:
+        sys.exit(f"timeline_breakdown: graph {graph} has no recorded nodes in {trace_path}")
+    launch = sorted(replays)[len(replays) // 2]
+    nodes = sorted(replays[launch], key=lambda e: e["ts"])
+    t0, end = nodes[0]["ts"], 0.0
+    print(f"\nGraph {graph}, replay {launch} of {len(replays)}, node by node:\n")
+    print("| start, us | duration, us | gap, us | stream | kernel |")
+    print("|---|---|---|---|---|")
+    for e in nodes:
+        start = e["ts"] - t0
+        print(f"| {start:.1f} | {e['dur']:.1f} | {start - end:.1f} | {e['tid']} | {short_name(e['name'])} |")
+        end = max(end, start + e["dur"])
 
 
 def graph_classes(trace_path):

@@ -40,6 +40,7 @@ class UNetReconstructor : public CorrectionSource {
   UNetReconstructor(const Context& ctx, const Calibration& calibration, const PyramidWfs& wfs, const TrainedUNet& trained,
                     int envs);
   const float* correction(const float* camera) override;
+  const float* correction(const float* camera, const std::function<void()>& midway) override;  // after up.3
 
   // v of the last call: envs x n volts on the HDDM grid (before the split).
   const float* actuator_map() const { return v_.data(); }

@@ -3,6 +3,7 @@
 // initial values; backward after it is refused. On the GPU: fused equals layer-by-layer (the plain
 // GEMM and the streamed formulations) and follows the CPU (GPU cases skip without a GPU).
 #include "tests/nn_cases.h"
+#include "tests/test_inputs.h"
 
 namespace strehl::nn {
 namespace {
@@ -54,6 +55,31 @@ TEST(nnUNetFused, BackwardAfterTheFusedForwardIsRefused) {
   cpu->fill_zero(x.data(), x.bytes());
   net.forward(*cpu, {x.data(), {1, 4, 64, 64}});
   EXPECT_THROW(net.backward(*cpu, {dy.data(), {1, 1, 64, 64}}), Error);
+}
+
+// forward()'s midway (the point where UNetReconstructor starts the linear reconstruction beside the U-Net) is called
+// once a forward, fused or layer by layer, and changes nothing in the output.
+TEST(nnUNetFused, MidwayIsCalledOnceAndChangesNothing) {
+  auto cpu = strehl::testing::cpu_context();
+  for (bool fused : {true, false}) {
+    UNetConfig config;
+    config.base_width = 4;
+    config.gemm = true;
+    config.fused = fused;
+    ParameterSlab slab;
+    UNet net(slab, config);
+    slab.allocate(*cpu);
+    slab.initialise(3);
+    net.set_training(false);
+    const auto input = testing::random_values(4 * 64 * 64, 12, 0.f, 1.f);
+    const auto x = Buffer<float>::from_host(*cpu, {4 * 64 * 64}, input);
+    ConstTensor plain = net.forward(*cpu, {x.data(), {1, 4, 64, 64}});
+    const auto without = strehl::testing::download(*cpu, plain.data, 64 * 64);
+    int calls = 0;
+    ConstTensor hooked = net.forward(*cpu, {x.data(), {1, 4, 64, 64}}, [&] { ++calls; });
+    EXPECT_EQ(calls, 1) << (fused ? "fused" : "layer by layer");
+    EXPECT_EQ(strehl::testing::download(*cpu, hooked.data, 64 * 64), without) << (fused ? "fused" : "layer by layer");
+  }
 }
 
 TEST(nnUNetFusedGpu, FusedEqualsLayerByLayerAndFollowsTheCpu) {

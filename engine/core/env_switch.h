@@ -160,6 +160,48 @@ inline constexpr EnvSwitch kCublasWorkspace{"STREHL_CUBLAS_WORKSPACE", false};
 // blocks slow the U-Net's kernels more than the overlap saves. Its loop cases pass. Off.
 inline constexpr EnvSwitch kUNetBranchFirst{"STREHL_UNET_FIRST", false};
 
+// the streamed product's split planned for the blocks of its kernel that one SM holds at once (the occupancy API), at
+// most four, instead of four an SM: its 16-column kernels take 121 registers a thread, so an SM holds two of their
+// 256-thread blocks, and down.3's and up.3's 512 blocks ran in two waves, each a whole latency chain (a split of K
+// chunks fewer or as many as before: the same workspace bound). Another split, so other sums than with it off. On an
+// H100 (forty-eighth session, twice, CUDA graph median) the fp32 path took 244.2 / 243.3 us with it against 248.0 /
+// 246.8 without, and 241.6 / 240.6 with STREHL_STREAMED_PREFETCH too; every GPU case passes with both. So on.
+inline constexpr EnvSwitch kStreamedOneWave{"STREHL_STREAMED_ONE_WAVE", true};
+
+// the streamed product as a programmatic dependent launch (kernels/dependent_launch.h) whose blocks, once resident, ask
+// L2 for their slice of the weights (cp.async.bulk.prefetch.L2) before they wait for the kernel before them: the weight
+// stream starts while that kernel drains. Only a prefetch: the weights are read after the wait, so a kernel still
+// writing them (an update, a copy) is seen, at worst as an L2 miss. On an H100 (forty-eighth session, twice) the fp32
+// path took 244.9 / 244.1 us with it against 248.0 / 246.8 without, bf16 streamed 211.8 / 211.7 with both switches
+// against 215.8 / 215.6 (gemm bf16: 211.2 / 211.0). So on.
+inline constexpr EnvSwitch kStreamedPrefetch{"STREHL_STREAMED_PREFETCH", true};
+
+// the streamed product's x chunk staged with its loads issued ahead of their stores (nn/streamed_gemm.cu): a stored
+// operand as float4 loads, four a thread in flight; an im2col operand fetched eight values at a time before their
+// transforms. The runtime-sized loop waited for each value in turn: up.3 stages 32 a thread (16 us on an H100 timeline,
+// forty-eighth session), down.3 16 through the BatchNorm's division and square root. The same values in the same places
+// (nnStreamedGpu.GatheredOperandGivesTheStoredOperandsBits with it: the two staging forms give the same bits). On an
+// H100 (forty-eighth session, twice, CUDA graph median) the fp32 path took 236.6 / 235.5 us with it against 243.5 /
+// 242.1 without; every GPU case passes with it. So on. (Products of up to 256 columns in groups of 16 blocks, for the
+// shallow levels, were slower with it or without: fp32 238.4 / 236.8 and 250.8 / 249.4 us, bf16 streamed 215 -> 229 us.
+// Removed.)
+inline constexpr EnvSwitch kStreamedStageAhead{"STREHL_STREAMED_STAGE_AHEAD", true};
+
+// the linear reconstruction's product (the 52 MB command matrix, 24 us alone on an H100) begun on its stream once the
+// U-Net's deep levels are enqueued (CorrectionSource::correction's midway, after up.3), not at the fork: beside the
+// deep levels it slowed their weight streams (STREHL_UNET_FIRST), but the levels after them (up.2 to the c_nl product,
+// about 48 us on an H100 timeline, forty-eighth session) stream little and leave the card's bandwidth idle. On an H100
+// (forty-eighth session, twice, CUDA graph median) bf16 took 208.2 / 207.7 us with it against 210.6 / 210.6 without,
+// fp32 236.6 / 236.6 against 236.8 / 237.3; the loop cases pass with it. In the timeline the product (22 us) then runs
+// beside up.2 and up.1, which it slows. So on.
+inline constexpr EnvSwitch kLinearMidway{"STREHL_LINEAR_MIDWAY", true};
+
+// every for_each kernel (the element passes: split sums, concats, im2col, col2im, the loop's small kernels) as a
+// programmatic dependent launch, the others as STREHL_PDL says: each may be scheduled while the kernel before it drains
+// and then waits for it. STREHL_PDL makes every kernel of ours dependent; with the tiled policy kernel that was slower
+// (forty-sixth session), and the streamed product is dependent on its own (STREHL_STREAMED_PREFETCH).
+inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -175,7 +217,8 @@ inline std::string describe_env_switches() {
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
-                             kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst})
+                             kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
+                             kStreamedStageAhead, kLinearMidway, kDependentElementwise})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
