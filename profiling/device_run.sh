@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -682,6 +682,41 @@ PY
         --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    final-48)  # the forty-eighth session's final defaults (about 5 min): every GPU case, the critical path fp32 at the
+               # defaults, with the im2col stored before the streamed product (STREHL_STREAMED_GATHER_IM2COL=0) and with
+               # the element passes as dependent launches (STREHL_PDL_ELEMENTWISE=1); bf16 (now streamed) at the
+               # defaults, with the linear product at the fork (STREHL_LINEAR_MIDWAY=0), the two above, and gemm, twice,
+               # interleaved; a timeline of the fp32 path, one replay listed
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnTrainUNet.Loop*' 2>&1 \
+        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      STREHL_STREAMED_GATHER_IM2COL=0 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnStreamed*:UNetLoopParity.*:nnUNetFused*' 2>&1 | tee "$OUT/stored_im2col_tests.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "" "STREHL_STREAMED_GATHER_IM2COL=0" "STREHL_PDL_ELEMENTWISE=1"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        for switches in "" "STREHL_LINEAR_MIDWAY=0" "STREHL_STREAMED_GATHER_IM2COL=0" "STREHL_PDL_ELEMENTWISE=1"; do
+          time_critical_path "$switches" --set control.unet_math=bf16
+        done
+        time_critical_path "" --set control.unet_math=bf16 --set control.unet_conv=gemm
+      done
+      .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
+        --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    last-48)  # the forty-eighth session's last defaults (about 4 min): every GPU case, the critical path fp32 and bf16 at
+              # the defaults, with the element passes as plain launches (STREHL_PDL_ELEMENTWISE=0), and bf16 with the
+              # im2col stored (STREHL_STREAMED_GATHER_IM2COL=0), twice, interleaved
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnTrainUNet.Loop*' 2>&1 \
+        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for switches in "" "STREHL_PDL_ELEMENTWISE=0"; do time_critical_path "$switches" --set control.unet_math=$m; done
+        done
+        time_critical_path "STREHL_STREAMED_GATHER_IM2COL=0" --set control.unet_math=bf16
+      done ;;
     final-check)  # the forty-seventh session's defaults (about 3 min): every GPU case and the SAC networks' cases, the
                   # critical path fp32 and bf16 at the defaults and with the previous im2col (STREHL_IM2COL_FIXED_TAPS=0),
                   # twice, interleaved, then ncu of the fp32 path (every kernel)

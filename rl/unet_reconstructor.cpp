@@ -91,8 +91,11 @@ const float* UNetReconstructor::correction(const float* camera) { return correct
 
 const float* UNetReconstructor::correction(const float* camera, const std::function<void()>& midway) {
   const int px = crops_.out_px, n = actuators_, total = n + 2;
+  const bool after_deep_levels = midway && net_->config().bf16;
+  if (midway && !after_deep_levels) midway();
   extract_pupil_crops(ctx_, crops_, camera, envs_, input_factor_, input_.data());
-  nn::ConstTensor out = net_->forward(ctx_, {input_.data(), {envs_, 4, px, px}}, midway);
+  nn::ConstTensor out = net_->forward(ctx_, {input_.data(), {envs_, 4, px, px}},
+                                      after_deep_levels ? midway : std::function<void()>{});
   grid_.gather(out.data, envs_, v_.data());
   // c_nl = split (label_scale v), one GEMM for all envs: (n + 2) x n times n x envs.
   gemm_row_major(ctx_, total, envs_, n, label_scale_, split_.data(), v_.data(), n, 0.0f, correction_.data(), total);

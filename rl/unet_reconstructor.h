@@ -40,7 +40,9 @@ class UNetReconstructor : public CorrectionSource {
   UNetReconstructor(const Context& ctx, const Calibration& calibration, const PyramidWfs& wfs, const TrainedUNet& trained,
                     int envs);
   const float* correction(const float* camera) override;
-  const float* correction(const float* camera, const std::function<void()>& midway) override;  // after up.3
+  // midway after the U-Net's up.3 where the network is bf16, first (at the fork) in fp32 and tf32: measured so on an
+  // H100 (forty-eighth session; engine/core/env_switch.h, STREHL_LINEAR_MIDWAY).
+  const float* correction(const float* camera, const std::function<void()>& midway) override;
 
   // v of the last call: envs x n volts on the HDDM grid (before the split).
   const float* actuator_map() const { return v_.data(); }

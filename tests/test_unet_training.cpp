@@ -169,7 +169,7 @@ TEST(nnTrainUNet, LoopInferenceResolvesAutoByTheMath) {
   nn::UNetConfig net = resolved("fp32");
   EXPECT_TRUE(net.gemm && net.streamed && !net.implicit && !net.bf16 && !net.tf32) << "fp32: streamed";
   net = resolved("bf16");
-  EXPECT_TRUE(net.gemm && !net.streamed && !net.implicit && net.bf16) << "bf16: gemm";
+  EXPECT_TRUE(net.gemm && net.streamed && !net.implicit && net.bf16) << "bf16: streamed";
   net = resolved("tf32");
   EXPECT_TRUE(net.gemm && !net.streamed && net.tf32) << "tf32: gemm";
   loop.unet_conv = "gemm";

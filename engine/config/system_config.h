@@ -132,10 +132,11 @@ struct ControlConfig {
   // measured for unet_math at batch 1 (unet_conv_in_effect(); profiling/results/critical_path_h100.md).
   std::string unet_conv = "auto";
   // unet_conv with auto resolved: streamed in fp32 (291 against gemm's 351 us on an H200, 306 against
-  // 361 on an H100), gemm in bf16 (249 against streamed's 258 us, H200) and tf32 (streamed's kernel is fp32).
+  // 361 on an H100) and bf16 (202 against gemm's 208 us on an H100, forty-eighth session), gemm in tf32
+  // (streamed's kernel is fp32).
   std::string unet_conv_in_effect() const {
     if (unet_conv != "auto") return unet_conv;
-    return unet_math == "fp32" ? "streamed" : "gemm";
+    return unet_math == "tf32" ? "gemm" : "streamed";
   }
   // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
   // next to it (nn/unet.h, UNetConfig::fused; the same bits). false: layer by layer, for comparison.

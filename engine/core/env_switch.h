@@ -187,20 +187,25 @@ inline constexpr EnvSwitch kStreamedPrefetch{"STREHL_STREAMED_PREFETCH", true};
 // Removed.)
 inline constexpr EnvSwitch kStreamedStageAhead{"STREHL_STREAMED_STAGE_AHEAD", true};
 
-// the linear reconstruction's product (the 52 MB command matrix, 24 us alone on an H100) begun on its stream once the
-// U-Net's deep levels are enqueued (CorrectionSource::correction's midway, after up.3), not at the fork: beside the
-// deep levels it slowed their weight streams (STREHL_UNET_FIRST), but the levels after them (up.2 to the c_nl product,
-// about 48 us on an H100 timeline, forty-eighth session) stream little and leave the card's bandwidth idle. On an H100
-// (forty-eighth session, twice, CUDA graph median) bf16 took 208.2 / 207.7 us with it against 210.6 / 210.6 without,
-// fp32 236.6 / 236.6 against 236.8 / 237.3; the loop cases pass with it. In the timeline the product (22 us) then runs
-// beside up.2 and up.1, which it slows. So on.
+// the linear reconstruction's product (the 52 MB command matrix, 24 us alone on an H100) begun on its stream at the
+// point its correction source names (CorrectionSource::correction's midway), not at the fork. The U-Net names the end
+// of its deep levels (after up.3) in bf16 and the fork in fp32 (UNetReconstructor): beside the deep levels the product
+// slowed their weight streams (STREHL_UNET_FIRST); the levels after them stream little. On an H100 (forty-eighth
+// session, twice, CUDA graph median) bf16 (gemm) took 208.2 / 208.2 us after up.3 against 211.1 / 210.9 at the fork,
+// but fp32 (streamed) 255.9 / 254.5 against 236.4 / 235.3: there the product, beside up.2's and up.1's cuBLAS GEMMs,
+// slowed them more than it gained. With the switch off the product begins at the fork whatever the source says.
 inline constexpr EnvSwitch kLinearMidway{"STREHL_LINEAR_MIDWAY", true};
 
 // every for_each kernel (the element passes: split sums, concats, im2col, col2im, the loop's small kernels) as a
 // programmatic dependent launch, the others as STREHL_PDL says: each may be scheduled while the kernel before it drains
 // and then waits for it. STREHL_PDL makes every kernel of ours dependent; with the tiled policy kernel that was slower
-// (forty-sixth session), and the streamed product is dependent on its own (STREHL_STREAMED_PREFETCH).
-inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", false};
+// (forty-sixth session), and the streamed product is dependent on its own (STREHL_STREAMED_PREFETCH). Each waits before
+// its first memory access (dependent_kernel_prologue), so the order of reads and writes is that of plain launches. On an
+// H100 (forty-eighth session, twice, CUDA graph median) fp32 took 254.3 / 253.2 us with it against 255.9 / 254.5, bf16
+// (gemm) 207.9 / 207.9 against 208.2 / 208.2; on an H200 fp32 222.4 / 223.2 against 223.8 / 224.4, bf16 (streamed)
+// 192.2 / 192.4 against 195.8 / 196.5; the streamed, loop and SAC cases pass with it (STREHL_PDL=1, which includes it,
+// passed every GPU case in the forty-sixth session). So on.
+inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
