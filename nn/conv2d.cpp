@@ -58,10 +58,10 @@ void Conv2d::gemm_forward(const Context& ctx, ConstTensor x, float* y, const Cha
   char* work = static_cast<char*>(ctx.scratch(column_bytes + result_bytes + partial_bytes));
   float* result = yd.n == 1 ? y : reinterpret_cast<float*>(work + column_bytes);
   void* partials = work + column_bytes + result_bytes;
-  // result (out x cols) = w (out x rows) * columns (rows x cols); the streamed kernel gathers the columns itself
-  // where it takes the shape, else im2col writes them first.
+  // result (out x cols) = w (out x rows) * columns (rows x cols); in fp32 the streamed kernel gathers the columns
+  // itself where it takes the shape, else (and in bf16, where that measured slower: env_switch.h) im2col writes them.
   static const bool gather_switch = env_switch(kStreamedGatherIm2col);
-  const bool gather = config_.streamed && gather_switch;
+  const bool gather = config_.streamed && gather_switch && !config_.bf16;
   const Im2colOperand gathered(g, x.data, input);
   if (config_.bf16) {
     STREHL_REQUIRE(prepared_, "conv '", slab_.tensor(weight_).name, "': bf16 forward before prepare_inference()");

@@ -36,6 +36,28 @@ tests_both_ways() {
       | tee "$OUT/${log}_$value.log" | tail -2
   done
 }
+# Every GPU case (with the SAC networks', the tiled kernel's and the loop inference's) under the switches given after
+# the log's name ($OUT/$1). Usage: all_gpu_cases gpu_tests_x.log [STREHL_X=1 ...]
+all_gpu_cases() {
+  local log=$1; shift
+  env "$@" .devbuild/strehl_tests --gtest_brief=1 \
+    --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnTrainUNet.Loop*:nnStreamed*' 2>&1 \
+    | grep -v "tuned gemm" | tee "$OUT/$log" | tail -3
+}
+# The critical path with switches $1 and $2 at 00, 10, 01 and 11 in fp32 (streamed), at 00 and 11 in bf16 streamed, and
+# bf16 at the defaults, twice, interleaved.
+time_switch_pair() {
+  local a=$1 b=$2 run switches
+  for run in 1 2; do
+    for switches in "$a=0 $b=0" "$a=1 $b=0" "$a=0 $b=1" "$a=1 $b=1"; do
+      time_critical_path "$switches" --set control.unet_math=fp32
+    done
+    for switches in "$a=0 $b=0" "$a=1 $b=1"; do
+      time_critical_path "$switches" --set control.unet_math=bf16 --set control.unet_conv=streamed
+    done
+    time_critical_path "" --set control.unet_math=bf16
+  done
+}
 # The critical path at the defaults with switch $1 at 0 and at 1, fp32 and bf16, twice, interleaved.
 time_path_both_ways() {
   local switch=$1 run m value
@@ -599,19 +621,9 @@ PY
                  # twice, interleaved, then a timeline of the fp32 path with both. (Its first run also held the linear
                  # product to 8-32 SMs, cublasSetSmCountTarget, beside the U-Net: slower, removed.)
       both="STREHL_STREAMED_ONE_WAVE=1 STREHL_STREAMED_PREFETCH=1"
-      env $both .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnStreamed*' \
-        2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_wave.log" | tail -3
+      all_gpu_cases gpu_tests_wave.log $both
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for switches in "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=0" "STREHL_STREAMED_ONE_WAVE=1 STREHL_STREAMED_PREFETCH=0" \
-                        "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=1" "$both"; do
-          time_critical_path "$switches" --set control.unet_math=fp32
-        done
-        for switches in "STREHL_STREAMED_ONE_WAVE=0 STREHL_STREAMED_PREFETCH=0" "$both"; do
-          time_critical_path "$switches" --set control.unet_math=bf16 --set control.unet_conv=streamed
-        done
-        time_critical_path "" --set control.unet_math=bf16
-      done
+      time_switch_pair STREHL_STREAMED_ONE_WAVE STREHL_STREAMED_PREFETCH
       env $both .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
         --timeline "$OUT/tl/path_fp32_wave" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       { echo "## fp32, $both: 30 frames"; python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32_wave" --frames 30; } \
@@ -624,8 +636,7 @@ PY
                   # path fp32 (streamed) with neither, each and both, bf16 streamed with neither and both beside gemm,
                   # then fp32 and bf16 with the third at 0 and 1, twice, interleaved, then a timeline of the fp32 path
       both="STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=1"
-      env $both .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnStreamed*' \
-        2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_stage.log" | tail -3
+      all_gpu_cases gpu_tests_stage.log $both
       for one in "STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=0" "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=1"; do
         env $one .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnStreamed*:UNetLoopParity.*:nnTrainUNet.LoopInference*' \
           2>&1 | tee -a "$OUT/stage_tests_each.log" | tail -2
@@ -633,16 +644,7 @@ PY
       STREHL_LINEAR_MIDWAY=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='UNetLoopParity.*:ClosedLoopParity*' 2>&1 \
         | tee "$OUT/midway_tests.log" | tail -2
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for switches in "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=0" "STREHL_STREAMED_STAGE_AHEAD=1 STREHL_STREAMED_WIDE=0" \
-                        "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=1" "$both"; do
-          time_critical_path "$switches" --set control.unet_math=fp32
-        done
-        for switches in "STREHL_STREAMED_STAGE_AHEAD=0 STREHL_STREAMED_WIDE=0" "$both"; do
-          time_critical_path "$switches" --set control.unet_math=bf16 --set control.unet_conv=streamed
-        done
-        time_critical_path "" --set control.unet_math=bf16
-      done
+      time_switch_pair STREHL_STREAMED_STAGE_AHEAD STREHL_STREAMED_WIDE
       for run in 1 2; do
         for m in fp32 bf16; do
           for v in 0 1; do time_critical_path "$both STREHL_LINEAR_MIDWAY=$v" --set control.unet_math=$m; done
@@ -656,8 +658,7 @@ PY
                # fork (STREHL_LINEAR_MIDWAY=0), the element passes as dependent launches (STREHL_PDL_ELEMENTWISE=1) and
                # every kernel so (STREHL_PDL=1), and bf16 streamed, twice, interleaved; ncu's details of the fp32 path's
                # streamed kernels (stall reasons, occupancy, memory); a timeline of the fp32 path, one replay listed
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*' 2>&1 \
-        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      all_gpu_cases gpu_tests_defaults.log
       STREHL_PDL_ELEMENTWISE=1 .devbuild/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnStreamed*:UNetLoopParity.*:ClosedLoopParity*:SacParity.*:nnTrainUNet.LoopInference*' 2>&1 \
         | tee "$OUT/pdl_elementwise_tests.log" | tail -2
@@ -687,8 +688,7 @@ PY
                # the element passes as dependent launches (STREHL_PDL_ELEMENTWISE=1); bf16 (now streamed) at the
                # defaults, with the linear product at the fork (STREHL_LINEAR_MIDWAY=0), the two above, and gemm, twice,
                # interleaved; a timeline of the fp32 path, one replay listed
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnTrainUNet.Loop*' 2>&1 \
-        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      all_gpu_cases gpu_tests_defaults.log
       STREHL_STREAMED_GATHER_IM2COL=0 .devbuild/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnStreamed*:UNetLoopParity.*:nnUNetFused*' 2>&1 | tee "$OUT/stored_im2col_tests.log" | tail -2
       export STREHL_CACHE="$PWD/.devstate/cache"
@@ -708,8 +708,7 @@ PY
     last-48)  # the forty-eighth session's last defaults (about 4 min): every GPU case, the critical path fp32 and bf16 at
               # the defaults, with the element passes as plain launches (STREHL_PDL_ELEMENTWISE=0), and bf16 with the
               # im2col stored (STREHL_STREAMED_GATHER_IM2COL=0), twice, interleaved
-      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='*Parity*:*Gpu*:SacNetworks*:nnTiledConv3x3*:nnTrainUNet.Loop*' 2>&1 \
-        | grep -v "tuned gemm" | tee "$OUT/gpu_tests_defaults.log" | tail -3
+      all_gpu_cases gpu_tests_defaults.log
       export STREHL_CACHE="$PWD/.devstate/cache"
       for run in 1 2; do
         for m in fp32 bf16; do

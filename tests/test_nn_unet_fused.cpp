@@ -41,20 +41,27 @@ TEST(nnUNetFused, SameBitsAsTheLayerByLayerForwardOnTheCpu) {
     }
 }
 
-TEST(nnUNetFused, BackwardAfterTheFusedForwardIsRefused) {
-  auto cpu = strehl::testing::cpu_context();
+// A width-4 U-Net on the gemm formulation in eval mode, its parameters in `slab` (initialised, seed 3).
+std::unique_ptr<UNet> narrow_eval_net(const Context& ctx, ParameterSlab& slab, bool fused = true) {
   UNetConfig config;
   config.base_width = 4;
   config.gemm = true;
-  ParameterSlab slab;
-  UNet net(slab, config);
-  slab.allocate(*cpu);
+  config.fused = fused;
+  auto net = std::make_unique<UNet>(slab, config);
+  slab.allocate(ctx);
   slab.initialise(3);
-  net.set_training(false);
+  net->set_training(false);
+  return net;
+}
+
+TEST(nnUNetFused, BackwardAfterTheFusedForwardIsRefused) {
+  auto cpu = strehl::testing::cpu_context();
+  ParameterSlab slab;
+  const auto net = narrow_eval_net(*cpu, slab);
   Buffer<float> x(*cpu, {4 * 64 * 64}), dy(*cpu, {64 * 64});
   cpu->fill_zero(x.data(), x.bytes());
-  net.forward(*cpu, {x.data(), {1, 4, 64, 64}});
-  EXPECT_THROW(net.backward(*cpu, {dy.data(), {1, 1, 64, 64}}), Error);
+  net->forward(*cpu, {x.data(), {1, 4, 64, 64}});
+  EXPECT_THROW(net->backward(*cpu, {dy.data(), {1, 1, 64, 64}}), Error);
 }
 
 // forward()'s midway (the point where UNetReconstructor starts the linear reconstruction beside the U-Net) is called
@@ -62,21 +69,14 @@ TEST(nnUNetFused, BackwardAfterTheFusedForwardIsRefused) {
 TEST(nnUNetFused, MidwayIsCalledOnceAndChangesNothing) {
   auto cpu = strehl::testing::cpu_context();
   for (bool fused : {true, false}) {
-    UNetConfig config;
-    config.base_width = 4;
-    config.gemm = true;
-    config.fused = fused;
     ParameterSlab slab;
-    UNet net(slab, config);
-    slab.allocate(*cpu);
-    slab.initialise(3);
-    net.set_training(false);
+    const auto net = narrow_eval_net(*cpu, slab, fused);
     const auto input = testing::random_values(4 * 64 * 64, 12, 0.f, 1.f);
     const auto x = Buffer<float>::from_host(*cpu, {4 * 64 * 64}, input);
-    ConstTensor plain = net.forward(*cpu, {x.data(), {1, 4, 64, 64}});
+    ConstTensor plain = net->forward(*cpu, {x.data(), {1, 4, 64, 64}});
     const auto without = strehl::testing::download(*cpu, plain.data, 64 * 64);
     int calls = 0;
-    ConstTensor hooked = net.forward(*cpu, {x.data(), {1, 4, 64, 64}}, [&] { ++calls; });
+    ConstTensor hooked = net->forward(*cpu, {x.data(), {1, 4, 64, 64}}, [&] { ++calls; });
     EXPECT_EQ(calls, 1) << (fused ? "fused" : "layer by layer");
     EXPECT_EQ(strehl::testing::download(*cpu, hooked.data, 64 * 64), without) << (fused ? "fused" : "layer by layer");
   }

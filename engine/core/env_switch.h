@@ -88,7 +88,10 @@ inline constexpr EnvSwitch kStreamedOneKernel{"STREHL_STREAMED_ONE_KERNEL", fals
 // before its weights stream: 16 row blocks on a deep convolution, 128-256 on a deep transposed one. Timed each alone
 // on an H200 (forty-fifth session, twice, CUDA graph median): the im2col gather takes the fp32 path from 293.7 / 293.5
 // to 291.3 / 287.0 us and streamed bf16 from 262.4 / 260.3 to 258.1 / 255.5, so it is on; the concat gather makes
-// them 313.3 / 311.3 and 278.3 / 277.8, so it is off.
+// them 313.3 / 311.3 and 278.3 / 277.8, so it is off. With the staging ahead (STREHL_STREAMED_STAGE_AHEAD) the stored
+// operand stages fast and the gathered one is bound by its instructions (ncu, forty-eighth session): on an H200 bf16
+// streamed took 189.5 / 188.0 us with the columns stored against 192.3 / 191.4 gathered, fp32 224.7 / 224.9 against
+// 223.8 / 224.4. So the im2col gather runs in fp32 only (nn/conv2d.cpp); bf16 stores its columns.
 inline constexpr EnvSwitch kStreamedGatherIm2col{"STREHL_STREAMED_GATHER_IM2COL", true};
 inline constexpr EnvSwitch kStreamedGatherConcat{"STREHL_STREAMED_GATHER_CONCAT", false};
 
