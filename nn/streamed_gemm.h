@@ -5,6 +5,9 @@
 // K is split over enough blocks to fill the card; each warp reads four rows of w once, coalesced,
 // against x staged in shared memory; the partial sums are reduced in chunk order (deterministic): by a
 // second kernel, or with STREHL_STREAMED_ONE_KERNEL=1 by the last block of each row block to finish.
+// The split fills one wave of the blocks an SM holds (STREHL_STREAMED_ONE_WAVE); the kernel is a dependent launch whose
+// blocks ask L2 for their weights before they wait for the kernel ahead (STREHL_STREAMED_PREFETCH), and stage x with
+// several loads in flight a thread (STREHL_STREAMED_STAGE_AHEAD).
 // GPU only: returns false (and does nothing) on the CPU, for n > 16, or for unaligned rows, where
 // the caller runs gemm() / gemm_bf16() instead, which compute the same sums.
 #pragma once
