@@ -35,16 +35,7 @@ struct ChannelTransform {
     // The multiply-add fused explicitly, so that CPU and GPU give the same bits: nvcc contracts
     // `* gamma + beta` into an FMA and the host compiler does not, and a one-ulp difference here became
     // a bf16 rounding step of the implicit convolution's inputs (1e-4 on an H100, nnImplicitGpu).
-    if (mean) v = batch_norm(v, mean[c], sqrtf(var[c] + eps), gamma[c], beta[c]);
-    return after_batch_norm(c, v);
-  }
-  // The BatchNorm of channel c by its constants (sd = sqrtf(var + eps)), as operator() computes it: for a kernel that
-  // reads them once for many values.
-  static STREHL_TRANSFORM_HD float batch_norm(float v, float mean, float sd, float gamma, float beta) {
-    return fmaf((v - mean) / sd, gamma, beta);
-  }
-  // What follows the BatchNorm: the bias, then the activation.
-  STREHL_TRANSFORM_HD float after_batch_norm(int c, float v) const {
+    if (mean) v = fmaf((v - mean[c]) / sqrtf(var[c] + eps), gamma[c], beta[c]);
     if (bias) v += bias[c];
     switch (op) {
       case PointwiseOp::identity: return v;

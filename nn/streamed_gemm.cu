@@ -96,15 +96,14 @@ __device__ inline void block_place(int i, int width, int& row, int& col) {
 }
 
 // The same values with several loads in flight a thread (STREHL_STREAMED_STAGE_AHEAD). Any other operand: stage_each.
-// (cache_batch_norm: an fp32 im2col operand's BatchNorm constants read once a block, below.)
 template <int N, class Operand>
-__device__ inline void stage_ahead(const Operand& x, int k0, int len, int n, int ld, float* xs, bool) {
+__device__ inline void stage_ahead(const Operand& x, int k0, int len, int n, int ld, float* xs) {
   stage_each(x, k0, len, n, ld, xs);
 }
 // Stored: each row's n values are consecutive, loaded four at a time, four loads a thread before any store (where they
 // align to four; else stage_each).
 template <int N, class T>
-__device__ inline void stage_ahead(const StoredOperand<T>& x, int k0, int len, int n, int ld, float* xs, bool) {
+__device__ inline void stage_ahead(const StoredOperand<T>& x, int k0, int len, int n, int ld, float* xs) {
   const T* src = x.x + int64_t(k0) * n;
   if constexpr (N < 4) {
     return stage_each(x, k0, len, n, ld, xs);
@@ -157,32 +156,13 @@ __device__ inline void stage_im2col_ahead(const Im2colOperand& x, Finish finish,
     }
   }
 }
-// With cache_batch_norm (STREHL_STREAMED_BN_SHARED) the chunk's channels' BatchNorm constants, the square root among
-// them, are read once a block into shared memory (at most kCachedChannels; else as without): the same arithmetic, so
-// the same values, without the square root and four loads a value.
-constexpr int kCachedChannels = 64;
 template <int N>
-__device__ inline void stage_ahead(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs,
-                                   bool cache_batch_norm) {
-  const int taps = x.geo.kh * x.geo.kw, c_lo = k0 / taps, channels = (k0 + len - 1) / taps - c_lo + 1;
-  if (!cache_batch_norm || !x.f.mean || channels > kCachedChannels)
-    return stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) { return x.finish(v); }, k0, len, n, ld, xs);
-  __shared__ float mean[kCachedChannels], sd[kCachedChannels], gamma[kCachedChannels], beta[kCachedChannels];
-  if (threadIdx.x < channels) {
-    const int c = c_lo + threadIdx.x;
-    mean[threadIdx.x] = x.f.mean[c], sd[threadIdx.x] = sqrtf(x.f.var[c] + x.f.eps);
-    gamma[threadIdx.x] = x.f.gamma[c], beta[threadIdx.x] = x.f.beta[c];
-  }
-  __syncthreads();
-  stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) {
-    if (v.channel < 0) return 0.f;
-    const int j = v.channel - c_lo;
-    return x.f.after_batch_norm(v.channel, ChannelTransform::batch_norm(v.value, mean[j], sd[j], gamma[j], beta[j]));
-  }, k0, len, n, ld, xs);
+__device__ inline void stage_ahead(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs) {
+  stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) { return x.finish(v); }, k0, len, n, ld, xs);
 }
 template <int N>
 __device__ inline void stage_ahead(const RoundedToBfloat16<Im2colOperand>& x, int k0, int len, int n, int ld,
-                                   float* xs, bool) {
+                                   float* xs) {
   stage_im2col_ahead<N>(x.x, [&](Im2colOperand::Fetched v) { return from_bfloat16(to_bfloat16(x.x.finish(v))); }, k0,
                         len, n, ld, xs);
 }
@@ -200,7 +180,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
                                                                   const T* __restrict__ w, const Operand x,
                                                                   float* __restrict__ partials, float* __restrict__ y,
                                                                   unsigned* __restrict__ counts, bool prefetch,
-                                                                  bool stage_ahead_of_stores, bool cache_batch_norm) {
+                                                                  bool stage_ahead_of_stores) {
   extern __shared__ float4 shared_x4[];
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
   dependent_kernel_release();
@@ -222,7 +202,7 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
   };
   Raw ahead[kRowsPerWarp];
   load_step(lane * 4, ahead);
-  if (stage_ahead_of_stores) stage_ahead<N>(x, k0, len, n, ld, xs, cache_batch_norm);
+  if (stage_ahead_of_stores) stage_ahead<N>(x, k0, len, n, ld, xs);
   else stage_each(x, k0, len, n, ld, xs);
   __syncthreads();
 
@@ -295,7 +275,7 @@ template <class T, int N, class Operand>
 void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
                     StreamedGemmCounts* arrivals, SplitSums* unsummed) {
   static const bool one_wave = env_switch(kStreamedOneWave), prefetch = env_switch(kStreamedPrefetch),
-                    staged_ahead = env_switch(kStreamedStageAhead), shared_batch_norm = env_switch(kStreamedSharedBatchNorm);
+                    staged_ahead = env_switch(kStreamedStageAhead);
   const Split s = one_wave ? plan_split(sm_count(), m, n, k, resident_blocks_per_sm<T, N, Operand>(), true)
                            : plan_split(sm_count(), m, n, k);
   const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
@@ -308,7 +288,7 @@ void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const O
   const size_t shared = sizeof(float) * size_t(s.chunk + 4) * n;
   launch_maybe_dependent(prefetch || dependent_launch_enabled(), streamed_gemm_kernel<T, N, Operand>, grid,
                          dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n, k, s.chunk, w, x,
-                         partials, y, counts, prefetch, staged_ahead, shared_batch_norm);
+                         partials, y, counts, prefetch, staged_ahead);
   if (unsummed) {
     *unsummed = s.splits > 1 ? SplitSums{partials, s.splits, int64_t(m) * n} : SplitSums{y, 1, int64_t(m) * n};
     return;

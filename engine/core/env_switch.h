@@ -190,12 +190,6 @@ inline constexpr EnvSwitch kStreamedPrefetch{"STREHL_STREAMED_PREFETCH", true};
 // Removed.)
 inline constexpr EnvSwitch kStreamedStageAhead{"STREHL_STREAMED_STAGE_AHEAD", true};
 
-// with the staging ahead, an fp32 im2col operand's BatchNorm constants (its square roots among them) read once a block
-// into shared memory for the chunk's channels, instead of four loads, a square root and a division a value: ncu found
-// the gathered deep levels bound by their instructions (down.3 issuing on 51% of cycles at 14% DRAM, H100,
-// forty-eighth session), each of 16 row blocks transforming the same chunk. The same arithmetic, so the same values.
-inline constexpr EnvSwitch kStreamedSharedBatchNorm{"STREHL_STREAMED_BN_SHARED", false};
-
 // the linear reconstruction's product (the 52 MB command matrix, 24 us alone on an H100) begun on its stream at the
 // point its correction source names (CorrectionSource::correction's midway), not at the fork. The U-Net names the end
 // of its deep levels (after up.3) in bf16 and the fork in fp32 (UNetReconstructor): beside the deep levels the product
@@ -232,7 +226,7 @@ inline std::string describe_env_switches() {
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
-                             kStreamedStageAhead, kLinearMidway, kDependentElementwise, kStreamedSharedBatchNorm})
+                             kStreamedStageAhead, kLinearMidway, kDependentElementwise})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
