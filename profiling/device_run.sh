@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -715,6 +715,23 @@ PY
           for switches in "" "STREHL_PDL_ELEMENTWISE=0"; do time_critical_path "$switches" --set control.unet_math=$m; done
         done
         time_critical_path "STREHL_STREAMED_GATHER_IM2COL=0" --set control.unet_math=bf16
+      done ;;
+    bn-check)  # the fp32 im2col gather's BatchNorm constants read once a block (STREHL_STREAMED_BN_SHARED, in cf79c38;
+               # reverted: ab-check found that build 35 us slower in fp32; about 3 min): every GPU case with it, then
+               # the critical path fp32 and bf16 with it at 0 and 1, twice, interleaved
+      all_gpu_cases gpu_tests_bn_shared.log STREHL_STREAMED_BN_SHARED=1
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_path_both_ways STREHL_STREAMED_BN_SHARED ;;
+    ab-check)  # two builds on one machine (about 2 min): the critical path fp32 and bf16 by the previous build (carried as
+               # .devstate/prev.tgz, unpacked into prev/) and by this one, and this one with STREHL_STREAMED_BN_SHARED=1,
+               # twice, interleaved
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          for bin in prev/.devbuild .devbuild; do STREHL_BIN=$bin time_critical_path "BUILD=$bin" --set control.unet_math=$m; done
+          time_critical_path "BUILD=.devbuild STREHL_STREAMED_BN_SHARED=1" --set control.unet_math=$m
+        done
       done ;;
     final-check)  # the forty-seventh session's defaults (about 3 min): every GPU case and the SAC networks' cases, the
                   # critical path fp32 and bf16 at the defaults and with the previous im2col (STREHL_IM2COL_FIXED_TAPS=0),
