@@ -34,6 +34,15 @@ __device__ __forceinline__ void dependent_kernel_prologue() {
   dependent_kernel_wait();
 }
 
+// Hopper: ask L2 for `bytes` (a multiple of 16) from p (16-byte aligned), without waiting for them. Only a hint that
+// fills L2, the device's point of coherence, so a dependent kernel may issue it before its wait even for memory the
+// kernel ahead writes: what is read after the wait is what that kernel wrote.
+__device__ __forceinline__ void prefetch_to_l2(const void* p, unsigned bytes) {
+#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+  asm volatile("cp.async.bulk.prefetch.L2.global [%0], %1;" ::"l"(p), "r"(bytes) : "memory");
+#endif
+}
+
 inline bool dependent_launch_enabled() {
   static const bool enabled = env_switch(kDependentLaunch);
   return enabled;

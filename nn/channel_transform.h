@@ -37,6 +37,9 @@ struct ChannelTransform {
     // a bf16 rounding step of the implicit convolution's inputs (1e-4 on an H100, nnImplicitGpu).
     if (mean) v = fmaf((v - mean[c]) / sqrtf(var[c] + eps), gamma[c], beta[c]);
     if (bias) v += bias[c];
+    return pointwise(op, slope, v);
+  }
+  STREHL_TRANSFORM_HD static float pointwise(PointwiseOp op, float slope, float v) {
     switch (op) {
       case PointwiseOp::identity: return v;
       case PointwiseOp::relu: return v > 0.f ? v : 0.f;
@@ -44,6 +47,29 @@ struct ChannelTransform {
       case PointwiseOp::tanh: return tanhf(v);
     }
     return v;
+  }
+
+  // The transform of one channel, its constants read (and the BatchNorm's square root taken) once: for a kernel
+  // that transforms many values of a channel, where the compiler must reload them after each store it cannot
+  // prove apart from them. The same arithmetic as operator() (which stays as it is: the streamed product's
+  // gathers compile to other registers through this form).
+  struct OfChannel {
+    bool batch_norm = false, add_bias = false;
+    float mean = 0.f, root = 1.f, gamma = 1.f, beta = 0.f, bias = 0.f;
+    PointwiseOp op = PointwiseOp::identity;
+    float slope = 0.f;
+    STREHL_TRANSFORM_HD float operator()(float v) const {
+      if (batch_norm) v = fmaf((v - mean) / root, gamma, beta);
+      if (add_bias) v += bias;
+      return pointwise(op, slope, v);
+    }
+  };
+  STREHL_TRANSFORM_HD OfChannel channel(int c) const {
+    OfChannel t;
+    t.op = op, t.slope = slope;
+    if (mean) t.batch_norm = true, t.mean = mean[c], t.root = sqrtf(var[c] + eps), t.gamma = gamma[c], t.beta = beta[c];
+    if (bias) t.add_bias = true, t.bias = bias[c];
+    return t;
   }
 };
 

@@ -28,8 +28,9 @@ void im2col_fixed_taps(const Context& ctx, const ConvGeometry& geo, const float*
         v[ky * KW + kx] = inside[ky * KW + kx] ? in[iy * geo.w + ix] : 0.f;
       }
     T* out = columns + int64_t(c) * KH * KW * total_cols + col;
+    const ChannelTransform::OfChannel fc = f.channel(c);
 #pragma unroll
-    for (int t = 0; t < KH * KW; ++t) store_as(out[int64_t(t) * total_cols], inside[t] ? f(c, v[t]) : 0.f);
+    for (int t = 0; t < KH * KW; ++t) store_as(out[int64_t(t) * total_cols], inside[t] ? fc(v[t]) : 0.f);
   });
 }
 
@@ -56,12 +57,13 @@ void im2col_into(const Context& ctx, const ConvGeometry& g, const float* image, 
       const int x = col % ow, rest = col / ow, y = rest % oh, n = rest / oh;
       const float* in = image + (int64_t(n) * geo.c + c) * geo.h * geo.w;
       T* out = columns + int64_t(c) * taps * total_cols + col;
+      const ChannelTransform::OfChannel fc = f.channel(c);
       for (int ky = 0; ky < geo.kh; ++ky) {
         const int iy = y * geo.stride - geo.padding + ky;
         const bool row_inside = iy >= 0 && iy < geo.h;
         for (int kx = 0; kx < geo.kw; ++kx, out += total_cols) {
           const int ix = x * geo.stride - geo.padding + kx;
-          store_as(*out, row_inside && ix >= 0 && ix < geo.w ? f(c, in[iy * geo.w + ix]) : 0.f);
+          store_as(*out, row_inside && ix >= 0 && ix < geo.w ? fc(in[iy * geo.w + ix]) : 0.f);
         }
       }
     });

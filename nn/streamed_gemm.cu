@@ -57,13 +57,6 @@ __device__ inline void widen4(uint2 q, float v[4]) {
   v[0] = from_bfloat16(bfloat16_bits(q.x & 0xffffu)), v[1] = from_bfloat16(bfloat16_bits(q.x >> 16));
   v[2] = from_bfloat16(bfloat16_bits(q.y & 0xffffu)), v[3] = from_bfloat16(bfloat16_bits(q.y >> 16));
 }
-// Hopper: ask L2 for `bytes` (a multiple of 16) from p (16-byte aligned), without waiting for them.
-__device__ inline void prefetch_to_l2(const void* p, unsigned bytes) {
-#if defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
-  asm volatile("cp.async.bulk.prefetch.L2.global [%0], %1;" ::"l"(p), "r"(bytes) : "memory");
-#endif
-}
-
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/core/env_switch.h"
 #include "kernels/launch.h"
 
 #if defined(__CUDACC__)
@@ -15,11 +16,20 @@ using G = TiledConv3x3Geometry;
 constexpr int kTile = 8;                             // a block's output tile: kTile x kTile pixels
 constexpr int kTilePixels = kTile * kTile;
 constexpr int kPatchRows = kTile + 2;                // the tile's input rows, one beyond each edge
-constexpr int kPatchStride = 12;                     // a staged row: columns -1 .. 8 and two spare, 16-byte aligned
+// A staged row holds the tile's columns -4 .. 11 (four 16-byte copies where the image's rows are 16-byte aligned);
+// the sums read -1 .. 8, which a scalar staging fills alone.
+constexpr int kPatchStride = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
 constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
+// Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
+// arrives by 16-byte copies where C x 9 is a multiple of 4), rows 4 floats apart in the banks so that the two half warps'
+// reads of output channels k and k + 4 do not conflict.
+STREHL_HD inline int weight_stride(int channels) {
+  const int padded = (channels * 9 + 3) / 4 * 4;
+  return padded % 8 == 0 ? padded + 4 : padded;
+}
 // Output value at `pixel` of its plane from its sum, by the epilogue e (tiled_conv3x3.h).
 STREHL_HD inline float finish(const TiledEpilogue& e, float sum, int k, int pixel) {
   const float r = sum + (e.bias ? e.bias[k] : 0.f);
@@ -55,42 +65,65 @@ struct TiledOutput {
   }
 };
 
+// The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
 size_t shared_floats(int channels, int outputs) {
-  const size_t staged = size_t(channels) * (kPatchPlane + 9 * outputs);
+  const size_t arrived = size_t(outputs) * weight_stride(channels);
+  const size_t staged = size_t(channels) * kPatchPlane + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
   const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
 #if defined(__CUDACC__)
-// Starts the asynchronous copies of input channels [c0, c1) of the tile's patch (zero outside the image) and of the
-// group's weights, laid out [c][ky][kx][k], by threads first, first + stride, ...
+// Starts the asynchronous copies of the tile's patch of every input channel (zero outside the image) and of the
+// group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
+// image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
+// multiple of 4), else 4 bytes a copy of only the values the sums read.
 template <int Outputs>
-__device__ void stage_channels(const G& g, const float* xn, int iy0, int ix0, const float* wk, int c0, int c1, int first,
-                               int stride, float* patch, float* weights) {
+__device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
+                          bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
-  for (int i = c0 * kPatchPlane + first; i < c1 * kPatchPlane; i += stride) {
-    const int c = i / kPatchPlane, r = i % kPatchPlane / kPatchStride, col = i % kPatchStride;
-    const int iy = iy0 + r, ix = ix0 + col;
-    const bool inside = col < kTile + 2 && iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
-    // outside the image: 4 bytes of zeros, nothing read
-    __pipeline_memcpy_async(patch + i, inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
+  const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
+  if (vector_patch) {
+    constexpr int Quads = kPatchStride / 4;
+    for (int i = first; i < C * kPatchRows * Quads; i += stride) {
+      const int c = i / (kPatchRows * Quads), r = i / Quads % kPatchRows, q = i % Quads;
+      const int iy = iy0 + r, ix = ix0 - kPatchColumn0 + 4 * q;
+      const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + 4 * q,
+                              inside ? xn + c * plane + iy * g.w + ix : xn, 16, inside ? 0 : 16);
+    }
+  } else {
+    constexpr int Columns = kTile + 2;  // columns -1 .. 8
+    for (int i = first; i < C * kPatchRows * Columns; i += stride) {
+      const int c = i / (kPatchRows * Columns), r = i / Columns % kPatchRows, col = i % Columns - 1;
+      const int iy = iy0 + r, ix = ix0 + col;
+      const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
+      // outside the image: 4 bytes of zeros, nothing read
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + kPatchColumn0 + col,
+                              inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
+    }
   }
-  const int C9 = g.channels * 9;
-  for (int ct = c0 * 9 + first; ct < c1 * 9; ct += stride)
-#pragma unroll
-    for (int j = 0; j < Outputs; ++j) __pipeline_memcpy_async(weights + ct * Outputs + j, wk + j * C9 + ct, sizeof(float));
+  if (vector_weights) {
+    const int quads = C9 / 4;
+    for (int i = first; i < Outputs * quads; i += stride)
+      __pipeline_memcpy_async(weights + i / quads * ws + i % quads * 4, wk + int64_t(i) * 4, 16);
+  } else {
+    for (int i = first; i < Outputs * C9; i += stride)
+      __pipeline_memcpy_async(weights + i / C9 * ws + i % C9, wk + i, sizeof(float));
+  }
 }
 
 // Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). The
 // tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous copies,
-// so that a lane reads its weights of a tap as one load shared with the lanes of its half warp. Warp `group` sums
+// the weights then laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one
+// load shared with the lanes of its half warp. Warp `group` sums
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
 // The block stages every channel, all copies in flight at once, then syncs.
 template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
-    tiled_conv3x3_kernel(G g, int tiles_x, const float* __restrict__ x, const float* __restrict__ w,
-                         const TiledEpilogue e, float* __restrict__ y) {
+    tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, const float* __restrict__ x,
+                         const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
   constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs == 1 ? 2 : 4;
   constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTile / LanePixels;  // a half warp's, a row's
   static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
@@ -99,12 +132,13 @@ __global__ void __launch_bounds__(kThreads)
   const int C = g.channels, t = threadIdx.x;
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
+  float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
   const float* xn = x + n * C * plane;
   const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
-  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile - 1;
+  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile;  // the patch's first row, the tile's first column
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
   const int per_group = channels_per_group(C);
@@ -119,15 +153,16 @@ __global__ void __launch_bounds__(kThreads)
     for (int c = c0; c < c1; ++c) {
 #pragma unroll
       for (int ky = 0; ky < 3; ++ky) {
-        const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + col0;
+        // the lane's columns col0 - 1 .. col0 + LanePixels; p + 1 is 16-byte (LanePixels 4) or 8-byte aligned
+        const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + kPatchColumn0 + col0 - 1;
         float v[LanePixels + 2];
+        v[0] = p[0], v[LanePixels + 1] = p[LanePixels + 1];
         if constexpr (LanePixels == 4) {
-          const float4 a = *reinterpret_cast<const float4*>(p);
-          const float2 b = *reinterpret_cast<const float2*>(p + 4);
-          v[0] = a.x, v[1] = a.y, v[2] = a.z, v[3] = a.w, v[4] = b.x, v[5] = b.y;
+          const float4 a = *reinterpret_cast<const float4*>(p + 1);
+          v[1] = a.x, v[2] = a.y, v[3] = a.z, v[4] = a.w;
         } else {
-          const float2 a = *reinterpret_cast<const float2*>(p), b = *reinterpret_cast<const float2*>(p + 2);
-          v[0] = a.x, v[1] = a.y, v[2] = b.x, v[3] = b.y;
+          const float2 a = *reinterpret_cast<const float2*>(p + 1);
+          v[1] = a.x, v[2] = a.y;
         }
 #pragma unroll
         for (int kx = 0; kx < 3; ++kx) {
@@ -147,10 +182,15 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_channels<Outputs>(g, xn, iy0, ix0, wk, 0, C, t, kThreads, patch, weights);
+  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
+  if constexpr (Outputs > 1) {
+    const int ws = weight_stride(C);
+    for (int i = t; i < C * 9 * Outputs; i += kThreads) weights[i] = arrived[i % Outputs * ws + i / Outputs];
+    __syncthreads();
+  }
   add_products(c_begin, c_end);
   __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
   float* partials = patch;
@@ -190,8 +230,16 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
     const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
+    // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
+    const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
+    static const bool wide = env_switch(kTiledWideCopies);
+    const bool vector_patch = wide && g.w % 4 == 0 && aligned(x);
+    const bool vector_weights = wide && g.channels * 9 % 4 == 0 && aligned(w);
     auto launch = [&](auto kernel) {
-      launch_dependent(kernel, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, x, w, epilogue, y);
+      if (shared_bytes > 48 * 1024)
+        STREHL_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, int(shared_bytes)));
+      launch_dependent(kernel, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, vector_patch, vector_weights,
+                       x, w, epilogue, y);
     };
     if (outputs == 1) launch(tiled_conv3x3_kernel<1>);
     else launch(tiled_conv3x3_kernel<G::kOutputGroup>);

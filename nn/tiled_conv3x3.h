@@ -5,8 +5,8 @@
 // card's FMA rate; the head's tap convolution takes three kernels.
 // On the GPU a block computes an 8 x 8 pixel tile of 8 output channels (or the one) of one sample (200
 // blocks on the policy's trunk layers): it stages the tile's input patch and the group's weights of every
-// input channel in shared memory by asynchronous copies, and each of its 8 warps sums one eighth of the
-// input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
+// input channel in shared memory by asynchronous copies (16-byte ones where the rows allow:
+// STREHL_TILED_WIDE_COPIES), and each of its 8 warps sums one eighth of the input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
 // channel): per input channel and kernel row it reads 6 input values and 3 x 4 weights and adds 48
 // products. The warps' partial sums then meet in shared memory.
 //   y[n, k, p] = finish(((s_0 + s_1) + ... + s_7) + bias[k]), finish = ReLU, nothing or tanh(.) * scale[p], where s_g is
@@ -17,6 +17,8 @@
 // 64 -> 64 layer takes 12.3-12.6 us and the head 7.5 us, caches flushed (forty-sixth session): still 4-6x the FMA
 // time. Having each warp stage its own channels in two halves and sum the first while the second arrived (the same
 // sums) made the path 3.4 us slower on an H100 (forty-seventh session), so the block stages them all at once.
+// The 16-byte copies took the path 4-6 us faster on an H200 (forty-ninth session); a 64 -> 64 layer still took about
+// 10 us in the timeline, so its copies were not most of its time.
 #pragma once
 #include <cstdint>
 

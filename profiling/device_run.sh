@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -722,6 +722,28 @@ PY
       all_gpu_cases gpu_tests_bn_shared.log STREHL_STREAMED_BN_SHARED=1
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_path_both_ways STREHL_STREAMED_BN_SHARED ;;
+    check-49)  # the forty-ninth session's changes (about 5 min): every GPU case at the defaults, the tiled kernel's, SAC's and
+               # the loop's cases with 4-byte staging (STREHL_TILED_WIDE_COPIES=0) and cuBLAS's products
+               # (STREHL_ROW_MAJOR_GEMV=0); the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz) and
+               # by this one at the defaults and with each switch off, twice, interleaved; then a CUPTI timeline of the
+               # fp32 path at the defaults
+      all_gpu_cases gpu_tests_defaults.log
+      STREHL_TILED_WIDE_COPIES=0 STREHL_ROW_MAJOR_GEMV=0 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnTiledConv3x3*:Sac*:*Loop*' 2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_switches_off.log" | tail -2
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=prev" --set control.unet_math=$m
+          for switches in "" "STREHL_TILED_WIDE_COPIES=0" "STREHL_ROW_MAJOR_GEMV=0"; do
+            time_critical_path "$switches" --set control.unet_math=$m
+          done
+        done
+      done
+      STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 \
+        --warmup 50 --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     ab-check)  # two builds on one machine (about 2 min): the critical path fp32 and bf16 by the previous build (carried as
                # .devstate/prev.tgz, unpacked into prev/) and by this one, and this one with STREHL_STREAMED_BN_SHARED=1,
                # twice, interleaved

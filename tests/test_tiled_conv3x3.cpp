@@ -31,9 +31,12 @@ std::vector<float> pixel_mask(const G& g) {
 }
 
 // The policy's shapes (10 -> 64, 64 -> 64 and the heads' 64 -> 1 on 40 x 40), partial tiles, fewer input channels
-// than the kernel's eight groups, one group of outputs, one output channel, a small batch.
+// than the kernel's eight groups, one group of outputs, one output channel, a small batch; rows staged by 16-byte
+// copies (widths of a multiple of 4, partial tiles among them) and by 4-byte ones, weights either way (C x 9 a multiple
+// of 4 or not), in every pairing.
 const G kCases[] = {{1, 64, 40, 40, 64}, {1, 10, 40, 40, 64}, {1, 64, 40, 40, 1}, {2, 5, 9, 11, 16},
-                    {3, 64, 7, 13, 8},   {1, 17, 16, 3, 24},  {4, 3, 11, 6, 1}};
+                    {3, 64, 7, 13, 8},   {1, 17, 16, 3, 24},  {4, 3, 11, 6, 1},   {2, 12, 10, 20, 8},
+                    {1, 10, 16, 16, 1}};
 
 std::string describe(const G& g) {
   return std::to_string(g.n) + " x " + std::to_string(g.channels) + " x " + std::to_string(g.h) + " x " +

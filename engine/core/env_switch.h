@@ -210,6 +210,22 @@ inline constexpr EnvSwitch kLinearMidway{"STREHL_LINEAR_MIDWAY", true};
 // passed every GPU case in the forty-sixth session). So on.
 inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", true};
 
+// the tiled 3x3 kernel stages its patch and weights by 16-byte asynchronous copies where the rows are 16-byte aligned
+// (the policy's 40-pixel rows and its 64 x 9 weights a channel), 10 + 4.5 copies a thread on a 64 -> 64 layer instead
+// of 48 four-byte ones; the weights then move to the [c][ky][kx][k] layout the sums read in shared memory. Under ncu the
+// kernel's time grew with its copies a thread (4.9 us at 7.5 copies, 12.3 at 48; the 64 -> 1 head, 144 products a
+// thread, 7.3 us at 32). The same sums: the kernel's GPU cases check it against its CPU twin bit for bit. On an H200
+// (forty-ninth session, twice, CUDA graph median) fp32 took 210.8 / 210.4 us with it against 215.7 / 214.6, bf16 171.6 /
+// 171.2 against 177.0 / 177.5; every GPU case passes with it, the tiled, SAC and loop cases without. So on.
+inline constexpr EnvSwitch kTiledWideCopies{"STREHL_TILED_WIDE_COPIES", true};
+
+// row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
+// 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
+// row, its rows asked of L2 before it waits for the kernel ahead (a programmatic dependent launch). On an H200
+// (forty-ninth session, twice) fp32 took 210.8 / 210.4 us with it against 215.9 / 216.1 (cuBLAS), bf16 171.6 / 171.2
+// against 177.3 / 177.2; every GPU case passes with it, the SAC and loop cases without. So on.
+inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -226,7 +242,7 @@ inline std::string describe_env_switches() {
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
-                             kStreamedStageAhead, kLinearMidway, kDependentElementwise})
+                             kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }

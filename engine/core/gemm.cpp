@@ -5,6 +5,7 @@
 
 #include "engine/core/buffer.h"
 #include "engine/core/tuned_gemm.h"
+#include "kernels/row_major_gemv.h"
 #include "kernels/bfloat16.h"
 
 #ifdef STREHL_WITH_CUDA
@@ -167,6 +168,7 @@ std::vector<float> row_major_floats(const Eigen::MatrixXd& m) { return column_ma
 
 void gemm_row_major(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* b, int ldb,
                     float beta, float* c, int ldc) {
+  if (beta == 0.0f && row_major_gemv(ctx, m, n, k, alpha, a, b, ldb, c, ldc)) return;  // a few columns on the GPU
   gemm(ctx, Transpose::yes, Transpose::no, m, n, k, alpha, a, k, b, ldb, beta, c, ldc);
 }
 

@@ -48,7 +48,9 @@ std::vector<float> row_major_floats(const Eigen::MatrixXd& m);
 // constant matrices (modal filter, U-Net split, SAC action map) against a few columns. cuBLAS runs
 // this transposed product with the dot products of A's rows spread over the card, where its plain
 // GEMV of a 1202 x 1202 column-major matrix used 40 blocks (17 us on an H100, ncu of the batch-1 loop).
-// (A warp-per-row kernel of ours was no faster in the path, forty-seventh session, and was removed.)
+// On the GPU a few columns (beta 0) go to kernels/row_major_gemv.h (STREHL_ROW_MAJOR_GEMV): a warp a row that asks
+// L2 for its rows before it waits for the kernel ahead. (Without that prefetch the same kernel was no faster than
+// cuBLAS in the path, forty-seventh session.)
 void gemm_row_major(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* b, int ldb,
                     float beta, float* c, int ldc);
 
