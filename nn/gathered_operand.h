@@ -65,8 +65,18 @@ struct SplitSums {
   int64_t size = 0;
   STREHL_TRANSFORM_HD float operator()(int64_t i) const {
     if (splits == 1) return values[i];
+    // eight loads in flight before their adds, the adds in chunk order: the same sum as one chunk at a time
+    constexpr int kBatch = 8;
     float sum = 0.f;
-    for (int c = 0; c < splits; ++c) sum += values[c * size + i];
+    int c = 0;
+    for (; c + kBatch <= splits; c += kBatch) {
+      float v[kBatch];
+#pragma unroll
+      for (int j = 0; j < kBatch; ++j) v[j] = values[(c + j) * size + i];
+#pragma unroll
+      for (int j = 0; j < kBatch; ++j) sum += v[j];
+    }
+    for (; c < splits; ++c) sum += values[c * size + i];
     return sum;
   }
 };

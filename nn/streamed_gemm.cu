@@ -287,13 +287,8 @@ void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const O
     return;
   }
   if (s.splits > 1 && !counts) {  // the chunks' partial sums in chunk order, as the kernel's last block would
-    const int64_t size = int64_t(m) * n;
-    const int splits = s.splits;
-    for_each(ctx, size, [=] STREHL_HD(int64_t i) {
-      float sum = 0.f;
-      for (int c = 0; c < splits; ++c) sum += partials[c * size + i];
-      y[i] = sum;
-    });
+    const SplitSums sums{partials, s.splits, int64_t(m) * n};
+    for_each(ctx, sums.size, [=] STREHL_HD(int64_t i) { y[i] = sums(i); });
   }
 }
 

@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [final-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -744,6 +744,39 @@ PY
         --warmup 50 --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
       (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
+    final-49)  # the forty-ninth session's final build (about 5 min): every GPU case, the critical path fp32 and bf16 by the
+               # session's first build (.devstate/prev.tgz: HEAD 52daeb4) and by this one at the defaults, without the
+               # streamed product's prefetch (STREHL_STREAMED_PREFETCH=0) and with the element passes as plain launches
+               # (STREHL_PDL_ELEMENTWISE=0), twice, interleaved; then bench nn and PyTorch's U-Net inference
+      all_gpu_cases gpu_tests_defaults.log
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=52daeb4" --set control.unet_math=$m
+          for switches in "" "STREHL_STREAMED_PREFETCH=0" "STREHL_PDL_ELEMENTWISE=0"; do
+            time_critical_path "$switches" --set control.unet_math=$m
+          done
+        done
+      done
+      .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log" | tail -12
+      PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" | tail -4 ;;
+    unet-cost)  # the closed-loop LE Strehl cost of the bf16 U-Net in the default (streamed) formulation (about 5 min): a
+                # 30k-sample M = 9 dataset, a U-Net trained 2 minutes (TF32), then linear + U-Net at g_nl 0.5, g 0.4,
+                # r0 0.12, 5 environments, 2000 frames, the same seeds, fp32 and bf16 (streamed) and bf16 gemm
+      .devbuild/strehl dataset configs/paper/m9_r12.yaml --size 30000 --float16 --out .devstate/cost-data 2>&1 \
+        | grep -v ETA | tail -2
+      .devbuild/strehl train-unet configs/paper/m9_r12.yaml --data .devstate/cost-data --set unet.math=tf32 \
+        --max-minutes 2 --out .devstate/cost-unet 2>&1 | grep -v ETA | tail -3
+      cp .devstate/cost-unet/metrics.csv "$OUT/cost_unet_metrics.csv"
+      for spec in "fp32 auto" "bf16 auto" "bf16 gemm"; do
+        set -- $spec
+        STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl run configs/paper/m9_r12.yaml --set control.controller=unet+linear \
+          --set control.unet=.devstate/cost-unet --set control.gain_nl=0.5 --set control.gain_hddm=0.4 \
+          --set control.gain_tt=0.4 --set control.unet_math=$1 --set control.unet_conv=$2 --envs 5 --frames 2000 \
+          --out "$OUT/unet_cost_$1_$2" 2>&1 | grep -v ETA | tail -2 | sed "s|^|[$1 $2] |" | tee -a "$OUT/unet_cost.log"
+        rm -f "$OUT/unet_cost_$1_$2"/*.npy "$OUT/unet_cost_$1_$2"/*.fits
+      done ;;
     ab-check)  # two builds on one machine (about 2 min): the critical path fp32 and bf16 by the previous build (carried as
                # .devstate/prev.tgz, unpacked into prev/) and by this one, and this one with STREHL_STREAMED_BN_SHARED=1,
                # twice, interleaved
