@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [final-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -761,6 +761,19 @@ PY
       done
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log" | tail -12
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" | tail -4 ;;
+    last-49)  # the forty-ninth session's last check (about 3 min): every GPU case at the defaults, then the critical path fp32
+              # and bf16 by HEAD 52daeb4's build (.devstate/prev.tgz) and by this one, twice, interleaved. (Its first run also
+              # timed STREHL_GATHERED_GEMV, the U-Net's and the action map's gathers read inside the GEMV: 1-2 us slower,
+              # removed; and ran the SAC cases again, 7 minutes: left out now.)
+      all_gpu_cases gpu_tests_defaults.log
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for m in fp32 bf16; do
+          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=52daeb4" --set control.unet_math=$m
+          time_critical_path "" --set control.unet_math=$m
+        done
+      done ;;
     unet-cost)  # the closed-loop LE Strehl cost of the bf16 U-Net in the default (streamed) formulation (about 5 min): a
                 # 30k-sample M = 9 dataset, a U-Net trained 2 minutes (TF32), then linear + U-Net at g_nl 0.5, g 0.4,
                 # r0 0.12, 5 environments, 2000 frames, the same seeds, fp32 and bf16 (streamed) and bf16 gemm

@@ -3,6 +3,7 @@
 #include "kernels/row_major_gemv.h"
 
 #include "engine/core/buffer.h"
+#include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "tests/nn_harness.h"
 
@@ -26,6 +27,7 @@ struct Shape {
 // (beyond the block's 8) with spare rows in x and y (float2: ldx even), four columns, and one row.
 TEST(RowMajorGemvGpu, EqualsTheCpuGemm) {
   STREHL_GPU_OR_SKIP(gpu);
+  if (!env_switch(kRowMajorGemv)) GTEST_SKIP() << "STREHL_ROW_MAJOR_GEMV=0: the products are cuBLAS's";
   auto cpu = testing::cpu_context();
   for (const Shape& s : {Shape{1258, 1, 1256, 1256, 1258}, Shape{1258, 1, 1258, 1258, 1258}, Shape{37, 2, 1027, 1027, 37},
                          Shape{29, 3, 1030, 1032, 31}, Shape{300, 4, 4100, 4100, 300}, Shape{1, 1, 5, 5, 1}}) {

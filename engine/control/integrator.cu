@@ -86,16 +86,17 @@ void Integrator::reconstruct(const float* measurement, CorrectionSource& nonline
   static const bool forked = env_switch(kForkedReconstruction);
   if (ctx_.on_gpu() && forked && !side_) side_ = std::make_unique<Context>(ctx_.device(), StreamPriority::background);
   const Context& side = side_ ? *side_ : ctx_;
-  side.wait_for(ctx_);  // the exposure is ready
   static const bool unet_first = env_switch(kUNetBranchFirst), midway = env_switch(kLinearMidway);
   const float* c_nl = nullptr;
   if (midway) {
-    // (the side waits again, there: the product begins once the U-Net's deep levels are done)
+    // the side waits where the source calls back: at once (the exposure is ready) or once the U-Net's deep levels are
+    // done (correction_source.h: every source calls it exactly once)
     c_nl = nonlinear.correction(camera, [&] {
       side.wait_for(ctx_);
       linear_correction(side, measurement);
     });
   } else {
+    side.wait_for(ctx_);  // the exposure is ready
     if (unet_first) c_nl = nonlinear.correction(camera);  // (enqueued or captured first)
     linear_correction(side, measurement);
     if (!unet_first) c_nl = nonlinear.correction(camera);
