@@ -58,6 +58,19 @@ time_switch_pair() {
     time_critical_path "" --set control.unet_math=bf16
   done
 }
+# The critical path fp32 and bf16 by the previous build (.devstate/prev.tgz, unpacked into prev/; labelled $1) and by
+# this one under each switch set given after it ("" for the defaults), twice, interleaved.
+# Usage: time_beside_previous 52daeb4 "" "STREHL_X=0"
+time_beside_previous() {
+  local label=$1 run m switches; shift
+  mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+  for run in 1 2; do
+    for m in fp32 bf16; do
+      STREHL_BIN=prev/.devbuild time_critical_path "BUILD=$label" --set control.unet_math=$m
+      for switches in "$@"; do time_critical_path "$switches" --set control.unet_math=$m; done
+    done
+  done
+}
 # The critical path at the defaults with switch $1 at 0 and at 1, fp32 and bf16, twice, interleaved.
 time_path_both_ways() {
   local switch=$1 run m value
@@ -730,16 +743,8 @@ PY
       all_gpu_cases gpu_tests_defaults.log
       STREHL_TILED_WIDE_COPIES=0 STREHL_ROW_MAJOR_GEMV=0 .devbuild/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnTiledConv3x3*:Sac*:*Loop*' 2>&1 | grep -v "tuned gemm" | tee "$OUT/gpu_tests_switches_off.log" | tail -2
-      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=prev" --set control.unet_math=$m
-          for switches in "" "STREHL_TILED_WIDE_COPIES=0" "STREHL_ROW_MAJOR_GEMV=0"; do
-            time_critical_path "$switches" --set control.unet_math=$m
-          done
-        done
-      done
+      time_beside_previous prev "" "STREHL_TILED_WIDE_COPIES=0" "STREHL_ROW_MAJOR_GEMV=0"
       STREHL_CACHE="$PWD/.devstate/cache" .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 \
         --warmup 50 --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
       python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
@@ -749,16 +754,8 @@ PY
                # streamed product's prefetch (STREHL_STREAMED_PREFETCH=0) and with the element passes as plain launches
                # (STREHL_PDL_ELEMENTWISE=0), twice, interleaved; then bench nn and PyTorch's U-Net inference
       all_gpu_cases gpu_tests_defaults.log
-      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=52daeb4" --set control.unet_math=$m
-          for switches in "" "STREHL_STREAMED_PREFETCH=0" "STREHL_PDL_ELEMENTWISE=0"; do
-            time_critical_path "$switches" --set control.unet_math=$m
-          done
-        done
-      done
+      time_beside_previous 52daeb4 "" "STREHL_STREAMED_PREFETCH=0" "STREHL_PDL_ELEMENTWISE=0"
       .devbuild/strehl bench nn 2>&1 | tee "$OUT/bench_nn.log" | tail -12
       PYTHONUNBUFFERED=1 python3 .bench/torch_anchor.py inf unet 2>&1 | tee -a "$OUT/bench_nn.log" | tail -4 ;;
     last-49)  # the forty-ninth session's last check (about 3 min): every GPU case at the defaults, then the critical path fp32
@@ -766,14 +763,8 @@ PY
               # timed STREHL_GATHERED_GEMV, the U-Net's and the action map's gathers read inside the GEMV: 1-2 us slower,
               # removed; and ran the SAC cases again, 7 minutes: left out now.)
       all_gpu_cases gpu_tests_defaults.log
-      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
       export STREHL_CACHE="$PWD/.devstate/cache"
-      for run in 1 2; do
-        for m in fp32 bf16; do
-          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=52daeb4" --set control.unet_math=$m
-          time_critical_path "" --set control.unet_math=$m
-        done
-      done ;;
+      time_beside_previous 52daeb4 "" ;;
     unet-cost)  # the closed-loop LE Strehl cost of the bf16 U-Net in the default (streamed) formulation (about 5 min): a
                 # 30k-sample M = 9 dataset, a U-Net trained 2 minutes (TF32), then linear + U-Net at g_nl 0.5, g 0.4,
                 # r0 0.12, 5 environments, 2000 frames, the same seeds, fp32 and bf16 (streamed) and bf16 gemm
