@@ -356,6 +356,25 @@ TEST(nnLayers, BatchNormEvalUsesTheRunningStatistics) {
   EXPECT_EQ(slab.value(slab.find("bn.running_mean"))[0], 0.5f);  // eval leaves the statistics alone
 }
 
+// A channel's transform with its constants read once (what im2col applies on the GPU) against the per-value form,
+// bit for bit: BatchNorm, bias, each activation, and each alone.
+TEST(nnLayers, ChannelTransformOfOneChannelIsThePerValueTransform) {
+  const std::vector<float> mean{0.3f, -1.1f}, var{0.7f, 2.9f}, gamma{1.02f, 0.97f}, beta{-0.05f, 0.4f}, bias{0.25f, -0.6f};
+  const auto values = testing::random_values(64, 11, -3.f, 3.f);
+  for (bool batch_norm : {false, true})
+    for (bool with_bias : {false, true})
+      for (PointwiseOp op : {PointwiseOp::identity, PointwiseOp::relu, PointwiseOp::leaky_relu, PointwiseOp::tanh}) {
+        ChannelTransform t;
+        if (batch_norm) t.mean = mean.data(), t.var = var.data(), t.gamma = gamma.data(), t.beta = beta.data(), t.eps = 1e-5f;
+        if (with_bias) t.bias = bias.data();
+        t = t.with_op(op, 0.2f);
+        for (int c = 0; c < 2; ++c)
+          for (float v : values)
+            ASSERT_EQ(t.channel(c)(v), t(c, v)) << "BatchNorm " << batch_norm << ", bias " << with_bias << ", op "
+                                                 << int(op) << ", channel " << c << ", value " << v;
+      }
+}
+
 TEST(nnLayers, CropAndPadRoundTripTheActuatorMap) {
   auto ctx = strehl::testing::cpu_context();
   auto map = testing::random_values(2 * 40 * 40, 3);
