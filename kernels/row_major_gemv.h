@@ -4,7 +4,7 @@
 // three times the time to read the matrix. A warp sums a row: its lanes read the row's floats strided by the warp, in
 // float4s (float2s, floats) as k and the alignment allow, many loads in flight, and the warp adds the lanes' sums by a
 // butterfly (deterministic). The kernel is a programmatic dependent launch whose warps ask L2 for their rows before
-// they wait for the kernel ahead. Returns false (and does nothing) on the CPU, for more than kMaxColumns columns or
+// they wait for the kernel ahead. Returns false (and does nothing) on the CPU, for more than kRowMajorGemvMaxColumns columns or
 // with STREHL_ROW_MAJOR_GEMV=0; the caller then runs gemm(), whose sums come in another order.
 #pragma once
 

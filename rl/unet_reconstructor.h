@@ -44,9 +44,6 @@ class UNetReconstructor : public CorrectionSource {
   // H100 (forty-eighth session; engine/core/env_switch.h, STREHL_LINEAR_MIDWAY).
   const float* correction(const float* camera, const std::function<void()>& midway) override;
 
-  // v of the last call: envs x n volts on the HDDM grid (before the split).
-  const float* actuator_map() const { return v_.data(); }
-
  private:
   const Context& ctx_;
   int envs_, actuators_;
