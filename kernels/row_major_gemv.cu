@@ -1,6 +1,8 @@
 #include "kernels/row_major_gemv.h"
 
+#include <algorithm>
 #include <cstdint>
+#include <type_traits>
 
 #include "engine/core/env_switch.h"
 #include "kernels/launch.h"
@@ -66,6 +68,97 @@ __global__ void __launch_bounds__(kThreads)
   }
 }
 
+// Long rows (the command matrix, 1258 x 10.3k in the paper system, where a warp a row keeps too few loads in flight):
+// a block of kLongRows rows, its threads over k (thread t the rows' vectors t, t + kThreads, ...), the U steps' loads of
+// every row and of x issued before any is used; the threads' sums then meet by butterflies and across the warps in warp
+// order (deterministic). W: float or bfloat16 weights (the bf16 command matrix), widened to float; x and sums float.
+constexpr int kLongRows = 4;
+template <class W, int V> struct Raw;
+template <> struct Raw<float, 4> { using type = float4; };
+template <> struct Raw<float, 1> { using type = float; };
+template <> struct Raw<bfloat16_bits, 4> { using type = uint2; };
+template <> struct Raw<bfloat16_bits, 1> { using type = bfloat16_bits; };
+__device__ inline float4 widen(float4 w) { return w; }
+__device__ inline float widen(float w) { return w; }
+__device__ inline float widen(bfloat16_bits w) { return from_bfloat16(w); }
+__device__ inline float4 widen(uint2 w) {
+  return {from_bfloat16(bfloat16_bits(w.x & 0xffffu)), from_bfloat16(bfloat16_bits(w.x >> 16)),
+          from_bfloat16(bfloat16_bits(w.y & 0xffffu)), from_bfloat16(bfloat16_bits(w.y >> 16))};
+}
+
+template <int N, int U, class W, int V>
+__global__ void __launch_bounds__(kThreads)
+    long_row_gemv_kernel(int m, int k, float alpha, const W* __restrict__ a, const float* __restrict__ x, int ldx,
+                         float* __restrict__ y, int ldy) {
+  using RawW = typename Raw<W, V>::type;
+  using Vec = typename Vector<V>::type;
+  __shared__ float warp_sums[kThreads / 32][kLongRows * N];
+  dependent_kernel_prologue();
+  const int row0 = blockIdx.x * kLongRows, vectors = k / V, lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  float sum[kLongRows][N];
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+    for (int e = 0; e < N; ++e) sum[r][e] = 0.f;
+  for (int base = threadIdx.x; base < vectors; base += U * kThreads) {
+    RawW w[U][kLongRows];
+    Vec xv[U][N];
+#pragma unroll
+    for (int u = 0; u < U; ++u) {
+      const int i = base + u * kThreads;
+#pragma unroll
+      for (int r = 0; r < kLongRows; ++r)
+        w[u][r] = i < vectors && row0 + r < m ? __ldg(reinterpret_cast<const RawW*>(a + int64_t(row0 + r) * k) + i) : RawW{};
+#pragma unroll
+      for (int e = 0; e < N; ++e) xv[u][e] = i < vectors ? __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i) : Vec{};
+    }
+#pragma unroll
+    for (int u = 0; u < U; ++u)
+#pragma unroll
+      for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+        for (int e = 0; e < N; ++e) sum[r][e] += dot(widen(w[u][r]), xv[u][e]);
+  }
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+    for (int e = 0; e < N; ++e) {
+#pragma unroll
+      for (int offset = 16; offset > 0; offset /= 2) sum[r][e] += __shfl_xor_sync(0xffffffffu, sum[r][e], offset);
+      if (lane == 0) warp_sums[warp][r * N + e] = sum[r][e];
+    }
+  __syncthreads();
+  if (threadIdx.x < kLongRows * N) {
+    const int r = threadIdx.x / N, e = threadIdx.x % N;
+    float total = warp_sums[0][threadIdx.x];
+#pragma unroll
+    for (int w = 1; w < kThreads / 32; ++w) total += warp_sums[w][threadIdx.x];
+    if (row0 + r < m) y[int64_t(e) * ldy + row0 + r] = alpha * total;
+  }
+}
+
+// U: steps in flight a thread, within about 40 registers of loads.
+template <int N, class W, int V>
+void launch_long_rows(const Context& ctx, int m, int k, float alpha, const W* a, const float* x, int ldx, float* y,
+                      int ldy) {
+  constexpr int U = (N == 1 ? 2 : 1) * (sizeof(W) == 2 ? 2 : 1);
+  launch_maybe_dependent(true, long_row_gemv_kernel<N, U, W, V>, dim3((m + kLongRows - 1) / kLongRows), dim3(kThreads),
+                         0, static_cast<cudaStream_t>(ctx.stream()), m, k, alpha, a, x, ldx, y, ldy);
+}
+template <class W>
+void launch_long_row_columns(const Context& ctx, int m, int n, int k, bool vectors, float alpha, const W* a,
+                             const float* x, int ldx, float* y, int ldy) {
+  auto go = [&](auto columns) {
+    constexpr int N = decltype(columns)::value;
+    if (vectors) launch_long_rows<N, W, 4>(ctx, m, k, alpha, a, x, ldx, y, ldy);
+    else launch_long_rows<N, W, 1>(ctx, m, k, alpha, a, x, ldx, y, ldy);
+  };
+  if (n == 1) go(std::integral_constant<int, 1>{});
+  else if (n == 2) go(std::integral_constant<int, 2>{});
+  else if (n == 3) go(std::integral_constant<int, 3>{});
+  else go(std::integral_constant<int, 4>{});
+}
+
 template <int N>
 void launch_columns(const Context& ctx, int m, int k, int width, float alpha, const float* a, const float* x, int ldx,
                     float* y, int ldy) {
@@ -81,7 +174,7 @@ void launch_columns(const Context& ctx, int m, int k, int width, float alpha, co
 
 bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* x, int ldx,
                     float* y, int ldy) {
-  static const bool on = env_switch(kRowMajorGemv);
+  static const bool on = env_switch(kRowMajorGemv), long_rows = env_switch(kLongRowGemv);
   if (!on || !ctx.on_gpu() || m < 1 || k < 1 || n < 1 || n > kRowMajorGemvMaxColumns) return false;
 #if defined(__CUDACC__)
   // the widest vector that every row and every column of x start aligned to
@@ -89,11 +182,32 @@ bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const 
     const auto aligned = [v](const float* p) { return reinterpret_cast<uintptr_t>(p) % (4 * v) == 0; };
     return k % v == 0 && aligned(a) && aligned(x) && (n == 1 || ldx % v == 0);
   };
+  if (long_rows && k >= kLongRowGemvLength) {
+    launch_long_row_columns(ctx, m, n, k, fits(4), alpha, a, x, ldx, y, ldy);
+    return true;
+  }
   const int width = fits(4) ? 4 : fits(2) ? 2 : 1;
   if (n == 1) launch_columns<1>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
   else if (n == 2) launch_columns<2>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
   else if (n == 3) launch_columns<3>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
   else launch_columns<4>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
+  return true;
+#else
+  (void)alpha, (void)a, (void)x, (void)ldx, (void)y, (void)ldy;
+  fail("internal: a GPU launch from a translation unit compiled without CUDA");
+  return false;
+#endif
+}
+
+bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const bfloat16_bits* a, const float* x,
+                    int ldx, float* y, int ldy) {
+  if (!ctx.on_gpu() || m < 1 || k < 1 || n < 1) return false;
+#if defined(__CUDACC__)
+  const bool vectors = k % 4 == 0 && reinterpret_cast<uintptr_t>(a) % 8 == 0 &&
+                       reinterpret_cast<uintptr_t>(x) % 16 == 0 && (n == 1 || ldx % 4 == 0);
+  for (int e = 0; e < n; e += kRowMajorGemvMaxColumns)  // each column's sums alone: the same bits whatever n
+    launch_long_row_columns(ctx, m, std::min(n - e, kRowMajorGemvMaxColumns), k, vectors, alpha, a,
+                            x + int64_t(e) * ldx, ldx, y + int64_t(e) * ldy, ldy);
   return true;
 #else
   (void)alpha, (void)a, (void)x, (void)ldx, (void)y, (void)ldy;

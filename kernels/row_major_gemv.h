@@ -6,15 +6,24 @@
 // butterfly (deterministic). The kernel is a programmatic dependent launch whose warps ask L2 for their rows before
 // they wait for the kernel ahead. Returns false (and does nothing) on the CPU, for more than kRowMajorGemvMaxColumns columns or
 // with STREHL_ROW_MAJOR_GEMV=0; the caller then runs gemm(), whose sums come in another order.
+// Rows of kLongRowGemvLength values or more (the command matrix, 1258 x 10.3k) go to a kernel whose block sums four
+// rows with all its threads, each thread's loads of every row and of x in flight together (STREHL_LONG_ROW_GEMV).
 #pragma once
 
 #include "engine/core/context.h"
+#include "kernels/bfloat16.h"
 
 namespace strehl {
 
 inline constexpr int kRowMajorGemvMaxColumns = 4;
+inline constexpr int kLongRowGemvLength = 4096;
 
 bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* x, int ldx,
                     float* y, int ldy);
+// A in bfloat16 (widened to float; x, y and the sums float) by the long-row kernel, any k and any number of columns (in
+// groups of kRowMajorGemvMaxColumns, each column summed alone, so its bits do not depend on n): the bf16 command matrix
+// (control.linear_math: bf16). False on the CPU, where the caller multiplies by A's values as floats.
+bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const bfloat16_bits* a, const float* x,
+                    int ldx, float* y, int ldy);
 
 }  // namespace strehl

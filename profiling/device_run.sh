@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -735,6 +735,26 @@ PY
       all_gpu_cases gpu_tests_bn_shared.log STREHL_STREAMED_BN_SHARED=1
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_path_both_ways STREHL_STREAMED_BN_SHARED ;;
+    check-50)  # the fiftieth session's first call (about 7 min): the row-major products' and the loop's cases with the long-row
+               # kernel off and on (STREHL_LONG_ROW_GEMV), every GPU case with it on; the critical path fp32 and bf16 with it
+               # off and on and bf16 with the bf16 command matrix (control.linear_math: bf16), twice, interleaved; then
+               # Nsight Compute's full sections and source-line stalls of the policy's tiled 3x3 kernels
+      tests_both_ways STREHL_LONG_ROW_GEMV 'RowMajor*:ClosedLoop*' long_row
+      all_gpu_cases gpu_tests_long_rows.log STREHL_LONG_ROW_GEMV=1
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_LONG_ROW_GEMV=0" "STREHL_LONG_ROW_GEMV=1"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+          time_critical_path "$switches" --set control.unet_math=bf16
+        done
+        time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16
+      done
+      ncu --nvtx --nvtx-include "critical path/" -k regex:tiled_conv3x3_kernel --launch-count 4 --clock-control none \
+        --set full --import-source yes --force-overwrite -o "$OUT/tiled_detail" .devbuild/strehl bench critical-path \
+        --runs 1 --warmup 3 > "$OUT/tiled_detail.log" 2>&1
+      ncu --import "$OUT/tiled_detail.ncu-rep" --page details > "$OUT/tiled_detail.txt" 2>&1
+      ncu --import "$OUT/tiled_detail.ncu-rep" --page source --csv --print-source cuda,sass 2>&1 | gzip > "$OUT/tiled_source.csv.gz"
+      rm -f "$OUT/tiled_detail.ncu-rep"; grep -c "tiled_conv3x3_kernel" "$OUT/tiled_detail.txt" ;;
     check-49)  # the forty-ninth session's changes (about 5 min): every GPU case at the defaults, the tiled kernel's, SAC's and
                # the loop's cases with 4-byte staging (STREHL_TILED_WIDE_COPIES=0) and cuBLAS's products
                # (STREHL_ROW_MAJOR_GEMV=0); the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz) and

@@ -1,5 +1,5 @@
 // The linear loop on the GPU against the CPU oracle on the small system: the interaction matrix,
-// one integrator update, a short closed loop; the GPU batch of varied environments against single
+// two integrator updates (fp32 and bf16 command matrices; on the CPU bf16 is the rounded matrix), a short closed loop; the GPU batch of varied environments against single
 // GPU runs; the zero-delay frame (two graphs) replayed equal to direct launches; and the U-Net's
 // correction beside the linear product (two streams) equal to the two in order. Skips without a GPU
 // (but the last runs on the CPU too).
@@ -32,6 +32,55 @@ std::vector<float> closed_loop(const Context& ctx, const SystemConfig& c, const 
   return env.science().long_exposure_strehl_host();
 }
 
+// Two integrator updates of `envs` environments from the same signals: HDDM and TT commands.
+struct Commands {
+  std::vector<float> hddm, tt;
+};
+Commands two_updates(const Context& ctx, const ControlConfig& control, const Calibration& cal,
+                     const std::vector<float>& signals, int envs) {
+  const int m = int(cal.imat.matrix.rows()), n = int(cal.valid_actuators.size());
+  Integrator integrator(ctx, control, cal.command, cal.basis, n, envs);
+  auto d = Buffer<float>::from_host(ctx, {envs, m}, signals);
+  integrator.update(d.data());
+  integrator.update(d.data());
+  return {download(ctx, integrator.hddm_commands(), size_t(envs) * n), download(ctx, integrator.tt_commands(), size_t(envs) * 2)};
+}
+std::vector<float> random_signals(int count, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> normal(0.f, 0.05f);
+  std::vector<float> signals(static_cast<size_t>(count));
+  for (float& v : signals) v = normal(rng);
+  return signals;
+}
+
+// control.linear_math: bf16 is the fp32 integrator on the command matrix rounded to bfloat16: on the CPU bit for bit,
+// and not the unrounded matrix's commands.
+TEST(ClosedLoop, Bf16CommandMatrixIsTheRoundedMatrixOnTheCpu) {
+  auto cpu = testing::cpu_context();
+  SystemConfig c = small_config();
+  c.control.delay_frames = 1;
+  Calibration cal = testing::calibrate(*cpu, c), rounded = cal;
+  for (Eigen::Index i = 0; i < rounded.command.cmat.size(); ++i) {
+    double& v = rounded.command.cmat.data()[i];
+    v = from_bfloat16(to_bfloat16(float(v)));
+  }
+  const int envs = 2;
+  const auto signals = random_signals(int(cal.imat.matrix.rows()) * envs, 7);
+  ControlConfig bf16 = c.control;
+  bf16.linear_math = "bf16";
+  const Commands got = two_updates(*cpu, bf16, cal, signals, envs);
+  EXPECT_EQ(got.hddm, two_updates(*cpu, c.control, rounded, signals, envs).hddm);
+  EXPECT_EQ(got.tt, two_updates(*cpu, c.control, rounded, signals, envs).tt);
+  EXPECT_NE(got.hddm, two_updates(*cpu, c.control, cal, signals, envs).hddm);
+  c.control.linear_math = "fp16";
+  try {
+    Integrator refused(*cpu, c.control, cal.command, cal.basis, int(cal.valid_actuators.size()), 1);
+    ADD_FAILURE() << "control.linear_math: fp16 was taken";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("control.linear_math = fp16"), std::string::npos) << e.what();
+  }
+}
+
 // A stand-in for the U-Net: device work of its own in the stream (a copy of the "camera").
 class CameraCopy : public CorrectionSource {
  public:
@@ -49,9 +98,10 @@ class CameraCopy : public CorrectionSource {
 // Integrator::reconstruct(measurement, source, camera), whose linear product runs on a second stream
 // on the GPU, gives the bits of the product then the correction in one stream: over 4 frames,
 // replayed as a CUDA graph against direct launches.
-void expect_reconstruct_beside_equals_in_order(const Context& ctx) {
+void expect_reconstruct_beside_equals_in_order(const Context& ctx, const char* linear_math = "fp32") {
   auto cpu = testing::cpu_context();
   SystemConfig c = small_config();
+  c.control.linear_math = linear_math;
   Calibration cal = testing::calibrate(*cpu, c);
   const int m = int(cal.imat.matrix.rows()), n = int(cal.valid_actuators.size()), envs = 2;
   std::mt19937 rng(5);
@@ -88,6 +138,7 @@ TEST(ClosedLoop, ReconstructBesideTheUNetEqualsInOrderOnTheCpu) {
 TEST(ClosedLoopParity, ReconstructBesideTheUNetEqualsInOrderOnTheGpu) {
   STREHL_GPU_OR_SKIP(gpu);
   expect_reconstruct_beside_equals_in_order(*gpu);
+  expect_reconstruct_beside_equals_in_order(*gpu, "bf16");
 }
 
 TEST(ClosedLoopParity, InteractionMatrixAndUpdateMatchCpu) {
@@ -98,26 +149,17 @@ TEST(ClosedLoopParity, InteractionMatrixAndUpdateMatchCpu) {
   ASSERT_EQ(on_gpu.valid_actuators, on_cpu.valid_actuators);
   const double scale = on_cpu.imat.matrix.cwiseAbs().maxCoeff();
   EXPECT_LT((on_gpu.imat.matrix - on_cpu.imat.matrix).cwiseAbs().maxCoeff(), 1e-4 * scale);
-  // One update of 3 envs from the same signals and the same command matrix.
-  const int m = int(on_cpu.imat.matrix.rows()), n = int(on_cpu.valid_actuators.size()), envs = 3;
-  std::mt19937 rng(3);
-  std::normal_distribution<float> normal(0.f, 0.05f);
-  std::vector<float> signals(size_t(m) * envs);
-  for (float& v : signals) v = normal(rng);
-  std::vector<float> hddm[2], tt[2];
-  int i = 0;
-  for (const Context* ctx : {cpu.get(), gpu.get()}) {
-    c.control.delay_frames = 1;
-    Integrator integrator(*ctx, c.control, on_cpu.command, on_cpu.basis, n, envs);
-    auto d = Buffer<float>::from_host(*ctx, {envs, m}, signals);
-    integrator.update(d.data());
-    integrator.update(d.data());
-    hddm[i] = download(*ctx, integrator.hddm_commands(), size_t(envs) * n);
-    tt[i] = download(*ctx, integrator.tt_commands(), size_t(envs) * 2);
-    ++i;
+  // Two updates of 3 envs from the same signals and the same command matrix, fp32 and bf16 (the GPU's bf16 matrix against
+  // the CPU's rounded floats), the long-row product of kernels/row_major_gemv.h whichever STREHL_LONG_ROW_GEMV says.
+  const int m = int(on_cpu.imat.matrix.rows()), envs = 3;
+  const auto signals = random_signals(m * envs, 3);
+  c.control.delay_frames = 1;
+  for (const char* math : {"fp32", "bf16"}) {
+    c.control.linear_math = math;
+    const Commands want = two_updates(*cpu, c.control, on_cpu, signals, envs), got = two_updates(*gpu, c.control, on_cpu, signals, envs);
+    EXPECT_LT(testing::relative_l2(got.hddm, want.hddm), 1e-5) << math;
+    EXPECT_LT(testing::relative_l2(got.tt, want.tt), 1e-5) << math;
   }
-  EXPECT_LT(testing::relative_l2(hddm[1], hddm[0]), 1e-5);
-  EXPECT_LT(testing::relative_l2(tt[1], tt[0]), 1e-5);
 }
 
 TEST(ClosedLoopParity, ShortLoopMatchesCpu) {

@@ -1,5 +1,6 @@
-// The warp-a-row product (kernels/row_major_gemv.h; gemm_row_major's few columns on the GPU): against the CPU's GEMM
-// on the loop's shapes and ragged ones, in each of its vector widths, and the cases it leaves to the GEMM.
+// The row-major products of kernels/row_major_gemv.h (gemm_row_major's few columns on the GPU; the command matrix's
+// long rows, fp32 and bf16): against the CPU's GEMM on the loop's shapes and ragged ones, in each vector width, and
+// the cases they leave to the GEMM.
 #include "kernels/row_major_gemv.h"
 
 #include "engine/core/buffer.h"
@@ -43,6 +44,59 @@ TEST(RowMajorGemvGpu, EqualsTheCpuGemm) {
   }
   Buffer<float> ga(*gpu, {60}), gx(*gpu, {60}), gy(*gpu, {60});
   EXPECT_FALSE(row_major_gemv(*gpu, 3, kRowMajorGemvMaxColumns + 1, 4, 1.f, ga.data(), gx.data(), 4, gy.data(), 3));
+}
+
+// Long rows (kLongRowGemvLength values or more: the long-row kernel where STREHL_LONG_ROW_GEMV is on, else the warp a
+// row): the paper's command matrix shape (1258 x 10304), a ragged row count beyond the block's 4 with 2 and 4 columns,
+// and an odd k (floats).
+TEST(RowMajorGemvGpu, LongRowsEqualTheCpuGemm) {
+  STREHL_GPU_OR_SKIP(gpu);
+  if (!env_switch(kRowMajorGemv)) GTEST_SKIP() << "STREHL_ROW_MAJOR_GEMV=0: the products are cuBLAS's";
+  auto cpu = testing::cpu_context();
+  for (const Shape& s : {Shape{1258, 1, 10304, 10304, 1258}, Shape{7, 2, 4100, 4104, 9}, Shape{6, 4, 8192, 8192, 6},
+                         Shape{5, 3, 4097, 4097, 5}}) {
+    const std::string name = std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
+    const auto a = nn::testing::random_values(int64_t(s.m) * s.k, 8);
+    const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, 9);
+    std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
+    gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, a.data(), s.k, x.data(), s.ldx, 0.f, want.data(), s.ldy);
+    auto ga = Buffer<float>::from_host(*gpu, {int64_t(a.size())}, a), gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
+    auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
+    ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
+    EXPECT_LT(relative_l2(gy.download(), want), 1e-6) << name << " (the spare entries of y kept)";
+  }
+}
+
+// A bfloat16 matrix: the CPU's GEMM on its values as floats, float4 rows and odd ones, 1 to 6 columns (two launches
+// past 4); each column's bits the same as alone. The CPU leaves it to the caller.
+TEST(RowMajorGemvGpu, Bf16MatrixEqualsTheCpuGemmOfItsValues) {
+  STREHL_GPU_OR_SKIP(gpu);
+  auto cpu = testing::cpu_context();
+  std::vector<bfloat16_bits> none(4);
+  std::vector<float> one(4, 1.f), out(1, 0.f);
+  EXPECT_FALSE(row_major_gemv(*cpu, 1, 1, 4, 1.f, none.data(), one.data(), 4, out.data(), 1));
+  for (const Shape& s : {Shape{1258, 1, 10304, 10304, 1258}, Shape{13, 6, 4100, 4100, 13}, Shape{9, 5, 1001, 1003, 11}}) {
+    const std::string name = std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
+    const auto values = nn::testing::random_values(int64_t(s.m) * s.k, 10);
+    std::vector<bfloat16_bits> bits(values.size());
+    std::vector<float> rounded(values.size());
+    for (size_t i = 0; i < values.size(); ++i) rounded[i] = from_bfloat16(bits[i] = to_bfloat16(values[i]));
+    const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, 11);
+    std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
+    gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, rounded.data(), s.k, x.data(), s.ldx, 0.f,
+         want.data(), s.ldy);
+    auto ga = Buffer<bfloat16_bits>::from_host(*gpu, {int64_t(bits.size())}, bits);
+    auto gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
+    auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
+    ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
+    const auto got = gy.download();
+    EXPECT_LT(relative_l2(got, want), 1e-6) << name << " (the spare entries of y kept)";
+    auto alone = Buffer<float>::zeros(*gpu, {s.ldy});
+    ASSERT_TRUE(row_major_gemv(*gpu, s.m, 1, s.k, -0.7f, ga.data(), gx.data() + int64_t(s.n - 1) * s.ldx, s.ldx,
+                               alone.data(), s.ldy));
+    const auto last = alone.download();
+    for (int i = 0; i < s.m; ++i) ASSERT_EQ(last[i], got[size_t(s.n - 1) * s.ldy + i]) << name << ", row " << i;
+  }
 }
 
 }  // namespace

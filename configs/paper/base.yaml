@@ -48,7 +48,8 @@ control:
   gain_tt: 0.9
   tt_gain_factor: 1.0    # experiment 6: 0.1
   unet_math: fp32        # the U-Net's convolutions in the loop; bf16 / tf32: reduced precision (its cost: strehl run both)
-  unet_conv: auto        # ... fp32: streamed (im2col + GEMM, deep products by our weight-streaming kernel); bf16 / tf32: gemm
+  unet_conv: auto        # ... fp32 and bf16: streamed (im2col + GEMM, deep products by our weight-streaming kernel); tf32: gemm
+  linear_math: fp32      # the command matrix; bf16: rounded to bfloat16 (half the bytes to stream on the GPU)
   unet_fused: true       # gemm / streamed: BatchNorm and activations inside the im2col, concat and col2im kernels
   delay_frames: 2        # WFS exposure of frame k on the mirrors at frame k + 2
   clip_v: 1000.0

@@ -138,6 +138,9 @@ struct ControlConfig {
     if (unet_conv != "auto") return unet_conv;
     return unet_math == "tf32" ? "gemm" : "streamed";
   }
+  // The linear reconstruction's command matrix: fp32, or bf16 (its entries rounded to bfloat16, sums in fp32; on the GPU
+  // a bf16 matrix of half the bytes, kernels/row_major_gemv.h): with unet_math bf16, the critical path's bf16 mode.
+  std::string linear_math = "fp32";
   // gemm and streamed: each BatchNorm, bias and activation inside the im2col, concat or col2im kernel
   // next to it (nn/unet.h, UNetConfig::fused; the same bits). false: layer by layer, for comparison.
   bool unet_fused = true;
@@ -153,6 +156,7 @@ struct ControlConfig {
     v.field("gain_nl", gain_nl, "gain of the U-Net correction", v.range(0.0, 2.0));
     v.field("unet", unet, "train-unet output folder for the unet controllers", v.any());
     v.field("unet_math", unet_math, "U-Net inference math in the loop", v.one_of({"fp32", "tf32", "bf16"}));
+    v.field("linear_math", linear_math, "command matrix precision of the linear reconstruction", v.one_of({"fp32", "bf16"}));
     v.field("unet_conv", unet_conv, "U-Net GPU convolution formulation in the loop",
             v.one_of({"auto", "heuristic", "measured", "gemm", "streamed", "implicit"}));
     v.field("unet_fused", unet_fused, "U-Net eval forward with fused BatchNorm and activations (gemm, streamed, implicit)", v.any());

@@ -6,6 +6,7 @@
 #include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
+#include "kernels/row_major_gemv.h"
 
 namespace strehl {
 
@@ -15,7 +16,20 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   const int total = hddm_actuators + 2;
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
   const Eigen::MatrixXd filter = modal_filter_matrix(cmat, basis);
-  cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, column_major_floats(cmat.cmat));
+  const bool bf16 = config.linear_math == "bf16";
+  STREHL_REQUIRE(bf16 || config.linear_math == "fp32", "control.linear_math = ", config.linear_math,
+                 ": allowed are fp32 and bf16");
+  cmat_row_major_ = ctx.on_gpu() && (bf16 || env_switch(kLongRowGemv));
+  std::vector<float> values = cmat_row_major_ ? row_major_floats(cmat.cmat) : column_major_floats(cmat.cmat);
+  if (bf16 && ctx.on_gpu()) {
+    std::vector<bfloat16_bits> bits(values.size());
+    for (size_t i = 0; i < values.size(); ++i) bits[i] = to_bfloat16(values[i]);
+    cmat_bf16_ = Buffer<bfloat16_bits>::from_host(ctx, {total, measurements_}, bits);
+  } else {
+    if (bf16)
+      for (float& v : values) v = from_bfloat16(to_bfloat16(v));
+    cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, values);
+  }
   filter_ = Buffer<float>::from_host(ctx, {total, total}, row_major_floats(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
   z_ = Buffer<float>::zeros(ctx, {envs, total});
@@ -107,9 +121,14 @@ void Integrator::reconstruct(const float* measurement, CorrectionSource& nonline
 
 void Integrator::linear_correction(const Context& on, const float* measurement) {
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
-  if (linear_enabled_)
-    batched_gemm(on, hddm_actuators_ + 2, measurements_, -1.0f, cmat_.data(), false, measurement, correction_.data());
-  else
+  const int rows = hddm_actuators_ + 2;
+  if (linear_enabled_ && cmat_bf16_.data()) {
+    STREHL_REQUIRE(row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_bf16_.data(), measurement, measurements_,
+                                  correction_.data(), rows),
+                   "internal: the bf16 command matrix's product did not run");
+  } else if (linear_enabled_) {
+    batched_gemm(on, rows, measurements_, -1.0f, cmat_.data(), cmat_row_major_, measurement, correction_.data());
+  } else
     on.fill_zero(correction_.data(), correction_.bytes());
 }
 

@@ -14,6 +14,7 @@
 #include "engine/control/correction_source.h"
 #include "engine/core/carried_state.h"
 #include "engine/core/buffer.h"
+#include "kernels/bfloat16.h"
 
 namespace strehl {
 
@@ -69,7 +70,12 @@ class Integrator {
   int hddm_actuators_, envs_, measurements_;
   bool linear_enabled_ = true;
   Buffer<float> nonlinear_gains_;       // envs
-  Buffer<float> cmat_, filter_;        // (n+2) x m column-major; F (n+2) x (n+2) row-major
+  // The command matrix, (n+2) x m: column-major for cuBLAS, or on the GPU row-major (cmat_row_major_) for
+  // kernels/row_major_gemv.h's long rows: in fp32 with STREHL_LONG_ROW_GEMV, in bf16 (cmat_bf16_) always. On the CPU a
+  // bf16 matrix is its rounded values as floats. F (n+2) x (n+2) row-major.
+  Buffer<float> cmat_, filter_;
+  Buffer<bfloat16_bits> cmat_bf16_;
+  bool cmat_row_major_ = false;
   Buffer<float> correction_, z_, filtered_; // envs x (n+2): -cmat s, the gained z, F C
   Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t

@@ -226,6 +226,12 @@ inline constexpr EnvSwitch kTiledWideCopies{"STREHL_TILED_WIDE_COPIES", true};
 // against 177.3 / 177.2; every GPU case passes with it, the SAC and loop cases without. So on.
 inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 
+// row-major products of a few columns whose rows hold kLongRowGemvLength values or more (the command matrix, stored
+// row-major on the GPU for it: 1258 x 10.3k, 52 MB in fp32) by the long-row kernel of kernels/row_major_gemv.h, a block
+// of four rows with every thread's loads in flight, instead of cuBLAS's column-major gemv and its split-K reduce (19.1
+// + 2.2 us on an H200 timeline, forty-ninth session). Not yet timed: off.
+inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -242,7 +248,8 @@ inline std::string describe_env_switches() {
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
-                             kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv})
+                             kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
+                             kLongRowGemv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
