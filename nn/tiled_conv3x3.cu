@@ -1,6 +1,7 @@
 #include "nn/tiled_conv3x3.h"
 
 #include <cmath>
+#include <type_traits>
 
 #include "engine/core/env_switch.h"
 #include "kernels/launch.h"
@@ -23,13 +24,6 @@ constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
-// Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
-// arrives by 16-byte copies where C x 9 is a multiple of 4), rows 4 floats apart in the banks so that the two half warps'
-// reads of output channels k and k + 4 do not conflict.
-STREHL_HD inline int weight_stride(int channels) {
-  const int padded = (channels * 9 + 3) / 4 * 4;
-  return padded % 8 == 0 ? padded + 4 : padded;
-}
 // Output value at `pixel` of its plane from its sum, by the epilogue e (tiled_conv3x3.h).
 STREHL_HD inline float finish(const TiledEpilogue& e, float sum, int k, int pixel) {
   const float r = sum + (e.bias ? e.bias[k] : 0.f);
@@ -65,24 +59,26 @@ struct TiledOutput {
   }
 };
 
-// The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
+// The patch, then the weights as the sums read them.
 size_t shared_floats(int channels, int outputs) {
-  const size_t arrived = size_t(outputs) * weight_stride(channels);
-  const size_t staged = size_t(channels) * kPatchPlane + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
+  const size_t staged = size_t(channels) * kPatchPlane + size_t(channels) * 9 * outputs;
   const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
 #if defined(__CUDACC__)
-// Starts the asynchronous copies of the tile's patch of every input channel (zero outside the image) and of the
-// group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
-// image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
-// multiple of 4), else 4 bytes a copy of only the values the sums read.
+// Stages the tile's patch of every input channel (zero outside the image) and the group's weights, by threads first,
+// first + stride, ...: the patch by asynchronous copies, 16 bytes a copy where the rows allow (`vector_patch`: the image's
+// width a multiple of 4, so that a float4 is inside the image or outside it whole), else 4 bytes a copy of only the values
+// the sums read. One output's weights ([c][ky][kx] as in the tensor) by asynchronous copies too (16 bytes where
+// `vector_weights`: C x 9 a multiple of 4); more outputs' are loaded into registers (float4s where `vector_weights`) while
+// the patch's copies are in flight, and stored [c][ky][kx][k], the layout the sums read (no pass over shared memory to
+// re-lay them: forty-ninth session's ncu, a quarter of a 64 -> 64 layer's instructions).
 template <int Outputs>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
-  const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
+  const int C = g.channels, C9 = C * 9;
   if (vector_patch) {
     constexpr int Quads = kPatchStride / 4;
     for (int i = first; i < C * kPatchRows * Quads; i += stride) {
@@ -103,23 +99,48 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
                               inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
     }
   }
-  if (vector_weights) {
-    const int quads = C9 / 4;
-    for (int i = first; i < Outputs * quads; i += stride)
-      __pipeline_memcpy_async(weights + i / quads * ws + i % quads * 4, wk + int64_t(i) * 4, 16);
+  if constexpr (Outputs == 1) {
+    if (vector_weights)
+      for (int i = first; i < C9 / 4; i += stride) __pipeline_memcpy_async(weights + 4 * i, wk + 4 * i, 16);
+    else
+      for (int i = first; i < C9; i += stride) __pipeline_memcpy_async(weights + i, wk + i, sizeof(float));
+  } else if (vector_weights) {
+    // quad q: output k = q % Outputs, values 4j .. 4j + 3 of its row (j = q / Outputs). A warp's 32 quads are 8 outputs x
+    // 4 consecutive j; each j & 3 stores its four values in a rotated order, so that each store of the warp's lands in 32
+    // banks. All of a thread's loads (at most 5 for 64 channels) are issued before its first store.
+    constexpr int Batch = 5;
+    const int total = Outputs * (C9 / 4);
+    for (int q0 = first; q0 < total; q0 += Batch * stride) {
+      float4 v[Batch];
+#pragma unroll
+      for (int u = 0; u < Batch; ++u) {
+        const int q = q0 + u * stride;
+        v[u] = q < total ? __ldg(reinterpret_cast<const float4*>(wk + int64_t(q % Outputs) * C9) + q / Outputs)
+                         : float4{0.f, 0.f, 0.f, 0.f};
+      }
+#pragma unroll
+      for (int u = 0; u < Batch; ++u) {
+        const int q = q0 + u * stride, k = q % Outputs, j = q / Outputs;
+        if (q >= total) break;
+#pragma unroll
+        for (int e = 0; e < 4; ++e) {
+          const int r = (e + j) & 3;
+          weights[(4 * j + r) * Outputs + k] = r == 0 ? v[u].x : r == 1 ? v[u].y : r == 2 ? v[u].z : v[u].w;
+        }
+      }
+    }
   } else {
-    for (int i = first; i < Outputs * C9; i += stride)
-      __pipeline_memcpy_async(weights + i / C9 * ws + i % C9, wk + i, sizeof(float));
+    for (int i = first; i < Outputs * C9; i += stride) weights[i] = __ldg(wk + int64_t(i % Outputs) * C9 + i / Outputs);
   }
 }
 
 // Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). The
-// tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous copies,
-// the weights then laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one
-// load shared with the lanes of its half warp. Warp `group` sums
+// tile's patch of every input channel and the group's weights are staged in shared memory (stage_all), the weights
+// laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one load shared with the
+// lanes of its half warp. Warp `group` sums
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
-// The block stages every channel, all copies in flight at once, then syncs.
+// The block stages every channel, all copies and loads in flight at once, then syncs.
 template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, const float* __restrict__ x,
@@ -132,7 +153,6 @@ __global__ void __launch_bounds__(kThreads)
   const int C = g.channels, t = threadIdx.x;
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
-  float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
@@ -182,15 +202,10 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
+  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, weights);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
-  if constexpr (Outputs > 1) {
-    const int ws = weight_stride(C);
-    for (int i = t; i < C * 9 * Outputs; i += kThreads) weights[i] = arrived[i % Outputs * ws + i / Outputs];
-    __syncthreads();
-  }
   add_products(c_begin, c_end);
   __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
   float* partials = patch;
@@ -208,6 +223,20 @@ __global__ void __launch_bounds__(kThreads)
     if (oy < g.h && ox < g.w)
       y[(n * g.out_channels + k0 + k) * plane + oy * g.w + ox] = finish(e, total, k0 + k, oy * g.w + ox);
   }
+}
+
+// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 58 KB with 8 outputs), allowed once per
+// kernel (beyond 48 KB it takes the opt-in), not at every launch.
+template <int Outputs>
+void allow_largest_shape() {
+  static const bool allowed = [] {
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs);
+    if (bytes > 48 * 1024)
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                             int(bytes)));
+    return true;
+  }();
+  (void)allowed;
 }
 #endif
 }  // namespace
@@ -235,14 +264,14 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool wide = env_switch(kTiledWideCopies);
     const bool vector_patch = wide && g.w % 4 == 0 && aligned(x);
     const bool vector_weights = wide && g.channels * 9 % 4 == 0 && aligned(w);
-    auto launch = [&](auto kernel) {
-      if (shared_bytes > 48 * 1024)
-        STREHL_CUDA_CHECK(cudaFuncSetAttribute(kernel, cudaFuncAttributeMaxDynamicSharedMemorySize, int(shared_bytes)));
-      launch_dependent(kernel, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x, vector_patch, vector_weights,
-                       x, w, epilogue, y);
+    auto launch = [&](auto outputs_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value;
+      allow_largest_shape<Outputs>();
+      launch_dependent(tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x,
+                       vector_patch, vector_weights, x, w, epilogue, y);
     };
-    if (outputs == 1) launch(tiled_conv3x3_kernel<1>);
-    else launch(tiled_conv3x3_kernel<G::kOutputGroup>);
+    if (outputs == 1) launch(std::integral_constant<int, 1>{});
+    else launch(std::integral_constant<int, G::kOutputGroup>{});
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

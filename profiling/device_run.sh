@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -755,6 +755,57 @@ PY
       ncu --import "$OUT/tiled_detail.ncu-rep" --page details > "$OUT/tiled_detail.txt" 2>&1
       ncu --import "$OUT/tiled_detail.ncu-rep" --page source --csv --print-source cuda,sass 2>&1 | gzip > "$OUT/tiled_source.csv.gz"
       rm -f "$OUT/tiled_detail.ncu-rep"; grep -c "tiled_conv3x3_kernel" "$OUT/tiled_detail.txt" ;;
+    next-50)  # the fiftieth session's second call (about 5 min): the critical path fp32 by cuBLAS and by the long-row kernel,
+              # forked and on one stream (STREHL_FORKED_RECON=0), fp32 and bf16 with the bf16 command matrix, twice,
+              # interleaved; the bf16 command matrix's Strehl cost (linear loop, M = 9, r0 0.08 and 0.12, 5 environments,
+              # 2000 frames, the same seeds); then the policy's tiled kernels' warp stalls by SASS instruction
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_LONG_ROW_GEMV=0" "STREHL_LONG_ROW_GEMV=1 STREHL_FORKED_RECON=0" \
+                        "STREHL_LONG_ROW_GEMV=0 STREHL_FORKED_RECON=0"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        time_critical_path "" --set control.unet_math=fp32 --set control.linear_math=bf16
+        time_critical_path "STREHL_FORKED_RECON=0" --set control.unet_math=fp32 --set control.linear_math=bf16
+        time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16
+        time_critical_path "" --set control.unet_math=bf16
+      done
+      for r0 in 8 12; do
+        for math in fp32 bf16; do
+          .devbuild/strehl run configs/paper/m9_r$r0.yaml --set control.linear_math=$math --envs 5 --frames 2000 \
+            --out "$OUT/linear_cost_r${r0}_$math" 2>&1 | grep -v ETA | tail -2 | sed "s|^|[m9_r$r0 $math] |" \
+            | tee -a "$OUT/linear_cost.log"
+          rm -f "$OUT/linear_cost_r${r0}_$math"/*.npy "$OUT/linear_cost_r${r0}_$math"/*.fits
+        done
+      done
+      ncu --nvtx --nvtx-include "critical path/" -k regex:tiled_conv3x3_kernel --launch-count 4 --clock-control none \
+        --section SourceCounters --section WarpStateStats --import-source yes --force-overwrite -o "$OUT/tiled_stalls" \
+        .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_stalls.log" 2>&1
+      ncu --import "$OUT/tiled_stalls.ncu-rep" --page source --csv --print-source sass 2>&1 | gzip > "$OUT/tiled_sass.csv.gz"
+      rm -f "$OUT/tiled_stalls.ncu-rep"; zcat "$OUT/tiled_sass.csv.gz" | wc -l ;;
+    last-50)  # the fiftieth session's third call (about 5 min): every GPU case; the critical path fp32 and bf16 by the previous
+              # build (.devstate/prev.tgz: d07d396, the weights re-laid in shared memory) and by this one, and bf16 with the bf16
+              # command matrix, twice, interleaved; Nsight Compute of the command matrix's products (cuBLAS fp32, the long-row
+              # kernel fp32 and bf16: memory and warp stalls by SASS instruction) and of the tiled kernels' warp states
+      all_gpu_cases gpu_tests_defaults.log
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_beside_previous d07d396 ""
+      for run in 1 2; do time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16; done
+      for spec in "STREHL_LONG_ROW_GEMV=0 fp32 gemvx" "STREHL_LONG_ROW_GEMV=1 fp32 long_row" "STREHL_LONG_ROW_GEMV=0 bf16 long_row"; do
+        set -- $spec
+        env $1 ncu --nvtx --nvtx-include "critical path/" -k regex:$3 --launch-count 1 --clock-control none \
+          --section SpeedOfLight --section MemoryWorkloadAnalysis --section WarpStateStats --section Occupancy \
+          --section LaunchStats --section SourceCounters --import-source yes --force-overwrite -o "$OUT/cmat_$2_$3" \
+          .devbuild/strehl bench critical-path --runs 1 --warmup 3 --set control.linear_math=$2 > "$OUT/cmat_$2_$3.log" 2>&1
+        ncu --import "$OUT/cmat_$2_$3.ncu-rep" --page details > "$OUT/cmat_$2_$3.txt" 2>&1
+        ncu --import "$OUT/cmat_$2_$3.ncu-rep" --page source --csv --print-source sass 2>&1 | gzip > "$OUT/cmat_$2_$3_sass.csv.gz"
+        rm -f "$OUT/cmat_$2_$3.ncu-rep"; grep -m1 -A3 "Duration" "$OUT/cmat_$2_$3.txt"
+      done
+      ncu --nvtx --nvtx-include "critical path/" -k regex:tiled_conv3x3_kernel --launch-count 4 --clock-control none \
+        --section SpeedOfLight --section WarpStateStats --section Occupancy --section LaunchStats --force-overwrite \
+        -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
+      ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
+      rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
     check-49)  # the forty-ninth session's changes (about 5 min): every GPU case at the defaults, the tiled kernel's, SAC's and
                # the loop's cases with 4-byte staging (STREHL_TILED_WIDE_COPIES=0) and cuBLAS's products
                # (STREHL_ROW_MAJOR_GEMV=0); the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz) and

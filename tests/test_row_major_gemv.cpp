@@ -63,7 +63,9 @@ TEST(RowMajorGemvGpu, LongRowsEqualTheCpuGemm) {
     auto ga = Buffer<float>::from_host(*gpu, {int64_t(a.size())}, a), gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
     auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
     ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
-    EXPECT_LT(relative_l2(gy.download(), want), 1e-6) << name << " (the spare entries of y kept)";
+    // fp32 rounding grows as sqrt(k): the warp a row and the long-row kernel both differ from Eigen's sums by 1.0e-6 at
+    // k = 10304 (H200, fiftieth session)
+    EXPECT_LT(relative_l2(gy.download(), want), 3e-6) << name << " (the spare entries of y kept)";
   }
 }
 
@@ -90,7 +92,7 @@ TEST(RowMajorGemvGpu, Bf16MatrixEqualsTheCpuGemmOfItsValues) {
     auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
     ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
     const auto got = gy.download();
-    EXPECT_LT(relative_l2(got, want), 1e-6) << name << " (the spare entries of y kept)";
+    EXPECT_LT(relative_l2(got, want), 3e-6) << name << " (the spare entries of y kept)";
     auto alone = Buffer<float>::zeros(*gpu, {s.ldy});
     ASSERT_TRUE(row_major_gemv(*gpu, s.m, 1, s.k, -0.7f, ga.data(), gx.data() + int64_t(s.n - 1) * s.ldx, s.ldx,
                                alone.data(), s.ldy));

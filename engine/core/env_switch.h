@@ -229,7 +229,10 @@ inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 // row-major products of a few columns whose rows hold kLongRowGemvLength values or more (the command matrix, stored
 // row-major on the GPU for it: 1258 x 10.3k, 52 MB in fp32) by the long-row kernel of kernels/row_major_gemv.h, a block
 // of four rows with every thread's loads in flight, instead of cuBLAS's column-major gemv and its split-K reduce (19.1
-// + 2.2 us on an H200 timeline, forty-ninth session). Not yet timed: off.
+// + 2.2 us on an H200 timeline, forty-ninth session). Slower in the fp32 path on an H200 (fiftieth session, CUDA graph
+// median, twice): 224.5 / 224.9 us against 210.0 / 211.1 with cuBLAS's at the fork, and 223.0 / 222.1 against 218.3 /
+// 219.0 with the product and the U-Net on one stream (STREHL_FORKED_RECON=0). So off; the bf16 command matrix
+// (control.linear_math: bf16) takes the long-row kernel whatever this says.
 inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 
 inline bool env_switch(const EnvSwitch& s) {
