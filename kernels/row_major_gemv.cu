@@ -95,29 +95,44 @@ __global__ void __launch_bounds__(kThreads)
   __shared__ float warp_sums[kThreads / 32][kLongRows * N];
   dependent_kernel_prologue();
   const int row0 = blockIdx.x * kLongRows, vectors = k / V, lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  const RawW* rows[kLongRows];  // rows past m read row m - 1 (their sums are not written)
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+    rows[r] = reinterpret_cast<const RawW*>(a + int64_t(row0 + r < m ? row0 + r : m - 1) * k);
   float sum[kLongRows][N];
 #pragma unroll
   for (int r = 0; r < kLongRows; ++r)
 #pragma unroll
     for (int e = 0; e < N; ++e) sum[r][e] = 0.f;
-  for (int base = threadIdx.x; base < vectors; base += U * kThreads) {
+  auto add = [&](const RawW (&w)[kLongRows], const Vec (&xv)[N]) {
+#pragma unroll
+    for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+      for (int e = 0; e < N; ++e) sum[r][e] += dot(widen(w[r]), xv[e]);
+  };
+  // whole rounds of U steps: every load unconditional, all issued before the first product
+  const int whole = vectors / (U * kThreads) * (U * kThreads);
+  for (int base = threadIdx.x; base < whole; base += U * kThreads) {
     RawW w[U][kLongRows];
     Vec xv[U][N];
 #pragma unroll
     for (int u = 0; u < U; ++u) {
-      const int i = base + u * kThreads;
 #pragma unroll
-      for (int r = 0; r < kLongRows; ++r)
-        w[u][r] = i < vectors && row0 + r < m ? __ldg(reinterpret_cast<const RawW*>(a + int64_t(row0 + r) * k) + i) : RawW{};
+      for (int r = 0; r < kLongRows; ++r) w[u][r] = __ldg(rows[r] + base + u * kThreads);
 #pragma unroll
-      for (int e = 0; e < N; ++e) xv[u][e] = i < vectors ? __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i) : Vec{};
+      for (int e = 0; e < N; ++e) xv[u][e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + base + u * kThreads);
     }
 #pragma unroll
-    for (int u = 0; u < U; ++u)
+    for (int u = 0; u < U; ++u) add(w[u], xv[u]);
+  }
+  for (int i = whole + threadIdx.x; i < vectors; i += kThreads) {  // the rest, a step at a time
+    RawW w[kLongRows];
+    Vec xv[N];
 #pragma unroll
-      for (int r = 0; r < kLongRows; ++r)
+    for (int r = 0; r < kLongRows; ++r) w[r] = __ldg(rows[r] + i);
 #pragma unroll
-        for (int e = 0; e < N; ++e) sum[r][e] += dot(widen(w[u][r]), xv[u][e]);
+    for (int e = 0; e < N; ++e) xv[e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i);
+    add(w, xv);
   }
 #pragma unroll
   for (int r = 0; r < kLongRows; ++r)
@@ -137,13 +152,23 @@ __global__ void __launch_bounds__(kThreads)
   }
 }
 
-// U: steps in flight a thread, within about 40 registers of loads.
+// U: steps in flight a thread, within about 40 registers of loads (twice as many with STREHL_LONG_ROW_DEEP: under ncu
+// on an H200 the kernel read the fp32 command matrix at 2.35 TB/s, 49% of the DRAM's peak, its warps stalled on their
+// loads 84% of the time, half a wave of blocks an SM).
+constexpr EnvSwitch kLongRowDeep{"STREHL_LONG_ROW_DEEP", false};
 template <int N, class W, int V>
 void launch_long_rows(const Context& ctx, int m, int k, float alpha, const W* a, const float* x, int ldx, float* y,
                       int ldy) {
   constexpr int U = (N == 1 ? 2 : 1) * (sizeof(W) == 2 ? 2 : 1);
-  launch_maybe_dependent(true, long_row_gemv_kernel<N, U, W, V>, dim3((m + kLongRows - 1) / kLongRows), dim3(kThreads),
-                         0, static_cast<cudaStream_t>(ctx.stream()), m, k, alpha, a, x, ldx, y, ldy);
+  static const bool dependent = env_switch(kLongRowDependent), deep = env_switch(kLongRowDeep);
+  const dim3 grid((m + kLongRows - 1) / kLongRows);
+  const auto stream = static_cast<cudaStream_t>(ctx.stream());
+  if (deep)
+    launch_maybe_dependent(dependent, long_row_gemv_kernel<N, 2 * U, W, V>, grid, dim3(kThreads), 0, stream, m, k, alpha,
+                           a, x, ldx, y, ldy);
+  else
+    launch_maybe_dependent(dependent, long_row_gemv_kernel<N, U, W, V>, grid, dim3(kThreads), 0, stream, m, k, alpha, a,
+                           x, ldx, y, ldy);
 }
 template <class W>
 void launch_long_row_columns(const Context& ctx, int m, int n, int k, bool vectors, float alpha, const W* a,

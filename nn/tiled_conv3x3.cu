@@ -24,6 +24,13 @@ constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
+// Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
+// arrives by 16-byte copies where C x 9 is a multiple of 4), rows 4 floats apart in the banks so that the two half warps'
+// reads of output channels k and k + 4 do not conflict.
+STREHL_HD inline int weight_stride(int channels) {
+  const int padded = (channels * 9 + 3) / 4 * 4;
+  return padded % 8 == 0 ? padded + 4 : padded;
+}
 // Output value at `pixel` of its plane from its sum, by the epilogue e (tiled_conv3x3.h).
 STREHL_HD inline float finish(const TiledEpilogue& e, float sum, int k, int pixel) {
   const float r = sum + (e.bias ? e.bias[k] : 0.f);
@@ -59,26 +66,24 @@ struct TiledOutput {
   }
 };
 
-// The patch, then the weights as the sums read them.
+// The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
 size_t shared_floats(int channels, int outputs) {
-  const size_t staged = size_t(channels) * kPatchPlane + size_t(channels) * 9 * outputs;
+  const size_t arrived = size_t(outputs) * weight_stride(channels);
+  const size_t staged = size_t(channels) * kPatchPlane + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
   const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
 #if defined(__CUDACC__)
-// Stages the tile's patch of every input channel (zero outside the image) and the group's weights, by threads first,
-// first + stride, ...: the patch by asynchronous copies, 16 bytes a copy where the rows allow (`vector_patch`: the image's
-// width a multiple of 4, so that a float4 is inside the image or outside it whole), else 4 bytes a copy of only the values
-// the sums read. One output's weights ([c][ky][kx] as in the tensor) by asynchronous copies too (16 bytes where
-// `vector_weights`: C x 9 a multiple of 4); more outputs' are loaded into registers (float4s where `vector_weights`) while
-// the patch's copies are in flight, and stored [c][ky][kx][k], the layout the sums read (no pass over shared memory to
-// re-lay them: forty-ninth session's ncu, a quarter of a 64 -> 64 layer's instructions).
+// Starts the asynchronous copies of the tile's patch of every input channel (zero outside the image) and of the
+// group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
+// image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
+// multiple of 4), else 4 bytes a copy of only the values the sums read.
 template <int Outputs>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
-  const int C = g.channels, C9 = C * 9;
+  const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
   if (vector_patch) {
     constexpr int Quads = kPatchStride / 4;
     for (int i = first; i < C * kPatchRows * Quads; i += stride) {
@@ -99,48 +104,26 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
                               inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
     }
   }
-  if constexpr (Outputs == 1) {
-    if (vector_weights)
-      for (int i = first; i < C9 / 4; i += stride) __pipeline_memcpy_async(weights + 4 * i, wk + 4 * i, 16);
-    else
-      for (int i = first; i < C9; i += stride) __pipeline_memcpy_async(weights + i, wk + i, sizeof(float));
-  } else if (vector_weights) {
-    // quad q: output k = q % Outputs, values 4j .. 4j + 3 of its row (j = q / Outputs). A warp's 32 quads are 8 outputs x
-    // 4 consecutive j; each j & 3 stores its four values in a rotated order, so that each store of the warp's lands in 32
-    // banks. All of a thread's loads (at most 5 for 64 channels) are issued before its first store.
-    constexpr int Batch = 5;
-    const int total = Outputs * (C9 / 4);
-    for (int q0 = first; q0 < total; q0 += Batch * stride) {
-      float4 v[Batch];
-#pragma unroll
-      for (int u = 0; u < Batch; ++u) {
-        const int q = q0 + u * stride;
-        v[u] = q < total ? __ldg(reinterpret_cast<const float4*>(wk + int64_t(q % Outputs) * C9) + q / Outputs)
-                         : float4{0.f, 0.f, 0.f, 0.f};
-      }
-#pragma unroll
-      for (int u = 0; u < Batch; ++u) {
-        const int q = q0 + u * stride, k = q % Outputs, j = q / Outputs;
-        if (q >= total) break;
-#pragma unroll
-        for (int e = 0; e < 4; ++e) {
-          const int r = (e + j) & 3;
-          weights[(4 * j + r) * Outputs + k] = r == 0 ? v[u].x : r == 1 ? v[u].y : r == 2 ? v[u].z : v[u].w;
-        }
-      }
-    }
+  if (vector_weights) {
+    const int quads = C9 / 4;
+    for (int i = first; i < Outputs * quads; i += stride)
+      __pipeline_memcpy_async(weights + i / quads * ws + i % quads * 4, wk + int64_t(i) * 4, 16);
   } else {
-    for (int i = first; i < Outputs * C9; i += stride) weights[i] = __ldg(wk + int64_t(i % Outputs) * C9 + i / Outputs);
+    for (int i = first; i < Outputs * C9; i += stride)
+      __pipeline_memcpy_async(weights + i / C9 * ws + i % C9, wk + i, sizeof(float));
   }
 }
 
+// (Loading the weights into registers and storing them in the sums' layout, without the arrival buffer and the pass
+// that re-lays them, made the fp32 path 3.4 us slower on an H200, fiftieth session: each load then waits before its
+// stores, where the asynchronous copies are all in flight at once.)
 // Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). The
-// tile's patch of every input channel and the group's weights are staged in shared memory (stage_all), the weights
-// laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one load shared with the
-// lanes of its half warp. Warp `group` sums
+// tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous copies,
+// the weights then laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one
+// load shared with the lanes of its half warp. Warp `group` sums
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
-// The block stages every channel, all copies and loads in flight at once, then syncs.
+// The block stages every channel, all copies in flight at once, then syncs.
 template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, const float* __restrict__ x,
@@ -153,6 +136,7 @@ __global__ void __launch_bounds__(kThreads)
   const int C = g.channels, t = threadIdx.x;
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
+  float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
@@ -202,10 +186,15 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, weights);
+  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
+  if constexpr (Outputs > 1) {
+    const int ws = weight_stride(C);
+    for (int i = t; i < C * 9 * Outputs; i += kThreads) weights[i] = arrived[i % Outputs * ws + i / Outputs];
+    __syncthreads();
+  }
   add_products(c_begin, c_end);
   __syncthreads();  // every warp is done with the staging: the partial sums go there, [group][k][pixel]
   float* partials = patch;
@@ -225,7 +214,7 @@ __global__ void __launch_bounds__(kThreads)
   }
 }
 
-// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 58 KB with 8 outputs), allowed once per
+// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 76 KB with 8 outputs), allowed once per
 // kernel (beyond 48 KB it takes the opt-in), not at every launch.
 template <int Outputs>
 void allow_largest_shape() {

@@ -4,9 +4,9 @@
 // take 22-25 us a 64 -> 64 layer under ncu (H200, forty-fifth session) for 59 M FMAs, about 2 us of the
 // card's FMA rate; the head's tap convolution takes three kernels.
 // On the GPU a block computes an 8 x 8 pixel tile of 8 output channels (or the one) of one sample (200
-// blocks on the policy's trunk layers): it stages the tile's input patch of every input channel in shared memory by
-// asynchronous copies (16-byte ones where the rows allow: STREHL_TILED_WIDE_COPIES) and the group's weights (through
-// registers, float4 loads where the rows allow, into the layout the sums read), and each of its 8 warps sums one eighth of the input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
+// blocks on the policy's trunk layers): it stages the tile's input patch and the group's weights of every
+// input channel in shared memory by asynchronous copies (16-byte ones where the rows allow:
+// STREHL_TILED_WIDE_COPIES), and each of its 8 warps sums one eighth of the input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
 // channel): per input channel and kernel row it reads 6 input values and 3 x 4 weights and adds 48
 // products. The warps' partial sums then meet in shared memory.
 //   y[n, k, p] = finish(((s_0 + s_1) + ... + s_7) + bias[k]), finish = ReLU, nothing or tanh(.) * scale[p], where s_g is
@@ -30,7 +30,7 @@ struct TiledConv3x3Geometry {
   int n, channels, h, w, out_channels;
   static constexpr int kOutputGroup = 8;   // output channels a block computes (of a layer with more than one)
   static constexpr int kChannelGroups = 8; // the block's warps, each over its share of the input channels
-  static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit in shared memory (58 KB at 8 outputs)
+  static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit in shared memory (76 KB at 8 outputs)
   // Whether the kernel takes this shape: 1 to kMaxChannels inputs, 1 output or a multiple of kOutputGroup.
   bool fits() const;
 };

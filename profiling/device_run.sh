@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [final-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -806,6 +806,33 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
+    final-50)  # the fiftieth session's last call (about 7 min): every GPU case, the loop's and the products' cases with the
+               # long-row kernel on (dependent and plain launches, twice the loads in flight); the critical path fp32 by
+               # cuBLAS and by the long-row kernel (plain launch; twice the loads; forked and on one stream), bf16 with the
+               # fp32 command matrix and with the bf16 one (dependent and plain, twice the loads), twice, interleaved; ncu of
+               # the long-row kernels with twice the loads in flight
+      all_gpu_cases gpu_tests_defaults.log
+      for switches in "STREHL_LONG_ROW_PDL=1" "STREHL_LONG_ROW_PDL=0 STREHL_LONG_ROW_DEEP=1"; do
+        env STREHL_LONG_ROW_GEMV=1 $switches .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='RowMajor*:ClosedLoop*' \
+          2>&1 | tee "$OUT/long_row_${switches// /_}.log" | tail -2
+      done
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "" "STREHL_LONG_ROW_GEMV=1 STREHL_LONG_ROW_PDL=0" "STREHL_LONG_ROW_GEMV=1 STREHL_LONG_ROW_PDL=0 STREHL_LONG_ROW_DEEP=1" \
+                        "STREHL_LONG_ROW_GEMV=1 STREHL_LONG_ROW_PDL=0 STREHL_LONG_ROW_DEEP=1 STREHL_FORKED_RECON=0"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+        time_critical_path "" --set control.unet_math=bf16
+        for switches in "" "STREHL_LONG_ROW_DEEP=1" "STREHL_LONG_ROW_PDL=0 STREHL_LONG_ROW_DEEP=1"; do
+          time_critical_path "$switches" --set control.unet_math=bf16 --set control.linear_math=bf16
+        done
+      done
+      for m in fp32 bf16; do
+        STREHL_LONG_ROW_GEMV=1 STREHL_LONG_ROW_DEEP=1 ncu --nvtx --nvtx-include "critical path/" -k regex:long_row \
+          --launch-count 1 --clock-control none --section SpeedOfLight --section Occupancy --section WarpStateStats \
+          .devbuild/strehl bench critical-path --runs 1 --warmup 3 --set control.linear_math=$m > "$OUT/long_row_deep_$m.txt" 2>&1
+        grep "Duration\|DRAM Throughput\|Registers Per" "$OUT/long_row_deep_$m.txt" | sed "s|^|[$m, deep] |"
+      done ;;
     check-49)  # the forty-ninth session's changes (about 5 min): every GPU case at the defaults, the tiled kernel's, SAC's and
                # the loop's cases with 4-byte staging (STREHL_TILED_WIDE_COPIES=0) and cuBLAS's products
                # (STREHL_ROW_MAJOR_GEMV=0); the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz) and

@@ -235,6 +235,12 @@ inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 // (control.linear_math: bf16) takes the long-row kernel whatever this says.
 inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 
+// the long-row kernel as a programmatic dependent launch (it lets the kernels after it launch at once, to wait on the SMs
+// for it); 0: a plain launch, whose next kernel starts when it has ended. Under ncu (H200, caches flushed) the kernel
+// reads the fp32 command matrix in 10.9 us (cuBLAS's gemv 22.3 us) and the bf16 one in 5.6 us, yet the fp32 path got
+// slower with it, even on one stream. Not yet timed: on, as it was.
+inline constexpr EnvSwitch kLongRowDependent{"STREHL_LONG_ROW_PDL", true};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -252,7 +258,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv})
+                             kLongRowGemv, kLongRowDependent})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
