@@ -152,23 +152,14 @@ __global__ void __launch_bounds__(kThreads)
   }
 }
 
-// U: steps in flight a thread, within about 40 registers of loads (twice as many with STREHL_LONG_ROW_DEEP: under ncu
-// on an H200 the kernel read the fp32 command matrix at 2.35 TB/s, 49% of the DRAM's peak, its warps stalled on their
-// loads 84% of the time, half a wave of blocks an SM).
-constexpr EnvSwitch kLongRowDeep{"STREHL_LONG_ROW_DEEP", false};
+// U: steps in flight a thread, within about 40 registers of loads. (Twice as many took the fp32 product from 22.3 to
+// 18.1 us under ncu on an H200, 49 to 61% of the DRAM's peak, but the paths no faster: fiftieth session.)
 template <int N, class W, int V>
 void launch_long_rows(const Context& ctx, int m, int k, float alpha, const W* a, const float* x, int ldx, float* y,
                       int ldy) {
   constexpr int U = (N == 1 ? 2 : 1) * (sizeof(W) == 2 ? 2 : 1);
-  static const bool dependent = env_switch(kLongRowDependent), deep = env_switch(kLongRowDeep);
-  const dim3 grid((m + kLongRows - 1) / kLongRows);
-  const auto stream = static_cast<cudaStream_t>(ctx.stream());
-  if (deep)
-    launch_maybe_dependent(dependent, long_row_gemv_kernel<N, 2 * U, W, V>, grid, dim3(kThreads), 0, stream, m, k, alpha,
-                           a, x, ldx, y, ldy);
-  else
-    launch_maybe_dependent(dependent, long_row_gemv_kernel<N, U, W, V>, grid, dim3(kThreads), 0, stream, m, k, alpha, a,
-                           x, ldx, y, ldy);
+  launch_maybe_dependent(true, long_row_gemv_kernel<N, U, W, V>, dim3((m + kLongRows - 1) / kLongRows), dim3(kThreads),
+                         0, static_cast<cudaStream_t>(ctx.stream()), m, k, alpha, a, x, ldx, y, ldy);
 }
 template <class W>
 void launch_long_row_columns(const Context& ctx, int m, int n, int k, bool vectors, float alpha, const W* a,

@@ -231,15 +231,11 @@ inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 // of four rows with every thread's loads in flight, instead of cuBLAS's column-major gemv and its split-K reduce (19.1
 // + 2.2 us on an H200 timeline, forty-ninth session). Slower in the fp32 path on an H200 (fiftieth session, CUDA graph
 // median, twice): 224.5 / 224.9 us against 210.0 / 211.1 with cuBLAS's at the fork, and 223.0 / 222.1 against 218.3 /
-// 219.0 with the product and the U-Net on one stream (STREHL_FORKED_RECON=0). So off; the bf16 command matrix
-// (control.linear_math: bf16) takes the long-row kernel whatever this says.
+// 219.0 with the product and the U-Net on one stream (STREHL_FORKED_RECON=0); as a plain launch or with twice the loads
+// in flight 217.9-221.8 against 210.8 / 212.0. Under ncu (caches flushed) it reads the 52 MB in 22.3 us (2.35 TB/s, 49%
+// of the DRAM's peak), about cuBLAS's time. So off; the bf16 command matrix (control.linear_math: bf16) takes the
+// long-row kernel whatever this says.
 inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
-
-// the long-row kernel as a programmatic dependent launch (it lets the kernels after it launch at once, to wait on the SMs
-// for it); 0: a plain launch, whose next kernel starts when it has ended. Under ncu (H200, caches flushed) the kernel
-// reads the fp32 command matrix in 10.9 us (cuBLAS's gemv 22.3 us) and the bf16 one in 5.6 us, yet the fp32 path got
-// slower with it, even on one stream. Not yet timed: on, as it was.
-inline constexpr EnvSwitch kLongRowDependent{"STREHL_LONG_ROW_PDL", true};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
@@ -258,7 +254,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kLongRowDependent})
+                             kLongRowGemv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
