@@ -49,6 +49,15 @@ STREHL_BF16_HD inline float from_bfloat16(bfloat16_bits b) {
 STREHL_BF16_HD inline void store_as(float& out, float v) { out = v; }
 STREHL_BF16_HD inline void store_as(bfloat16_bits& out, float v) { out = to_bfloat16(v); }
 
+#if defined(__CUDACC__)
+// Four bfloat16 values as one 8-byte load holds them (the first in the low half of x) as floats: the weight-streaming
+// kernels' bf16 rows.
+__device__ inline float4 widen_bfloat16x4(uint2 q) {
+  return {from_bfloat16(bfloat16_bits(q.x & 0xffffu)), from_bfloat16(bfloat16_bits(q.x >> 16)),
+          from_bfloat16(bfloat16_bits(q.y & 0xffffu)), from_bfloat16(bfloat16_bits(q.y >> 16))};
+}
+#endif
+
 // out[i] = to_bfloat16(in[i]) for n values (device or host, as ctx).
 void convert_to_bfloat16(const Context& ctx, int64_t n, const float* in, bfloat16_bits* out);
 // The same into `copy`, allocated on first use (a layer's bf16 weights).

@@ -9,6 +9,14 @@
 
 namespace strehl {
 
+#if !defined(__CUDACC__)
+template <class... Unused>
+bool launched_without_cuda(const Unused&...) {
+  fail("internal: a GPU launch from a translation unit compiled without CUDA");
+  return false;
+}
+#endif
+
 #if defined(__CUDACC__)
 namespace {
 
@@ -81,10 +89,7 @@ template <> struct Raw<bfloat16_bits, 1> { using type = bfloat16_bits; };
 __device__ inline float4 widen(float4 w) { return w; }
 __device__ inline float widen(float w) { return w; }
 __device__ inline float widen(bfloat16_bits w) { return from_bfloat16(w); }
-__device__ inline float4 widen(uint2 w) {
-  return {from_bfloat16(bfloat16_bits(w.x & 0xffffu)), from_bfloat16(bfloat16_bits(w.x >> 16)),
-          from_bfloat16(bfloat16_bits(w.y & 0xffffu)), from_bfloat16(bfloat16_bits(w.y >> 16))};
-}
+__device__ inline float4 widen(uint2 w) { return widen_bfloat16x4(w); }
 
 template <int N, int U, class W, int V>
 __global__ void __launch_bounds__(kThreads)
@@ -190,9 +195,10 @@ void launch_columns(const Context& ctx, int m, int k, int width, float alpha, co
 
 bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* x, int ldx,
                     float* y, int ldy) {
-  static const bool on = env_switch(kRowMajorGemv), long_rows = env_switch(kLongRowGemv);
+  static const bool on = env_switch(kRowMajorGemv);
   if (!on || !ctx.on_gpu() || m < 1 || k < 1 || n < 1 || n > kRowMajorGemvMaxColumns) return false;
 #if defined(__CUDACC__)
+  static const bool long_rows = env_switch(kLongRowGemv);
   // the widest vector that every row and every column of x start aligned to
   const auto fits = [&](int v) {
     const auto aligned = [v](const float* p) { return reinterpret_cast<uintptr_t>(p) % (4 * v) == 0; };
@@ -209,9 +215,7 @@ bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const 
   else launch_columns<4>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
   return true;
 #else
-  (void)alpha, (void)a, (void)x, (void)ldx, (void)y, (void)ldy;
-  fail("internal: a GPU launch from a translation unit compiled without CUDA");
-  return false;
+  return launched_without_cuda(alpha, a, x, ldx, y, ldy);
 #endif
 }
 
@@ -226,9 +230,7 @@ bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const 
                             x + int64_t(e) * ldx, ldx, y + int64_t(e) * ldy, ldy);
   return true;
 #else
-  (void)alpha, (void)a, (void)x, (void)ldx, (void)y, (void)ldy;
-  fail("internal: a GPU launch from a translation unit compiled without CUDA");
-  return false;
+  return launched_without_cuda(alpha, a, x, ldx, y, ldy);
 #endif
 }
 

@@ -53,10 +53,7 @@ int sm_count() {
 __device__ inline float4 raw4(const float* p) { return __ldg(reinterpret_cast<const float4*>(p)); }
 __device__ inline uint2 raw4(const bfloat16_bits* p) { return __ldg(reinterpret_cast<const uint2*>(p)); }
 __device__ inline void widen4(float4 q, float v[4]) { v[0] = q.x, v[1] = q.y, v[2] = q.z, v[3] = q.w; }
-__device__ inline void widen4(uint2 q, float v[4]) {
-  v[0] = from_bfloat16(bfloat16_bits(q.x & 0xffffu)), v[1] = from_bfloat16(bfloat16_bits(q.x >> 16));
-  v[2] = from_bfloat16(bfloat16_bits(q.y & 0xffffu)), v[3] = from_bfloat16(bfloat16_bits(q.y >> 16));
-}
+__device__ inline void widen4(uint2 q, float v[4]) { widen4(widen_bfloat16x4(q), v); }
 __device__ inline float load1(const float* p) { return __ldg(p); }
 __device__ inline float load1(const bfloat16_bits* p) { return from_bfloat16(__ldg(p)); }
 

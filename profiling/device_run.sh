@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [final-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -833,6 +833,15 @@ PY
           .devbuild/strehl bench critical-path --runs 1 --warmup 3 --set control.linear_math=$m > "$OUT/long_row_deep_$m.txt" 2>&1
         grep "Duration\|DRAM Throughput\|Registers Per" "$OUT/long_row_deep_$m.txt" | sed "s|^|[$m, deep] |"
       done ;;
+    mend-50)  # the fiftieth session's review mends (about 4 min): every GPU case, the row-major products' and the loop's
+              # cases with the long-row kernel for fp32 too; the critical path fp32 and bf16 by the previous build
+              # (.devstate/prev.tgz: 0e69588) and by this one, and the bf16 mode (bf16 command matrix), twice, interleaved
+      all_gpu_cases gpu_tests_defaults.log
+      STREHL_LONG_ROW_GEMV=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='RowMajor*:ClosedLoop*' 2>&1 \
+        | tee "$OUT/gpu_tests_long_rows.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_beside_previous 0e69588 ""
+      for run in 1 2; do time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16; done ;;
     check-49)  # the forty-ninth session's changes (about 5 min): every GPU case at the defaults, the tiled kernel's, SAC's and
                # the loop's cases with 4-byte staging (STREHL_TILED_WIDE_COPIES=0) and cuBLAS's products
                # (STREHL_ROW_MAJOR_GEMV=0); the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz) and

@@ -23,25 +23,31 @@ TEST(RowMajorGemv, LeavesTheCpuToTheGemm) {
 struct Shape {
   int m, n, k, ldx, ldy;
 };
+std::string name_of(const Shape& s) {
+  return std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
+}
+
+// row_major_gemv on the GPU against the CPU's GEMM, random a and x (seeds seed and seed + 1), spare entries of y kept.
+void expect_the_cpu_gemm(const Context& gpu, const Shape& s, unsigned seed, double tolerance) {
+  auto cpu = testing::cpu_context();
+  const auto a = nn::testing::random_values(int64_t(s.m) * s.k, seed);
+  const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, seed + 1);
+  std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
+  gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, a.data(), s.k, x.data(), s.ldx, 0.f, want.data(), s.ldy);
+  auto ga = Buffer<float>::from_host(gpu, {int64_t(a.size())}, a), gx = Buffer<float>::from_host(gpu, {int64_t(x.size())}, x);
+  auto gy = Buffer<float>::from_host(gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
+  ASSERT_TRUE(row_major_gemv(gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name_of(s);
+  EXPECT_LT(relative_l2(gy.download(), want), tolerance) << name_of(s) << " (the spare entries of y kept)";
+}
 
 // The loop's action map (float4 rows) and modal filter (1258: float2 rows), an odd k (floats), a ragged row count
 // (beyond the block's 8) with spare rows in x and y (float2: ldx even), four columns, and one row.
 TEST(RowMajorGemvGpu, EqualsTheCpuGemm) {
   STREHL_GPU_OR_SKIP(gpu);
   if (!env_switch(kRowMajorGemv)) GTEST_SKIP() << "STREHL_ROW_MAJOR_GEMV=0: the products are cuBLAS's";
-  auto cpu = testing::cpu_context();
   for (const Shape& s : {Shape{1258, 1, 1256, 1256, 1258}, Shape{1258, 1, 1258, 1258, 1258}, Shape{37, 2, 1027, 1027, 37},
-                         Shape{29, 3, 1030, 1032, 31}, Shape{300, 4, 4100, 4100, 300}, Shape{1, 1, 5, 5, 1}}) {
-    const std::string name = std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
-    const auto a = nn::testing::random_values(int64_t(s.m) * s.k, 3);
-    const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, 4);
-    std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
-    gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, a.data(), s.k, x.data(), s.ldx, 0.f, want.data(), s.ldy);
-    auto ga = Buffer<float>::from_host(*gpu, {int64_t(a.size())}, a), gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
-    auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
-    ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
-    EXPECT_LT(relative_l2(gy.download(), want), 1e-6) << name << " (the spare entries of y kept)";
-  }
+                         Shape{29, 3, 1030, 1032, 31}, Shape{300, 4, 4100, 4100, 300}, Shape{1, 1, 5, 5, 1}})
+    expect_the_cpu_gemm(*gpu, s, 3, 1e-6);
   Buffer<float> ga(*gpu, {60}), gx(*gpu, {60}), gy(*gpu, {60});
   EXPECT_FALSE(row_major_gemv(*gpu, 3, kRowMajorGemvMaxColumns + 1, 4, 1.f, ga.data(), gx.data(), 4, gy.data(), 3));
 }
@@ -52,21 +58,11 @@ TEST(RowMajorGemvGpu, EqualsTheCpuGemm) {
 TEST(RowMajorGemvGpu, LongRowsEqualTheCpuGemm) {
   STREHL_GPU_OR_SKIP(gpu);
   if (!env_switch(kRowMajorGemv)) GTEST_SKIP() << "STREHL_ROW_MAJOR_GEMV=0: the products are cuBLAS's";
-  auto cpu = testing::cpu_context();
   for (const Shape& s : {Shape{1258, 1, 10304, 10304, 1258}, Shape{7, 2, 4100, 4104, 9}, Shape{6, 4, 8192, 8192, 6},
-                         Shape{5, 3, 4097, 4097, 5}}) {
-    const std::string name = std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
-    const auto a = nn::testing::random_values(int64_t(s.m) * s.k, 8);
-    const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, 9);
-    std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
-    gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, a.data(), s.k, x.data(), s.ldx, 0.f, want.data(), s.ldy);
-    auto ga = Buffer<float>::from_host(*gpu, {int64_t(a.size())}, a), gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
-    auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
-    ASSERT_TRUE(row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy)) << name;
+                         Shape{5, 3, 4097, 4097, 5}})
     // fp32 rounding grows as sqrt(k): the warp a row and the long-row kernel both differ from Eigen's sums by 1.0e-6 at
     // k = 10304 (H200, fiftieth session)
-    EXPECT_LT(relative_l2(gy.download(), want), 3e-6) << name << " (the spare entries of y kept)";
-  }
+    expect_the_cpu_gemm(*gpu, s, 8, 3e-6);
 }
 
 // A bfloat16 matrix: the CPU's GEMM on its values as floats, float4 rows and odd ones, 1 to 6 columns (two launches
@@ -78,7 +74,7 @@ TEST(RowMajorGemvGpu, Bf16MatrixEqualsTheCpuGemmOfItsValues) {
   std::vector<float> one(4, 1.f), out(1, 0.f);
   EXPECT_FALSE(row_major_gemv(*cpu, 1, 1, 4, 1.f, none.data(), one.data(), 4, out.data(), 1));
   for (const Shape& s : {Shape{1258, 1, 10304, 10304, 1258}, Shape{13, 6, 4100, 4100, 13}, Shape{9, 5, 1001, 1003, 11}}) {
-    const std::string name = std::to_string(s.m) + " x " + std::to_string(s.k) + ", " + std::to_string(s.n) + " columns";
+    const std::string name = name_of(s);
     const auto values = nn::testing::random_values(int64_t(s.m) * s.k, 10);
     std::vector<bfloat16_bits> bits(values.size());
     std::vector<float> rounded(values.size());

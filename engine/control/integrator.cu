@@ -21,14 +21,13 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
                  ": allowed are fp32 and bf16");
   cmat_row_major_ = ctx.on_gpu() && (bf16 || env_switch(kLongRowGemv));
   std::vector<float> values = cmat_row_major_ ? row_major_floats(cmat.cmat) : column_major_floats(cmat.cmat);
-  if (bf16 && ctx.on_gpu()) {
-    std::vector<bfloat16_bits> bits(values.size());
-    for (size_t i = 0; i < values.size(); ++i) bits[i] = to_bfloat16(values[i]);
-    cmat_bf16_ = Buffer<bfloat16_bits>::from_host(ctx, {total, measurements_}, bits);
-  } else {
-    if (bf16)
-      for (float& v : values) v = from_bfloat16(to_bfloat16(v));
-    cmat_ = Buffer<float>::from_host(ctx, {measurements_, total}, values);
+  if (bf16 && !ctx.on_gpu())
+    for (float& v : values) v = from_bfloat16(to_bfloat16(v));  // the CPU's bf16 matrix: its rounded values as floats
+  cmat_ = Buffer<float>::from_host(ctx, cmat_row_major_ ? Shape{total, measurements_} : Shape{measurements_, total}, values);
+  if (bf16 && ctx.on_gpu()) {  // the GPU's: bfloat16, the floats not kept
+    copy_to_bfloat16(ctx, cmat_.size(), cmat_.data(), cmat_bf16_);
+    ctx.synchronize();  // (converted before its source is freed)
+    cmat_ = Buffer<float>();
   }
   filter_ = Buffer<float>::from_host(ctx, {total, total}, row_major_floats(filter));
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
