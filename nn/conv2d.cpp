@@ -184,13 +184,6 @@ bool Conv2d::uses_thin(const Context& ctx, Dims x) const {
          c.stride == 1 && c.padding == 1 && thin_geometry(x).fits();
 }
 
-TiledConv3x3Geometry Conv2d::tiled_geometry(Dims x) const {
-  static const bool wide_trunk = env_switch(kTiledWideGroups), wide_head = env_switch(kTiledWideHead);
-  const bool wide = config_.out_channels == 1 ? wide_head : wide_trunk;
-  return {x.n, x.c, x.h, x.w, config_.out_channels,
-          wide ? TiledConv3x3Geometry::kWideChannelGroups : TiledConv3x3Geometry::kChannelGroups};
-}
-
 bool Conv2d::uses_tiled(const Context& ctx, Dims x) const {
   static const bool on = env_switch(kTiledConv3x3);
   const Conv2dConfig& c = config_;

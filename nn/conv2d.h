@@ -178,7 +178,7 @@ class Conv2d {
   // The GPU's strict-fp32 NCHW 3x3 'same' layers at a small batch (the policy acting) by tiled_conv3x3.h, bias
   // and ReLU included, unless STREHL_TILED_CONV3X3=0.
   bool uses_tiled(const Context& ctx, Dims x) const;
-  TiledConv3x3Geometry tiled_geometry(Dims x) const;  // channel groups by STREHL_TILED_WIDE_GROUPS / _HEAD
+  TiledConv3x3Geometry tiled_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.out_channels}; }
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};
   }

@@ -21,8 +21,9 @@ constexpr int kPatchRows = kTile + 2;                // the tile's input rows, o
 // the sums read -1 .. 8, which a scalar staging fills alone.
 constexpr int kPatchStride = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
 constexpr int kPatchPlane = kPatchRows * kPatchStride;
+constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
-STREHL_HD inline int channels_per_group(int channels, int groups) { return (channels + groups - 1) / groups; }
+STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
 // arrives by 16-byte copies where C x 9 is a multiple of 4), rows 4 floats apart in the banks so that the two half warps'
 // reads of output channels k and k + 4 do not conflict.
@@ -47,10 +48,10 @@ struct TiledOutput {
   STREHL_HD void operator()(int64_t i) const {
     const int px = int(i % g.w), py = int(i / g.w % g.h), k = int(i / (int64_t(g.w) * g.h) % g.out_channels);
     const int64_t n = i / (int64_t(g.w) * g.h * g.out_channels);
-    const int C = g.channels, per_group = channels_per_group(C, g.channel_groups);
+    const int C = g.channels, per_group = channels_per_group(C);
     const float* xn = x + n * C * g.h * g.w;
     float total = 0.f;
-    for (int group = 0; group < g.channel_groups; ++group) {
+    for (int group = 0; group < G::kChannelGroups; ++group) {
       float sum = 0.f;
       for (int c = group * per_group; c < C && c < (group + 1) * per_group; ++c)
         for (int ky = 0; ky < 3; ++ky)
@@ -65,23 +66,11 @@ struct TiledOutput {
   }
 };
 
-// Where a block's weights lie in shared memory, and how its sums read them, for more than one output channel (one output
-// has one row [c][ky][kx] in every layout):
-enum class WeightLayout {
-  relaid,     // staged [k][c][ky][kx] (16-byte copies where C x 9 allows), then re-laid [c][ky][kx][k] by the block: a
-              // lane reads its four outputs' weights of a tap as one float4
-  scattered,  // 4-byte copies straight into [c][ky][kx][k], read as relaid: no re-lay pass, four copies for one
-  as_staged,  // staged [k][c][ky][kx] as relaid, rows weight_stride() apart, and read so: four loads for the float4
-};
-
-// The patch, then the weights (relaid: the sums' layout, then the staged rows), or the partial sums where more.
-size_t shared_floats(int channels, int outputs, int groups, WeightLayout layout) {
-  const size_t rows = size_t(outputs) * weight_stride(channels), sums_layout = size_t(channels) * 9 * outputs;
-  size_t weights = rows;  // as_staged, and one output in every layout
-  if (outputs > 1 && layout == WeightLayout::relaid) weights = sums_layout + rows;
-  if (outputs > 1 && layout == WeightLayout::scattered) weights = sums_layout;
-  const size_t staged = size_t(channels) * kPatchPlane + weights;
-  const size_t partials = size_t(groups) * outputs * kTilePixels;  // reuses the staging
+// The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
+size_t shared_floats(int channels, int outputs) {
+  const size_t arrived = size_t(outputs) * weight_stride(channels);
+  const size_t staged = size_t(channels) * kPatchPlane + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
+  const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
@@ -89,9 +78,8 @@ size_t shared_floats(int channels, int outputs, int groups, WeightLayout layout)
 // Starts the asynchronous copies of the tile's patch of every input channel (zero outside the image) and of the
 // group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
 // image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
-// multiple of 4), else 4 bytes a copy of only the values the sums read. Scattered weights go 4 bytes a copy into the
-// sums' layout whatever vector_weights says.
-template <int Outputs, WeightLayout Layout>
+// multiple of 4), else 4 bytes a copy of only the values the sums read.
+template <int Outputs>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
@@ -116,12 +104,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
                               inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
     }
   }
-  if (Outputs > 1 && Layout == WeightLayout::scattered) {
-    // element i of [c][ky][kx][k]: output i % Outputs, tap i / Outputs (a thread's output stays, the stride being a
-    // multiple of Outputs)
-    for (int i = first; i < Outputs * C9; i += stride)
-      __pipeline_memcpy_async(weights + i, wk + i % Outputs * C9 + i / Outputs, sizeof(float));
-  } else if (vector_weights) {
+  if (vector_weights) {
     const int quads = C9 / 4;
     for (int i = first; i < Outputs * quads; i += stride)
       __pipeline_memcpy_async(weights + i / quads * ws + i % quads * 4, wk + int64_t(i) * 4, 16);
@@ -134,27 +117,26 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // (Loading the weights into registers and storing them in the sums' layout, without the arrival buffer and the pass
 // that re-lays them, made the fp32 path 3.4 us slower on an H200, fiftieth session: each load then waits before its
 // stores, where the asynchronous copies are all in flight at once.)
-// Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads), Groups its
-// warps. The tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous
-// copies, all in flight at once, then the block syncs; the weights lie as Layout says. Warp `group` sums input channels
-// [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs, the LanePixels
-// pixels of strip `strip` of the tile in row-major order.
-template <int Outputs, int Groups, WeightLayout Layout>
-__global__ void __launch_bounds__(32 * Groups)
+// Block (tile, group of Outputs output channels, sample); Outputs is kOutputGroup or 1 (the policy's heads). The
+// tile's patch of every input channel and the group's weights are staged in shared memory by asynchronous copies,
+// the weights then laid out [c][ky][kx][k] (more than one output), so that a lane reads its weights of a tap as one
+// load shared with the lanes of its half warp. Warp `group` sums
+// input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
+// the LanePixels pixels of strip `strip` of the tile in row-major order.
+// The block stages every channel, all copies in flight at once, then syncs.
+template <int Outputs>
+__global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
-  constexpr int Threads = 32 * Groups;
   constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs == 1 ? 2 : 4;
   constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTile / LanePixels;  // a half warp's, a row's
   static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
-  constexpr bool Relaid = Outputs > 1 && Layout == WeightLayout::relaid;
-  constexpr bool ByRows = Outputs == 1 || Layout == WeightLayout::as_staged;  // the sums read [k][c][ky][kx] rows
   extern __shared__ float4 shared4[];
   dependent_kernel_prologue();
-  const int C = g.channels, t = threadIdx.x, ws = weight_stride(C);
+  const int C = g.channels, t = threadIdx.x;
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
-  float* staged = Relaid ? weights + C * 9 * Outputs : weights;  // (C x 9 x 8 is a multiple of 4)
+  float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
@@ -163,7 +145,7 @@ __global__ void __launch_bounds__(32 * Groups)
   const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile;  // the patch's first row, the tile's first column
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
-  const int per_group = channels_per_group(C, Groups);
+  const int per_group = channels_per_group(C);
   const int c_begin = group * per_group < C ? group * per_group : C;
   const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
   float sum[LaneOutputs][LanePixels];
@@ -188,14 +170,13 @@ __global__ void __launch_bounds__(32 * Groups)
         }
 #pragma unroll
         for (int kx = 0; kx < 3; ++kx) {
+          const float* wt = weights + ((c * 3 + ky) * 3 + kx) * Outputs + half * LaneOutputs;
           float wj[LaneOutputs];
-          if constexpr (ByRows) {
-            const float* wt = weights + half * LaneOutputs * ws + (c * 3 + ky) * 3 + kx;
-#pragma unroll
-            for (int j = 0; j < LaneOutputs; ++j) wj[j] = wt[j * ws];
-          } else {
-            const float4 w4 = *reinterpret_cast<const float4*>(weights + ((c * 3 + ky) * 3 + kx) * Outputs + half * LaneOutputs);
+          if constexpr (LaneOutputs == 4) {
+            const float4 w4 = *reinterpret_cast<const float4*>(wt);
             wj[0] = w4.x, wj[1] = w4.y, wj[2] = w4.z, wj[3] = w4.w;
+          } else {
+            wj[0] = wt[0];
           }
 #pragma unroll
           for (int j = 0; j < LaneOutputs; ++j)
@@ -205,12 +186,13 @@ __global__ void __launch_bounds__(32 * Groups)
       }
     }
   };
-  stage_all<Outputs, Layout>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, Threads, patch, staged);
+  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
-  if constexpr (Relaid) {
-    for (int i = t; i < C * 9 * Outputs; i += Threads) weights[i] = staged[i % Outputs * ws + i / Outputs];
+  if constexpr (Outputs > 1) {
+    const int ws = weight_stride(C);
+    for (int i = t; i < C * 9 * Outputs; i += kThreads) weights[i] = arrived[i % Outputs * ws + i / Outputs];
     __syncthreads();
   }
   add_products(c_begin, c_end);
@@ -222,87 +204,63 @@ __global__ void __launch_bounds__(32 * Groups)
     for (int q = 0; q < LanePixels; ++q)
       partials[(group * Outputs + half * LaneOutputs + j) * kTilePixels + strip * LanePixels + q] = sum[j][q];
   __syncthreads();
-  for (int i = t; i < Outputs * kTilePixels; i += Threads) {
+  for (int i = t; i < Outputs * kTilePixels; i += kThreads) {
     const int k = i / kTilePixels, p = i % kTilePixels, oy = tile_y * kTile + p / kTile, ox = tile_x * kTile + p % kTile;
     float total = partials[i];
 #pragma unroll
-    for (int gr = 1; gr < Groups; ++gr) total += partials[gr * Outputs * kTilePixels + i];
+    for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * Outputs * kTilePixels + i];
     if (oy < g.h && ox < g.w)
       y[(n * g.out_channels + k0 + k) * plane + oy * g.w + ox] = finish(e, total, k0 + k, oy * g.w + ox);
   }
 }
 
-// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 76 KB with 8 outputs relaid), allowed
-// once per kernel (beyond 48 KB it takes the opt-in), not at every launch.
-template <int Outputs, int Groups, WeightLayout Layout>
+// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 76 KB with 8 outputs), allowed once per
+// kernel (beyond 48 KB it takes the opt-in), not at every launch.
+template <int Outputs>
 void allow_largest_shape() {
   static const bool allowed = [] {
-    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, Groups, Layout);
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs);
     if (bytes > 48 * 1024)
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Groups, Layout>,
-                                             cudaFuncAttributeMaxDynamicSharedMemorySize, int(bytes)));
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>, cudaFuncAttributeMaxDynamicSharedMemorySize,
+                                             int(bytes)));
     return true;
   }();
   (void)allowed;
-}
-
-// The weights' layout for layers of more than one output: STREHL_TILED_WEIGHTS_AS_STAGED, else
-// STREHL_TILED_SCATTERED_WEIGHTS, else relaid (env_switch.h).
-WeightLayout weight_layout() {
-  static const WeightLayout layout = env_switch(kTiledWeightsAsStaged) ? WeightLayout::as_staged
-                                     : env_switch(kTiledScatteredWeights) ? WeightLayout::scattered
-                                                                          : WeightLayout::relaid;
-  return layout;
 }
 #endif
 }  // namespace
 
 bool TiledConv3x3Geometry::fits() const {
   return n >= 1 && h >= 1 && w >= 1 && channels >= 1 && channels <= kMaxChannels &&
-         (out_channels == 1 || (out_channels >= kOutputGroup && out_channels % kOutputGroup == 0)) &&
-         (channel_groups == kChannelGroups || channel_groups == kWideChannelGroups);
+         (out_channels == 1 || (out_channels >= kOutputGroup && out_channels % kOutputGroup == 0));
 }
 
 void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, const float* x, const float* w,
                            const TiledEpilogue& epilogue, float* y) {
   STREHL_REQUIRE(g.fits(), "tiled 3x3 convolution: input ", g.n, " x ", g.channels, " x ", g.h, " x ", g.w, " -> ",
-                 g.out_channels, " channels in ", g.channel_groups, " channel groups; it takes 1 to ", G::kMaxChannels,
-                 " input channels, 1 output channel or a multiple of ", G::kOutputGroup, ", and ", G::kChannelGroups,
-                 " or ", G::kWideChannelGroups, " groups");
+                 g.out_channels, " channels; it takes 1 to ", G::kMaxChannels, " input channels and 1 output channel or a multiple of ",
+                 G::kOutputGroup);
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     const int tiles_x = (g.w + kTile - 1) / kTile, tiles = tiles_x * ((g.h + kTile - 1) / kTile);
     STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
-    const WeightLayout layout = outputs == 1 ? WeightLayout::relaid : weight_layout();
-    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs, g.channel_groups, layout);
+    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
     const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
     static const bool wide = env_switch(kTiledWideCopies);
     const bool vector_patch = wide && g.w % 4 == 0 && aligned(x);
     const bool vector_weights = wide && g.channels * 9 % 4 == 0 && aligned(w);
-    auto launch = [&](auto outputs_constant, auto groups_constant, auto layout_constant) {
-      constexpr int Outputs = decltype(outputs_constant)::value, Groups = decltype(groups_constant)::value;
-      constexpr WeightLayout Layout = decltype(layout_constant)::value;
-      allow_largest_shape<Outputs, Groups, Layout>();
-      launch_dependent(tiled_conv3x3_kernel<Outputs, Groups, Layout>, blocks, dim3(32 * Groups), shared_bytes, stream, g,
-                       tiles_x, vector_patch, vector_weights, x, w, epilogue, y);
+    auto launch = [&](auto outputs_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value;
+      allow_largest_shape<Outputs>();
+      launch_dependent(tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x,
+                       vector_patch, vector_weights, x, w, epilogue, y);
     };
-    auto with_groups = [&](auto outputs_constant, auto layout_constant) {
-      if (g.channel_groups == G::kChannelGroups)
-        launch(outputs_constant, std::integral_constant<int, G::kChannelGroups>{}, layout_constant);
-      else
-        launch(outputs_constant, std::integral_constant<int, G::kWideChannelGroups>{}, layout_constant);
-    };
-    using Relaid = std::integral_constant<WeightLayout, WeightLayout::relaid>;
-    using Eight = std::integral_constant<int, G::kOutputGroup>;
-    if (outputs == 1) with_groups(std::integral_constant<int, 1>{}, Relaid{});
-    else if (layout == WeightLayout::relaid) with_groups(Eight{}, Relaid{});
-    else if (layout == WeightLayout::scattered)
-      with_groups(Eight{}, std::integral_constant<WeightLayout, WeightLayout::scattered>{});
-    else with_groups(Eight{}, std::integral_constant<WeightLayout, WeightLayout::as_staged>{});
+    if (outputs == 1) launch(std::integral_constant<int, 1>{});
+    else launch(std::integral_constant<int, G::kOutputGroup>{});
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

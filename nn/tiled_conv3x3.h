@@ -6,14 +6,12 @@
 // On the GPU a block computes an 8 x 8 pixel tile of 8 output channels (or the one) of one sample (200
 // blocks on the policy's trunk layers): it stages the tile's input patch and the group's weights of every
 // input channel in shared memory by asynchronous copies (16-byte ones where the rows allow:
-// STREHL_TILED_WIDE_COPIES), and each of its G warps (G = channel_groups, 8 or 16) sums 1 / G of the input channels.
-// A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
+// STREHL_TILED_WIDE_COPIES), and each of its 8 warps sums one eighth of the input channels. A lane keeps 4 output channels x 4 pixels of a row in registers (1 x 2 for one output
 // channel): per input channel and kernel row it reads 6 input values and 3 x 4 weights and adds 48
 // products. The warps' partial sums then meet in shared memory.
-//   y[n, k, p] = finish(((s_0 + s_1) + ... + s_{G-1}) + bias[k]), finish = ReLU, nothing or tanh(.) * scale[p], where s_g is
+//   y[n, k, p] = finish(((s_0 + s_1) + ... + s_7) + bias[k]), finish = ReLU, nothing or tanh(.) * scale[p], where s_g is
 //   group g's sum over its input channels c, then ky, then kx, by fmaf from 0 (the padding's taps add
-//   0 x w); group g holds channels [g * ceil(C / G), (g + 1) * ceil(C / G)). How the weights lie in shared memory
-//   (STREHL_TILED_WEIGHTS_AS_STAGED, STREHL_TILED_SCATTERED_WEIGHTS) leaves the sums as they are.
+//   0 x w); group g holds channels [g * ceil(C / 8), (g + 1) * ceil(C / 8)).
 // The CPU runs the same sums in the same order (the GPU's twin, for the parity cases: the same bits).
 // Conv2d uses the GPU kernel for a small batch unless STREHL_TILED_CONV3X3=0 (conv2d.h). Under ncu on an H200 a
 // 64 -> 64 layer takes 12.3-12.6 us and the head 7.5 us, caches flushed (forty-sixth session): still 4-6x the FMA
@@ -30,14 +28,10 @@ namespace strehl::nn {
 
 struct TiledConv3x3Geometry {
   int n, channels, h, w, out_channels;
-  // The block's warps, each over its share of the input channels: kChannelGroups or kWideChannelGroups (the sums'
-  // order, so the CPU twin follows it too).
-  int channel_groups = kChannelGroups;
   static constexpr int kOutputGroup = 8;   // output channels a block computes (of a layer with more than one)
-  static constexpr int kChannelGroups = 8, kWideChannelGroups = 16;
+  static constexpr int kChannelGroups = 8; // the block's warps, each over its share of the input channels
   static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit in shared memory (76 KB at 8 outputs)
-  // Whether the kernel takes this shape: 1 to kMaxChannels inputs, 1 output or a multiple of kOutputGroup, 8 or 16
-  // channel groups.
+  // Whether the kernel takes this shape: 1 to kMaxChannels inputs, 1 output or a multiple of kOutputGroup.
   bool fits() const;
 };
 

@@ -806,39 +806,6 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
-    check-51)  # the fifty-first session's tiled-kernel variants (about 8 min): the tiled cases under each weight layout, every
-               # GPU case at the defaults, the tiled, SAC and loop cases with all the new switches on; ncu of the policy's
-               # four tiled kernels (caches flushed) under each variant; the critical path fp32 under each variant and
-               # the bf16 mode, twice, interleaved, beside the previous build (.devstate/prev.tgz: ca9f8cb)
-      for layout in "" "STREHL_TILED_WEIGHTS_AS_STAGED=1" "STREHL_TILED_SCATTERED_WEIGHTS=1"; do
-        env $layout .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledConv3x3*' 2>&1 \
-          | tee "$OUT/tiled_tests_${layout:-relaid}.log" | tail -1 | sed "s|^|[${layout:-relaid}] |"
-      done
-      all_gpu_cases gpu_tests_defaults.log
-      for on in "STREHL_TILED_WIDE_GROUPS=1 STREHL_TILED_WIDE_HEAD=1 STREHL_TILED_WEIGHTS_AS_STAGED=1" \
-                "STREHL_TILED_WIDE_GROUPS=1 STREHL_TILED_WIDE_HEAD=1 STREHL_TILED_SCATTERED_WEIGHTS=1"; do
-        env $on .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiled*:SacNetworks*:SacParity*:SacTrainingGpu*:ClosedLoop*' \
-          2>&1 | tee -a "$OUT/gpu_tests_switches_on.log" | tail -1 | sed "s|^|[$on] |"
-      done
-      variants=("" "STREHL_TILED_WEIGHTS_AS_STAGED=1" "STREHL_TILED_SCATTERED_WEIGHTS=1" "STREHL_TILED_WIDE_GROUPS=1"
-                "STREHL_TILED_WIDE_GROUPS=1 STREHL_TILED_WEIGHTS_AS_STAGED=1"
-                "STREHL_TILED_WIDE_GROUPS=1 STREHL_TILED_SCATTERED_WEIGHTS=1" "STREHL_TILED_WIDE_HEAD=1")
-      for switches in "${variants[@]}"; do
-        env $switches ncu --nvtx --nvtx-include "critical path/" -k regex:tiled_conv3x3_kernel --launch-count 4 \
-          --section SpeedOfLight .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/ncu_tiled.txt" 2>&1
-        grep "  Duration" "$OUT/ncu_tiled.txt" | awk '{printf "%s ", $3} END {print ""}' \
-          | sed "s|^|[tiled kernels' us under ncu, ${switches:-defaults}] |" | tee -a "$OUT/ncu_tiled_durations.log"
-      done
-      rm -f "$OUT/ncu_tiled.txt"
-      export STREHL_CACHE="$PWD/.devstate/cache"
-      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
-      for run in 1 2; do
-        STREHL_BIN=prev/.devbuild time_critical_path "BUILD=ca9f8cb" --set control.unet_math=fp32
-        for switches in "${variants[@]}"; do time_critical_path "$switches" --set control.unet_math=fp32; done
-        for switches in "" "STREHL_TILED_WIDE_GROUPS=1 STREHL_TILED_WIDE_HEAD=1 STREHL_TILED_WEIGHTS_AS_STAGED=1"; do
-          time_critical_path "$switches" --set control.unet_math=bf16 --set control.linear_math=bf16
-        done
-      done ;;
     final-50)  # the fiftieth session's last call (about 7 min): every GPU case, the loop's and the products' cases with the
                # long-row kernel on (dependent and plain launches, twice the loads in flight); the critical path fp32 by
                # cuBLAS and by the long-row kernel (plain launch; twice the loads; forked and on one stream), bf16 with the

@@ -40,24 +40,12 @@ const G kCases[] = {{1, 64, 40, 40, 64}, {1, 10, 40, 40, 64}, {1, 64, 40, 40, 1}
 
 std::string describe(const G& g) {
   return std::to_string(g.n) + " x " + std::to_string(g.channels) + " x " + std::to_string(g.h) + " x " +
-         std::to_string(g.w) + " -> " + std::to_string(g.out_channels) + " in " + std::to_string(g.channel_groups) +
-         " groups";
-}
-
-// Each case with the kernel's 8 channel groups and with 16.
-std::vector<G> cases_in_both_groupings() {
-  std::vector<G> out;
-  for (G g : kCases)
-    for (int groups : {G::kChannelGroups, G::kWideChannelGroups}) {
-      g.channel_groups = groups;
-      out.push_back(g);
-    }
-  return out;
+         std::to_string(g.w) + " -> " + std::to_string(g.out_channels);
 }
 
 TEST(nnTiledConv3x3, CpuTwinEqualsTheGemmForward) {
   auto ctx = strehl::testing::cpu_context();
-  for (const G& g : cases_in_both_groupings())
+  for (const G& g : kCases)
     for (int variant = 0; variant < 3; ++variant) {  // bias + ReLU, ReLU without bias, bias without ReLU
       const bool bias = variant != 1, relu = variant != 2;
       ParameterSlab slab;
@@ -110,8 +98,6 @@ TEST(nnTiledConv3x3, RefusesShapesItDoesNotTake) {
   EXPECT_FALSE((G{1, 65, 40, 40, 64}.fits()));  // the patch and weights would not fit shared memory
   EXPECT_FALSE((G{1, 64, 40, 40, 12}.fits()));  // not a multiple of the block's 8 outputs
   EXPECT_TRUE((G{1, 64, 40, 40, 1}.fits()));  // the policy's heads
-  EXPECT_TRUE((G{1, 64, 40, 40, 64, 16}.fits()));
-  EXPECT_FALSE((G{1, 64, 40, 40, 64, 12}.fits()));  // 8 or 16 channel groups
   std::vector<float> x(65 * 4 * 4), w(8 * 65 * 9), y(8 * 4 * 4);
   try {
     tiled_conv3x3_forward(*ctx, {1, 65, 4, 4, 8}, x.data(), w.data(), {}, y.data());
@@ -121,12 +107,10 @@ TEST(nnTiledConv3x3, RefusesShapesItDoesNotTake) {
   }
 }
 
-// (The weights' layouts in shared memory, STREHL_TILED_WEIGHTS_AS_STAGED and STREHL_TILED_SCATTERED_WEIGHTS, are read
-// once a process: profiling/device_run.sh runs this case under each.)
 TEST(nnTiledConv3x3Gpu, KernelGivesItsCpuTwinsBits) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = strehl::testing::cpu_context();
-  for (const G& g : cases_in_both_groupings()) {
+  for (const G& g : kCases) {
     const auto x = testing::random_values(int64_t(g.n) * g.channels * g.h * g.w, 7);
     const auto w = testing::random_values(int64_t(g.out_channels) * g.channels * 9, 8, -0.3f, 0.3f);
     const auto bias = testing::random_values(g.out_channels, 9);

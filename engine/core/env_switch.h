@@ -219,21 +219,6 @@ inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", true}
 // 171.2 against 177.0 / 177.5; every GPU case passes with it, the tiled, SAC and loop cases without. So on.
 inline constexpr EnvSwitch kTiledWideCopies{"STREHL_TILED_WIDE_COPIES", true};
 
-// the tiled 3x3 kernel's weights of a block of 8 outputs (nn/tiled_conv3x3.cu, WeightLayout): by default staged as they lie
-// ([k][c][ky][kx]) and re-laid [c][ky][kx][k] in shared memory, so that a lane reads a tap's four weights as one float4;
-// the re-lay pass took 25% of a 64 -> 64 layer's instructions and 22% of its stall samples under ncu (H200, fiftieth
-// session). STREHL_TILED_WEIGHTS_AS_STAGED: the sums read the staged rows, four loads a tap, and no pass runs;
-// STREHL_TILED_SCATTERED_WEIGHTS: 4-byte copies put each weight where the float4 reads it, and no pass runs. The same
-// sums either way. Not yet timed on a GPU: off.
-inline constexpr EnvSwitch kTiledWeightsAsStaged{"STREHL_TILED_WEIGHTS_AS_STAGED", false};
-inline constexpr EnvSwitch kTiledScatteredWeights{"STREHL_TILED_SCATTERED_WEIGHTS", false};
-// the tiled 3x3 kernel's blocks with 16 warps, each over half the input channels of one of 8 (TiledConv3x3Geometry::
-// channel_groups): the trunk's layers (STREHL_TILED_WIDE_GROUPS) and the heads (STREHL_TILED_WIDE_HEAD). A 64 -> 64 layer's
-// warp ran 2,588 instructions at 35% of the issue slots and a head's 1,057 at 3% (H200 ncu, fiftieth session): the
-// chains are latency-bound. Other sums (16 partial sums a pixel, not 8), which the CPU twin follows. Not yet timed: off.
-inline constexpr EnvSwitch kTiledWideGroups{"STREHL_TILED_WIDE_GROUPS", false};
-inline constexpr EnvSwitch kTiledWideHead{"STREHL_TILED_WIDE_HEAD", false};
-
 // row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
 // 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
 // row, its rows asked of L2 before it waits for the kernel ahead (a programmatic dependent launch). On an H200
@@ -269,7 +254,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledWeightsAsStaged, kTiledScatteredWeights, kTiledWideGroups, kTiledWideHead})
+                             kLongRowGemv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
