@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -806,6 +806,28 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
+    tail-51)  # the fifty-first session's prefiltered integration (about 6 min): every GPU case; the critical path fp32 and the
+              # bf16 mode (bf16 U-Net and command matrix) by the previous build (.devstate/prev.tgz: ca9f8cb) and by this
+              # one, twice, interleaved; bench sac (one agent, fp32) by both; a CUPTI timeline of the fp32 path
+      all_gpu_cases gpu_tests_defaults.log
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      for run in 1 2; do
+        for bin in prev/.devbuild .devbuild; do
+          STREHL_BIN=$bin time_critical_path "BUILD=$bin" --set control.unet_math=fp32
+          STREHL_BIN=$bin time_critical_path "BUILD=$bin" --set control.unet_math=bf16 --set control.linear_math=bf16
+        done
+      done
+      for bin in prev/.devbuild .devbuild; do
+        $bin/strehl bench sac --agents 1 --runs 20 --warmup 5 --frames 20 2>&1 | grep -v "plan \|calibration" | tail -4 \
+          | sed "s|^|[bench sac, $bin] |" | tee -a "$OUT/bench_sac.log"
+      done
+      .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 --timeline "$OUT/tl/path_fp32" \
+        2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      for graph in 7 8 9 10; do
+        python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay $graph > "$OUT/timeline_path_$graph.md" 2>&1
+      done
+      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     final-50)  # the fiftieth session's last call (about 7 min): every GPU case, the loop's and the products' cases with the
                # long-row kernel on (dependent and plain launches, twice the loads in flight); the critical path fp32 by
                # cuBLAS and by the long-row kernel (plain launch; twice the loads; forked and on one stream), bf16 with the

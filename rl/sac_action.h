@@ -13,12 +13,21 @@ namespace strehl {
 
 class SacActionMap {
  public:
-  SacActionMap(const Context& ctx, const Calibration& calibration, double freedom_v, int agents);
+  // command_filter: the integrator's F ((n + 2) x (n + 2)), for filtered_increment(); without it that is refused.
+  SacActionMap(const Context& ctx, const Calibration& calibration, double freedom_v, int agents,
+               const Eigen::MatrixXd* command_filter = nullptr);
 
   // policy_action: agents x G x G (device). Writes the command increment (agents x (n + 2) volts, HDDM
   // then TT) and, unless stored_action is null (acting without a replay), the filtered map a_f
-  // (agents x G x G) that the replay stores.
+  // (agents x G x G) that the replay stores: gather(), increment(), store().
   void apply(const float* policy_action, float* stored_action, float* increment_v);
+  // apply()'s parts. values: agents x n, the map read at the valid actuators.
+  void gather(const float* policy_action, float* values) const;
+  void increment(const float* values, float* increment_v) const;  // da
+  void store(const float* values, float* stored_action);          // a_f on the grid
+  // F da (agents x (n + 2)) by one product with F x the increment's map (Integrator::integrate_prefiltered): the
+  // critical path's one product after the policy (SacTraining::control).
+  void filtered_increment(const float* values, float* filtered_v) const;
 
   int agents() const { return agents_; }
   int actuators() const { return actuators_; }
@@ -27,7 +36,8 @@ class SacActionMap {
   const Context& ctx_;
   int agents_, actuators_;
   GridMap grid_;
-  Buffer<float> filter_, increment_;  // n x n (a -> a_f) and (n + 2) x n (a -> da), row-major (gemm_row_major)
+  // n x n (a -> a_f), (n + 2) x n (a -> da) and (n + 2) x n (a -> F da), row-major (gemm_row_major)
+  Buffer<float> filter_, increment_, filtered_increment_;
   Buffer<float> values_, filtered_;   // agents x n
 };
 

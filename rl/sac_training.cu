@@ -67,7 +67,7 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
                   int(calibration.valid_actuators.size()), env.envs()),
       grid_(env.context(), calibration),
       reward_(grid_, env.envs(), SacRewardConfig{spec.schedule.reward_scale, spec.schedule.penalty_weight, 1600}),
-      action_map_(env.context(), calibration, spec.schedule.freedom_v, spec.agents) {
+      action_map_(env.context(), calibration, spec.schedule.freedom_v, spec.agents, &integrator_.filter_matrix()) {
   const Context& ctx = env.context();
   const int A = spec.agents, E = env.envs(), G = grid_px_, n = int(calibration.valid_actuators.size());
   STREHL_REQUIRE(A >= 1 && E == spec.envs(), "SAC training: ", E, " environments for ", A, " agents",
@@ -98,7 +98,10 @@ SacTraining::SacTraining(AoEnv& env, const Calibration& calibration, const Train
   const int C = kSacStateChannels, B = spec.schedule.batch;
   reward_map_ = Buffer<float>::zeros(ctx, {E, G, G});
   reward_means_ = Buffer<float>::zeros(ctx, {E, kSacRewardTerms});
-  increment_ = Buffer<float>::zeros(ctx, {E, n + 2});  // the baseline rows (and scratch rows before the change) stay zero
+  // the baseline rows (and scratch rows before the change) stay zero
+  increment_ = Buffer<float>::zeros(ctx, {E, n + 2});
+  filtered_increment_ = Buffer<float>::zeros(ctx, {E, n + 2});
+  action_values_ = Buffer<float>::zeros(ctx, {E, n});
   batch_states_ = Buffer<float>(ctx, {A, B, C, G, G});
   batch_next_ = Buffer<float>(ctx, {A, B, C, G, G});
   batch_actions_ = Buffer<float>(ctx, {A, B, G, G});
@@ -188,6 +191,7 @@ void SacTraining::control() {
       integrator_.reconstruct(env_.wfs().measurement());
     for (Learners* l : sets)
       if (l && acting(*l)) l->state.build(integrator_.z() + int64_t(l->first_env) * command_size_, l->states.data());
+    integrator_.prefilter();  // F(C_{k-1} + z_k), beside the policy
   }
   {
     NvtxRange r("act");
@@ -199,11 +203,12 @@ void SacTraining::control() {
       for (int a = 0; a < A; ++a)
         l->agents[a]->act({l->states.data() + a * C * plane, {1, C, G, G}}, deterministic, l->policy_action.data() + a * plane);
       l->join(env_.context());
-      // (evaluation stores nothing: the deployed controller's path, bench critical-path)
-      action_map_.apply(l->policy_action.data(), spec_.evaluate ? nullptr : l->stored_action.data(),
-                        increment_.data() + int64_t(l->first_env) * command_size_);
+      // F da(a_k) by one product; da itself, and the replay's a_f, wait for learn(): off the critical path
+      float* values = action_values_.data() + int64_t(l->first_env) * (command_size_ - 2);
+      action_map_.gather(l->policy_action.data(), values);
+      action_map_.filtered_increment(values, filtered_increment_.data() + int64_t(l->first_env) * command_size_);
     }
-    integrator_.integrate(increment_.data());
+    integrator_.integrate_prefiltered(filtered_increment_.data());
   }
 }
 
@@ -213,6 +218,12 @@ void SacTraining::learn() {
   const std::array<Learners*, 2> sets = learner_sets();
   {
     NvtxRange r("reward and store");
+    for (Learners* l : sets) {  // this frame's da and (learning) a_f from the actions control() read
+      if (!l || !acting(*l)) continue;
+      const float* values = action_values_.data() + int64_t(l->first_env) * (command_size_ - 2);
+      action_map_.increment(values, increment_.data() + int64_t(l->first_env) * command_size_);
+      if (!spec_.evaluate) action_map_.store(values, l->stored_action.data());  // (evaluation stores nothing)
+    }
     reward_.compute(integrator_.z(), integrator_.command(), reward_map_.data(), reward_means_.data());
     add_command_statistics(env_.context(), envs_, command_size_ - 2, env_.config().control.clip_v, increment_.data(),
                            integrator_.command(), command_sums_.data());

@@ -6,7 +6,8 @@
 //   2. z_k = the integrator's reconstruction (linear, and the U-Net's when the controller uses it);
 //   3. s_k = state(command history, z_k); a_k = policy(s_k), sampled before explore_frames, then
 //      the mean action;
-//   4. C_k = clip(F(C_{k-1} + z_k + da(a_k))) (baseline environments: da = 0), into the delay line;
+//   4. C_k = clip(F(C_{k-1} + z_k) + F da(a_k)) (baseline environments: da = 0), into the delay line: F(C_{k-1} + z_k)
+//      beside the policy, F da by one product after it (Integrator::integrate_prefiltered);
 //   5. r_k = reward(z_k, C_k) for every environment (the baseline's is logged, not learnt from);
 //   6. the replay ring receives (s_{k-2}, a_{k-2}, r_k, s_k) per agent; the history takes C_k;
 //   7. once the ring holds more than a batch (and before update_frames), each agent updates once
@@ -174,7 +175,8 @@ class SacTraining {
   std::unique_ptr<Learners> learners_, scratch_;  // scratch_: null without scratch agents
   // The agents, then the scratch agents (null without them): the order of every per-set loop and file.
   std::array<Learners*, 2> learner_sets() const { return {learners_.get(), scratch_.get()}; }
-  Buffer<float> reward_map_, reward_means_, increment_;
+  Buffer<float> reward_map_, reward_means_, increment_;  // increment_: da, envs x (n + 2)
+  Buffer<float> filtered_increment_, action_values_;      // F da, envs x (n + 2); the actions at the actuators, envs x n
   Buffer<float> batch_states_, batch_actions_, batch_rewards_, batch_next_;  // shared by both sets, in turn
   Buffer<float> reward_sums_, loss_sums_;  // envs x 4, (agents, then scratch agents) x kSacLossCount
   Buffer<float> command_sums_;              // envs x kCommandStatistics (rl/command_statistics.h)

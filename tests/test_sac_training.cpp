@@ -49,6 +49,70 @@ TEST(SacAction, StoredMapAndIncrementAreTheFilteredSplit) {
   }
 }
 
+// The critical path's form of the integration (SacTraining::control): F da by one product with F x the increment's
+// map, and C_t = clip(F(C_{t-1} + z) + F da) by Integrator::prefilter / integrate_prefiltered, against F da in double
+// and against integrate(da) (the same sum in another order: within float rounding), on the CPU and the GPU; and the
+// second half without the first refused.
+void expect_prefiltered_integration_is_integrate(const Context& ctx) {
+  const SystemConfig c = testing::small_config();
+  const Calibration cal = testing::calibrate(ctx, c);
+  const int n = int(cal.valid_actuators.size()), G = cal.vdm.size, agents = 2, total = n + 2;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<float> action(size_t(agents) * G * G, 0.f), measurement(size_t(agents) * cal.command.cmat.cols());
+  for (int a = 0; a < agents; ++a)
+    for (int c2 : cal.vdm.cell) action[size_t(a) * G * G + c2] = u(rng);
+  for (float& m : measurement) m = 0.05f * u(rng);
+  Integrator plain(ctx, c.control, cal.command, cal.basis, n, agents), split(ctx, c.control, cal.command, cal.basis, n, agents);
+  SacActionMap map(ctx, cal, 10.0, agents, &plain.filter_matrix());
+  const auto d_action = Buffer<float>::from_host(ctx, {agents, G, G}, action);
+  const auto d_measurement = Buffer<float>::from_host(ctx, {agents, int64_t(cal.command.cmat.cols())}, measurement);
+  Buffer<float> values(ctx, {agents, n}), increment(ctx, {agents, total}), filtered(ctx, {agents, total});
+  map.gather(d_action.data(), values.data());
+  map.increment(values.data(), increment.data());
+  map.filtered_increment(values.data(), filtered.data());
+  const std::vector<float> got_filtered = filtered.download(), got_increment = increment.download();
+  const Eigen::MatrixXd& F = plain.filter_matrix();
+  for (int a = 0; a < agents; ++a) {
+    Eigen::VectorXd da(total);
+    for (int j = 0; j < total; ++j) da[j] = got_increment[size_t(a) * total + j];
+    const Eigen::VectorXd want = F * da;
+    double worst = 0, scale = 0;
+    for (int j = 0; j < total; ++j) {
+      worst = std::max(worst, std::abs(got_filtered[size_t(a) * total + j] - want[j]));
+      scale = std::max(scale, std::abs(want[j]));
+    }
+    EXPECT_GT(scale, 1e-3) << "agent " << a;  // a command that is not zero
+    EXPECT_LT(worst, 1e-5 * scale) << "agent " << a;
+  }
+  for (int frame = 0; frame < 3; ++frame) {
+    plain.reconstruct(d_measurement.data());
+    plain.integrate(increment.data());
+    split.reconstruct(d_measurement.data());
+    split.prefilter();
+    split.integrate_prefiltered(filtered.data());
+  }
+  const std::vector<float> want = testing::download(ctx, plain.command(), size_t(agents) * total);
+  const std::vector<float> got = testing::download(ctx, split.command(), size_t(agents) * total);
+  EXPECT_LT(testing::relative_l2(got, want), 1e-5);
+  double largest = 0;
+  for (float v : want) largest = std::max(largest, double(std::abs(v)));
+  EXPECT_GT(largest, 0.1);  // volts: commands, not zeros
+  try {
+    split.integrate_prefiltered(filtered.data());
+    ADD_FAILURE() << "integrate_prefiltered() ran without prefilter()";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("without prefilter()"), std::string::npos) << e.what();
+  }
+}
+
+TEST(SacAction, PrefilteredIntegrationIsIntegrate) { expect_prefiltered_integration_is_integrate(*testing::cpu_context()); }
+
+TEST(SacActionGpu, PrefilteredIntegrationIsIntegrate) {
+  STREHL_GPU_OR_SKIP(gpu);
+  expect_prefiltered_integration_is_integrate(*gpu);
+}
+
 // A training run of 2 agents and their baselines on ctx: LE Strehl per env after `frames` frames and
 // the window's mean losses per agent.
 struct TrainingRun {

@@ -15,7 +15,8 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
     : ctx_(ctx), config_(config), hddm_actuators_(hddm_actuators), envs_(envs), measurements_(int(cmat.cmat.cols())) {
   const int total = hddm_actuators + 2;
   STREHL_REQUIRE(cmat.cmat.rows() == total, "command matrix has ", cmat.cmat.rows(), " rows for ", total, " commands");
-  const Eigen::MatrixXd filter = modal_filter_matrix(cmat, basis);
+  filter_matrix_ = modal_filter_matrix(cmat, basis);
+  const Eigen::MatrixXd& filter = filter_matrix_;
   const bool bf16 = config.linear_math == "bf16";
   STREHL_REQUIRE(bf16 || config.linear_math == "fp32", "control.linear_math = ", config.linear_math,
                  ": allowed are fp32 and bf16");
@@ -33,6 +34,8 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   correction_ = Buffer<float>::zeros(ctx, {envs, total});
   z_ = Buffer<float>::zeros(ctx, {envs, total});
   filtered_ = Buffer<float>::zeros(ctx, {envs, total});
+  summed_ = Buffer<float>::zeros(ctx, {envs, total});
+  prefiltered_sums_ = Buffer<float>::zeros(ctx, {envs, total});
   command_ = Buffer<float>::zeros(ctx, {envs, total});
   STREHL_REQUIRE(config.delay_frames >= 0 && config.delay_frames <= 3, "control.delay_frames = ", config.delay_frames,
                  " must be in [0, 3]");
@@ -95,10 +98,14 @@ void Integrator::reconstruct(const float* measurement, const float* nonlinear) {
   combine(nonlinear);
 }
 
-void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
+const Context& Integrator::side() {
   static const bool forked = env_switch(kForkedReconstruction);
   if (ctx_.on_gpu() && forked && !side_) side_ = std::make_unique<Context>(ctx_.device(), StreamPriority::background);
-  const Context& side = side_ ? *side_ : ctx_;
+  return side_ ? *side_ : ctx_;
+}
+
+void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
+  const Context& side = this->side();
   static const bool unet_first = env_switch(kUNetBranchFirst), midway = env_switch(kLinearMidway);
   const float* c_nl = nullptr;
   if (midway) {
@@ -154,7 +161,7 @@ void Integrator::combine(const float* nonlinear) {
 void Integrator::integrate(const float* residual) {
   const int total = hddm_actuators_ + 2, n = hddm_actuators_;
   const int64_t count = int64_t(envs_) * total;
-  const float clip = float(config_.clip_v), tt_factor = float(config_.tt_gain_factor);
+  const float tt_factor = float(config_.tt_gain_factor);
   float* command = command_.data();
   const float* z = z_.data();
   // The TT gain factor (experiment 6) scales the TT entries of z, linear and U-Net parts alike, here in
@@ -165,19 +172,48 @@ void Integrator::integrate(const float* residual) {
     command[i] += residual ? zi + residual[i] : zi;
   });
   batched_gemm(ctx_, total, total, 1.0f, filter_.data(), true, command, filtered_.data());
+  clip_into_delay_line(filtered_.data(), nullptr);
+}
+
+void Integrator::prefilter() {
+  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
+  const float tt_factor = float(config_.tt_gain_factor);
+  const float* command = command_.data();
+  const float* z = z_.data();
+  float* summed = summed_.data();
+  const Context& on = side();
+  on.wait_for(ctx_);  // z is made
+  for_each(on, int64_t(envs_) * total, [=] STREHL_HD(int64_t i) {
+    summed[i] = command[i] + (int(i % total) < n ? z[i] : tt_factor * z[i]);  // (as integrate())
+  });
+  batched_gemm(on, total, total, 1.0f, filter_.data(), true, summed, prefiltered_sums_.data());
+  prefiltered_ = true;
+}
+
+void Integrator::integrate_prefiltered(const float* filtered_residual) {
+  STREHL_REQUIRE(prefiltered_, "internal: Integrator::integrate_prefiltered() without prefilter() since the last one");
+  prefiltered_ = false;
+  ctx_.wait_for(side());
+  clip_into_delay_line(prefiltered_sums_.data(), filtered_residual);
+}
+
+void Integrator::clip_into_delay_line(const float* filtered, const float* addend) {
+  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
+  const int64_t count = int64_t(envs_) * total;
+  const float clip = float(config_.clip_v);
+  float* command = command_.data();
   // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
   // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA
   // graph). Applied at the next frame: slot 0, the command of delay - 1 updates ago (with delay 0 or
   // 1 that is C_t).
   const int delay = std::max(config_.delay_frames, 1);
   float* line = ring_.data();
-  const float* filtered = filtered_.data();
   float* hddm = hddm_.data();
   float* tt = tt_.data();
   for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
     const int64_t e = i / total;
     const int j = int(i % total);
-    float v = filtered[i];
+    float v = addend ? filtered[i] + addend[i] : filtered[i];
     if (j < n) v = v > clip ? clip : (v < -clip ? -clip : v);
     command[i] = v;
     for (int k = 0; k + 1 < delay; ++k) line[k * count + i] = line[(k + 1) * count + i];

@@ -41,6 +41,17 @@ class Integrator {
   void linear_correction(const Context& on, const float* measurement);
   void combine(const float* nonlinear);
   void integrate(const float* residual = nullptr);
+  // integrate(residual) for a caller whose residual comes filtered, F residual (the SAC action's increment through a
+  // map composed with F: SacActionMap::filtered_increment), in two halves: prefilter() makes b = F(C_{t-1} + z) after
+  // reconstruct() (on the GPU on a second stream, so that it runs beside the work that makes the residual), and
+  // integrate_prefiltered(f) C_t = clip(b + f) (f: envs x (n + 2), device; null: 0) and advances the delay line. So
+  // the residual's side of the frame runs one product and one pass fewer; C_t is the same sum in another order.
+  void prefilter();
+  void integrate_prefiltered(const float* filtered_residual);
+  // Their last part: C_t = clip(v) into the state and the delay line, v = filtered[i] (+ addend[i]) for every entry.
+  void clip_into_delay_line(const float* filtered, const float* addend);
+  // F, the modal filter: (n + 2) x (n + 2).
+  const Eigen::MatrixXd& filter_matrix() const { return filter_matrix_; }
   // z of the last reconstruct(): envs x (n + 2) volts, HDDM then TT (the gained reconstruction).
   const float* z() const { return z_.data(); }
   // C_t of the last integrate() (before the delay line): envs x (n + 2) volts.
@@ -64,8 +75,11 @@ class Integrator {
   // out = alpha M in for every env; M (rows x cols) column-major or row-major (gemm_row_major).
   void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, bool row_major,
                     const float* in, float* out) const;
+  const Context& side();  // side_, made at first use, or ctx_ (CPU, STREHL_FORKED_RECON=0)
   const Context& ctx_;
   std::unique_ptr<Context> side_;  // GPU: the linear product's stream beside the U-Net (made at first use)
+  bool prefiltered_ = false;       // prefilter() has run on the side since the last integrate_prefiltered()
+  Eigen::MatrixXd filter_matrix_;
   ControlConfig config_;
   int hddm_actuators_, envs_, measurements_;
   bool linear_enabled_ = true;
@@ -77,6 +91,7 @@ class Integrator {
   Buffer<bfloat16_bits> cmat_bf16_;
   bool cmat_row_major_ = false;
   Buffer<float> correction_, z_, filtered_; // envs x (n+2): -cmat s, the gained z, F C
+  Buffer<float> summed_, prefiltered_sums_;  // envs x (n+2): C_{t-1} + z, F of it (prefilter)
   Buffer<float> gains_;                 // envs x 2: HDDM, TT
   Buffer<float> command_;               // envs x (n+2): C_t
   Buffer<float> ring_;                  // delay line: delay x envs x (n+2), slot 0 the oldest
