@@ -6,6 +6,7 @@
 
 #include "engine/core/env_switch.h"
 #include "kernels/launch.h"
+#include "kernels/row_major_gemv_rows.h"
 
 namespace strehl {
 
@@ -20,61 +21,15 @@ bool launched_without_cuda(const Unused&...) {
 #if defined(__CUDACC__)
 namespace {
 
-constexpr int kThreads = 256, kRowsPerBlock = kThreads / 32;
+using namespace row_major_gemv_detail;
 
-template <int V> struct Vector;
-template <> struct Vector<1> { using type = float; };
-template <> struct Vector<2> { using type = float2; };
-template <> struct Vector<4> { using type = float4; };
-
-__device__ inline float dot(float w, float v) { return w * v; }
-__device__ inline float dot(float2 w, float2 v) { return fmaf(w.y, v.y, w.x * v.x); }
-__device__ inline float dot(float4 w, float4 v) { return fmaf(w.w, v.w, fmaf(w.z, v.z, fmaf(w.y, v.y, w.x * v.x))); }
-
-// Block: kRowsPerBlock rows, a warp each. Lane l sums the row's vectors l, l + 32, ...: Loads of them loaded before
-// any is used (128 bytes a lane in flight), then the warp's butterfly.
-template <int N, int V>
-__global__ void __launch_bounds__(kThreads)
-    row_major_gemv_kernel(int m, int k, float alpha, const float* __restrict__ a, const float* __restrict__ x, int ldx,
-                          float* __restrict__ y, int ldy) {
-  using Vec = typename Vector<V>::type;
-  constexpr int Loads = 32 / V;
-  const int lane = threadIdx.x % 32, row = blockIdx.x * kRowsPerBlock + threadIdx.x / 32;
-  const float* ar = a + int64_t(row < m ? row : 0) * k;
-  if (row < m && lane == 0) {  // the row's 16-byte-aligned inside, before the wait: a hint (kernels/dependent_launch.h)
-    const uintptr_t begin = (reinterpret_cast<uintptr_t>(ar) + 15) / 16 * 16;
-    const uintptr_t end = reinterpret_cast<uintptr_t>(ar + k) / 16 * 16;
-    if (end > begin) prefetch_to_l2(reinterpret_cast<const void*>(begin), unsigned(end - begin));
-  }
-  dependent_kernel_prologue();
-  if (row >= m) return;
-  const int vectors = k / V;
-  const Vec* av = reinterpret_cast<const Vec*>(ar);
-  float sum[N];
-#pragma unroll
-  for (int e = 0; e < N; ++e) sum[e] = 0.f;
-  for (int base = 0; base < vectors; base += 32 * Loads) {
-    Vec w[Loads];
-#pragma unroll
-    for (int u = 0; u < Loads; ++u) {
-      const int i = base + u * 32 + lane;
-      w[u] = i < vectors ? __ldg(av + i) : Vec{};
-    }
-#pragma unroll
-    for (int u = 0; u < Loads; ++u) {
-      const int i = base + u * 32 + lane;
-      if (i < vectors)
-#pragma unroll
-        for (int e = 0; e < N; ++e) sum[e] += dot(w[u], __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i));
-    }
-  }
-#pragma unroll
-  for (int e = 0; e < N; ++e) {
-#pragma unroll
-    for (int offset = 16; offset > 0; offset /= 2) sum[e] += __shfl_xor_sync(0xffffffffu, sum[e], offset);
-    if (lane == 0) y[int64_t(e) * ldy + row] = alpha * sum[e];
-  }
-}
+// The warp-a-row kernel's plain epilogue: y = alpha x the sum.
+struct StoreScaled {
+  float alpha;
+  float* y;
+  int ldy;
+  __device__ void operator()(int row, int e, float sum) const { y[int64_t(e) * ldy + row] = alpha * sum; }
+};
 
 // Long rows (the command matrix, 1258 x 10.3k in the paper system, where a warp a row keeps too few loads in flight):
 // a block of kLongRows rows, its threads over k (thread t the rows' vectors t, t + kThreads, ...), the U steps' loads of
@@ -180,16 +135,6 @@ void launch_long_row_columns(const Context& ctx, int m, int n, int k, bool vecto
   else go(std::integral_constant<int, 4>{});
 }
 
-template <int N>
-void launch_columns(const Context& ctx, int m, int k, int width, float alpha, const float* a, const float* x, int ldx,
-                    float* y, int ldy) {
-  const dim3 grid((m + kRowsPerBlock - 1) / kRowsPerBlock);
-  const auto stream = static_cast<cudaStream_t>(ctx.stream());
-  if (width == 4) launch_maybe_dependent(true, row_major_gemv_kernel<N, 4>, grid, dim3(kThreads), 0, stream, m, k, alpha, a, x, ldx, y, ldy);
-  else if (width == 2) launch_maybe_dependent(true, row_major_gemv_kernel<N, 2>, grid, dim3(kThreads), 0, stream, m, k, alpha, a, x, ldx, y, ldy);
-  else launch_maybe_dependent(true, row_major_gemv_kernel<N, 1>, grid, dim3(kThreads), 0, stream, m, k, alpha, a, x, ldx, y, ldy);
-}
-
 }  // namespace
 #endif
 
@@ -199,21 +144,11 @@ bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const 
   if (!on || !ctx.on_gpu() || m < 1 || k < 1 || n < 1 || n > kRowMajorGemvMaxColumns) return false;
 #if defined(__CUDACC__)
   static const bool long_rows = env_switch(kLongRowGemv);
-  // the widest vector that every row and every column of x start aligned to
-  const auto fits = [&](int v) {
-    const auto aligned = [v](const float* p) { return reinterpret_cast<uintptr_t>(p) % (4 * v) == 0; };
-    return k % v == 0 && aligned(a) && aligned(x) && (n == 1 || ldx % v == 0);
-  };
   if (long_rows && k >= kLongRowGemvLength) {
-    launch_long_row_columns(ctx, m, n, k, fits(4), alpha, a, x, ldx, y, ldy);
+    launch_long_row_columns(ctx, m, n, k, row_major_gemv_width(n, k, a, x, ldx) == 4, alpha, a, x, ldx, y, ldy);
     return true;
   }
-  const int width = fits(4) ? 4 : fits(2) ? 2 : 1;
-  if (n == 1) launch_columns<1>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
-  else if (n == 2) launch_columns<2>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
-  else if (n == 3) launch_columns<3>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
-  else launch_columns<4>(ctx, m, k, width, alpha, a, x, ldx, y, ldy);
-  return true;
+  return row_major_gemv_rows(ctx, m, n, k, a, x, ldx, StoreScaled{alpha, y, ldy});
 #else
   return launched_without_cuda(alpha, a, x, ldx, y, ldy);
 #endif

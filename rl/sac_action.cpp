@@ -21,7 +21,11 @@ SacActionMap::SacActionMap(const Context& ctx, const Calibration& calibration, d
   if (command_filter) {
     STREHL_REQUIRE(command_filter->rows() == n + 2 && command_filter->cols() == n + 2, "SAC action map: a command filter of ",
                    command_filter->rows(), " x ", command_filter->cols(), " for ", n + 2, " commands");
-    filtered_increment_ = Buffer<float>::from_host(ctx, {n + 2, n}, row_major_floats(*command_filter * increment));
+    const Eigen::MatrixXd by_actuator = *command_filter * increment;  // (n + 2) x n
+    const int cells = calibration.vdm.size * calibration.vdm.size;
+    Eigen::MatrixXd by_cell = Eigen::MatrixXd::Zero(n + 2, cells);
+    for (int j = 0; j < n; ++j) by_cell.col(calibration.vdm.cell[j]) = by_actuator.col(j);
+    filtered_increment_ = Buffer<float>::from_host(ctx, {n + 2, cells}, row_major_floats(by_cell));
   }
   values_ = Buffer<float>(ctx, {agents, n});
   filtered_ = Buffer<float>(ctx, {agents, n});
@@ -46,10 +50,11 @@ void SacActionMap::store(const float* values, float* stored_action) {
   grid_.scatter(filtered_.data(), agents_, stored_action);
 }
 
-void SacActionMap::filtered_increment(const float* values, float* filtered_v) const {
+void SacActionMap::filtered_increment(const float* policy_action, float* filtered_v) const {
   STREHL_REQUIRE(filtered_increment_.data(), "internal: SacActionMap::filtered_increment() without the command filter");
-  const int n = actuators_;
-  gemm_row_major(ctx_, n + 2, agents_, n, 1.0f, filtered_increment_.data(), values, n, 0.0f, filtered_v, n + 2);
+  const int n = actuators_, cells = grid_cells();
+  gemm_row_major(ctx_, n + 2, agents_, cells, 1.0f, filtered_increment_.data(), policy_action, cells, 0.0f, filtered_v,
+                 n + 2);
 }
 
 }  // namespace strehl

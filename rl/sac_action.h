@@ -25,9 +25,12 @@ class SacActionMap {
   void gather(const float* policy_action, float* values) const;
   void increment(const float* values, float* increment_v) const;  // da
   void store(const float* values, float* stored_action);          // a_f on the grid
-  // F da (agents x (n + 2)) by one product with F x the increment's map (Integrator::integrate_prefiltered): the
-  // critical path's one product after the policy (SacTraining::control).
-  void filtered_increment(const float* values, float* filtered_v) const;
+  // F da (agents x (n + 2)) straight from the policy's maps (agents x G x G) by one product with F x the increment's
+  // map x the gather, (n + 2) x G G, row-major, zero at the cells of no actuator (filtered_increment_matrix): the
+  // critical path's one product after the policy (SacTraining::control, Integrator::integrate_prefiltered*).
+  void filtered_increment(const float* policy_action, float* filtered_v) const;
+  const float* filtered_increment_matrix() const { return filtered_increment_.data(); }
+  int grid_cells() const { return grid_.out_px() * grid_.out_px(); }  // G x G
 
   int agents() const { return agents_; }
   int actuators() const { return actuators_; }
@@ -36,7 +39,7 @@ class SacActionMap {
   const Context& ctx_;
   int agents_, actuators_;
   GridMap grid_;
-  // n x n (a -> a_f), (n + 2) x n (a -> da) and (n + 2) x n (a -> F da), row-major (gemm_row_major)
+  // n x n (a -> a_f), (n + 2) x n (a -> da) and (n + 2) x G G (the map -> F da), row-major (gemm_row_major)
   Buffer<float> filter_, increment_, filtered_increment_;
   Buffer<float> values_, filtered_;   // agents x n
 };

@@ -195,6 +195,8 @@ void SacTraining::control() {
   }
   {
     NvtxRange r("act");
+    // one set of agents acting on every environment (no baselines, no scratch agents: the deployed controller's path)
+    const bool one_set = !scratch_ && A == envs_ && acting(*learners_);
     finish_updates();  // the agents act with the policies of the last updates
     for (Learners* l : sets) {
       if (!l || !acting(*l)) continue;  // a scratch env before the change: the integrator alone
@@ -203,12 +205,16 @@ void SacTraining::control() {
       for (int a = 0; a < A; ++a)
         l->agents[a]->act({l->states.data() + a * C * plane, {1, C, G, G}}, deterministic, l->policy_action.data() + a * plane);
       l->join(env_.context());
-      // F da(a_k) by one product; da itself, and the replay's a_f, wait for learn(): off the critical path
-      float* values = action_values_.data() + int64_t(l->first_env) * (command_size_ - 2);
-      action_map_.gather(l->policy_action.data(), values);
-      action_map_.filtered_increment(values, filtered_increment_.data() + int64_t(l->first_env) * command_size_);
+      // F da(a_k) by one product from the map (da itself and the replay's a_f wait for learn(): off the critical path);
+      // where the agents act on every environment, the product's sums go into the delay line as they come
+      if (!one_set)
+        action_map_.filtered_increment(l->policy_action.data(), filtered_increment_.data() + int64_t(l->first_env) * command_size_);
     }
-    integrator_.integrate_prefiltered(filtered_increment_.data());
+    if (one_set)
+      integrator_.integrate_prefiltered_product(action_map_.filtered_increment_matrix(), action_map_.grid_cells(),
+                                                learners_->policy_action.data());
+    else
+      integrator_.integrate_prefiltered(filtered_increment_.data());
   }
 }
 
@@ -218,9 +224,10 @@ void SacTraining::learn() {
   const std::array<Learners*, 2> sets = learner_sets();
   {
     NvtxRange r("reward and store");
-    for (Learners* l : sets) {  // this frame's da and (learning) a_f from the actions control() read
+    for (Learners* l : sets) {  // this frame's da and (learning) a_f from the actions control() took
       if (!l || !acting(*l)) continue;
-      const float* values = action_values_.data() + int64_t(l->first_env) * (command_size_ - 2);
+      float* values = action_values_.data() + int64_t(l->first_env) * (command_size_ - 2);
+      action_map_.gather(l->policy_action.data(), values);
       action_map_.increment(values, increment_.data() + int64_t(l->first_env) * command_size_);
       if (!spec_.evaluate) action_map_.store(values, l->stored_action.data());  // (evaluation stores nothing)
     }

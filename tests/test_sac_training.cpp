@@ -49,10 +49,12 @@ TEST(SacAction, StoredMapAndIncrementAreTheFilteredSplit) {
   }
 }
 
-// The critical path's form of the integration (SacTraining::control): F da by one product with F x the increment's
-// map, and C_t = clip(F(C_{t-1} + z) + F da) by Integrator::prefilter / integrate_prefiltered, against F da in double
-// and against integrate(da) (the same sum in another order: within float rounding), on the CPU and the GPU; and the
-// second half without the first refused.
+// The critical path's form of the integration (SacTraining::control): F da by one product from the policy's map with
+// F x the increment's map x the gather, and C_t = clip(F(C_{t-1} + z) + F da) by Integrator::prefilter and
+// integrate_prefiltered (F da given) or integrate_prefiltered_product (the product's sums into the delay line: one
+// kernel on the GPU), against F da in double and against integrate(da) (the same sum in another order: within float
+// rounding), on the CPU and the GPU, where the two forms give the same bits; and the second half without the first
+// refused.
 void expect_prefiltered_integration_is_integrate(const Context& ctx) {
   const SystemConfig c = testing::small_config();
   const Calibration cal = testing::calibrate(ctx, c);
@@ -63,14 +65,16 @@ void expect_prefiltered_integration_is_integrate(const Context& ctx) {
   for (int a = 0; a < agents; ++a)
     for (int c2 : cal.vdm.cell) action[size_t(a) * G * G + c2] = u(rng);
   for (float& m : measurement) m = 0.05f * u(rng);
-  Integrator plain(ctx, c.control, cal.command, cal.basis, n, agents), split(ctx, c.control, cal.command, cal.basis, n, agents);
+  Integrator plain(ctx, c.control, cal.command, cal.basis, n, agents), split(ctx, c.control, cal.command, cal.basis, n, agents),
+      fused(ctx, c.control, cal.command, cal.basis, n, agents);
   SacActionMap map(ctx, cal, 10.0, agents, &plain.filter_matrix());
+  ASSERT_EQ(map.grid_cells(), G * G);
   const auto d_action = Buffer<float>::from_host(ctx, {agents, G, G}, action);
   const auto d_measurement = Buffer<float>::from_host(ctx, {agents, int64_t(cal.command.cmat.cols())}, measurement);
   Buffer<float> values(ctx, {agents, n}), increment(ctx, {agents, total}), filtered(ctx, {agents, total});
   map.gather(d_action.data(), values.data());
   map.increment(values.data(), increment.data());
-  map.filtered_increment(values.data(), filtered.data());
+  map.filtered_increment(d_action.data(), filtered.data());
   const std::vector<float> got_filtered = filtered.download(), got_increment = increment.download();
   const Eigen::MatrixXd& F = plain.filter_matrix();
   for (int a = 0; a < agents; ++a) {
@@ -86,15 +90,18 @@ void expect_prefiltered_integration_is_integrate(const Context& ctx) {
     EXPECT_LT(worst, 1e-5 * scale) << "agent " << a;
   }
   for (int frame = 0; frame < 3; ++frame) {
-    plain.reconstruct(d_measurement.data());
+    for (Integrator* i : {&plain, &split, &fused}) i->reconstruct(d_measurement.data());
     plain.integrate(increment.data());
-    split.reconstruct(d_measurement.data());
     split.prefilter();
     split.integrate_prefiltered(filtered.data());
+    fused.prefilter();
+    fused.integrate_prefiltered_product(map.filtered_increment_matrix(), map.grid_cells(), d_action.data());
   }
-  const std::vector<float> want = testing::download(ctx, plain.command(), size_t(agents) * total);
-  const std::vector<float> got = testing::download(ctx, split.command(), size_t(agents) * total);
+  const auto commands = [&](const Integrator& i) { return testing::download(ctx, i.command(), size_t(agents) * total); };
+  const std::vector<float> want = commands(plain), got = commands(split), got_fused = commands(fused);
   EXPECT_LT(testing::relative_l2(got, want), 1e-5);
+  EXPECT_LT(testing::relative_l2(got_fused, want), 1e-5);
+  if (ctx.on_gpu()) EXPECT_EQ(got_fused, got);  // the warp-a-row product's sums, stored or taken as they come
   double largest = 0;
   for (float v : want) largest = std::max(largest, double(std::abs(v)));
   EXPECT_GT(largest, 0.1);  // volts: commands, not zeros

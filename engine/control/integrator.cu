@@ -7,6 +7,7 @@
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
 #include "kernels/row_major_gemv.h"
+#include "kernels/row_major_gemv_rows.h"
 
 namespace strehl {
 
@@ -190,30 +191,31 @@ void Integrator::prefilter() {
   prefiltered_ = true;
 }
 
-void Integrator::integrate_prefiltered(const float* filtered_residual) {
+void Integrator::take_prefiltered() {
   STREHL_REQUIRE(prefiltered_, "internal: Integrator::integrate_prefiltered() without prefilter() since the last one");
   prefiltered_ = false;
   ctx_.wait_for(side());
+}
+
+void Integrator::integrate_prefiltered(const float* filtered_residual) {
+  take_prefiltered();
   clip_into_delay_line(prefiltered_sums_.data(), filtered_residual);
 }
 
-void Integrator::clip_into_delay_line(const float* filtered, const float* addend) {
-  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
-  const int64_t count = int64_t(envs_) * total;
-  const float clip = float(config_.clip_v);
-  float* command = command_.data();
-  // C_t = clip(F C): the integrator state, shifted into the delay line (slot 0 oldest, slot delay-1
-  // newest; a shift rather than a ring index, so the update has no host state and replays as a CUDA
-  // graph). Applied at the next frame: slot 0, the command of delay - 1 updates ago (with delay 0 or
-  // 1 that is C_t).
-  const int delay = std::max(config_.delay_frames, 1);
-  float* line = ring_.data();
-  float* hddm = hddm_.data();
-  float* tt = tt_.data();
-  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
+namespace {
+
+// C_t's entry i (environment i / total, command i % total) from its value v: clipped (the HDDM's), into the state and
+// the delay line (slot 0 oldest, slot delay-1 newest; a shift rather than a ring index, so the update has no host
+// state and replays as a CUDA graph), and the command applied at the next frame: slot 0, the command of delay - 1
+// updates ago (with delay 0 or 1 that is C_t).
+struct DelayLineStep {
+  int total, n, delay;
+  int64_t count;
+  float clip;
+  float *command, *line, *hddm, *tt;
+  STREHL_HD void operator()(int64_t i, float v) const {
     const int64_t e = i / total;
     const int j = int(i % total);
-    float v = addend ? filtered[i] + addend[i] : filtered[i];
     if (j < n) v = v > clip ? clip : (v < -clip ? -clip : v);
     command[i] = v;
     for (int k = 0; k + 1 < delay; ++k) line[k * count + i] = line[(k + 1) * count + i];
@@ -223,7 +225,44 @@ void Integrator::clip_into_delay_line(const float* filtered, const float* addend
       hddm[e * n + j] = applied;
     else
       tt[e * 2 + (j - n)] = applied;
-  });
+  }
+};
+
+DelayLineStep delay_line_step(const ControlConfig& c, int n, int envs, Buffer<float>& command, Buffer<float>& line,
+                              Buffer<float>& hddm, Buffer<float>& tt) {
+  return {n + 2, n, std::max(c.delay_frames, 1), int64_t(envs) * (n + 2), float(c.clip_v), command.data(), line.data(),
+          hddm.data(), tt.data()};
+}
+
+#if defined(__CUDACC__)
+// The warp-a-row product's epilogue (kernels/row_major_gemv_rows.h): C_t = clip(base + the row's sum).
+struct SumIntoDelayLine {
+  DelayLineStep step;
+  const float* base;
+  __device__ void operator()(int row, int e, float sum) const {
+    const int64_t i = int64_t(e) * step.total + row;
+    step(i, base[i] + sum);  // (as clip_into_delay_line's base + addend)
+  }
+};
+#endif
+
+}  // namespace
+
+void Integrator::integrate_prefiltered_product(const float* matrix, int k, const float* x) {
+  take_prefiltered();
+  const int total = hddm_actuators_ + 2;
+#if defined(__CUDACC__)
+  const SumIntoDelayLine finish{delay_line_step(config_, hddm_actuators_, envs_, command_, ring_, hddm_, tt_),
+                                prefiltered_sums_.data()};
+  if (row_major_gemv_rows(ctx_, total, envs_, k, matrix, x, k, finish)) return;
+#endif
+  batched_gemm(ctx_, total, k, 1.0f, matrix, true, x, filtered_.data());
+  clip_into_delay_line(prefiltered_sums_.data(), filtered_.data());
+}
+
+void Integrator::clip_into_delay_line(const float* filtered, const float* addend) {
+  const DelayLineStep step = delay_line_step(config_, hddm_actuators_, envs_, command_, ring_, hddm_, tt_);
+  for_each(ctx_, step.count, [=] STREHL_HD(int64_t i) { step(i, addend ? filtered[i] + addend[i] : filtered[i]); });
 }
 
 }  // namespace strehl

@@ -48,6 +48,11 @@ class Integrator {
   // the residual's side of the frame runs one product and one pass fewer; C_t is the same sum in another order.
   void prefilter();
   void integrate_prefiltered(const float* filtered_residual);
+  // integrate_prefiltered(M x) for M ((n + 2) x k, row-major) and x (envs columns of k values, contiguous; both on the
+  // device): on the GPU at up to kRowMajorGemvMaxColumns environments the product's row sums go into the delay line as
+  // they come, one kernel (kernels/row_major_gemv_rows.h); elsewhere the product, then the pass. The same bits either
+  // way. The SAC action's F da straight from the policy's maps (SacActionMap::filtered_increment_matrix).
+  void integrate_prefiltered_product(const float* matrix, int k, const float* x);
   // Their last part: C_t = clip(v) into the state and the delay line, v = filtered[i] (+ addend[i]) for every entry.
   void clip_into_delay_line(const float* filtered, const float* addend);
   // F, the modal filter: (n + 2) x (n + 2).
@@ -76,6 +81,7 @@ class Integrator {
   void batched_gemm(const Context& on, int rows, int cols, float alpha, const float* matrix, bool row_major,
                     const float* in, float* out) const;
   const Context& side();  // side_, made at first use, or ctx_ (CPU, STREHL_FORKED_RECON=0)
+  void take_prefiltered();  // integrate_prefiltered*'s check that prefilter() ran, and the wait for its stream
   const Context& ctx_;
   std::unique_ptr<Context> side_;  // GPU: the linear product's stream beside the U-Net (made at first use)
   bool prefiltered_ = false;       // prefilter() has run on the side since the last integrate_prefiltered()
