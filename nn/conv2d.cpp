@@ -8,6 +8,7 @@
 #include "nn/im2col.h"
 #include "nn/streamed_gemm.h"
 #include "nn/tiled_conv3x3.h"
+#include "nn/tiled_down_conv.h"
 
 namespace strehl::nn {
 
@@ -246,8 +247,20 @@ ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const C
                  slab_.tensor(weight_).name, "': the fused inference forward is for NCHW GEMM layers without bias or ReLU");
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
-  gemm_forward(ctx, x, y.data, input);
+  const TiledDownConvGeometry down{x.dims.c, x.dims.h, x.dims.w, config_.out_channels};
+  if (uses_tiled_down(ctx, x.dims)) tiled_down_conv_forward(ctx, down, x.data, slab_.value(weight_), input, y.data);
+  else gemm_forward(ctx, x, y.data, input);
   return y;
+}
+
+bool Conv2d::uses_tiled_down(const Context& ctx, Dims x) const {
+  static const bool on = env_switch(kTiledDownConv);
+  const Conv2dConfig& c = config_;
+  const TiledDownConvGeometry g{x.c, x.h, x.w, c.out_channels};
+  // not where the streamed product takes the level (at most kStreamedMaxColumns pixels out: the deep levels)
+  const bool streamed_level = c.streamed && int64_t(g.out_h()) * g.out_w() <= kStreamedMaxColumns;
+  return on && ctx.on_gpu() && x.n == 1 && !c.bf16 && !c.tf32 && !c.channels_last && c.kernel == 4 && c.stride == 2 &&
+         c.padding == 1 && !streamed_level && g.fits();
 }
 
 std::string Conv2d::describe_plan() const {

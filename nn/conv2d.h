@@ -178,6 +178,9 @@ class Conv2d {
   // The GPU's strict-fp32 NCHW 3x3 'same' layers at a small batch (the policy acting) by tiled_conv3x3.h, bias
   // and ReLU included, unless STREHL_TILED_CONV3X3=0.
   bool uses_tiled(const Context& ctx, Dims x) const;
+  // forward_inference() of a batch-1 4x4 stride-2 fp32 layer by the tiled down kernel (tiled_down_conv.h), on the GPU
+  // with STREHL_TILED_DOWN_CONV, where the streamed product does not take it
+  bool uses_tiled_down(const Context& ctx, Dims x) const;
   TiledConv3x3Geometry tiled_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.out_channels}; }
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};

@@ -21,6 +21,8 @@
 
 namespace strehl::nn {
 
+inline constexpr int kStreamedMaxColumns = 16;  // the most columns the streamed product takes
+
 // The caller's arrival counts (kernels/arrival_counts.h), one per block of rows: with
 // STREHL_STREAMED_ONE_KERNEL=1 the last block of a row block to finish sums the chunks' partials into y,
 // so the split needs no second kernel.

@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -806,6 +806,36 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
+    down0-51)  # the tiled down kernel for down.0 alone (about 3 min): its cases, the U-Net's, the loop's and the streamed cases
+               # with it on; the critical path fp32 with it off and on, three times, interleaved
+      STREHL_TILED_DOWN_CONV=1 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnTiledDown*:*UNet*Parity*:*Loop*Parity*:nnStreamed*:nnTrainUNet.Loop*' 2>&1 \
+        | tee "$OUT/gpu_tests_tiled_down.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2 3; do
+        for switches in "STREHL_TILED_DOWN_CONV=0" "STREHL_TILED_DOWN_CONV=1"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+      done ;;
+    down-51)  # the fifty-first session's tiled down kernel (about 5 min): its cases, every GPU case at the defaults and with
+              # STREHL_TILED_DOWN_CONV=1; the critical path fp32 with it off and on, twice, interleaved (the bf16 mode once
+              # each: its levels are bf16, which the kernel does not take); a CUPTI timeline of the fp32 path with it on
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledDownConv*' 2>&1 | tee "$OUT/tiled_down_tests.log" | tail -2
+      all_gpu_cases gpu_tests_defaults.log
+      all_gpu_cases gpu_tests_tiled_down.log STREHL_TILED_DOWN_CONV=1
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      for run in 1 2; do
+        for switches in "STREHL_TILED_DOWN_CONV=0" "STREHL_TILED_DOWN_CONV=1"; do
+          time_critical_path "$switches" --set control.unet_math=fp32
+        done
+      done
+      for switches in "STREHL_TILED_DOWN_CONV=0" "STREHL_TILED_DOWN_CONV=1"; do
+        time_critical_path "$switches" --set control.unet_math=bf16 --set control.linear_math=bf16
+      done
+      STREHL_TILED_DOWN_CONV=1 .devbuild/strehl bench critical-path --set control.unet_math=fp32 --runs 300 --warmup 50 \
+        --timeline "$OUT/tl/path_fp32" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
+      python3 profiling/timeline_breakdown.py "$OUT/tl/path_fp32" --frames 30 --replay 8 > "$OUT/timeline_path.md" 2>&1
+      rm -rf "$OUT/tl" ;;
     tail-51)  # the fifty-first session's prefiltered integration (about 6 min): every GPU case; the critical path fp32 and the
               # bf16 mode (bf16 U-Net and command matrix) by the previous build (.devstate/prev.tgz: ca9f8cb) and by this
               # one, twice, interleaved; bench sac (one agent, fp32) by both; a CUPTI timeline of the fp32 path

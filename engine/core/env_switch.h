@@ -237,6 +237,12 @@ inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 // long-row kernel whatever this says.
 inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 
+// the U-Net's fp32 first down level at batch 1 (4 -> 64) by the tiled down kernel (nn/tiled_down_conv.h: the input's
+// transform, the convolution and its sums in one kernel) instead of im2col + a cuBLAS SIMT GEMM (6.9 us on an H200
+// timeline, fifty-first session; the kernel 4.2). Other sums than the GEMM's (the CPU twin gives the kernel's bits). Taking
+// down.1 and down.2 too, it made the fp32 path 20 us slower (H200, fifty-first session); for down.0 alone not yet timed: off.
+inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -254,7 +260,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv})
+                             kLongRowGemv, kTiledDownConv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }

@@ -1,0 +1,159 @@
+#include "nn/tiled_down_conv.h"
+
+#include "kernels/launch.h"
+
+#if defined(__CUDACC__)
+#include <cuda_pipeline.h>
+#endif
+
+namespace strehl::nn {
+
+namespace {
+using G = TiledDownConvGeometry;
+constexpr int kTile = G::kTile, kTilePixels = kTile * kTile;
+constexpr int kPatch = 2 * kTile + 2;        // the tile's input rows (and columns): 2 x 4 + 4 - 2
+constexpr int kPatchPlane = kPatch * kPatch;  // 100 floats a channel
+constexpr int kThreads = 32 * G::kChannelGroups;
+
+STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
+
+// The CPU twin, output i = (k, y, x): each group's sum, then the groups in order, as the GPU.
+struct DownOutput {
+  G g;
+  const float* x;
+  const float* w;
+  ChannelTransform input;
+  float* y;
+  STREHL_HD void operator()(int64_t i) const {
+    const int ow = g.out_w(), oh = g.out_h();
+    const int px = int(i % ow), py = int(i / ow % oh), k = int(i / (int64_t(ow) * oh));
+    const int C = g.channels, per_group = channels_per_group(C);
+    float total = 0.f;
+    for (int group = 0; group < G::kChannelGroups; ++group) {
+      float sum = 0.f;
+      for (int c = group * per_group; c < C && c < (group + 1) * per_group; ++c)
+        for (int ky = 0; ky < 4; ++ky)
+          for (int kx = 0; kx < 4; ++kx) {
+            const int iy = 2 * py - 1 + ky, ix = 2 * px - 1 + kx;
+            const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? input(c, x[(int64_t(c) * g.h + iy) * g.w + ix]) : 0.f;
+            sum = fmaf(w[((int64_t(k) * C + c) * 4 + ky) * 4 + kx], v, sum);
+          }
+      total = group == 0 ? sum : total + sum;
+    }
+    y[i] = total;
+  }
+};
+
+// The patch of every channel, then the weights [c][ky][kx][k]; the partial sums [group][k][pixel] reuse the start.
+size_t shared_floats(int channels) {
+  const size_t staged = size_t(channels) * kPatchPlane + size_t(channels) * 16 * G::kOutputGroup;
+  const size_t partials = size_t(G::kChannelGroups) * G::kOutputGroup * kTilePixels;
+  return staged > partials ? staged : partials;
+}
+
+#if defined(__CUDACC__)
+// Block (tile, group of 8 output channels). The tile's patch (raw, zero outside the image) and the group's weights
+// arrive by 4-byte asynchronous copies, all in flight at once; each thread then transforms the values it copied that lie
+// inside the image (the transforms' channel constants taken once a block), and the block syncs. Warp `group` sums input
+// channels [group * per_group, ...); lane (half, pixel): output channels half * 4 .. + 3 of one pixel.
+__global__ void __launch_bounds__(kThreads)
+    tiled_down_conv_kernel(G g, int tiles_x, const float* __restrict__ x, const float* __restrict__ w,
+                           const ChannelTransform input, bool transformed, float* __restrict__ y) {
+  extern __shared__ float4 shared4[];
+  using Transform = ChannelTransform::OfChannel;  // (raw storage: shared memory takes no constructor)
+  __shared__ alignas(Transform) unsigned char transform_bytes[sizeof(Transform) * G::kMaxChannels];
+  Transform* transforms = reinterpret_cast<Transform*>(transform_bytes);
+  dependent_kernel_prologue();
+  const int C = g.channels, t = threadIdx.x, C16 = C * 16;
+  float* patch = reinterpret_cast<float*>(shared4);
+  float* weights = patch + C * kPatchPlane;  // C x 400 bytes: 16-byte aligned
+  const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x, k0 = int(blockIdx.y) * G::kOutputGroup;
+  const int iy0 = 2 * kTile * tile_y - 1, ix0 = 2 * kTile * tile_x - 1;  // the patch's first row and column
+  const float* wk = w + int64_t(k0) * C16;  // the group's KCRS weights, contiguous
+  for (int i = t; i < C * kPatchPlane; i += kThreads) {
+    const int c = i / kPatchPlane, iy = iy0 + i / kPatch % kPatch, ix = ix0 + i % kPatch;
+    const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
+    __pipeline_memcpy_async(patch + i, inside ? x + (int64_t(c) * g.h + iy) * g.w + ix : x, sizeof(float),
+                            inside ? 0 : sizeof(float));
+  }
+  // element i of [c][ky][kx][k]: output i % 8, tap i / 8 (a thread's output stays: the stride is a multiple of 8)
+  for (int i = t; i < G::kOutputGroup * C16; i += kThreads)
+    __pipeline_memcpy_async(weights + i, wk + i % G::kOutputGroup * C16 + i / G::kOutputGroup, sizeof(float));
+  __pipeline_commit();
+  if (transformed)
+    for (int c = t; c < C; c += kThreads) transforms[c] = input.channel(c);
+  __pipeline_wait_prior(0);
+  __syncthreads();
+  if (transformed) {
+    for (int i = t; i < C * kPatchPlane; i += kThreads) {  // the values this thread copied
+      const int c = i / kPatchPlane, iy = iy0 + i / kPatch % kPatch, ix = ix0 + i % kPatch;
+      if (iy >= 0 && iy < g.h && ix >= 0 && ix < g.w) patch[i] = transforms[c](patch[i]);
+    }
+    __syncthreads();
+  }
+  const int group = t / 32, lane = t % 32, half = lane / kTilePixels, pixel = lane % kTilePixels;
+  const int oy = pixel / kTile, ox = pixel % kTile;
+  const int per_group = channels_per_group(C);
+  const int c_begin = group * per_group < C ? group * per_group : C;
+  const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
+  float sum[4] = {0.f, 0.f, 0.f, 0.f};
+  for (int c = c_begin; c < c_end; ++c) {
+#pragma unroll
+    for (int ky = 0; ky < 4; ++ky) {
+      const float* p = patch + c * kPatchPlane + (2 * oy + ky) * kPatch + 2 * ox;
+#pragma unroll
+      for (int kx = 0; kx < 4; ++kx) {
+        const float v = p[kx];
+        const float4 w4 = *reinterpret_cast<const float4*>(weights + ((c * 4 + ky) * 4 + kx) * G::kOutputGroup + half * 4);
+        sum[0] = fmaf(w4.x, v, sum[0]);
+        sum[1] = fmaf(w4.y, v, sum[1]);
+        sum[2] = fmaf(w4.z, v, sum[2]);
+        sum[3] = fmaf(w4.w, v, sum[3]);
+      }
+    }
+  }
+  __syncthreads();  // every warp is done with the staging: the partial sums go there
+  float* partials = patch;
+#pragma unroll
+  for (int j = 0; j < 4; ++j) partials[(group * G::kOutputGroup + half * 4 + j) * kTilePixels + pixel] = sum[j];
+  __syncthreads();
+  const int oh = g.out_h(), ow = g.out_w();
+  for (int i = t; i < G::kOutputGroup * kTilePixels; i += kThreads) {
+    const int k = i / kTilePixels, p = i % kTilePixels, py = tile_y * kTile + p / kTile, px = tile_x * kTile + p % kTile;
+    float total = partials[i];
+#pragma unroll
+    for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * G::kOutputGroup * kTilePixels + i];
+    if (py < oh && px < ow) y[(int64_t(k0 + k) * oh + py) * ow + px] = total;
+  }
+}
+
+#endif
+}  // namespace
+
+bool TiledDownConvGeometry::fits() const {
+  return channels >= 1 && channels <= kMaxChannels && h >= 2 && w >= 2 && h % 2 == 0 && w % 2 == 0 &&
+         out_channels >= kOutputGroup && out_channels % kOutputGroup == 0;
+}
+
+void tiled_down_conv_forward(const Context& ctx, const TiledDownConvGeometry& g, const float* x, const float* w,
+                             const ChannelTransform& input, float* y) {
+  STREHL_REQUIRE(g.fits(), "tiled down convolution: input ", g.channels, " x ", g.h, " x ", g.w, " -> ", g.out_channels,
+                 " channels; it takes 1 to ", G::kMaxChannels, " input channels of an even size and a multiple of ",
+                 G::kOutputGroup, " outputs");
+  if (ctx.on_gpu()) {
+#if defined(__CUDACC__)
+    const int tiles_x = (g.out_w() + kTile - 1) / kTile, tiles = tiles_x * ((g.out_h() + kTile - 1) / kTile);
+    static_assert(sizeof(float) * (G::kMaxChannels * (kPatchPlane + 16 * G::kOutputGroup)) <= 48 * 1024,
+                  "the largest shape's shared memory within the default 48 KB");
+    launch_dependent(tiled_down_conv_kernel, dim3(unsigned(tiles), unsigned(g.out_channels / G::kOutputGroup)),
+                     dim3(kThreads), sizeof(float) * shared_floats(g.channels), static_cast<cudaStream_t>(ctx.stream()),
+                     g, tiles_x, x, w, input, !input.is_identity(), y);
+#else
+    fail("internal: a GPU launch from a translation unit compiled without CUDA");
+#endif
+    return;
+  }
+  for_each(ctx, int64_t(g.out_channels) * g.out_h() * g.out_w(), DownOutput{g, x, w, input, y});
+}
+
+}  // namespace strehl::nn
