@@ -26,6 +26,13 @@ Conv2d::Conv2d(ParameterSlab& slab, const std::string& name, const Conv2dConfig&
 
 void Conv2d::prepare_inference(const Context& ctx) {
   if (config_.bf16) copy_to_bfloat16(ctx, slab_.tensor(weight_).shape.count(), slab_.value(weight_), weight_bf16_);
+  static const bool tiled_down = env_switch(kTiledDownConv);
+  const Conv2dConfig& c = config_;
+  if (tiled_down && ctx.on_gpu() && !c.bf16 && !c.tf32 && c.kernel == 4 && c.stride == 2 && c.padding == 1 &&
+      TiledDownConvGeometry{c.in_channels, 4, 4, c.out_channels}.fits()) {
+    weight_tiled_down_ = Buffer<float>(ctx, slab_.tensor(weight_).shape);
+    lay_out_down_weights(ctx, c.out_channels, c.in_channels, slab_.value(weight_), weight_tiled_down_.data());
+  }
   prepared_ = true;
 }
 
@@ -248,19 +255,21 @@ ConstTensor Conv2d::forward_inference(const Context& ctx, ConstTensor x, const C
   check_input(x.dims);
   Tensor y = output_.resize(ctx, output_dims(x.dims));
   const TiledDownConvGeometry down{x.dims.c, x.dims.h, x.dims.w, config_.out_channels};
-  if (uses_tiled_down(ctx, x.dims)) tiled_down_conv_forward(ctx, down, x.data, slab_.value(weight_), input, y.data);
-  else gemm_forward(ctx, x, y.data, input);
+  if (uses_tiled_down(ctx, x))
+    tiled_down_conv_forward(ctx, down, x.data, slab_.value(weight_), weight_tiled_down_.data(), input, y.data);
+  else
+    gemm_forward(ctx, x, y.data, input);
   return y;
 }
 
-bool Conv2d::uses_tiled_down(const Context& ctx, Dims x) const {
+bool Conv2d::uses_tiled_down(const Context& ctx, ConstTensor x) const {
   static const bool on = env_switch(kTiledDownConv);
   const Conv2dConfig& c = config_;
-  const TiledDownConvGeometry g{x.c, x.h, x.w, c.out_channels};
+  const TiledDownConvGeometry g{x.dims.c, x.dims.h, x.dims.w, c.out_channels};
   // not where the streamed product takes the level (at most kStreamedMaxColumns pixels out: the deep levels)
   const bool streamed_level = c.streamed && int64_t(g.out_h()) * g.out_w() <= kStreamedMaxColumns;
-  return on && ctx.on_gpu() && x.n == 1 && !c.bf16 && !c.tf32 && !c.channels_last && c.kernel == 4 && c.stride == 2 &&
-         c.padding == 1 && !streamed_level && g.fits();
+  return on && weight_tiled_down_.data() && ctx.on_gpu() && x.dims.n == 1 && !c.channels_last && !streamed_level &&
+         g.fits() && reinterpret_cast<uintptr_t>(x.data) % 16 == 0;
 }
 
 std::string Conv2d::describe_plan() const {

@@ -94,7 +94,8 @@ class Conv2d {
   // trunk (ConvReluStack::forward_inference). Only where forward_is_im2col_gemm().
   ConstTensor forward_transformed(const Context& ctx, ConstTensor x, const ChannelTransform& input, bool own_output);
   ChannelTransform output_transform() const;  // + bias, then ReLU where the layer has them
-  // bf16 layers: copies the weights to bfloat16 for the forwards; again after every change to them.
+  // bf16 layers: copies the weights to bfloat16 for the forwards; layers the tiled down kernel takes: lays them out for
+  // it (STREHL_TILED_DOWN_CONV). Again after every change to them.
   void prepare_inference(const Context& ctx);
   const float* weight_values() const { return slab_.value(weight_); }  // out x in x k x k, in the slab
 
@@ -179,8 +180,8 @@ class Conv2d {
   // and ReLU included, unless STREHL_TILED_CONV3X3=0.
   bool uses_tiled(const Context& ctx, Dims x) const;
   // forward_inference() of a batch-1 4x4 stride-2 fp32 layer by the tiled down kernel (tiled_down_conv.h), on the GPU
-  // with STREHL_TILED_DOWN_CONV, where the streamed product does not take it
-  bool uses_tiled_down(const Context& ctx, Dims x) const;
+  // with STREHL_TILED_DOWN_CONV, where prepare_inference() laid out its weights and the streamed product does not take it
+  bool uses_tiled_down(const Context& ctx, ConstTensor x) const;
   TiledConv3x3Geometry tiled_geometry(Dims x) const { return {x.n, x.c, x.h, x.w, config_.out_channels}; }
   TapGeometry tap_geometry(Dims x) const {
     return {x.n, x.c, x.h, x.w, config_.kernel, config_.padding, config_.channels_last, config_.tf32_taps};
@@ -194,6 +195,7 @@ class Conv2d {
   bool thin_forward_ = false;                                    // the last forward ran the thin kernel
   TensorStorage weight_krsc_, weight_grad_krsc_, ones_;         // channels_last (GPU)
   TensorStorage cpu_input_, cpu_output_, cpu_input_grad_;       // channels_last on the CPU: NCHW copies
+  Buffer<float> weight_tiled_down_;  // the tiled down kernel's layout of the weights (prepare_inference)
   Buffer<bfloat16_bits> weight_bf16_;                            // bf16; on the CPU also forward_bf16's
   Bf16TensorStorage output_bf16_, relu_grad_bf16_, input_grad_bf16_;  // forward_bf16 and its backward
   Bf16TensorStorage input_padded_bf16_, input_grad_padded_bf16_;      // (GPU: an input not stored padded)
