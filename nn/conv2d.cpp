@@ -29,7 +29,7 @@ void Conv2d::prepare_inference(const Context& ctx) {
   static const bool tiled_down = env_switch(kTiledDownConv);
   const Conv2dConfig& c = config_;
   if (tiled_down && ctx.on_gpu() && !c.bf16 && !c.tf32 && c.kernel == 4 && c.stride == 2 && c.padding == 1 &&
-      TiledDownConvGeometry{c.in_channels, 4, 4, c.out_channels}.fits()) {
+      c.in_channels <= TiledDownConvGeometry::kConv2dMaxChannels && TiledDownConvGeometry{c.in_channels, 4, 4, c.out_channels}.fits()) {
     weight_tiled_down_ = Buffer<float>(ctx, slab_.tensor(weight_).shape);
     lay_out_down_weights(ctx, c.out_channels, c.in_channels, slab_.value(weight_), weight_tiled_down_.data());
   }

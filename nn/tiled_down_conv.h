@@ -11,9 +11,10 @@
 //   padding's taps add 0 x w); group g holds channels [g * ceil(C / 8), (g + 1) * ceil(C / 8)).
 // The CPU runs the same sums in the same order from the KCRS weights (the twin, for the parity cases: the same bits);
 // Conv2d's CPU forward stays im2col + GEMM. Conv2d::forward_inference uses the kernel on the GPU with
-// STREHL_TILED_DOWN_CONV. (Its first form, 4-byte copies of the patch and of the KCRS weights into the sums' layout,
-// took down.0 4.2 us against 6.9 for im2col + GEMM, but down.1 and down.2 16.5 and 26.6 us against 11.1 and 13.3: its
-// 100-200 copies a thread with their index arithmetic; fifty-first session, H200.)
+// STREHL_TILED_DOWN_CONV for layers of at most kConv2dMaxChannels inputs (down.0). (Its first form, 4-byte copies of the
+// patch and of the KCRS weights into the sums' layout, took down.0 4.2 us against 6.9 for im2col + GEMM, but down.1 and
+// down.2 16.5 and 26.6 us against 11.1 and 13.3: its 100-200 copies a thread with their index arithmetic; this form
+// 3.3, 12.3 and 19.1 us; fifty-first session, H200.)
 #pragma once
 
 #include "nn/channel_transform.h"
@@ -24,6 +25,10 @@ namespace strehl::nn {
 struct TiledDownConvGeometry {
   int channels, h, w, out_channels;  // one sample
   static constexpr int kOutputGroup = 8, kChannelGroups = 8, kMaxChannels = 128, kTile = 4;
+  // The most input channels Conv2d gives it: on an H200 (fifty-first session) it took down.0 (4 channels) 3.3 us against
+  // 6.9 for im2col + GEMM, but down.1 (64) 12.3 against 11.1 and down.2 (128) 19.1 against 13.3 (+ split-K sums): one or
+  // two blocks an SM, each transforming its 13-26 K staged values with a division each.
+  static constexpr int kConv2dMaxChannels = 16;
   STREHL_TRANSFORM_HD int out_h() const { return h / 2; }
   STREHL_TRANSFORM_HD int out_w() const { return w / 2; }
   // 1 to kMaxChannels inputs, a width a multiple of 4 (rows staged by 16-byte copies), an even height, a multiple of

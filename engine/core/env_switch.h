@@ -237,11 +237,11 @@ inline constexpr EnvSwitch kRowMajorGemv{"STREHL_ROW_MAJOR_GEMV", true};
 // long-row kernel whatever this says.
 inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 
-// the U-Net's fp32 down levels at batch 1 that the streamed product does not take (down.0-2 of the paper U-Net) by the
-// tiled down kernel (nn/tiled_down_conv.h: the input's transform, the convolution and its sums in one kernel, the weights
-// laid out for it by Conv2d::prepare_inference) instead of im2col + a cuBLAS SIMT GEMM + its split-K sum (6.9, 11.1 and
-// 13.3 us on an H200 timeline, fifty-first session). Other sums than the GEMM's (the CPU twin gives the kernel's bits).
-// Its first form (4-byte copies) made the fp32 path 20 us slower on an H200; the second is not yet timed: off.
+// the U-Net's fp32 first down level at batch 1 (at most 16 input channels: down.0, 4 -> 64) by the tiled down kernel
+// (nn/tiled_down_conv.h: the input's transform, the convolution and its sums in one kernel, the weights laid out for it by
+// Conv2d::prepare_inference) instead of im2col + a cuBLAS SIMT GEMM (2.7 + 4.2 us on an H200 timeline; the kernel 3.3 us,
+// fifty-first session). Other sums than the GEMM's (the CPU twin gives the kernel's bits). Taking down.1 and down.2 too it
+// made the fp32 path 6-9 us slower (first form: 20 us); down.0 alone not yet timed in the path: off.
 inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
 
 inline bool env_switch(const EnvSwitch& s) {
