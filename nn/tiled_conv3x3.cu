@@ -5,6 +5,7 @@
 
 #include "engine/core/env_switch.h"
 #include "kernels/launch.h"
+#include "nn/channel_group_sum.h"
 
 #if defined(__CUDACC__)
 #include <cuda_pipeline.h>
@@ -23,7 +24,6 @@ constexpr int kPatchStride = 16, kPatchColumn0 = 4;  // column 0 of the tile is 
 constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
-STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
 // arrives by 16-byte copies where C x 9 is a multiple of 4), rows 4 floats apart in the banks so that the two half warps'
 // reads of output channels k and k + 4 do not conflict.
@@ -48,20 +48,17 @@ struct TiledOutput {
   STREHL_HD void operator()(int64_t i) const {
     const int px = int(i % g.w), py = int(i / g.w % g.h), k = int(i / (int64_t(g.w) * g.h) % g.out_channels);
     const int64_t n = i / (int64_t(g.w) * g.h * g.out_channels);
-    const int C = g.channels, per_group = channels_per_group(C);
+    const int C = g.channels;
     const float* xn = x + n * C * g.h * g.w;
-    float total = 0.f;
-    for (int group = 0; group < G::kChannelGroups; ++group) {
-      float sum = 0.f;
-      for (int c = group * per_group; c < C && c < (group + 1) * per_group; ++c)
-        for (int ky = 0; ky < 3; ++ky)
-          for (int kx = 0; kx < 3; ++kx) {
-            const int iy = py + ky - 1, ix = px + kx - 1;
-            const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[(int64_t(c) * g.h + iy) * g.w + ix] : 0.f;
-            sum = fmaf(w[((int64_t(k) * C + c) * 3 + ky) * 3 + kx], v, sum);
-          }
-      total = group == 0 ? sum : total + sum;
-    }
+    const float total = sum_over_channel_groups(C, G::kChannelGroups, [&](int c, float sum) {
+      for (int ky = 0; ky < 3; ++ky)
+        for (int kx = 0; kx < 3; ++kx) {
+          const int iy = py + ky - 1, ix = px + kx - 1;
+          const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? xn[(int64_t(c) * g.h + iy) * g.w + ix] : 0.f;
+          sum = fmaf(w[((int64_t(k) * C + c) * 3 + ky) * 3 + kx], v, sum);
+        }
+      return sum;
+    });
     y[i] = finish(e, total, k, py * g.w + px);
   }
 };
@@ -145,7 +142,7 @@ __global__ void __launch_bounds__(kThreads)
   const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile;  // the patch's first row, the tile's first column
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
-  const int per_group = channels_per_group(C);
+  const int per_group = channels_per_group(C, G::kChannelGroups);
   const int c_begin = group * per_group < C ? group * per_group : C;
   const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
   float sum[LaneOutputs][LanePixels];

@@ -1,6 +1,7 @@
 #include "nn/tiled_down_conv.h"
 
 #include "kernels/launch.h"
+#include "nn/channel_group_sum.h"
 
 #if defined(__CUDACC__)
 #include <cuda_pipeline.h>
@@ -19,7 +20,6 @@ constexpr int kPatchQuads = 4, kPatchStride = 20, kPatchColumn0 = 3;
 constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;
 
-STREHL_HD inline int channels_per_group(int channels) { return (channels + G::kChannelGroups - 1) / G::kChannelGroups; }
 // The CPU twin, output i = (k, y, x): each group's sum, then the groups in order, as the GPU.
 struct DownOutput {
   G g;
@@ -30,20 +30,16 @@ struct DownOutput {
   STREHL_HD void operator()(int64_t i) const {
     const int ow = g.out_w(), oh = g.out_h();
     const int px = int(i % ow), py = int(i / ow % oh), k = int(i / (int64_t(ow) * oh));
-    const int C = g.channels, per_group = channels_per_group(C);
-    float total = 0.f;
-    for (int group = 0; group < G::kChannelGroups; ++group) {
-      float sum = 0.f;
-      for (int c = group * per_group; c < C && c < (group + 1) * per_group; ++c)
-        for (int ky = 0; ky < 4; ++ky)
-          for (int kx = 0; kx < 4; ++kx) {
-            const int iy = 2 * py - 1 + ky, ix = 2 * px - 1 + kx;
-            const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? input(c, x[(int64_t(c) * g.h + iy) * g.w + ix]) : 0.f;
-            sum = fmaf(w[((int64_t(k) * C + c) * 4 + ky) * 4 + kx], v, sum);
-          }
-      total = group == 0 ? sum : total + sum;
-    }
-    y[i] = total;
+    const int C = g.channels;
+    y[i] = sum_over_channel_groups(C, G::kChannelGroups, [&](int c, float sum) {
+      for (int ky = 0; ky < 4; ++ky)
+        for (int kx = 0; kx < 4; ++kx) {
+          const int iy = 2 * py - 1 + ky, ix = 2 * px - 1 + kx;
+          const float v = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w ? input(c, x[(int64_t(c) * g.h + iy) * g.w + ix]) : 0.f;
+          sum = fmaf(w[((int64_t(k) * C + c) * 4 + ky) * 4 + kx], v, sum);
+        }
+      return sum;
+    });
   }
 };
 
@@ -105,7 +101,7 @@ __global__ void __launch_bounds__(kThreads)
   }
   const int group = t / 32, lane = t % 32, half = lane / kTilePixels, pixel = lane % kTilePixels;
   const int oy = pixel / kTile, ox = pixel % kTile;
-  const int per_group = channels_per_group(C);
+  const int per_group = channels_per_group(C, G::kChannelGroups);
   const int c_begin = group * per_group < C ? group * per_group : C;
   const int c_end = c_begin + per_group < C ? c_begin + per_group : C;
   float sum[4] = {0.f, 0.f, 0.f, 0.f};
