@@ -806,8 +806,9 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
-    down0-51)  # the tiled down kernel for down.0 alone (about 3 min): its cases and the tiled 3x3 ones (the shared channel-group helper), the SAC networks', the U-Net's, the loop's and the streamed cases
-               # with it on; the critical path fp32 with it off and on, three times, interleaved
+    down0-51)  # the tiled down kernel for down.0 alone (about 3 min): its cases and the tiled 3x3 ones (the shared channel-
+               # group helper), the SAC networks', the U-Net's, the loop's and the streamed cases with it on; the critical
+               # path fp32 with it off and on, three times, interleaved
       STREHL_TILED_DOWN_CONV=1 .devbuild/strehl_tests --gtest_brief=1 \
         --gtest_filter='nnTiledDown*:nnTiledConv3x3*:SacNetworks*:SacParity*:*UNet*Parity*:*Loop*Parity*:nnStreamed*:nnTrainUNet.Loop*' 2>&1 \
         | tee "$OUT/gpu_tests_tiled_down.log" | tail -2
