@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [order-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -607,15 +607,6 @@ PY
         done
       done
       ncu_critical_path "STREHL_TILED_CONV3X3=1" ncu_tiled_fp32 ncu_tiled ;;
-    order-check)  # the U-Net's branch captured before the linear product's (STREHL_UNET_FIRST; about 1.5 min): the loop
-                  # cases with it, the critical path fp32 and bf16 both ways, twice, interleaved, a timeline with it
-      STREHL_UNET_FIRST=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='UNetLoopParity.*:ClosedLoopParity*' 2>&1 \
-        | tee "$OUT/order_tests.log" | tail -2
-      export STREHL_CACHE="$PWD/.devstate/cache"
-      time_path_both_ways STREHL_UNET_FIRST
-      STREHL_UNET_FIRST=1 .devbuild/strehl bench critical-path --set control.unet_math=fp32 \
-        --runs 300 --warmup 50 --timeline "$OUT/tl/path_fp32_unet_first" 2>&1 | grep "timeline\|graph" | tee -a "$OUT/critical_path.log"
-      (cd "$OUT" && tar czf timelines.tgz tl && rm -rf tl) ;;
     workspace-check)  # cuBLAS handles with workspaces of their own (STREHL_CUBLAS_WORKSPACE; about 2 min): the loop and
                       # SAC cases with it, the critical path fp32 and bf16 both ways, twice, interleaved, the path's graph
                       # as Graphviz with it, and a CUPTI timeline of the fp32 path with it

@@ -107,7 +107,7 @@ const Context& Integrator::side() {
 
 void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
   const Context& side = this->side();
-  static const bool unet_first = env_switch(kUNetBranchFirst), midway = env_switch(kLinearMidway);
+  static const bool midway = env_switch(kLinearMidway);
   const float* c_nl = nullptr;
   if (midway) {
     // the side waits where the source calls back: at once (the exposure is ready) or once the U-Net's deep levels are
@@ -117,10 +117,11 @@ void Integrator::reconstruct(const float* measurement, CorrectionSource& nonline
       linear_correction(side, measurement);
     });
   } else {
+    // (The U-Net's branch captured first ran beside the product but made the path 12 us slower on an H100: the
+    // product's blocks slowed the U-Net's kernels; STREHL_UNET_FIRST, forty-seventh session, removed in the fifty-first.)
     side.wait_for(ctx_);  // the exposure is ready
-    if (unet_first) c_nl = nonlinear.correction(camera);  // (enqueued or captured first)
     linear_correction(side, measurement);
-    if (!unet_first) c_nl = nonlinear.correction(camera);
+    c_nl = nonlinear.correction(camera);
   }
   ctx_.wait_for(side);
   combine(c_nl);

@@ -155,14 +155,6 @@ inline constexpr EnvSwitch kIm2colFixedTaps{"STREHL_IM2COL_FIXED_TAPS", true};
 // bf16 210.6 / 210.5 against 211.4 / 211.3 us (H100, twice). Its loop and SAC cases pass. Off.
 inline constexpr EnvSwitch kCublasWorkspace{"STREHL_CUBLAS_WORKSPACE", false};
 
-// the U-Net's branch of the fork enqueued (captured) before the linear product's, so that it is the graph's first
-// root. The two branches do not overlap (the U-Net's first kernel starts after the product has ended, H100 timelines,
-// forty-seventh session), with no edge between them. Captured first, the U-Net does run beside the product (29 us of
-// a frame on two streams at once in the timeline), so the branch submitted first had the card; but the path is slower,
-// fp32 246.8 / 246.9 -> 258.6 / 259.0 us and bf16 210.8 / 211.1 -> 212.9 / 213.1 us (H100, twice): the product's
-// blocks slow the U-Net's kernels more than the overlap saves. Its loop cases pass. Off.
-inline constexpr EnvSwitch kUNetBranchFirst{"STREHL_UNET_FIRST", false};
-
 // the streamed product's split planned for the blocks of its kernel that one SM holds at once (the occupancy API), at
 // most four, instead of four an SM: its 16-column kernels take 121 registers a thread, so an SM holds two of their
 // 256-thread blocks, and down.3's and up.3's 512 blocks ran in two waves, each a whole latency chain (a split of K
@@ -193,8 +185,8 @@ inline constexpr EnvSwitch kStreamedStageAhead{"STREHL_STREAMED_STAGE_AHEAD", tr
 // the linear reconstruction's product (the 52 MB command matrix, 24 us alone on an H100) begun on its stream at the
 // point its correction source names (CorrectionSource::correction's midway), not at the fork. The U-Net names the end
 // of its deep levels (after up.3) in bf16 and the fork in fp32 (UNetReconstructor): beside the deep levels the product
-// slowed their weight streams (STREHL_UNET_FIRST); the levels after them stream little. On an H100 (forty-eighth
-// session, twice, CUDA graph median) bf16 (gemm) took 208.2 / 208.2 us after up.3 against 211.1 / 210.9 at the fork,
+// slowed their weight streams (the removed STREHL_UNET_FIRST); the levels after them stream little. On an H100
+// (forty-eighth session, twice, CUDA graph median) bf16 (gemm) took 208.2 / 208.2 us after up.3 against 211.1 / 210.9 at the fork,
 // but fp32 (streamed) 255.9 / 254.5 against 236.4 / 235.3: there the product, beside up.2's and up.1's cuBLAS GEMMs,
 // slowed them more than it gained. With the switch off the product begins at the fork whatever the source says.
 inline constexpr EnvSwitch kLinearMidway{"STREHL_LINEAR_MIDWAY", true};
@@ -259,7 +251,7 @@ inline std::string describe_env_switches() {
                              kImplicitTensorCores, kTensorOneBlockAnSm, kStreamedOneKernel,
                              kStreamedGatherIm2col, kStreamedGatherConcat, kConcatCol2im, kConcatSplitSums,
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
-                             kIm2colFixedTaps, kCublasWorkspace, kUNetBranchFirst, kStreamedOneWave, kStreamedPrefetch,
+                             kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
                              kLongRowGemv, kTiledDownConv})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
