@@ -160,34 +160,36 @@ void Integrator::combine(const float* nonlinear) {
   });
 }
 
+namespace {
+// z's entry i as the integration adds it. The TT gain factor (experiment 6) scales the TT entries of z, linear and U-Net
+// parts alike, here in the integration only, as the authors' correction mode does: z() keeps the full TT error, so the
+// SAC state and reward still see it.
+struct IntegratedCorrection {
+  const float* z;
+  int total, n;
+  float tt_factor;
+  STREHL_HD float operator()(int64_t i) const { return int(i % total) < n ? z[i] : tt_factor * z[i]; }
+};
+}  // namespace
+
 void Integrator::integrate(const float* residual) {
-  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
+  const int total = hddm_actuators_ + 2;
   const int64_t count = int64_t(envs_) * total;
-  const float tt_factor = float(config_.tt_gain_factor);
   float* command = command_.data();
-  const float* z = z_.data();
-  // The TT gain factor (experiment 6) scales the TT entries of z, linear and U-Net parts alike, here in
-  // the integration only, as the authors' correction mode does: z() keeps the full TT error, so the
-  // SAC state and reward still see it.
-  for_each(ctx_, count, [=] STREHL_HD(int64_t i) {
-    const float zi = int(i % total) < n ? z[i] : tt_factor * z[i];
-    command[i] += residual ? zi + residual[i] : zi;
-  });
+  const IntegratedCorrection z{z_.data(), total, hddm_actuators_, float(config_.tt_gain_factor)};
+  for_each(ctx_, count, [=] STREHL_HD(int64_t i) { command[i] += residual ? z(i) + residual[i] : z(i); });
   batched_gemm(ctx_, total, total, 1.0f, filter_.data(), true, command, filtered_.data());
   clip_into_delay_line(filtered_.data(), nullptr);
 }
 
 void Integrator::prefilter() {
-  const int total = hddm_actuators_ + 2, n = hddm_actuators_;
-  const float tt_factor = float(config_.tt_gain_factor);
+  const int total = hddm_actuators_ + 2;
   const float* command = command_.data();
-  const float* z = z_.data();
+  const IntegratedCorrection z{z_.data(), total, hddm_actuators_, float(config_.tt_gain_factor)};
   float* summed = summed_.data();
   const Context& on = side();
   on.wait_for(ctx_);  // z is made
-  for_each(on, int64_t(envs_) * total, [=] STREHL_HD(int64_t i) {
-    summed[i] = command[i] + (int(i % total) < n ? z[i] : tt_factor * z[i]);  // (as integrate())
-  });
+  for_each(on, int64_t(envs_) * total, [=] STREHL_HD(int64_t i) { summed[i] = command[i] + z(i); });
   batched_gemm(on, total, total, 1.0f, filter_.data(), true, summed, prefiltered_sums_.data());
   prefiltered_ = true;
 }
