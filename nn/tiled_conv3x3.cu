@@ -123,14 +123,18 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // The block stages every channel, all copies in flight at once, then syncs.
 template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
-    tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, const float* __restrict__ x,
+    tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, bool prefetch, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
   constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs == 1 ? 2 : 4;
   constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTile / LanePixels;  // a half warp's, a row's
   static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
   extern __shared__ float4 shared4[];
-  dependent_kernel_prologue();
   const int C = g.channels, t = threadIdx.x;
+  dependent_kernel_release();
+  // (a dependent launch: resident while the layer before may still run; only an L2 hint for the group's weights, which
+  // are read after the wait)
+  if (prefetch && t == 0) prefetch_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, unsigned(Outputs * C * 9 * sizeof(float)));
+  dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
   float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
@@ -220,6 +224,9 @@ void allow_largest_shape() {
     if (bytes > 48 * 1024)
       STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>, cudaFuncAttributeMaxDynamicSharedMemorySize,
                                              int(bytes)));
+    if (env_switch(kTiledMaxShared))
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>,
+                                             cudaFuncAttributePreferredSharedMemoryCarveout, 100));
     return true;
   }();
   (void)allowed;
@@ -250,11 +257,15 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool wide = env_switch(kTiledWideCopies);
     const bool vector_patch = wide && g.w % 4 == 0 && aligned(x);
     const bool vector_weights = wide && g.channels * 9 % 4 == 0 && aligned(w);
+    static const bool tiled_dependent = env_switch(kTiledDependent);
+    const bool dependent = tiled_dependent || dependent_launch_enabled();
+    // the prefetch takes a 16-byte aligned start and a multiple of 16 bytes: every group's weights then start aligned
+    const bool prefetch = tiled_dependent && aligned(w) && g.channels * 9 % 4 == 0;
     auto launch = [&](auto outputs_constant) {
       constexpr int Outputs = decltype(outputs_constant)::value;
       allow_largest_shape<Outputs>();
-      launch_dependent(tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes, stream, g, tiles_x,
-                       vector_patch, vector_weights, x, w, epilogue, y);
+      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes, stream, g,
+                             tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
     };
     if (outputs == 1) launch(std::integral_constant<int, 1>{});
     else launch(std::integral_constant<int, G::kOutputGroup>{});

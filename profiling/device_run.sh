@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [tiled-pdl-52] [ncu-52] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -797,6 +797,23 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
+    tiled-pdl-52)  # the tiled 3x3 kernel as a dependent launch (about 3 min): the tiled, SAC and loop cases with
+                   # STREHL_TILED_PDL=1, then the critical path fp32 and bf16 with it off and on, twice, interleaved
+      STREHL_TILED_PDL=1 .devbuild/strehl_tests --gtest_brief=1 \
+        --gtest_filter='nnTiledConv3x3*:SacNetworks*:SacParity*:SacAction*:*Loop*Parity*:nnTrainUNet.Loop*' 2>&1 \
+        | tee "$OUT/gpu_tests_tiled_pdl.log" | tail -2
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      time_path_both_ways STREHL_TILED_PDL
+      STREHL_TILED_MAX_SHARED=1 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledConv3x3*:SacParity*' 2>&1 | tail -1
+      time_path_both_ways STREHL_TILED_MAX_SHARED ;;
+    ncu-52)  # Nsight Compute's full set on the fp32 path's policy (tiled 3x3) and deep U-Net (streamed) kernels, one
+             # eager frame (about 2 min): $OUT/ncu_52_details.txt (warp stalls, memory, occupancy), the report as ncu_52.tgz
+      STREHL_CACHE="$PWD/.devstate/cache" ncu --nvtx --nvtx-include "critical path/" -k "regex:tiled_conv3x3|streamed_gemm" \
+        --clock-control none --launch-count 10 --set full --force-overwrite -o "$OUT/ncu_52" \
+        .devbuild/strehl bench critical-path --runs 1 --warmup 1 --set control.unet_math=fp32 2>&1 | tail -2
+      ncu --import "$OUT/ncu_52.ncu-rep" --page details > "$OUT/ncu_52_details.txt" 2>&1
+      grep -c "Section: GPU Speed Of Light" "$OUT/ncu_52_details.txt"
+      (cd "$OUT" && tar czf ncu_52.tgz ncu_52.ncu-rep && rm -f ncu_52.ncu-rep) ;;
     down0-51)  # the tiled down kernel for down.0 alone (about 3 min): its cases and the tiled 3x3 ones (the shared channel-
                # group helper), the SAC networks', the U-Net's, the loop's and the streamed cases with it on; the critical
                # path fp32 with it off and on, three times, interleaved

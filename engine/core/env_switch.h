@@ -211,6 +211,15 @@ inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", true}
 // 171.2 against 177.0 / 177.5; every GPU case passes with it, the tiled, SAC and loop cases without. So on.
 inline constexpr EnvSwitch kTiledWideCopies{"STREHL_TILED_WIDE_COPIES", true};
 
+// the tiled 3x3 kernel (the acting policy's four layers) as a programmatic dependent launch whose blocks ask L2 for
+// their weights before they wait for the kernel ahead (nn/tiled_conv3x3.cu), where it is a plain launch: each layer's
+// launch and ramp then overlap the layer before. Dependent launches of every kernel of ours (STREHL_PDL) cost the path
+// 6-12 us beside the tiled kernel (forty-sixth session); this one alone is untimed. Off until timed.
+inline constexpr EnvSwitch kTiledDependent{"STREHL_TILED_PDL", false};
+// the tiled 3x3 kernel asks for the most shared memory an SM has (its carveout preference at 100%), so that two of its
+// 76 KB blocks fit an SM whatever carveout the driver would choose (200 blocks on a trunk layer). Off until timed.
+inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", false};
+
 // row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
 // 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
 // row, its rows asked of L2 before it waits for the kernel ahead (a programmatic dependent launch). On an H200
@@ -253,7 +262,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
