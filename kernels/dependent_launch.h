@@ -43,6 +43,13 @@ __device__ __forceinline__ void prefetch_to_l2(const void* p, unsigned bytes) {
 #endif
 }
 
+// prefetch_to_l2() of the 16-byte-aligned inside of [p, p + bytes): nothing where that is empty.
+__device__ __forceinline__ void prefetch_inside_to_l2(const void* p, size_t bytes) {
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(p) + 15) / 16 * 16;
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(p) + bytes) / 16 * 16;
+  if (end > begin) prefetch_to_l2(reinterpret_cast<const void*>(begin), unsigned(end - begin));
+}
+
 inline bool dependent_launch_enabled() {
   static const bool enabled = env_switch(kDependentLaunch);
   return enabled;

@@ -34,11 +34,7 @@ __global__ void __launch_bounds__(kThreads)
   constexpr int Loads = 32 / V;
   const int lane = threadIdx.x % 32, row = blockIdx.x * kRowsPerBlock + threadIdx.x / 32;
   const float* ar = a + int64_t(row < m ? row : 0) * k;
-  if (row < m && lane == 0) {  // the row's 16-byte-aligned inside, before the wait: a hint (kernels/dependent_launch.h)
-    const uintptr_t begin = (reinterpret_cast<uintptr_t>(ar) + 15) / 16 * 16;
-    const uintptr_t end = reinterpret_cast<uintptr_t>(ar + k) / 16 * 16;
-    if (end > begin) prefetch_to_l2(reinterpret_cast<const void*>(begin), unsigned(end - begin));
-  }
+  if (row < m && lane == 0) prefetch_inside_to_l2(ar, sizeof(float) * size_t(k));  // before the wait: a hint
   dependent_kernel_prologue();
   if (row >= m) return;
   const int vectors = k / V;

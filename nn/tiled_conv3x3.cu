@@ -133,7 +133,7 @@ __global__ void __launch_bounds__(kThreads)
   dependent_kernel_release();
   // (a dependent launch: resident while the layer before may still run; only an L2 hint for the group's weights, which
   // are read after the wait)
-  if (prefetch && t == 0) prefetch_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, unsigned(Outputs * C * 9 * sizeof(float)));
+  if (prefetch && t == 0) prefetch_inside_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, sizeof(float) * Outputs * C * 9);
   dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
   float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
@@ -259,8 +259,7 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     const bool vector_weights = wide && g.channels * 9 % 4 == 0 && aligned(w);
     static const bool tiled_dependent = env_switch(kTiledDependent);
     const bool dependent = tiled_dependent || dependent_launch_enabled();
-    // the prefetch takes a 16-byte aligned start and a multiple of 16 bytes: every group's weights then start aligned
-    const bool prefetch = tiled_dependent && aligned(w) && g.channels * 9 % 4 == 0;
+    const bool prefetch = tiled_dependent;
     auto launch = [&](auto outputs_constant) {
       constexpr int Outputs = decltype(outputs_constant)::value;
       allow_largest_shape<Outputs>();
