@@ -20,8 +20,13 @@ constexpr int kTilePixels = kTile * kTile;
 constexpr int kPatchRows = kTile + 2;                // the tile's input rows, one beyond each edge
 // A staged row holds the tile's columns -4 .. 11 (four 16-byte copies where the image's rows are 16-byte aligned);
 // the sums read -1 .. 8, which a scalar staging fills alone.
-constexpr int kPatchStride = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
-constexpr int kPatchPlane = kPatchRows * kPatchStride;
+constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
+// Rows Stride floats apart in shared memory: kPatchStride (24) or, with STREHL_TILED_STRIDE24=0, kStagedColumns. At 16
+// a half warp's 16 pixels (8 rows x 2 strips) fall in 4 banks for their scalar reads (rows 2 apart share banks): ncu
+// counted 3.2-way conflicts on the shared loads of a 64 -> 64 layer (H200, fifty-second session); at 24 they are 2-way,
+// and the float4 reads conflict-free.
+constexpr int kPatchStride = 24;
+constexpr int patch_plane(int stride) { return kPatchRows * stride; }
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
@@ -64,9 +69,10 @@ struct TiledOutput {
 };
 
 // The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
-size_t shared_floats(int channels, int outputs) {
+size_t shared_floats(int channels, int outputs, int stride) {
   const size_t arrived = size_t(outputs) * weight_stride(channels);
-  const size_t staged = size_t(channels) * kPatchPlane + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
+  const size_t staged =
+      size_t(channels) * patch_plane(stride) + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
   const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
@@ -76,18 +82,18 @@ size_t shared_floats(int channels, int outputs) {
 // group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
 // image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
 // multiple of 4), else 4 bytes a copy of only the values the sums read.
-template <int Outputs>
+template <int Outputs, int Stride>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
   const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
   if (vector_patch) {
-    constexpr int Quads = kPatchStride / 4;
+    constexpr int Quads = kStagedColumns / 4;
     for (int i = first; i < C * kPatchRows * Quads; i += stride) {
       const int c = i / (kPatchRows * Quads), r = i / Quads % kPatchRows, q = i % Quads;
       const int iy = iy0 + r, ix = ix0 - kPatchColumn0 + 4 * q;
       const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
-      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + 4 * q,
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * Stride + 4 * q,
                               inside ? xn + c * plane + iy * g.w + ix : xn, 16, inside ? 0 : 16);
     }
   } else {
@@ -97,7 +103,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
       const int iy = iy0 + r, ix = ix0 + col;
       const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
       // outside the image: 4 bytes of zeros, nothing read
-      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + kPatchColumn0 + col,
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * Stride + kPatchColumn0 + col,
                               inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
     }
   }
@@ -121,7 +127,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
 // The block stages every channel, all copies in flight at once, then syncs.
-template <int Outputs>
+template <int Outputs, int Stride>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, bool prefetch, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
@@ -136,7 +142,7 @@ __global__ void __launch_bounds__(kThreads)
   if (prefetch && t == 0) prefetch_inside_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, sizeof(float) * Outputs * C * 9);
   dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
-  float* weights = patch + C * kPatchPlane;  // kPatchPlane is a multiple of 4: 16-byte aligned
+  float* weights = patch + C * patch_plane(Stride);  // a multiple of 4: 16-byte aligned
   float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
@@ -159,7 +165,7 @@ __global__ void __launch_bounds__(kThreads)
 #pragma unroll
       for (int ky = 0; ky < 3; ++ky) {
         // the lane's columns col0 - 1 .. col0 + LanePixels; p + 1 is 16-byte (LanePixels 4) or 8-byte aligned
-        const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + kPatchColumn0 + col0 - 1;
+        const float* p = patch + (c * kPatchRows + row + ky) * Stride + kPatchColumn0 + col0 - 1;
         float v[LanePixels + 2];
         v[0] = p[0], v[LanePixels + 1] = p[LanePixels + 1];
         if constexpr (LanePixels == 4) {
@@ -187,7 +193,7 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
+  stage_all<Outputs, Stride>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
@@ -215,17 +221,17 @@ __global__ void __launch_bounds__(kThreads)
   }
 }
 
-// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 76 KB with 8 outputs), allowed once per
+// The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 96 KB with 8 outputs), allowed once per
 // kernel (beyond 48 KB it takes the opt-in), not at every launch.
-template <int Outputs>
+template <int Outputs, int Stride>
 void allow_largest_shape() {
   static const bool allowed = [] {
-    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs);
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, Stride);
     if (bytes > 48 * 1024)
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                             int(bytes)));
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride>,
+                                             cudaFuncAttributeMaxDynamicSharedMemorySize, int(bytes)));
     if (env_switch(kTiledMaxShared))
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride>,
                                              cudaFuncAttributePreferredSharedMemoryCarveout, 100));
     return true;
   }();
@@ -250,7 +256,8 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
-    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
+    static const bool stride24 = env_switch(kTiledStride24);
+    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs, stride24 ? kPatchStride : kStagedColumns);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
     const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
@@ -260,14 +267,18 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool tiled_dependent = env_switch(kTiledDependent);
     const bool dependent = tiled_dependent || dependent_launch_enabled();
     const bool prefetch = tiled_dependent;
-    auto launch = [&](auto outputs_constant) {
-      constexpr int Outputs = decltype(outputs_constant)::value;
-      allow_largest_shape<Outputs>();
-      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes, stream, g,
-                             tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
+    auto launch = [&](auto outputs_constant, auto stride_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value, Stride = decltype(stride_constant)::value;
+      allow_largest_shape<Outputs, Stride>();
+      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, Stride>, blocks, dim3(kThreads), shared_bytes,
+                             stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
     };
-    if (outputs == 1) launch(std::integral_constant<int, 1>{});
-    else launch(std::integral_constant<int, G::kOutputGroup>{});
+    auto launch_outputs = [&](auto stride_constant) {
+      if (outputs == 1) launch(std::integral_constant<int, 1>{}, stride_constant);
+      else launch(std::integral_constant<int, G::kOutputGroup>{}, stride_constant);
+    };
+    if (stride24) launch_outputs(std::integral_constant<int, kPatchStride>{});
+    else launch_outputs(std::integral_constant<int, kStagedColumns>{});
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

@@ -30,7 +30,7 @@ struct TiledConv3x3Geometry {
   int n, channels, h, w, out_channels;
   static constexpr int kOutputGroup = 8;   // output channels a block computes (of a layer with more than one)
   static constexpr int kChannelGroups = 8; // the block's warps, each over its share of the input channels
-  static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit in shared memory (76 KB at 8 outputs)
+  static constexpr int kMaxChannels = 64;  // input channels whose patch and weights fit in shared memory (96 KB at 8 outputs)
   // Whether the kernel takes this shape: 1 to kMaxChannels inputs, 1 output or a multiple of kOutputGroup.
   bool fits() const;
 };

@@ -212,13 +212,23 @@ inline constexpr EnvSwitch kDependentElementwise{"STREHL_PDL_ELEMENTWISE", true}
 inline constexpr EnvSwitch kTiledWideCopies{"STREHL_TILED_WIDE_COPIES", true};
 
 // the tiled 3x3 kernel (the acting policy's four layers) as a programmatic dependent launch whose blocks ask L2 for
-// their weights before they wait for the kernel ahead (nn/tiled_conv3x3.cu), where it is a plain launch: each layer's
-// launch and ramp then overlap the layer before. Dependent launches of every kernel of ours (STREHL_PDL) cost the path
-// 6-12 us beside the tiled kernel (forty-sixth session); this one alone is untimed. Off until timed.
-inline constexpr EnvSwitch kTiledDependent{"STREHL_TILED_PDL", false};
+// their weights before they wait for the kernel ahead (nn/tiled_conv3x3.cu), where it was a plain launch: each layer's
+// launch and ramp then overlap the layer before. (Dependent launches of every kernel of ours, STREHL_PDL, cost the path
+// 6-12 us beside the tiled kernel in the forty-sixth session.) On an H200 (fifty-second session, twice, CUDA graph
+// median) fp32 took 205.3 / 205.0 us with it against 206.9 / 207.3, bf16 168.2 / 168.1 against 174.3 / 172.6; its
+// tiled, SAC and loop cases pass with it. So on.
+inline constexpr EnvSwitch kTiledDependent{"STREHL_TILED_PDL", true};
 // the tiled 3x3 kernel asks for the most shared memory an SM has (its carveout preference at 100%), so that two of its
-// 76 KB blocks fit an SM whatever carveout the driver would choose (200 blocks on a trunk layer). Off until timed.
-inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", false};
+// blocks fit an SM whatever carveout the driver would choose (200 blocks on a trunk layer). On the same H200, alone:
+// fp32 203.7 / 204.6 us against 206.4 / 208.1, bf16 174.4 / 174.0 against 173.8 / 173.8; with the dependent launch, fp32
+// 205.4 / 204.7 against 205.9 / 205.6 (that alone) and 207.5 / 207.3 (neither), bf16 168.4 / 167.1 against 167.7 / 169.1
+// and 173.8 / 173.4. So on.
+inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", true};
+// the tiled 3x3 kernel's staged patch rows 24 floats apart instead of 16 (nn/tiled_conv3x3.cu: fewer bank conflicts on
+// the sums' reads, 20 KB more shared memory a block). The same sums: the tiled cases pass both ways. On an H200 (fifty-
+// second session, twice, with the two above on) fp32 took 201.5 / 201.1 us with it against 204.3 / 203.3, the bf16 U-Net
+// 164.9 / 167.1 against 167.5 / 168.0. So on.
+inline constexpr EnvSwitch kTiledStride24{"STREHL_TILED_STRIDE24", true};
 
 // row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
 // 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
@@ -262,7 +272,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledStride24})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
