@@ -18,7 +18,9 @@
 // time. Having each warp stage its own channels in two halves and sum the first while the second arrived (the same
 // sums) made the path 3.4 us slower on an H100 (forty-seventh session), so the block stages them all at once.
 // The 16-byte copies took the path 4-6 us faster on an H200 (forty-ninth session); a 64 -> 64 layer still took about
-// 10 us in the timeline, so its copies were not most of its time.
+// 10 us in the timeline, so its copies were not most of its time. Since the fifty-second session each layer is a
+// dependent launch that asks L2 for its weights before it waits for the layer ahead, at the largest shared-memory
+// carveout, with the patch's rows 24 floats apart (fewer bank conflicts): 5 us off the fp32 path on an H200.
 #pragma once
 #include <cstdint>
 
