@@ -15,9 +15,11 @@ namespace strehl::nn {
 
 namespace {
 using G = TiledConv3x3Geometry;
-constexpr int kTile = 8;                             // a block's output tile: kTile x kTile pixels
-constexpr int kTilePixels = kTile * kTile;
-constexpr int kPatchRows = kTile + 2;                // the tile's input rows, one beyond each edge
+// A block's output tile: TileRows x kTileColumns pixels, where TileRows is kTileRows, or kShortHeadRows for a one-output
+// layer with STREHL_TILED_SHORT_HEAD (twice the blocks: the mean head's 25 are 0.04 waves on an H200).
+constexpr int kTileColumns = 8, kTileRows = 8, kShortHeadRows = 4;
+constexpr int tile_pixels(int tile_rows) { return tile_rows * kTileColumns; }
+constexpr int patch_rows(int tile_rows) { return tile_rows + 2; }  // the tile's input rows, one beyond each edge
 // A staged row holds the tile's columns -4 .. 11 (four 16-byte copies where the image's rows are 16-byte aligned);
 // the sums read -1 .. 8, which a scalar staging fills alone.
 constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
@@ -26,7 +28,7 @@ constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile i
 // counted 3.2-way conflicts on the shared loads of a 64 -> 64 layer (H200, fifty-second session); at 24 they are 2-way,
 // and the float4 reads conflict-free.
 constexpr int kPatchStride = 24;
-constexpr int patch_plane(int stride) { return kPatchRows * stride; }
+constexpr int patch_plane(int stride, int tile_rows) { return patch_rows(tile_rows) * stride; }
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
@@ -69,11 +71,11 @@ struct TiledOutput {
 };
 
 // The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
-size_t shared_floats(int channels, int outputs, int stride) {
+size_t shared_floats(int channels, int outputs, int stride, int tile_rows) {
   const size_t arrived = size_t(outputs) * weight_stride(channels);
-  const size_t staged =
-      size_t(channels) * patch_plane(stride) + (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
-  const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
+  const size_t staged = size_t(channels) * patch_plane(stride, tile_rows) +
+                        (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
+  const size_t partials = size_t(G::kChannelGroups) * outputs * tile_pixels(tile_rows);  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
@@ -82,11 +84,12 @@ size_t shared_floats(int channels, int outputs, int stride) {
 // group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
 // image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
 // multiple of 4), else 4 bytes a copy of only the values the sums read.
-template <int Outputs, int Stride>
+template <int Outputs, int Stride, int TileRows>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
   const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
+  constexpr int kPatchRows = patch_rows(TileRows);
   if (vector_patch) {
     constexpr int Quads = kStagedColumns / 4;
     for (int i = first; i < C * kPatchRows * Quads; i += stride) {
@@ -97,7 +100,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
                               inside ? xn + c * plane + iy * g.w + ix : xn, 16, inside ? 0 : 16);
     }
   } else {
-    constexpr int Columns = kTile + 2;  // columns -1 .. 8
+    constexpr int Columns = kTileColumns + 2;  // columns -1 .. 8
     for (int i = first; i < C * kPatchRows * Columns; i += stride) {
       const int c = i / (kPatchRows * Columns), r = i / Columns % kPatchRows, col = i % Columns - 1;
       const int iy = iy0 + r, ix = ix0 + col;
@@ -127,12 +130,13 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
 // The block stages every channel, all copies in flight at once, then syncs.
-template <int Outputs, int Stride>
+template <int Outputs, int Stride, int TileRows>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, bool prefetch, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
-  constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs == 1 ? 2 : 4;
-  constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTile / LanePixels;  // a half warp's, a row's
+  constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs > 1 ? 4 : TileRows == kTileRows ? 2 : 1;
+  constexpr int kTilePixels = tile_pixels(TileRows), kPatchRows = patch_rows(TileRows);
+  constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTileColumns / LanePixels;  // a half warp's, a row's
   static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
   extern __shared__ float4 shared4[];
   const int C = g.channels, t = threadIdx.x;
@@ -142,14 +146,14 @@ __global__ void __launch_bounds__(kThreads)
   if (prefetch && t == 0) prefetch_inside_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, sizeof(float) * Outputs * C * 9);
   dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
-  float* weights = patch + C * patch_plane(Stride);  // a multiple of 4: 16-byte aligned
+  float* weights = patch + C * patch_plane(Stride, TileRows);  // a multiple of 4: 16-byte aligned
   float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
   const float* xn = x + n * C * plane;
   const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
-  const int iy0 = tile_y * kTile - 1, ix0 = tile_x * kTile;  // the patch's first row, the tile's first column
+  const int iy0 = tile_y * TileRows - 1, ix0 = tile_x * kTileColumns;  // the patch's first row, the tile's first column
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
   const int per_group = channels_per_group(C, G::kChannelGroups);
@@ -171,9 +175,11 @@ __global__ void __launch_bounds__(kThreads)
         if constexpr (LanePixels == 4) {
           const float4 a = *reinterpret_cast<const float4*>(p + 1);
           v[1] = a.x, v[2] = a.y, v[3] = a.z, v[4] = a.w;
-        } else {
+        } else if constexpr (LanePixels == 2) {
           const float2 a = *reinterpret_cast<const float2*>(p + 1);
           v[1] = a.x, v[2] = a.y;
+        } else {
+          v[1] = p[1];
         }
 #pragma unroll
         for (int kx = 0; kx < 3; ++kx) {
@@ -193,7 +199,7 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs, Stride>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
+  stage_all<Outputs, Stride, TileRows>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
@@ -212,7 +218,8 @@ __global__ void __launch_bounds__(kThreads)
       partials[(group * Outputs + half * LaneOutputs + j) * kTilePixels + strip * LanePixels + q] = sum[j][q];
   __syncthreads();
   for (int i = t; i < Outputs * kTilePixels; i += kThreads) {
-    const int k = i / kTilePixels, p = i % kTilePixels, oy = tile_y * kTile + p / kTile, ox = tile_x * kTile + p % kTile;
+    const int k = i / kTilePixels, p = i % kTilePixels;
+    const int oy = tile_y * TileRows + p / kTileColumns, ox = tile_x * kTileColumns + p % kTileColumns;
     float total = partials[i];
 #pragma unroll
     for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * Outputs * kTilePixels + i];
@@ -223,15 +230,15 @@ __global__ void __launch_bounds__(kThreads)
 
 // The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 96 KB with 8 outputs), allowed once per
 // kernel (beyond 48 KB it takes the opt-in), not at every launch.
-template <int Outputs, int Stride>
+template <int Outputs, int Stride, int TileRows>
 void allow_largest_shape() {
   static const bool allowed = [] {
-    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, Stride);
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, Stride, TileRows);
     if (bytes > 48 * 1024)
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride, TileRows>,
                                              cudaFuncAttributeMaxDynamicSharedMemorySize, int(bytes)));
     if (env_switch(kTiledMaxShared))
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride, TileRows>,
                                              cudaFuncAttributePreferredSharedMemoryCarveout, 100));
     return true;
   }();
@@ -252,12 +259,14 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
                  G::kOutputGroup);
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
-    const int tiles_x = (g.w + kTile - 1) / kTile, tiles = tiles_x * ((g.h + kTile - 1) / kTile);
-    STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
+    static const bool short_head = env_switch(kTiledShortHead), stride24 = env_switch(kTiledStride24);
+    const int tile_rows = outputs == 1 && short_head ? kShortHeadRows : kTileRows;
+    const int tiles_x = (g.w + kTileColumns - 1) / kTileColumns, tiles = tiles_x * ((g.h + tile_rows - 1) / tile_rows);
+    STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
-    static const bool stride24 = env_switch(kTiledStride24);
-    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs, stride24 ? kPatchStride : kStagedColumns);
+    const size_t shared_bytes =
+        sizeof(float) * shared_floats(g.channels, outputs, stride24 ? kPatchStride : kStagedColumns, tile_rows);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
     const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
@@ -267,15 +276,18 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool tiled_dependent = env_switch(kTiledDependent);
     const bool dependent = tiled_dependent || dependent_launch_enabled();
     const bool prefetch = tiled_dependent;
-    auto launch = [&](auto outputs_constant, auto stride_constant) {
-      constexpr int Outputs = decltype(outputs_constant)::value, Stride = decltype(stride_constant)::value;
-      allow_largest_shape<Outputs, Stride>();
-      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, Stride>, blocks, dim3(kThreads), shared_bytes,
-                             stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
+    auto launch = [&](auto outputs_constant, auto stride_constant, auto rows_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value, Stride = decltype(stride_constant)::value,
+                    TileRows = decltype(rows_constant)::value;
+      allow_largest_shape<Outputs, Stride, TileRows>();
+      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, Stride, TileRows>, blocks, dim3(kThreads),
+                             shared_bytes, stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
     };
+    using Rows = std::integral_constant<int, kTileRows>;
     auto launch_outputs = [&](auto stride_constant) {
-      if (outputs == 1) launch(std::integral_constant<int, 1>{}, stride_constant);
-      else launch(std::integral_constant<int, G::kOutputGroup>{}, stride_constant);
+      if (outputs > 1) launch(std::integral_constant<int, G::kOutputGroup>{}, stride_constant, Rows{});
+      else if (tile_rows == kTileRows) launch(std::integral_constant<int, 1>{}, stride_constant, Rows{});
+      else launch(std::integral_constant<int, 1>{}, stride_constant, std::integral_constant<int, kShortHeadRows>{});
     };
     if (stride24) launch_outputs(std::integral_constant<int, kPatchStride>{});
     else launch_outputs(std::integral_constant<int, kStagedColumns>{});

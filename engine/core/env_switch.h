@@ -229,6 +229,11 @@ inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", true};
 // second session, twice, with the two above on) fp32 took 201.5 / 201.1 us with it against 204.3 / 203.3, the bf16 U-Net
 // 164.9 / 167.1 against 167.5 / 168.0. So on.
 inline constexpr EnvSwitch kTiledStride24{"STREHL_TILED_STRIDE24", true};
+// the tiled 3x3 kernel's one-output layers (the acting policy's mean head) on 4 x 8 tiles, a pixel a lane, instead of
+// 8 x 8 (nn/tiled_conv3x3.cu): 50 blocks instead of 25, where ncu found the head's 25 at 0.04 waves and 6.4 us of
+// latency (H200, fifty-second session). The same sums (the CPU twin's, whatever the tile). Built after the session's
+// device time ran out: not yet run on a GPU, so off.
+inline constexpr EnvSwitch kTiledShortHead{"STREHL_TILED_SHORT_HEAD", false};
 
 // row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
 // 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
@@ -272,7 +277,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledStride24})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledStride24, kTiledShortHead})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
