@@ -23,12 +23,12 @@ constexpr int patch_rows(int tile_rows) { return tile_rows + 2; }  // the tile's
 // A staged row holds the tile's columns -4 .. 11 (four 16-byte copies where the image's rows are 16-byte aligned);
 // the sums read -1 .. 8, which a scalar staging fills alone.
 constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
-// Rows Stride floats apart in shared memory: kPatchStride (24) or, with STREHL_TILED_STRIDE24=0, kStagedColumns. At 16
-// a half warp's 16 pixels (8 rows x 2 strips) fall in 4 banks for their scalar reads (rows 2 apart share banks): ncu
-// counted 3.2-way conflicts on the shared loads of a 64 -> 64 layer (H200, fifty-second session); at 24 they are 2-way,
-// and the float4 reads conflict-free.
+// Staged rows kPatchStride floats apart in shared memory. At 16 a half warp's 16 pixels (8 rows x 2 strips) fell in 4
+// banks for their scalar reads (rows 2 apart share banks): ncu counted 3.2-way conflicts on the shared loads of a
+// 64 -> 64 layer (H200, fifty-second session); at 24 they are 2-way, the float4 reads conflict-free, and the fp32 path
+// took 201.5 / 201.1 us against 204.3 / 203.3 at 16 (same H200, twice; the same sums).
 constexpr int kPatchStride = 24;
-constexpr int patch_plane(int stride, int tile_rows) { return patch_rows(tile_rows) * stride; }
+constexpr int patch_plane(int tile_rows) { return patch_rows(tile_rows) * kPatchStride; }
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
@@ -71,9 +71,9 @@ struct TiledOutput {
 };
 
 // The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
-size_t shared_floats(int channels, int outputs, int stride, int tile_rows) {
+size_t shared_floats(int channels, int outputs, int tile_rows) {
   const size_t arrived = size_t(outputs) * weight_stride(channels);
-  const size_t staged = size_t(channels) * patch_plane(stride, tile_rows) +
+  const size_t staged = size_t(channels) * patch_plane(tile_rows) +
                         (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
   const size_t partials = size_t(G::kChannelGroups) * outputs * tile_pixels(tile_rows);  // reuses the staging
   return staged > partials ? staged : partials;
@@ -84,7 +84,7 @@ size_t shared_floats(int channels, int outputs, int stride, int tile_rows) {
 // group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
 // image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
 // multiple of 4), else 4 bytes a copy of only the values the sums read.
-template <int Outputs, int Stride, int TileRows>
+template <int Outputs, int TileRows>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
@@ -96,7 +96,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
       const int c = i / (kPatchRows * Quads), r = i / Quads % kPatchRows, q = i % Quads;
       const int iy = iy0 + r, ix = ix0 - kPatchColumn0 + 4 * q;
       const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
-      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * Stride + 4 * q,
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + 4 * q,
                               inside ? xn + c * plane + iy * g.w + ix : xn, 16, inside ? 0 : 16);
     }
   } else {
@@ -106,7 +106,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
       const int iy = iy0 + r, ix = ix0 + col;
       const bool inside = iy >= 0 && iy < g.h && ix >= 0 && ix < g.w;
       // outside the image: 4 bytes of zeros, nothing read
-      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * Stride + kPatchColumn0 + col,
+      __pipeline_memcpy_async(patch + (c * kPatchRows + r) * kPatchStride + kPatchColumn0 + col,
                               inside ? xn + c * plane + iy * g.w + ix : xn, sizeof(float), inside ? 0 : sizeof(float));
     }
   }
@@ -130,7 +130,7 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
 // The block stages every channel, all copies in flight at once, then syncs.
-template <int Outputs, int Stride, int TileRows>
+template <int Outputs, int TileRows>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, bool prefetch, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
@@ -146,7 +146,7 @@ __global__ void __launch_bounds__(kThreads)
   if (prefetch && t == 0) prefetch_inside_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, sizeof(float) * Outputs * C * 9);
   dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
-  float* weights = patch + C * patch_plane(Stride, TileRows);  // a multiple of 4: 16-byte aligned
+  float* weights = patch + C * patch_plane(TileRows);  // a multiple of 4: 16-byte aligned
   float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
@@ -169,7 +169,7 @@ __global__ void __launch_bounds__(kThreads)
 #pragma unroll
       for (int ky = 0; ky < 3; ++ky) {
         // the lane's columns col0 - 1 .. col0 + LanePixels; p + 1 is 16-byte (LanePixels 4) or 8-byte aligned
-        const float* p = patch + (c * kPatchRows + row + ky) * Stride + kPatchColumn0 + col0 - 1;
+        const float* p = patch + (c * kPatchRows + row + ky) * kPatchStride + kPatchColumn0 + col0 - 1;
         float v[LanePixels + 2];
         v[0] = p[0], v[LanePixels + 1] = p[LanePixels + 1];
         if constexpr (LanePixels == 4) {
@@ -199,7 +199,7 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs, Stride, TileRows>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
+  stage_all<Outputs, TileRows>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
@@ -230,15 +230,15 @@ __global__ void __launch_bounds__(kThreads)
 
 // The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 96 KB with 8 outputs), allowed once per
 // kernel (beyond 48 KB it takes the opt-in), not at every launch.
-template <int Outputs, int Stride, int TileRows>
+template <int Outputs, int TileRows>
 void allow_largest_shape() {
   static const bool allowed = [] {
-    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, Stride, TileRows);
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, TileRows);
     if (bytes > 48 * 1024)
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride, TileRows>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, TileRows>,
                                              cudaFuncAttributeMaxDynamicSharedMemorySize, int(bytes)));
     if (env_switch(kTiledMaxShared))
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, Stride, TileRows>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, TileRows>,
                                              cudaFuncAttributePreferredSharedMemoryCarveout, 100));
     return true;
   }();
@@ -260,13 +260,12 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
-    static const bool short_head = env_switch(kTiledShortHead), stride24 = env_switch(kTiledStride24);
+    static const bool short_head = env_switch(kTiledShortHead);
     const int tile_rows = outputs == 1 && short_head ? kShortHeadRows : kTileRows;
     const int tiles_x = (g.w + kTileColumns - 1) / kTileColumns, tiles = tiles_x * ((g.h + tile_rows - 1) / tile_rows);
     STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
-    const size_t shared_bytes =
-        sizeof(float) * shared_floats(g.channels, outputs, stride24 ? kPatchStride : kStagedColumns, tile_rows);
+    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs, tile_rows);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
     const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
@@ -276,21 +275,16 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool tiled_dependent = env_switch(kTiledDependent);
     const bool dependent = tiled_dependent || dependent_launch_enabled();
     const bool prefetch = tiled_dependent;
-    auto launch = [&](auto outputs_constant, auto stride_constant, auto rows_constant) {
-      constexpr int Outputs = decltype(outputs_constant)::value, Stride = decltype(stride_constant)::value,
-                    TileRows = decltype(rows_constant)::value;
-      allow_largest_shape<Outputs, Stride, TileRows>();
-      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, Stride, TileRows>, blocks, dim3(kThreads),
-                             shared_bytes, stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
+    auto launch = [&](auto outputs_constant, auto rows_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value, TileRows = decltype(rows_constant)::value;
+      allow_largest_shape<Outputs, TileRows>();
+      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, TileRows>, blocks, dim3(kThreads), shared_bytes,
+                             stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
     };
     using Rows = std::integral_constant<int, kTileRows>;
-    auto launch_outputs = [&](auto stride_constant) {
-      if (outputs > 1) launch(std::integral_constant<int, G::kOutputGroup>{}, stride_constant, Rows{});
-      else if (tile_rows == kTileRows) launch(std::integral_constant<int, 1>{}, stride_constant, Rows{});
-      else launch(std::integral_constant<int, 1>{}, stride_constant, std::integral_constant<int, kShortHeadRows>{});
-    };
-    if (stride24) launch_outputs(std::integral_constant<int, kPatchStride>{});
-    else launch_outputs(std::integral_constant<int, kStagedColumns>{});
+    if (outputs > 1) launch(std::integral_constant<int, G::kOutputGroup>{}, Rows{});
+    else if (tile_rows == kTileRows) launch(std::integral_constant<int, 1>{}, Rows{});
+    else launch(std::integral_constant<int, 1>{}, std::integral_constant<int, kShortHeadRows>{});
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

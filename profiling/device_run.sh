@@ -805,13 +805,13 @@ PY
         | tee "$OUT/gpu_tests_short_head.log" | tail -2
       export STREHL_CACHE="$PWD/.devstate/cache"
       time_path_both_ways STREHL_TILED_SHORT_HEAD ;;
-    final-52)  # the fifty-second session's defaults (about 4 min): every GPU case; the tiled cases with the patch rows 16
-               # apart; the critical path fp32 and bf16 by the previous build (.devstate/prev.tgz, 96bd404), by this one and
-               # with STREHL_TILED_STRIDE24=0, twice, interleaved; the bf16 mode with the bf16 command matrix, twice
+    final-52)  # the fifty-second session's defaults (about 3 min): every GPU case; the critical path fp32 and bf16 by the
+               # previous build (.devstate/prev.tgz, 96bd404) and by this one, twice, interleaved; the bf16 mode with the
+               # bf16 command matrix, twice. (As run, it also timed STREHL_TILED_STRIDE24=0, the patch rows 16 apart: that
+               # switch was removed after the call, the rows are now always 24 apart.)
       all_gpu_cases gpu_tests_defaults.log
-      STREHL_TILED_STRIDE24=0 .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='nnTiledConv3x3*' 2>&1 | tail -1
       export STREHL_CACHE="$PWD/.devstate/cache"
-      time_beside_previous 96bd404 "" "STREHL_TILED_STRIDE24=0"
+      time_beside_previous 96bd404 ""
       for run in 1 2; do time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16; done ;;
     tiled-pdl-52)  # the tiled 3x3 kernel as a dependent launch (about 3 min): the tiled, SAC and loop cases with
                    # STREHL_TILED_PDL=1, then the critical path fp32 and bf16 with it off and on, twice, interleaved

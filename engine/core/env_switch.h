@@ -224,11 +224,6 @@ inline constexpr EnvSwitch kTiledDependent{"STREHL_TILED_PDL", true};
 // 205.4 / 204.7 against 205.9 / 205.6 (that alone) and 207.5 / 207.3 (neither), bf16 168.4 / 167.1 against 167.7 / 169.1
 // and 173.8 / 173.4. So on.
 inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", true};
-// the tiled 3x3 kernel's staged patch rows 24 floats apart instead of 16 (nn/tiled_conv3x3.cu: fewer bank conflicts on
-// the sums' reads, 20 KB more shared memory a block). The same sums: the tiled cases pass both ways. On an H200 (fifty-
-// second session, twice, with the two above on) fp32 took 201.5 / 201.1 us with it against 204.3 / 203.3, the bf16 U-Net
-// 164.9 / 167.1 against 167.5 / 168.0. So on.
-inline constexpr EnvSwitch kTiledStride24{"STREHL_TILED_STRIDE24", true};
 // the tiled 3x3 kernel's one-output layers (the acting policy's mean head) on 4 x 8 tiles, a pixel a lane, instead of
 // 8 x 8 (nn/tiled_conv3x3.cu): 50 blocks instead of 25, where ncu found the head's 25 at 0.04 waves and 6.4 us of
 // latency (H200, fifty-second session). The same sums (the CPU twin's, whatever the tile). Built after the session's
@@ -257,7 +252,8 @@ inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 // (nn/tiled_down_conv.h: the input's transform, the convolution and its sums in one kernel, the weights laid out for it by
 // Conv2d::prepare_inference) instead of im2col + a cuBLAS SIMT GEMM (2.7 + 4.2 us on an H200 timeline; the kernel 3.3 us,
 // fifty-first session). Other sums than the GEMM's (the CPU twin gives the kernel's bits). Taking down.1 and down.2 too it
-// made the fp32 path 6-9 us slower (first form: 20 us); down.0 alone not yet timed in the path: off.
+// made the fp32 path 6-9 us slower (first form: 20 us); down.0 alone 1 us slower (H200, fifty-second session: 208.0-208.2
+// against 206.2-207.3 us, three times). Off; kept as the base of a form that splits the input channels over more blocks.
 inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
 
 inline bool env_switch(const EnvSwitch& s) {
@@ -277,7 +273,7 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledStride24, kTiledShortHead})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledShortHead})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
   return out;
 }
