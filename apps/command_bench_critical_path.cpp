@@ -40,7 +40,9 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   const bool gpu = ctx.on_gpu();
   const int runs = o.runs > 0 ? o.runs : (gpu ? 9000 : 20), warmup = o.warmup > 0 ? o.warmup : (gpu ? 1000 : 2);
   SystemConfig& config = s.config;
-  config.control.controller = "unet+linear";
+  // unet+linear (the paper's path), or the U-Net alone where control.controller says unet: the path without the
+  // linear product, which shows what that product costs the path
+  if (config.control.controller != "unet") config.control.controller = "unet+linear";
   AoEnv env(ctx, config, {{config.loop.seed, config.atmosphere.r0_m, config.wfs.magnitude}});
   CachedCalibration cal = calibrate_env(ctx, config, env, o.calibration);
   TrainedUNet unet;  // untrained: no checkpoint
@@ -76,10 +78,11 @@ void bench_critical_path(const BenchCriticalPathOptions& o) {
   };
   const Summary eager = time_control(false, warmup, runs);
   const Summary graph = gpu ? time_control(true, warmup, runs) : eager;
-  std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s, %s convolutions; linear; "
+  std::printf("bench critical-path: camera image -> command (U-Net width %d, %d levels, %s, %s convolutions; %s; "
               "SAC policy width %d, %s), 1 env, %s\n", config.unet.base_width, config.unet.levels,
-              config.control.unet_math.c_str(), config.control.unet_conv_in_effect().c_str(), config.sac.hidden,
-              config.sac.math.c_str(), describe_device(ctx.device()).c_str());
+              config.control.unet_math.c_str(), config.control.unet_conv_in_effect().c_str(),
+              config.control.controller == "unet" ? "no linear term (controller unet)" : "linear",
+              config.sac.hidden, config.sac.math.c_str(), describe_device(ctx.device()).c_str());
   const std::string build = strehl_version();
   std::printf("  build: %s\n", build.c_str());
   const std::string clocks = gpu ? describe_gpu_clocks(ctx.device()) : "-";  // right after the timed runs

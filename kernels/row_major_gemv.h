@@ -18,12 +18,15 @@ namespace strehl {
 inline constexpr int kRowMajorGemvMaxColumns = 4;
 inline constexpr int kLongRowGemvLength = 4096;
 
+// max_blocks > 0: rows of kLongRowGemvLength values or more by the long-row kernel whatever STREHL_LONG_ROW_GEMV says, on
+// at most max_blocks blocks that take the row groups in turn (a narrow product, which streams the matrix beside other
+// work on a few SMs: STREHL_LINEAR_BLOCKS). A row's sum is the same whatever the blocks.
 bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const float* a, const float* x, int ldx,
-                    float* y, int ldy);
+                    float* y, int ldy, int max_blocks = 0);
 // A in bfloat16 (widened to float; x, y and the sums float) by the long-row kernel, any k and any number of columns (in
 // groups of kRowMajorGemvMaxColumns, each column summed alone, so its bits do not depend on n): the bf16 command matrix
 // (control.linear_math: bf16). False on the CPU, where the caller multiplies by A's values as floats.
 bool row_major_gemv(const Context& ctx, int m, int n, int k, float alpha, const bfloat16_bits* a, const float* x,
-                    int ldx, float* y, int ldy);
+                    int ldx, float* y, int ldy, int max_blocks = 0);
 
 }  // namespace strehl

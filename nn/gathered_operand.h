@@ -52,6 +52,31 @@ struct Im2colOperand {
   STREHL_TRANSFORM_HD float finish(Fetched v) const { return v.channel < 0 ? 0.f : f(v.channel, v.value); }
   STREHL_TRANSFORM_HD float operator()(int row, int col) const { return finish(fetch(row, col)); }
 
+  // Rows c KH KW .. c KH KW + KH KW - 1 of column col (channel c's taps; KH x KW must be the geometry's kernel): the
+  // values operator() gives them, all KH KW image values loaded before any is transformed, and the channel's transform
+  // constants read (its BatchNorm's square root taken) once. For a kernel that stages whole channels of the operand.
+  template <int KH, int KW>
+  STREHL_TRANSFORM_HD void channel_taps(int c, int col, float (&out)[KH * KW]) const {
+    int x, rest, y, n;
+    ow_.divmod(col, rest, x);
+    oh_.divmod(rest, n, y);
+    const float* in = image + (int64_t(n) * geo.c + c) * geo.h * geo.w;
+    bool inside[KH * KW];
+#if defined(__CUDA_ARCH__)
+#pragma unroll
+#endif
+    for (int t = 0; t < KH * KW; ++t) {
+      const int iy = y * geo.stride - geo.padding + t / KW, ix = x * geo.stride - geo.padding + t % KW;
+      inside[t] = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
+      out[t] = inside[t] ? in[iy * geo.w + ix] : 0.f;
+    }
+    const ChannelTransform::OfChannel fc = f.channel(c);
+#if defined(__CUDA_ARCH__)
+#pragma unroll
+#endif
+    for (int t = 0; t < KH * KW; ++t) out[t] = inside[t] ? fc(out[t]) : 0.f;
+  }
+
  private:
   FastDivmod taps_, kw_, oh_, ow_;
 };

@@ -218,6 +218,29 @@ TEST(Core, EnvSwitchesOverrideTheirDefaults) {
     unsetenv(kTapKernels.variable);
 }
 
+// The benchmark counts: a whole number in range overrides the default; anything else is refused by name.
+TEST(Core, EnvCountsTakeWholeNumbersInRange) {
+  const EnvCount count{"STREHL_TEST_COUNT", 3, 100};
+  unsetenv("STREHL_TEST_COUNT");
+  EXPECT_EQ(env_count(count), 3);
+  setenv("STREHL_TEST_COUNT", "16", 1);
+  EXPECT_EQ(env_count(count), 16);
+  setenv("STREHL_TEST_COUNT", "0", 1);
+  EXPECT_EQ(env_count(count), 0);
+  for (const char* bad : {"-1", "101", "8x", "eight"}) {
+    setenv("STREHL_TEST_COUNT", bad, 1);
+    try {
+      env_count(count);
+      ADD_FAILURE() << "accepted '" << bad << "'";
+    } catch (const std::exception& e) {
+      EXPECT_NE(std::string(e.what()).find("STREHL_TEST_COUNT='" + std::string(bad) + "'"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("from 0 to 100"), std::string::npos) << e.what();
+    }
+  }
+  unsetenv("STREHL_TEST_COUNT");
+  EXPECT_NE(describe_env_switches().find("STREHL_LINEAR_BLOCKS="), std::string::npos) << describe_env_switches();
+}
+
 TEST(CoreParity, NormalAndPoissonStreams) {
   STREHL_GPU_OR_SKIP(gpu);
   auto cpu = testing::cpu_context();

@@ -5,6 +5,7 @@
 // (gathered_operand.h) hold im2col's and the concat's values, and the kernel gives the same bits over them; a concat
 // reads a transposed convolution's columns, stored or as unsummed split chunks, as the image col2im writes.
 #include <array>
+#include <type_traits>
 
 #include "engine/core/gemm.h"
 #include "nn/concat.h"
@@ -124,6 +125,20 @@ TEST(nnStreamed, GatheredOperandsHoldTheStoredValues) {
     for (int r = 0; r < g.rows(); ++r)
       for (int c = 0; c < g.columns(); ++c) differ += gathered(r, c) != stored[r * g.columns() + c];
     EXPECT_EQ(differ, 0) << "im2col of " << g.c << " x " << g.h << " x " << g.w << ", batch " << g.n;
+    // a channel's taps at once (the streamed kernel's tap staging): the same values
+    auto taps_differ = [&](auto kernel) {
+      constexpr int K = decltype(kernel)::value;
+      int64_t d = 0;
+      for (int ch = 0; ch < g.c; ++ch)
+        for (int col = 0; col < g.columns(); ++col) {
+          float v[K * K];
+          gathered.channel_taps<K, K>(ch, col, v);
+          for (int t = 0; t < K * K; ++t) d += v[t] != stored[(int64_t(ch) * K * K + t) * g.columns() + col];
+        }
+      return d;
+    };
+    if (g.kh == 4 && g.kw == 4) EXPECT_EQ(taps_differ(std::integral_constant<int, 4>{}), 0) << "4 x 4 taps, " << g.c;
+    if (g.kh == 3 && g.kw == 3) EXPECT_EQ(taps_differ(std::integral_constant<int, 3>{}), 0) << "3 x 3 taps, " << g.c;
   }
   for (int cb : {0, 6})
     for (int n : {1, 2}) {

@@ -97,5 +97,43 @@ TEST(RowMajorGemvGpu, Bf16MatrixEqualsTheCpuGemmOfItsValues) {
   }
 }
 
+// A narrow grid (max_blocks below the row groups: STREHL_LINEAR_BLOCKS, each block taking its groups in turn) gives the
+// whole grid's bits, fp32 and bf16, on the command matrix's shape and a ragged one; both follow the CPU's GEMM.
+TEST(RowMajorGemvGpu, NarrowGridGivesTheWholeGridsBits) {
+  STREHL_GPU_OR_SKIP(gpu);
+  if (!env_switch(kRowMajorGemv)) GTEST_SKIP() << "STREHL_ROW_MAJOR_GEMV=0: the products are cuBLAS's";
+  auto cpu = testing::cpu_context();
+  constexpr int kWholeGrid = 1 << 20;  // more blocks than row groups: one group a block
+  for (const Shape& s : {Shape{1258, 1, 10304, 10304, 1258}, Shape{29, 2, 4100, 4104, 31}})
+    for (const int blocks : {1, 3, 8}) {
+      const std::string name = name_of(s) + ", " + std::to_string(blocks) + " blocks";
+      const auto a = nn::testing::random_values(int64_t(s.m) * s.k, 21);
+      const auto x = nn::testing::random_values(int64_t(s.ldx) * s.n, 22);
+      std::vector<bfloat16_bits> bits(a.size());
+      for (size_t i = 0; i < a.size(); ++i) bits[i] = to_bfloat16(a[i]);
+      std::vector<float> want(size_t(s.ldy) * s.n, 5.f);
+      gemm(*cpu, Transpose::yes, Transpose::no, s.m, s.n, s.k, -0.7f, a.data(), s.k, x.data(), s.ldx, 0.f, want.data(),
+           s.ldy);
+      auto ga = Buffer<float>::from_host(*gpu, {int64_t(a.size())}, a);
+      auto gb = Buffer<bfloat16_bits>::from_host(*gpu, {int64_t(bits.size())}, bits);
+      auto gx = Buffer<float>::from_host(*gpu, {int64_t(x.size())}, x);
+      auto run = [&](bool bf16, int max_blocks) {
+        auto gy = Buffer<float>::from_host(*gpu, {int64_t(want.size())}, std::vector<float>(want.size(), 5.f));
+        const bool ran = bf16 ? row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, gb.data(), gx.data(), s.ldx, gy.data(), s.ldy,
+                                               max_blocks)
+                              : row_major_gemv(*gpu, s.m, s.n, s.k, -0.7f, ga.data(), gx.data(), s.ldx, gy.data(), s.ldy,
+                                               max_blocks);
+        EXPECT_TRUE(ran) << name;
+        return gy.download();
+      };
+      const auto narrow = run(false, blocks), whole = run(false, kWholeGrid);
+      EXPECT_EQ(narrow, whole) << name << ", fp32";
+      EXPECT_LT(relative_l2(narrow, want), 3e-6) << name << ", fp32 (the spare entries of y kept)";
+      const auto narrow_bf16 = run(true, blocks), whole_bf16 = run(true, kWholeGrid);
+      EXPECT_EQ(narrow_bf16, whole_bf16) << name << ", bf16";
+      EXPECT_LT(relative_l2(narrow_bf16, want), 1e-2) << name << ", bf16 (the matrix rounded)";
+    }
+}
+
 }  // namespace
 }  // namespace strehl

@@ -21,7 +21,8 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   const bool bf16 = config.linear_math == "bf16";
   STREHL_REQUIRE(bf16 || config.linear_math == "fp32", "control.linear_math = ", config.linear_math,
                  ": allowed are fp32 and bf16");
-  cmat_row_major_ = ctx.on_gpu() && (bf16 || env_switch(kLongRowGemv));
+  linear_blocks_ = ctx.on_gpu() ? env_count(kLinearBlocks) : 0;
+  cmat_row_major_ = ctx.on_gpu() && (bf16 || env_switch(kLongRowGemv) || linear_blocks_ > 0);
   std::vector<float> values = cmat_row_major_ ? row_major_floats(cmat.cmat) : column_major_floats(cmat.cmat);
   if (bf16 && !ctx.on_gpu())
     for (float& v : values) v = from_bfloat16(to_bfloat16(v));  // the CPU's bf16 matrix: its rounded values as floats
@@ -107,9 +108,10 @@ const Context& Integrator::side() {
 
 void Integrator::reconstruct(const float* measurement, CorrectionSource& nonlinear, const float* camera) {
   const Context& side = this->side();
+  // (a narrow product, STREHL_LINEAR_BLOCKS, begins at the fork: it is meant to stream beside the whole U-Net)
   static const bool midway = env_switch(kLinearMidway);
   const float* c_nl = nullptr;
-  if (midway) {
+  if (midway && linear_blocks_ == 0) {
     // the side waits where the source calls back: at once (the exposure is ready) or once the U-Net's deep levels are
     // done (correction_source.h: every source calls it exactly once)
     c_nl = nonlinear.correction(camera, [&] {
@@ -132,8 +134,12 @@ void Integrator::linear_correction(const Context& on, const float* measurement) 
   const int rows = hddm_actuators_ + 2;
   if (linear_enabled_ && cmat_bf16_.data()) {
     STREHL_REQUIRE(row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_bf16_.data(), measurement, measurements_,
-                                  correction_.data(), rows),
+                                  correction_.data(), rows, linear_blocks_),
                    "internal: the bf16 command matrix's product did not run");
+  } else if (linear_enabled_ && linear_blocks_ > 0 &&
+             row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_.data(), measurement, measurements_,
+                            correction_.data(), rows, linear_blocks_)) {
+    // the narrow product (at most kRowMajorGemvMaxColumns environments; more go to batched_gemm below)
   } else if (linear_enabled_) {
     batched_gemm(on, rows, measurements_, -1.0f, cmat_.data(), cmat_row_major_, measurement, correction_.data());
   } else

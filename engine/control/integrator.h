@@ -96,6 +96,7 @@ class Integrator {
   Buffer<float> cmat_, filter_;
   Buffer<bfloat16_bits> cmat_bf16_;
   bool cmat_row_major_ = false;
+  int linear_blocks_ = 0;  // the GPU's narrow product (STREHL_LINEAR_BLOCKS): at most this many blocks; 0: none
   Buffer<float> correction_, z_, filtered_; // envs x (n+2): -cmat s, the gained z, F C
   Buffer<float> summed_, prefiltered_sums_;  // envs x (n+2): C_{t-1} + z, F of it (prefilter)
   Buffer<float> gains_;                 // envs x 2: HDDM, TT

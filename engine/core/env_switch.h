@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <string>
 
+#include "engine/core/error.h"
+
 namespace strehl {
 
 struct EnvSwitch {
@@ -256,6 +258,33 @@ inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 // against 206.2-207.3 us, three times). Off; kept as the base of a form that splits the input channels over more blocks.
 inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
 
+// A benchmark count: STREHL_<NAME>=N in the environment (a whole number from 0 to at most), by_default otherwise.
+struct EnvCount {
+  const char* variable;
+  int by_default, at_most;
+};
+
+// the streamed product's kernels of at most 4 columns (the U-Net's down.4, innermost, up.5 and up.4 at batch 1) keep two
+// steps of weights in flight a warp instead of one (nn/streamed_gemm.cu): up.4 streams 33.5 MB at half the DRAM's peak
+// with one (ncu, H200, fifty-second session), 76-80 registers a thread, room for 16 more. The same sums in the same
+// order. Not yet timed on a GPU, so off.
+inline constexpr EnvSwitch kStreamedDeepAhead{"STREHL_STREAMED_DEEP_AHEAD", false};
+
+// the streamed product's gathered im2col (the U-Net's deep convolutions in fp32) staged a thread a channel's taps of a
+// column (nn/streamed_gemm.cu, Im2colOperand::channel_taps): the index divisions and the BatchNorm's constants and square
+// root once for 16 values (4 for the innermost level's live 2 x 2), where each value paid them; down.3 and down.4
+// issued 7.5-9 instructions per multiply-add (ncu, H200, fifty-second session). The same values in the same places.
+// Not yet timed on a GPU, so off.
+inline constexpr EnvSwitch kStreamedTapStaging{"STREHL_STREAMED_TAP_STAGING", false};
+
+// the linear reconstruction's product (the command matrix: 52 MB in fp32, 26 in bf16) on at most this many blocks of the
+// long-row kernel (kernels/row_major_gemv.h), each taking its row groups in turn, begun at the fork whatever the U-Net's
+// midway says, so that it streams the matrix beside the whole U-Net on a few SMs instead of taking every SM before it
+// (fp32: cuBLAS's gemv) or beside its shallow up levels (bf16). The U-Net's kernels use a tenth to a half of the DRAM's
+// bandwidth (ncu, fifty-second session). Each row's sum is the long-row kernel's, whatever the blocks: the same bits
+// as that kernel (STREHL_LONG_ROW_GEMV=1 in fp32). 0: as before. Not yet timed on a GPU, so 0.
+inline constexpr EnvCount kLinearBlocks{"STREHL_LINEAR_BLOCKS", 0, 1 << 16};
+
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
   if (v && std::string(v) == "0") return false;
@@ -263,7 +292,18 @@ inline bool env_switch(const EnvSwitch& s) {
   return s.by_default;
 }
 
-// "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ...": the state of every switch in this process.
+inline int env_count(const EnvCount& c) {
+  const char* v = std::getenv(c.variable);
+  if (!v || !*v) return c.by_default;
+  char* end = nullptr;
+  const long n = std::strtol(v, &end, 10);
+  STREHL_REQUIRE(*end == '\0' && n >= 0 && n <= c.at_most, "environment variable ", c.variable, "='", v,
+                 "': a whole number from 0 to ", c.at_most, " is allowed");
+  return int(n);
+}
+
+// "STREHL_FUSED_RELU=1 STREHL_TAP_KERNELS=0 ... STREHL_LINEAR_BLOCKS=0": the state of every switch and count in this
+// process.
 inline std::string describe_env_switches() {
   std::string out;
   for (const EnvSwitch& s : {kFusedReluPasses, kTapKernels, kDirectConvolution, kSacUpdateGraph,
@@ -273,8 +313,10 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledShortHead})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledShortHead,
+                             kStreamedDeepAhead, kStreamedTapStaging})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
+  for (const EnvCount& c : {kLinearBlocks}) out += " " + std::string(c.variable) + "=" + std::to_string(env_count(c));
   return out;
 }
 
