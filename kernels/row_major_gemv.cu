@@ -46,76 +46,90 @@ __device__ inline float widen(float w) { return w; }
 __device__ inline float widen(bfloat16_bits w) { return from_bfloat16(w); }
 __device__ inline float4 widen(uint2 w) { return widen_bfloat16x4(w); }
 
+// The sums of rows row0 .. row0 + kLongRows - 1 into y, by every thread of the block (warp_sums: the block's shared
+// scratch).
 template <int N, int U, class W, int V>
+__device__ __forceinline__ void long_row_group(int row0, int m, int k, float alpha, const W* __restrict__ a,
+                                               const float* __restrict__ x, int ldx, float* __restrict__ y, int ldy,
+                                               float (&warp_sums)[kThreads / 32][kLongRows * N]) {
+  using RawW = typename Raw<W, V>::type;
+  using Vec = typename Vector<V>::type;
+  const int vectors = k / V, lane = threadIdx.x % 32, warp = threadIdx.x / 32;
+  const RawW* rows[kLongRows];  // rows past m read row m - 1 (their sums are not written)
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+    rows[r] = reinterpret_cast<const RawW*>(a + int64_t(row0 + r < m ? row0 + r : m - 1) * k);
+  float sum[kLongRows][N];
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+    for (int e = 0; e < N; ++e) sum[r][e] = 0.f;
+  auto add = [&](const RawW (&w)[kLongRows], const Vec (&xv)[N]) {
+#pragma unroll
+    for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+      for (int e = 0; e < N; ++e) sum[r][e] += dot(widen(w[r]), xv[e]);
+  };
+  // whole rounds of U steps: every load unconditional, all issued before the first product
+  const int whole = vectors / (U * kThreads) * (U * kThreads);
+  for (int base = threadIdx.x; base < whole; base += U * kThreads) {
+    RawW w[U][kLongRows];
+    Vec xv[U][N];
+#pragma unroll
+    for (int u = 0; u < U; ++u) {
+#pragma unroll
+      for (int r = 0; r < kLongRows; ++r) w[u][r] = __ldg(rows[r] + base + u * kThreads);
+#pragma unroll
+      for (int e = 0; e < N; ++e) xv[u][e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + base + u * kThreads);
+    }
+#pragma unroll
+    for (int u = 0; u < U; ++u) add(w[u], xv[u]);
+  }
+  for (int i = whole + threadIdx.x; i < vectors; i += kThreads) {  // the rest, a step at a time
+    RawW w[kLongRows];
+    Vec xv[N];
+#pragma unroll
+    for (int r = 0; r < kLongRows; ++r) w[r] = __ldg(rows[r] + i);
+#pragma unroll
+    for (int e = 0; e < N; ++e) xv[e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i);
+    add(w, xv);
+  }
+#pragma unroll
+  for (int r = 0; r < kLongRows; ++r)
+#pragma unroll
+    for (int e = 0; e < N; ++e) {
+#pragma unroll
+      for (int offset = 16; offset > 0; offset /= 2) sum[r][e] += __shfl_xor_sync(0xffffffffu, sum[r][e], offset);
+      if (lane == 0) warp_sums[warp][r * N + e] = sum[r][e];
+    }
+  __syncthreads();
+  if (threadIdx.x < kLongRows * N) {
+    const int r = threadIdx.x / N, e = threadIdx.x % N;
+    float total = warp_sums[0][threadIdx.x];
+#pragma unroll
+    for (int w = 1; w < kThreads / 32; ++w) total += warp_sums[w][threadIdx.x];
+    if (row0 + r < m) y[int64_t(e) * ldy + row0 + r] = alpha * total;
+  }
+}
+
+// Narrow: a grid of fewer blocks than row groups (a narrow product, STREHL_LINEAR_BLOCKS), each block taking its groups
+// in turn, its next group's rows asked of L2 first so that the matrix's stream goes on through this group's sums. Each
+// group's sums are the same either way.
+template <int N, int U, class W, int V, bool Narrow>
 __global__ void __launch_bounds__(kThreads)
     long_row_gemv_kernel(int m, int k, float alpha, const W* __restrict__ a, const float* __restrict__ x, int ldx,
                          float* __restrict__ y, int ldy) {
-  using RawW = typename Raw<W, V>::type;
-  using Vec = typename Vector<V>::type;
   __shared__ float warp_sums[kThreads / 32][kLongRows * N];
   dependent_kernel_prologue();
-  const int vectors = k / V, lane = threadIdx.x % 32, warp = threadIdx.x / 32;
-  // a grid of fewer blocks than row groups (a narrow product) takes them in turn: each group's sums are the same. Its
-  // next group's rows are asked of L2 first, so that the matrix's stream goes on through this group's sums.
-  for (int row0 = blockIdx.x * kLongRows; row0 < m; row0 += gridDim.x * kLongRows) {
-    const int next = row0 + gridDim.x * kLongRows + int(threadIdx.x);
-    if (threadIdx.x < kLongRows && next < m) prefetch_inside_to_l2(a + int64_t(next) * k, sizeof(W) * size_t(k));
-    const RawW* rows[kLongRows];  // rows past m read row m - 1 (their sums are not written)
-#pragma unroll
-    for (int r = 0; r < kLongRows; ++r)
-      rows[r] = reinterpret_cast<const RawW*>(a + int64_t(row0 + r < m ? row0 + r : m - 1) * k);
-    float sum[kLongRows][N];
-#pragma unroll
-    for (int r = 0; r < kLongRows; ++r)
-#pragma unroll
-      for (int e = 0; e < N; ++e) sum[r][e] = 0.f;
-    auto add = [&](const RawW (&w)[kLongRows], const Vec (&xv)[N]) {
-#pragma unroll
-      for (int r = 0; r < kLongRows; ++r)
-#pragma unroll
-        for (int e = 0; e < N; ++e) sum[r][e] += dot(widen(w[r]), xv[e]);
-    };
-    // whole rounds of U steps: every load unconditional, all issued before the first product
-    const int whole = vectors / (U * kThreads) * (U * kThreads);
-    for (int base = threadIdx.x; base < whole; base += U * kThreads) {
-      RawW w[U][kLongRows];
-      Vec xv[U][N];
-#pragma unroll
-      for (int u = 0; u < U; ++u) {
-#pragma unroll
-        for (int r = 0; r < kLongRows; ++r) w[u][r] = __ldg(rows[r] + base + u * kThreads);
-#pragma unroll
-        for (int e = 0; e < N; ++e) xv[u][e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + base + u * kThreads);
-      }
-#pragma unroll
-      for (int u = 0; u < U; ++u) add(w[u], xv[u]);
+  if constexpr (!Narrow) {
+    long_row_group<N, U, W, V>(blockIdx.x * kLongRows, m, k, alpha, a, x, ldx, y, ldy, warp_sums);
+  } else {
+    for (int row0 = blockIdx.x * kLongRows; row0 < m; row0 += gridDim.x * kLongRows) {
+      const int next = row0 + gridDim.x * kLongRows + int(threadIdx.x);
+      if (threadIdx.x < kLongRows && next < m) prefetch_inside_to_l2(a + int64_t(next) * k, sizeof(W) * size_t(k));
+      long_row_group<N, U, W, V>(row0, m, k, alpha, a, x, ldx, y, ldy, warp_sums);
+      __syncthreads();  // warp_sums read before the next group's writes
     }
-    for (int i = whole + threadIdx.x; i < vectors; i += kThreads) {  // the rest, a step at a time
-      RawW w[kLongRows];
-      Vec xv[N];
-#pragma unroll
-      for (int r = 0; r < kLongRows; ++r) w[r] = __ldg(rows[r] + i);
-#pragma unroll
-      for (int e = 0; e < N; ++e) xv[e] = __ldg(reinterpret_cast<const Vec*>(x + int64_t(e) * ldx) + i);
-      add(w, xv);
-    }
-#pragma unroll
-    for (int r = 0; r < kLongRows; ++r)
-#pragma unroll
-      for (int e = 0; e < N; ++e) {
-#pragma unroll
-        for (int offset = 16; offset > 0; offset /= 2) sum[r][e] += __shfl_xor_sync(0xffffffffu, sum[r][e], offset);
-        if (lane == 0) warp_sums[warp][r * N + e] = sum[r][e];
-      }
-    __syncthreads();
-    if (threadIdx.x < kLongRows * N) {
-      const int r = threadIdx.x / N, e = threadIdx.x % N;
-      float total = warp_sums[0][threadIdx.x];
-#pragma unroll
-      for (int w = 1; w < kThreads / 32; ++w) total += warp_sums[w][threadIdx.x];
-      if (row0 + r < m) y[int64_t(e) * ldy + row0 + r] = alpha * total;
-    }
-    __syncthreads();  // warp_sums read before the next group's writes
   }
 }
 
@@ -130,11 +144,11 @@ void launch_long_rows(const Context& ctx, int m, int k, float alpha, const W* a,
   const int groups = (m + kLongRows - 1) / kLongRows;
   const cudaStream_t stream = static_cast<cudaStream_t>(ctx.stream());
   if (max_blocks > 0 && max_blocks < groups)
-    launch_maybe_dependent(true, long_row_gemv_kernel<N, 2 * U, W, V>, dim3(max_blocks), dim3(kThreads), 0, stream, m, k,
-                           alpha, a, x, ldx, y, ldy);
+    launch_maybe_dependent(true, long_row_gemv_kernel<N, 2 * U, W, V, true>, dim3(max_blocks), dim3(kThreads), 0, stream,
+                           m, k, alpha, a, x, ldx, y, ldy);
   else
-    launch_maybe_dependent(true, long_row_gemv_kernel<N, U, W, V>, dim3(groups), dim3(kThreads), 0, stream, m, k, alpha,
-                           a, x, ldx, y, ldy);
+    launch_maybe_dependent(true, long_row_gemv_kernel<N, U, W, V, false>, dim3(groups), dim3(kThreads), 0, stream, m, k,
+                           alpha, a, x, ldx, y, ldy);
 }
 template <class W>
 void launch_long_row_columns(const Context& ctx, int m, int n, int k, bool vectors, float alpha, const W* a,

@@ -3,26 +3,34 @@
 #include "engine/core/env_switch.h"
 #include "kernels/launch.h"
 #include "nn/col2im_taps.h"
-#include "nn/gathered_operand.h"
 
 namespace strehl::nn {
 
 // im2col on the GPU for a kh x kw = KH x KW kernel, a thread per (channel, column) as below, that loads all its taps'
-// values before it transforms and stores any (Im2colOperand::channel_taps, which the streamed product's tap staging
-// shares): its loads are then in flight together, where the runtime-sized loop below waited for each load in turn (its
-// stores might alias the next load), 5-7 us a U-Net level at batch 1 (H100 timeline, forty-seventh session). The same
-// values.
+// values before it transforms and stores any: its loads are then in flight together, where the runtime-sized loop
+// below waited for each load in turn (its stores might alias the next load), 5-7 us a U-Net level at batch 1 (H100
+// timeline, forty-seventh session). The same values.
 template <int KH, int KW, class T>
 void im2col_fixed_taps(const Context& ctx, const ConvGeometry& geo, const float* image, T* columns, const ChannelTransform& f) {
-  const int total_cols = int(geo.columns());
-  const Im2colOperand x(geo, image, f);
+  const int oh = geo.out_h(), ow = geo.out_w(), total_cols = int(geo.columns());
   for_each(ctx, int64_t(geo.c) * total_cols, [=] STREHL_HD(int64_t e) {
     const int i = int(e), col = i % total_cols, c = i / total_cols;
+    const int x = col % ow, rest = col / ow, y = rest % oh, n = rest / oh;
+    const float* in = image + (int64_t(n) * geo.c + c) * geo.h * geo.w;
     float v[KH * KW];
-    x.channel_taps<KH, KW>(c, col, v);
-    T* out = columns + int64_t(c) * KH * KW * total_cols + col;
+    bool inside[KH * KW];
 #pragma unroll
-    for (int t = 0; t < KH * KW; ++t) store_as(out[int64_t(t) * total_cols], v[t]);
+    for (int ky = 0; ky < KH; ++ky)
+#pragma unroll
+      for (int kx = 0; kx < KW; ++kx) {
+        const int iy = y * geo.stride - geo.padding + ky, ix = x * geo.stride - geo.padding + kx;
+        inside[ky * KW + kx] = iy >= 0 && iy < geo.h && ix >= 0 && ix < geo.w;
+        v[ky * KW + kx] = inside[ky * KW + kx] ? in[iy * geo.w + ix] : 0.f;
+      }
+    T* out = columns + int64_t(c) * KH * KW * total_cols + col;
+    const ChannelTransform::OfChannel fc = f.channel(c);
+#pragma unroll
+    for (int t = 0; t < KH * KW; ++t) store_as(out[int64_t(t) * total_cols], inside[t] ? fc(v[t]) : 0.f);
   });
 }
 

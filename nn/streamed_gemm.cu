@@ -1,5 +1,7 @@
 #include "nn/streamed_gemm.h"
 
+#include <type_traits>
+
 #include "engine/core/env_switch.h"
 #include "engine/core/gemm.h"
 #include "kernels/launch.h"
@@ -70,6 +72,12 @@ struct RoundedToBfloat16 {
   Operand x;
   __device__ float operator()(int row, int col) const { return from_bfloat16(to_bfloat16(x(row, col))); }
 };
+// An im2col operand staged a thread a channel's taps of a column where its chunk's rows are whole channels
+// (STREHL_STREAMED_TAP_STAGING; stage_ahead below): the same values.
+struct TapStagedIm2col {
+  Im2colOperand x;
+  __device__ float operator()(int row, int col) const { return x(row, col); }
+};
 
 // x's chunk into shared memory, transposed: xs[p * ld + r] = x(k0 + r, p) for r < len, p < n. Each thread's values
 // one after the other: each waits for its load (and, for an im2col operand, its transform) before the next.
@@ -86,15 +94,14 @@ __device__ inline void block_place(int i, int width, int& row, int& col) {
 }
 
 // The same values with several loads in flight a thread (STREHL_STREAMED_STAGE_AHEAD). Any other operand: stage_each.
-// (taps: an im2col operand's whole channels a thread a channel's taps, below; the others ignore it.)
 template <int N, class Operand>
-__device__ inline void stage_ahead(const Operand& x, int k0, int len, int n, int ld, float* xs, bool /*taps*/) {
+__device__ inline void stage_ahead(const Operand& x, int k0, int len, int n, int ld, float* xs) {
   stage_each(x, k0, len, n, ld, xs);
 }
 // Stored: each row's n values are consecutive, loaded four at a time, four loads a thread before any store (where they
 // align to four; else stage_each).
 template <int N, class T>
-__device__ inline void stage_ahead(const StoredOperand<T>& x, int k0, int len, int n, int ld, float* xs, bool /*taps*/) {
+__device__ inline void stage_ahead(const StoredOperand<T>& x, int k0, int len, int n, int ld, float* xs) {
   const T* src = x.x + int64_t(k0) * n;
   if constexpr (N < 4) {
     return stage_each(x, k0, len, n, ld, xs);
@@ -147,13 +154,15 @@ __device__ inline void stage_im2col_ahead(const Im2colOperand& x, Finish finish,
     }
   }
 }
-// Im2col of whole channels (taps: STREHL_STREAMED_TAP_STAGING): a thread a (channel, column), its KH KW image values
-// loaded at once and the channel's transform constants read once (Im2colOperand::channel_taps), where each value
-// otherwise pays its own chain of divisions, its BatchNorm's four constants and square root. The same values in the
-// same places.
-template <int N, int KH, int KW, class Round>
-__device__ inline void stage_channel_taps(const Im2colOperand& x, Round round, int k0, int len, int n, int ld,
-                                          float* xs) {
+template <int N>
+__device__ inline void stage_ahead(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs) {
+  stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) { return x.finish(v); }, k0, len, n, ld, xs);
+}
+// Im2col of whole channels: a thread a (channel, column), its KH KW image values loaded at once and the channel's
+// transform constants read once (Im2colOperand::channel_taps), where each value otherwise pays its own chain of
+// divisions, its BatchNorm's four constants and square root. The same values in the same places.
+template <int N, int KH, int KW>
+__device__ inline void stage_channel_taps(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs) {
   constexpr int T = KH * KW;
   const int c0 = k0 / T, items = len / T * n;
   for (int i = threadIdx.x; i < items; i += kThreads) {
@@ -163,35 +172,23 @@ __device__ inline void stage_channel_taps(const Im2colOperand& x, Round round, i
     x.channel_taps<KH, KW>(c0 + channel, col, v);
     float* out = xs + col * ld + channel * T;
 #pragma unroll
-    for (int t = 0; t < T; ++t) out[t] = round(v[t]);
+    for (int t = 0; t < T; ++t) out[t] = v[t];
   }
 }
-// The chunk by channel_taps where its rows are whole channels of a 4 x 4 or 2 x 2 kernel; false (nothing staged) else.
-template <int N, class Round>
-__device__ inline bool staged_by_channel_taps(const Im2colOperand& x, Round round, int k0, int len, int n, int ld,
-                                              float* xs) {
-  const ConvGeometry& g = x.geo;
-  if (g.kh == 4 && g.kw == 4 && k0 % 16 == 0 && len % 16 == 0) {
-    stage_channel_taps<N, 4, 4>(x, round, k0, len, n, ld, xs);
-    return true;
-  }
-  if (g.kh == 2 && g.kw == 2 && k0 % 4 == 0 && len % 4 == 0) {
-    stage_channel_taps<N, 2, 2>(x, round, k0, len, n, ld, xs);
-    return true;
-  }
-  return false;
-}
+// By channel_taps where the chunk's rows are whole channels of a 4 x 4 or 2 x 2 kernel (the U-Net's deep levels and
+// the innermost one's live taps), else as the plain operand.
 template <int N>
-__device__ inline void stage_ahead(const Im2colOperand& x, int k0, int len, int n, int ld, float* xs, bool taps) {
-  if (taps && staged_by_channel_taps<N>(x, [](float v) { return v; }, k0, len, n, ld, xs)) return;
-  stage_im2col_ahead<N>(x, [&](Im2colOperand::Fetched v) { return x.finish(v); }, k0, len, n, ld, xs);
+__device__ inline void stage_ahead(const TapStagedIm2col& x, int k0, int len, int n, int ld, float* xs) {
+  const ConvGeometry& g = x.x.geo;
+  if (g.kh == 4 && g.kw == 4 && k0 % 16 == 0 && len % 16 == 0) return stage_channel_taps<N, 4, 4>(x.x, k0, len, n, ld, xs);
+  if (g.kh == 2 && g.kw == 2 && k0 % 4 == 0 && len % 4 == 0) return stage_channel_taps<N, 2, 2>(x.x, k0, len, n, ld, xs);
+  stage_ahead<N>(x.x, k0, len, n, ld, xs);
 }
 template <int N>
 __device__ inline void stage_ahead(const RoundedToBfloat16<Im2colOperand>& x, int k0, int len, int n, int ld,
-                                   float* xs, bool taps) {
-  auto round = [](float v) { return from_bfloat16(to_bfloat16(v)); };
-  if (taps && staged_by_channel_taps<N>(x.x, round, k0, len, n, ld, xs)) return;
-  stage_im2col_ahead<N>(x.x, [&](Im2colOperand::Fetched v) { return round(x.x.finish(v)); }, k0, len, n, ld, xs);
+                                   float* xs) {
+  stage_im2col_ahead<N>(x.x, [&](Im2colOperand::Fetched v) { return from_bfloat16(to_bfloat16(x.x.finish(v))); }, k0,
+                        len, n, ld, xs);
 }
 
 // Block (bx, by): rows 32 bx .. 32 bx + 31 (four per warp) over K chunk by. x's chunk is staged
@@ -202,14 +199,12 @@ __device__ inline void stage_ahead(const RoundedToBfloat16<Im2colOperand>& x, in
 // A warp loads its first step of weights before x is staged and each next step's before the current step's products,
 // so that their latency overlaps the staging and the products (forty-seventh session: 1.2 us off the fp32 path on an
 // H100, the same sums). (Gathering eight values of x a thread before storing any made the fp32 path 12 us slower.)
-// Ahead: the steps of weights a warp has in flight (1: the step after the current one's; STREHL_STREAMED_DEEP_AHEAD gives
-// products of at most 4 columns, whose 16-80 accumulators leave the registers, 2). The same sums in the same order.
-template <class T, int N, class Operand, int Ahead>
+template <class T, int N, class Operand>
 __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, int k, int chunk,
                                                                   const T* __restrict__ w, const Operand x,
                                                                   float* __restrict__ partials, float* __restrict__ y,
                                                                   unsigned* __restrict__ counts, bool prefetch,
-                                                                  bool stage_ahead_of_stores, bool stage_taps) {
+                                                                  bool stage_ahead_of_stores) {
   extern __shared__ float4 shared_x4[];
   const int k0 = blockIdx.y * chunk, len = min(chunk, k - k0), ld = chunk + 4;
   dependent_kernel_release();
@@ -229,40 +224,34 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
 #pragma unroll
     for (int r = 0; r < kRowsPerWarp; ++r) raw[r] = row0 + r < m && kl < len ? raw4(w + int64_t(row0 + r) * k + k0 + kl) : Raw{};
   };
-  Raw ahead[Ahead][kRowsPerWarp];  // ahead[d]: the weights of the step d after the one being summed
-#pragma unroll
-  for (int d = 0; d < Ahead; ++d) load_step(lane * 4 + d * kWarpSpan, ahead[d]);
-  if (stage_ahead_of_stores) stage_ahead<N>(x, k0, len, n, ld, xs, stage_taps);
+  Raw ahead[kRowsPerWarp];
+  load_step(lane * 4, ahead);
+  if (stage_ahead_of_stores) stage_ahead<N>(x, k0, len, n, ld, xs);
   else stage_each(x, k0, len, n, ld, xs);
   __syncthreads();
 
   float acc[kRowsPerWarp * N];
 #pragma unroll
   for (int i = 0; i < kRowsPerWarp * N; ++i) acc[i] = 0.f;
-  for (int kl0 = lane * 4; kl0 < len; kl0 += Ahead * kWarpSpan) {
+  for (int kl = lane * 4; kl < len; kl += kWarpSpan) {
+    Raw raw[kRowsPerWarp];
 #pragma unroll
-    for (int d = 0; d < Ahead; ++d) {  // Ahead steps an iteration, so that each slot of `ahead` has a fixed register
-      const int kl = kl0 + d * kWarpSpan;
-      if (kl >= len) break;
-      Raw raw[kRowsPerWarp];
+    for (int r = 0; r < kRowsPerWarp; ++r) raw[r] = ahead[r];
+    load_step(kl + kWarpSpan, ahead);
+    float wv[kRowsPerWarp][4];
 #pragma unroll
-      for (int r = 0; r < kRowsPerWarp; ++r) raw[r] = ahead[d][r];
-      load_step(kl + Ahead * kWarpSpan, ahead[d]);
-      float wv[kRowsPerWarp][4];
+    for (int r = 0; r < kRowsPerWarp; ++r) widen4(raw[r], wv[r]);
 #pragma unroll
-      for (int r = 0; r < kRowsPerWarp; ++r) widen4(raw[r], wv[r]);
+    for (int p = 0; p < N; ++p) {
+      if (p >= n) break;
+      const float4 xv = *reinterpret_cast<const float4*>(xs + p * ld + kl);
 #pragma unroll
-      for (int p = 0; p < N; ++p) {
-        if (p >= n) break;
-        const float4 xv = *reinterpret_cast<const float4*>(xs + p * ld + kl);
-#pragma unroll
-        for (int r = 0; r < kRowsPerWarp; ++r) {
-          float& a = acc[r * N + p];
-          a = fmaf(wv[r][0], xv.x, a);
-          a = fmaf(wv[r][1], xv.y, a);
-          a = fmaf(wv[r][2], xv.z, a);
-          a = fmaf(wv[r][3], xv.w, a);
-        }
+      for (int r = 0; r < kRowsPerWarp; ++r) {
+        float& a = acc[r * N + p];
+        a = fmaf(wv[r][0], xv.x, a);
+        a = fmaf(wv[r][1], xv.y, a);
+        a = fmaf(wv[r][2], xv.z, a);
+        a = fmaf(wv[r][3], xv.w, a);
       }
     }
   }
@@ -294,24 +283,24 @@ __global__ void __launch_bounds__(kThreads) streamed_gemm_kernel(int m, int n, i
 
 // The blocks of this kernel one SM holds at once (registers bound them: 121 a thread for fp32's 16 columns), at most
 // kBlocksPerSm; with the largest chunk's shared memory, which never binds first.
-template <class T, int N, class Operand, int Ahead>
+template <class T, int N, class Operand>
 int resident_blocks_per_sm() {
   static const int blocks = [] {
     int b = 0;
-    STREHL_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&b, streamed_gemm_kernel<T, N, Operand, Ahead>,
-                                                                    kThreads, kSharedBytes));
+    STREHL_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&b, streamed_gemm_kernel<T, N, Operand>, kThreads,
+                                                                    kSharedBytes));
     return b < 1 ? 1 : b > kBlocksPerSm ? kBlocksPerSm : b;
   }();
   return blocks;
 }
 
 // unsummed: leave a split product's chunk sums in the workspace and say where (no counts, no second kernel).
-template <class T, int N, class Operand, int Ahead>
-void launch_columns_ahead(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y,
-                          void* workspace, StreamedGemmCounts* arrivals, SplitSums* unsummed) {
+template <class T, int N, class Operand>
+void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
+                    StreamedGemmCounts* arrivals, SplitSums* unsummed) {
   static const bool one_wave = env_switch(kStreamedOneWave), prefetch = env_switch(kStreamedPrefetch),
-                    staged_ahead = env_switch(kStreamedStageAhead), taps = env_switch(kStreamedTapStaging);
-  const Split s = one_wave ? plan_split(sm_count(), m, n, k, resident_blocks_per_sm<T, N, Operand, Ahead>(), true)
+                    staged_ahead = env_switch(kStreamedStageAhead);
+  const Split s = one_wave ? plan_split(sm_count(), m, n, k, resident_blocks_per_sm<T, N, Operand>(), true)
                            : plan_split(sm_count(), m, n, k);
   const int row_blocks = (m + kRowsPerBlock - 1) / kRowsPerBlock;
   float* partials = s.splits > 1 ? static_cast<float*>(workspace) : nullptr;
@@ -321,9 +310,9 @@ void launch_columns_ahead(const Context& ctx, int m, int n, int k, const T* w, c
   unsigned* counts = s.splits > 1 && one_kernel && arrivals && !unsummed ? arrivals->reserve(ctx, row_blocks) : nullptr;
   const dim3 grid(row_blocks, s.splits);
   const size_t shared = sizeof(float) * size_t(s.chunk + 4) * n;
-  launch_maybe_dependent(prefetch || dependent_launch_enabled(), streamed_gemm_kernel<T, N, Operand, Ahead>, grid,
+  launch_maybe_dependent(prefetch || dependent_launch_enabled(), streamed_gemm_kernel<T, N, Operand>, grid,
                          dim3(kThreads), shared, static_cast<cudaStream_t>(ctx.stream()), m, n, k, s.chunk, w, x,
-                         partials, y, counts, prefetch, staged_ahead, taps);
+                         partials, y, counts, prefetch, staged_ahead);
   if (unsummed) {
     *unsummed = s.splits > 1 ? SplitSums{partials, s.splits, int64_t(m) * n} : SplitSums{y, 1, int64_t(m) * n};
     return;
@@ -332,16 +321,6 @@ void launch_columns_ahead(const Context& ctx, int m, int n, int k, const T* w, c
     const SplitSums sums{partials, s.splits, int64_t(m) * n};
     for_each(ctx, sums.size, [=] STREHL_HD(int64_t i) { y[i] = sums(i); });
   }
-}
-
-template <class T, int N, class Operand>
-void launch_columns(const Context& ctx, int m, int n, int k, const T* w, const Operand& x, float* y, void* workspace,
-                    StreamedGemmCounts* arrivals, SplitSums* unsummed) {
-  static const bool deep_ahead = env_switch(kStreamedDeepAhead);
-  if constexpr (N <= 4) {
-    if (deep_ahead) return launch_columns_ahead<T, N, Operand, 2>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
-  }
-  launch_columns_ahead<T, N, Operand, 1>(ctx, m, n, k, w, x, y, workspace, arrivals, unsummed);
 }
 
 template <class T, class Operand>
@@ -385,6 +364,10 @@ bool streamed_gemm_gathered(const Context& ctx, int m, const W* w, const Operand
                             StreamedGemmCounts& counts) {
   if (x.columns() > 16 || x.rows() > (int64_t(1) << 30)) return false;
   const int n = int(x.columns()), k = int(x.rows());
+  if constexpr (sizeof(W) == sizeof(float) && std::is_same_v<Operand, Im2colOperand>) {
+    static const bool taps = env_switch(kStreamedTapStaging);
+    if (taps) return launch(ctx, m, n, k, w, TapStagedIm2col{x}, y, workspace, &counts);
+  }
   if constexpr (sizeof(W) == sizeof(float)) return launch(ctx, m, n, k, w, x, y, workspace, &counts);
   else return launch(ctx, m, n, k, w, RoundedToBfloat16<Operand>{x}, y, workspace, &counts);
 }

@@ -15,11 +15,10 @@ namespace strehl::nn {
 
 namespace {
 using G = TiledConv3x3Geometry;
-// A block's output tile: TileRows x kTileColumns pixels, where TileRows is kTileRows, or kShortHeadRows for a one-output
-// layer with STREHL_TILED_SHORT_HEAD (twice the blocks: the mean head's 25 are 0.04 waves on an H200).
-constexpr int kTileColumns = 8, kTileRows = 8, kShortHeadRows = 4;
-constexpr int tile_pixels(int tile_rows) { return tile_rows * kTileColumns; }
-constexpr int patch_rows(int tile_rows) { return tile_rows + 2; }  // the tile's input rows, one beyond each edge
+// A block's output tile: kTileRows x kTileColumns pixels. (4 x 8 tiles for the one-output head, twice its 25 blocks,
+// left the path as it was on an H200: STREHL_TILED_SHORT_HEAD, fifty-third session, removed.)
+constexpr int kTileColumns = 8, kTileRows = 8, kTilePixels = kTileRows * kTileColumns;
+constexpr int kPatchRows = kTileRows + 2;  // the tile's input rows, one beyond each edge
 // A staged row holds the tile's columns -4 .. 11 (four 16-byte copies where the image's rows are 16-byte aligned);
 // the sums read -1 .. 8, which a scalar staging fills alone.
 constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile is staged at kPatchColumn0
@@ -28,7 +27,7 @@ constexpr int kStagedColumns = 16, kPatchColumn0 = 4;  // column 0 of the tile i
 // 64 -> 64 layer (H200, fifty-second session); at 24 they are 2-way, the float4 reads conflict-free, and the fp32 path
 // took 201.5 / 201.1 us against 204.3 / 203.3 at 16 (same H200, twice; the same sums).
 constexpr int kPatchStride = 24;
-constexpr int patch_plane(int tile_rows) { return patch_rows(tile_rows) * kPatchStride; }
+constexpr int kPatchPlane = kPatchRows * kPatchStride;
 constexpr int kThreads = 32 * G::kChannelGroups;     // a warp for each group of input channels
 
 // Staged weights: one row of C x 9 per output channel of the block, [k][c][ky][kx] as in the tensor (so that a row
@@ -71,11 +70,11 @@ struct TiledOutput {
 };
 
 // The patch, then the weights as the sums read them, then (more than one output) the weights as they arrived.
-size_t shared_floats(int channels, int outputs, int tile_rows) {
+size_t shared_floats(int channels, int outputs) {
   const size_t arrived = size_t(outputs) * weight_stride(channels);
-  const size_t staged = size_t(channels) * patch_plane(tile_rows) +
+  const size_t staged = size_t(channels) * kPatchPlane +
                         (outputs == 1 ? arrived : size_t(channels) * 9 * outputs + arrived);
-  const size_t partials = size_t(G::kChannelGroups) * outputs * tile_pixels(tile_rows);  // reuses the staging
+  const size_t partials = size_t(G::kChannelGroups) * outputs * kTilePixels;  // reuses the staging
   return staged > partials ? staged : partials;
 }
 
@@ -84,12 +83,11 @@ size_t shared_floats(int channels, int outputs, int tile_rows) {
 // group's weights, by threads first, first + stride, ...: 16 bytes a copy where the rows allow (`vector_patch`: the
 // image's width a multiple of 4, so that a float4 is inside the image or outside it whole; `vector_weights`: C x 9 a
 // multiple of 4), else 4 bytes a copy of only the values the sums read.
-template <int Outputs, int TileRows>
+template <int Outputs>
 __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const float* wk, bool vector_patch,
                           bool vector_weights, int first, int stride, float* patch, float* weights) {
   const int64_t plane = int64_t(g.h) * g.w;
   const int C = g.channels, C9 = C * 9, ws = weight_stride(C);
-  constexpr int kPatchRows = patch_rows(TileRows);
   if (vector_patch) {
     constexpr int Quads = kStagedColumns / 4;
     for (int i = first; i < C * kPatchRows * Quads; i += stride) {
@@ -130,12 +128,11 @@ __device__ void stage_all(const G& g, const float* xn, int iy0, int ix0, const f
 // input channels [group * per_group, ...); lane (half, strip): LaneOutputs output channels from half * LaneOutputs,
 // the LanePixels pixels of strip `strip` of the tile in row-major order.
 // The block stages every channel, all copies in flight at once, then syncs.
-template <int Outputs, int TileRows>
+template <int Outputs>
 __global__ void __launch_bounds__(kThreads)
     tiled_conv3x3_kernel(G g, int tiles_x, bool vector_patch, bool vector_weights, bool prefetch, const float* __restrict__ x,
                          const float* __restrict__ w, const TiledEpilogue e, float* __restrict__ y) {
-  constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs > 1 ? 4 : TileRows == kTileRows ? 2 : 1;
-  constexpr int kTilePixels = tile_pixels(TileRows), kPatchRows = patch_rows(TileRows);
+  constexpr int LaneOutputs = Outputs == 1 ? 1 : 4, LanePixels = Outputs > 1 ? 4 : 2;
   constexpr int Strips = kTilePixels / LanePixels, RowStrips = kTileColumns / LanePixels;  // a half warp's, a row's
   static_assert(Outputs == LaneOutputs * 32 * LanePixels / kTilePixels, "a warp covers the tile and the group");
   extern __shared__ float4 shared4[];
@@ -146,14 +143,14 @@ __global__ void __launch_bounds__(kThreads)
   if (prefetch && t == 0) prefetch_inside_to_l2(w + int64_t(blockIdx.y) * Outputs * C * 9, sizeof(float) * Outputs * C * 9);
   dependent_kernel_wait();
   float* patch = reinterpret_cast<float*>(shared4);
-  float* weights = patch + C * patch_plane(TileRows);  // a multiple of 4: 16-byte aligned
+  float* weights = patch + C * kPatchPlane;  // a multiple of 4: 16-byte aligned
   float* arrived = Outputs == 1 ? weights : weights + C * 9 * Outputs;  // (C x 9 x 8 is a multiple of 4)
   const int tile_y = int(blockIdx.x) / tiles_x, tile_x = int(blockIdx.x) % tiles_x;
   const int k0 = int(blockIdx.y) * Outputs;
   const int64_t n = blockIdx.z, plane = int64_t(g.h) * g.w;
   const float* xn = x + n * C * plane;
   const float* wk = w + int64_t(k0) * C * 9;  // the group's KCRS weights, contiguous
-  const int iy0 = tile_y * TileRows - 1, ix0 = tile_x * kTileColumns;  // the patch's first row, the tile's first column
+  const int iy0 = tile_y * kTileRows - 1, ix0 = tile_x * kTileColumns;  // the patch's first row, the tile's first column
   const int group = t / 32, lane = t % 32, half = lane / Strips, strip = lane % Strips;
   const int row = strip / RowStrips, col0 = strip % RowStrips * LanePixels;
   const int per_group = channels_per_group(C, G::kChannelGroups);
@@ -199,7 +196,7 @@ __global__ void __launch_bounds__(kThreads)
       }
     }
   };
-  stage_all<Outputs, TileRows>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
+  stage_all<Outputs>(g, xn, iy0, ix0, wk, vector_patch, vector_weights, t, kThreads, patch, arrived);
   __pipeline_commit();
   __pipeline_wait_prior(0);
   __syncthreads();
@@ -219,7 +216,7 @@ __global__ void __launch_bounds__(kThreads)
   __syncthreads();
   for (int i = t; i < Outputs * kTilePixels; i += kThreads) {
     const int k = i / kTilePixels, p = i % kTilePixels;
-    const int oy = tile_y * TileRows + p / kTileColumns, ox = tile_x * kTileColumns + p % kTileColumns;
+    const int oy = tile_y * kTileRows + p / kTileColumns, ox = tile_x * kTileColumns + p % kTileColumns;
     float total = partials[i];
 #pragma unroll
     for (int gr = 1; gr < G::kChannelGroups; ++gr) total += partials[gr * Outputs * kTilePixels + i];
@@ -230,15 +227,15 @@ __global__ void __launch_bounds__(kThreads)
 
 // The shared memory of the largest shape the kernel takes (kMaxChannels inputs: 96 KB with 8 outputs), allowed once per
 // kernel (beyond 48 KB it takes the opt-in), not at every launch.
-template <int Outputs, int TileRows>
+template <int Outputs>
 void allow_largest_shape() {
   static const bool allowed = [] {
-    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs, TileRows);
+    const size_t bytes = sizeof(float) * shared_floats(G::kMaxChannels, Outputs);
     if (bytes > 48 * 1024)
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, TileRows>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>,
                                              cudaFuncAttributeMaxDynamicSharedMemorySize, int(bytes)));
     if (env_switch(kTiledMaxShared))
-      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs, TileRows>,
+      STREHL_CUDA_CHECK(cudaFuncSetAttribute(tiled_conv3x3_kernel<Outputs>,
                                              cudaFuncAttributePreferredSharedMemoryCarveout, 100));
     return true;
   }();
@@ -260,12 +257,10 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
   if (ctx.on_gpu()) {
 #if defined(__CUDACC__)
     const int outputs = g.out_channels == 1 ? 1 : G::kOutputGroup;
-    static const bool short_head = env_switch(kTiledShortHead);
-    const int tile_rows = outputs == 1 && short_head ? kShortHeadRows : kTileRows;
-    const int tiles_x = (g.w + kTileColumns - 1) / kTileColumns, tiles = tiles_x * ((g.h + tile_rows - 1) / tile_rows);
+    const int tiles_x = (g.w + kTileColumns - 1) / kTileColumns, tiles = tiles_x * ((g.h + kTileRows - 1) / kTileRows);
     STREHL_REQUIRE(g.n < 65536, "tiled 3x3 convolution: ", g.n, " samples exceed its grid");
     const dim3 blocks{unsigned(tiles), unsigned(g.out_channels / outputs), unsigned(g.n)};
-    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs, tile_rows);
+    const size_t shared_bytes = sizeof(float) * shared_floats(g.channels, outputs);
     auto stream = static_cast<cudaStream_t>(ctx.stream());
     // 16-byte copies where every sample's rows (and every group's weights) start 16-byte aligned
     const auto aligned = [](const float* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; };
@@ -275,16 +270,14 @@ void tiled_conv3x3_forward(const Context& ctx, const TiledConv3x3Geometry& g, co
     static const bool tiled_dependent = env_switch(kTiledDependent);
     const bool dependent = tiled_dependent || dependent_launch_enabled();
     const bool prefetch = tiled_dependent;
-    auto launch = [&](auto outputs_constant, auto rows_constant) {
-      constexpr int Outputs = decltype(outputs_constant)::value, TileRows = decltype(rows_constant)::value;
-      allow_largest_shape<Outputs, TileRows>();
-      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs, TileRows>, blocks, dim3(kThreads), shared_bytes,
+    auto launch = [&](auto outputs_constant) {
+      constexpr int Outputs = decltype(outputs_constant)::value;
+      allow_largest_shape<Outputs>();
+      launch_maybe_dependent(dependent, tiled_conv3x3_kernel<Outputs>, blocks, dim3(kThreads), shared_bytes,
                              stream, g, tiles_x, vector_patch, vector_weights, prefetch, x, w, epilogue, y);
     };
-    using Rows = std::integral_constant<int, kTileRows>;
-    if (outputs > 1) launch(std::integral_constant<int, G::kOutputGroup>{}, Rows{});
-    else if (tile_rows == kTileRows) launch(std::integral_constant<int, 1>{}, Rows{});
-    else launch(std::integral_constant<int, 1>{}, std::integral_constant<int, kShortHeadRows>{});
+    if (outputs > 1) launch(std::integral_constant<int, G::kOutputGroup>{});
+    else launch(std::integral_constant<int, 1>{});
 #else
     fail("internal: a GPU launch from a translation unit compiled without CUDA");
 #endif

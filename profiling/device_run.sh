@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [narrow-53] [short-head-53] [final-52] [tiled-pdl-52] [ncu-52] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [final-53] [narrow-53] [final-52] [tiled-pdl-52] [ncu-52] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -797,7 +797,21 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
-    narrow-53)  # the fifty-third session's four switches (about 8 min): the row-major GEMV cases; the loop and SAC cases with
+    final-53)  # the fifty-third session's defaults (about 5 min): every GPU case; then twice, interleaved, the critical path
+               # fp32 and in the bf16 mode (bf16 U-Net and command matrix) by the previous build (.devstate/prev.tgz,
+               # 58e94d2), at this build's defaults and at 16, 24, 32 and 48 linear blocks (STREHL_LINEAR_BLOCKS)
+      all_gpu_cases gpu_tests_defaults.log
+      .devbuild/strehl_tests --gtest_brief=1 --gtest_filter='RowMajorGemv*:Core*' 2>&1 | tail -1
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      for run in 1 2; do
+        for mode in "--set control.unet_math=fp32" "--set control.unet_math=bf16 --set control.linear_math=bf16"; do
+          STREHL_BIN=prev/.devbuild time_critical_path "BUILD=58e94d2" $mode
+          for blocks in 0 16 24 32 48; do time_critical_path "STREHL_LINEAR_BLOCKS=$blocks" $mode; done
+        done
+      done ;;
+    narrow-53)  # (as run, with STREHL_TILED_SHORT_HEAD and STREHL_STREAMED_DEEP_AHEAD, removed after it, and an im2col
+                # refactor, reverted) the fifty-third session's four switches (about 3 min on an H200): the row-major GEMV cases; the loop and SAC cases with
                 # STREHL_LINEAR_BLOCKS=8 (the narrow linear product); the tiled, SAC and loop cases with
                 # STREHL_TILED_SHORT_HEAD=1; the streamed, U-Net and loop cases with STREHL_STREAMED_DEEP_AHEAD=1 and with
                 # STREHL_STREAMED_TAP_STAGING=1. Then twice, interleaved, the critical path fp32 and in the bf16 mode (bf16
@@ -828,14 +842,6 @@ PY
           done
         done
       done ;;
-    short-head-53)  # the tiled kernel's mean head on 4 x 8 tiles (STREHL_TILED_SHORT_HEAD, built in the fifty-second
-                    # session, never run; about 3 min): the tiled, SAC and loop cases with it on; the critical path fp32 and
-                    # bf16 with it off and on, twice, interleaved
-      STREHL_TILED_SHORT_HEAD=1 .devbuild/strehl_tests --gtest_brief=1 \
-        --gtest_filter='nnTiledConv3x3*:SacNetworks*:SacParity*:SacAction*:*Loop*Parity*:nnTrainUNet.Loop*' 2>&1 \
-        | tee "$OUT/gpu_tests_short_head.log" | tail -2
-      export STREHL_CACHE="$PWD/.devstate/cache"
-      time_path_both_ways STREHL_TILED_SHORT_HEAD ;;
     final-52)  # the fifty-second session's defaults (about 3 min): every GPU case; the critical path fp32 and bf16 by the
                # previous build (.devstate/prev.tgz, 96bd404) and by this one, twice, interleaved; the bf16 mode with the
                # bf16 command matrix, twice. (As run, it also timed STREHL_TILED_STRIDE24=0, the patch rows 16 apart: that

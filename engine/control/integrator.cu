@@ -21,7 +21,8 @@ Integrator::Integrator(const Context& ctx, const ControlConfig& config, const Co
   const bool bf16 = config.linear_math == "bf16";
   STREHL_REQUIRE(bf16 || config.linear_math == "fp32", "control.linear_math = ", config.linear_math,
                  ": allowed are fp32 and bf16");
-  linear_blocks_ = ctx.on_gpu() ? env_count(kLinearBlocks) : 0;
+  const int blocks = env_count(kLinearBlocks);  // (env_switch.h: the narrow product's timings)
+  linear_blocks_ = !ctx.on_gpu() ? 0 : blocks != kLinearBlocksUnset ? blocks : bf16 ? 0 : kNarrowFp32LinearBlocks;
   cmat_row_major_ = ctx.on_gpu() && (bf16 || env_switch(kLongRowGemv) || linear_blocks_ > 0);
   std::vector<float> values = cmat_row_major_ ? row_major_floats(cmat.cmat) : column_major_floats(cmat.cmat);
   if (bf16 && !ctx.on_gpu())

@@ -226,11 +226,6 @@ inline constexpr EnvSwitch kTiledDependent{"STREHL_TILED_PDL", true};
 // 205.4 / 204.7 against 205.9 / 205.6 (that alone) and 207.5 / 207.3 (neither), bf16 168.4 / 167.1 against 167.7 / 169.1
 // and 173.8 / 173.4. So on.
 inline constexpr EnvSwitch kTiledMaxShared{"STREHL_TILED_MAX_SHARED", true};
-// the tiled 3x3 kernel's one-output layers (the acting policy's mean head) on 4 x 8 tiles, a pixel a lane, instead of
-// 8 x 8 (nn/tiled_conv3x3.cu): 50 blocks instead of 25, where ncu found the head's 25 at 0.04 waves and 6.4 us of
-// latency (H200, fifty-second session). The same sums (the CPU twin's, whatever the tile). Built after the session's
-// device time ran out: not yet run on a GPU, so off.
-inline constexpr EnvSwitch kTiledShortHead{"STREHL_TILED_SHORT_HEAD", false};
 
 // row-major matrix-vector products of a few columns (the loop's action maps and modal filter, 1258 x 1256 and 1258 x
 // 1258: about 6 us each as cuBLAS gemv on an H200 timeline, forty-eighth session) by kernels/row_major_gemv.h, a warp a
@@ -258,32 +253,35 @@ inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 // against 206.2-207.3 us, three times). Off; kept as the base of a form that splits the input channels over more blocks.
 inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
 
-// A benchmark count: STREHL_<NAME>=N in the environment (a whole number from 0 to at most), by_default otherwise.
+// A benchmark count: STREHL_<NAME>=N in the environment (a whole number from 0 to at most), by_default otherwise (which
+// may be outside that range: "unset", for the caller's own choice).
 struct EnvCount {
   const char* variable;
   int by_default, at_most;
 };
 
-// the streamed product's kernels of at most 4 columns (the U-Net's down.4, innermost, up.5 and up.4 at batch 1) keep two
-// steps of weights in flight a warp instead of one (nn/streamed_gemm.cu): up.4 streams 33.5 MB at half the DRAM's peak
-// with one (ncu, H200, fifty-second session), 76-80 registers a thread, room for 16 more. The same sums in the same
-// order. Not yet timed on a GPU, so off.
-inline constexpr EnvSwitch kStreamedDeepAhead{"STREHL_STREAMED_DEEP_AHEAD", false};
-
 // the streamed product's gathered im2col (the U-Net's deep convolutions in fp32) staged a thread a channel's taps of a
 // column (nn/streamed_gemm.cu, Im2colOperand::channel_taps): the index divisions and the BatchNorm's constants and square
 // root once for 16 values (4 for the innermost level's live 2 x 2), where each value paid them; down.3 and down.4
-// issued 7.5-9 instructions per multiply-add (ncu, H200, fifty-second session). The same values in the same places.
-// Not yet timed on a GPU, so off.
-inline constexpr EnvSwitch kStreamedTapStaging{"STREHL_STREAMED_TAP_STAGING", false};
+// issued 7.5-9 instructions per multiply-add (ncu, H200, fifty-second session). The same values in the same places (its
+// streamed, U-Net and loop cases pass with it). On an H200 (fifty-third session, twice, CUDA graph median) the fp32 path
+// took 194.8 / 194.9 us with it, 197.6 / 198.6 by the previous build; on another H200, with the build's other changes
+// mended, 200.5 / 200.0 against 200.6 / 202.3 (the bf16 mode, which stores its columns, does not use it). So on.
+inline constexpr EnvSwitch kStreamedTapStaging{"STREHL_STREAMED_TAP_STAGING", true};
 
 // the linear reconstruction's product (the command matrix: 52 MB in fp32, 26 in bf16) on at most this many blocks of the
 // long-row kernel (kernels/row_major_gemv.h), each taking its row groups in turn, begun at the fork whatever the U-Net's
-// midway says, so that it streams the matrix beside the whole U-Net on a few SMs instead of taking every SM before it
-// (fp32: cuBLAS's gemv) or beside its shallow up levels (bf16). The U-Net's kernels use a tenth to a half of the DRAM's
-// bandwidth (ncu, fifty-second session). Each row's sum is the long-row kernel's, whatever the blocks: the same bits
-// as that kernel (STREHL_LONG_ROW_GEMV=1 in fp32). 0: as before. Not yet timed on a GPU, so 0.
-inline constexpr EnvCount kLinearBlocks{"STREHL_LINEAR_BLOCKS", 0, 1 << 16};
+// midway says, so that it streams the matrix beside the whole U-Net on part of the card instead of taking every SM
+// before it (fp32: cuBLAS's gemv) or beside its shallow up levels (bf16). Each row's sum is the long-row kernel's,
+// whatever the blocks. 0: cuBLAS (fp32) or the whole-grid long-row kernel (bf16) where the midway says. Unset
+// (kLinearBlocksUnset): kNarrowFp32LinearBlocks for the fp32 matrix, 0 for the bf16 one. On an H200 (fifty-third session,
+// twice each, CUDA graph median) the fp32 path took 200.5 / 200.0 us at 0, 206.3 at 16, 201.2 / 201.6 at 24, 198.5 / 198.7
+// at 32, 195.7 / 195.7 at 48; on the same card 199.9 / 199.5 at 0, 196.4 / 195.1 at 48, 196.3 / 195.0 at 64, 206 at 96 and
+// 216 at 132 (too few blocks: the U-Net waits for the product; too many: the product slows the U-Net's kernels). Without
+// the linear term the path is 199 us: at 48 blocks the product costs nothing more. The bf16 mode took 154.3 / 153.9 us
+// at 0 and 157.7-160.8 at 16 to 48: there the whole-grid product after up.3 stays.
+inline constexpr int kLinearBlocksUnset = -1, kNarrowFp32LinearBlocks = 48;
+inline constexpr EnvCount kLinearBlocks{"STREHL_LINEAR_BLOCKS", kLinearBlocksUnset, 1 << 16};
 
 inline bool env_switch(const EnvSwitch& s) {
   const char* v = std::getenv(s.variable);
@@ -313,10 +311,12 @@ inline std::string describe_env_switches() {
                              kFoldedTrunkPasses, kTiledConv3x3, kStreamPriorities, kLiveTaps,
                              kIm2colFixedTaps, kCublasWorkspace, kStreamedOneWave, kStreamedPrefetch,
                              kStreamedStageAhead, kLinearMidway, kDependentElementwise, kTiledWideCopies, kRowMajorGemv,
-                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kTiledShortHead,
-                             kStreamedDeepAhead, kStreamedTapStaging})
+                             kLongRowGemv, kTiledDownConv, kTiledDependent, kTiledMaxShared, kStreamedTapStaging})
     out += (out.empty() ? "" : " ") + std::string(s.variable) + (env_switch(s) ? "=1" : "=0");
-  for (const EnvCount& c : {kLinearBlocks}) out += " " + std::string(c.variable) + "=" + std::to_string(env_count(c));
+  for (const EnvCount& c : {kLinearBlocks}) {
+    const int n = env_count(c);
+    out += " " + std::string(c.variable) + "=" + (n < 0 ? std::string("unset") : std::to_string(n));
+  }
   return out;
 }
 
