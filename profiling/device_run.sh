@@ -3,7 +3,7 @@
 # `tar xzf .devstate/devbuild.tgz` first):
 # the whole test suite on the GPU, the simulator benchmark and the PyTorch baseline on the same card,
 # logs under $OUT. Usage: bash profiling/device_run.sh [tests] [gpu-tests] [bench] [loop] [baseline]
-# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [final-53] [narrow-53] [final-52] [tiled-pdl-52] [ncu-52] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
+# [nn] [unet-m9] [unet-m0] [size-m9] [sac] [rl-smoke] [rl-m9] [rl-m0] [rl-start] [rl-watch] [sac-quick] [check] [verify] [ncu] [ncu-now] [ncu-ours] [sac-switches] [ncu-implicit] [ncu-mma] [ncu-bf16] [profile-fp32] [timeline] [thin] [seeds] [conv] [next] [next-lean] [next-rest] [implicit-check] [resume-check] [fix-check] [bf16-cost] [check-lean] [critical-path] [default-check] [streamed-check] [policy-survey] [tiled-check] [wave-check] [stage-check] [check-48] [final-48] [last-48] [bn-check] [first-54] [final-53] [narrow-53] [final-52] [tiled-pdl-52] [ncu-52] [down0-51] [down-51] [tail-51] [check-50] [next-50] [last-50] [final-50] [mend-50] [check-49] [final-49] [last-49] [unet-cost] [ab-check] [workspace-check] [final-check] [l2-probe] [path-timeline] [path-check] [mma-check] [mma-detail] [tuned-check] [fork-check] [reproduce-quick] [unet-math] [fused-check] [agent-streams] [unet-gemm] [bench-nn] [stages] [torch] [quick] [run]   (default: tests bench torch)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp/strehl-out}
@@ -797,6 +797,20 @@ PY
         -o "$OUT/tiled_now" .devbuild/strehl bench critical-path --runs 1 --warmup 3 > "$OUT/tiled_now.log" 2>&1
       ncu --import "$OUT/tiled_now.ncu-rep" --page details > "$OUT/tiled_now.txt" 2>&1
       rm -f "$OUT/tiled_now.ncu-rep"; grep "Duration\|Executed Instructions  " "$OUT/tiled_now.txt" ;;
+    first-54)  # for the next session's first call (about 4 min; name nvidia-h100-x1 where one can be had): every GPU case at the
+               # fifty-third session's defaults (the fp32 command matrix on 48 narrow blocks, not yet run as a default);
+               # then twice, interleaved, the critical path fp32 at 0, 32, 48 and 64 linear blocks and the bf16 mode at the
+               # defaults, by the previous build (.devstate/prev.tgz) and by this one
+      all_gpu_cases gpu_tests_defaults.log
+      export STREHL_CACHE="$PWD/.devstate/cache"
+      mkdir -p prev && tar xzf .devstate/prev.tgz -C prev
+      for run in 1 2; do
+        STREHL_BIN=prev/.devbuild time_critical_path "BUILD=previous" --set control.unet_math=fp32
+        for blocks in 0 32 48 64; do time_critical_path "STREHL_LINEAR_BLOCKS=$blocks" --set control.unet_math=fp32; done
+        time_critical_path "" --set control.unet_math=fp32
+        STREHL_BIN=prev/.devbuild time_critical_path "BUILD=previous" --set control.unet_math=bf16 --set control.linear_math=bf16
+        time_critical_path "" --set control.unet_math=bf16 --set control.linear_math=bf16
+      done ;;
     final-53)  # the fifty-third session's defaults (about 5 min): every GPU case; then twice, interleaved, the critical path
                # fp32 and in the bf16 mode (bf16 U-Net and command matrix) by the previous build (.devstate/prev.tgz,
                # 58e94d2), at this build's defaults and at 16, 24, 32 and 48 linear blocks (STREHL_LINEAR_BLOCKS)
