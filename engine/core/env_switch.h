@@ -1,7 +1,8 @@
 // Benchmark switches: STREHL_<NAME>=1 or =0 in the environment turns one of our GPU formulations on
 // or off in the same binary (the other one runs instead), so that a benchmark times both on the same
-// card in one call. A formulation not yet timed on a GPU stays off by default. Callers read theirs
-// once per process; the benchmarks print them all (describe_env_switches) beside their figures.
+// card in one call. A formulation not yet timed on a GPU stays off by default. Counts (EnvCount: STREHL_<NAME>=N) size
+// one, such as the linear product's blocks. Callers read theirs once per process; the benchmarks print them all
+// (describe_env_switches) beside their figures.
 #pragma once
 #include <cstdlib>
 #include <string>
@@ -13,6 +14,13 @@ namespace strehl {
 struct EnvSwitch {
   const char* variable;
   bool by_default;
+};
+
+// A benchmark count: STREHL_<NAME>=N in the environment (a whole number from 0 to at most), by_default otherwise (which
+// may be outside that range: "unset", for the caller's own choice).
+struct EnvCount {
+  const char* variable;
+  int by_default, at_most;
 };
 
 // bias + ReLU in cuDNN's convolution, ReLU backward with the bias gradient (nn/channel_bias.h)
@@ -252,13 +260,6 @@ inline constexpr EnvSwitch kLongRowGemv{"STREHL_LONG_ROW_GEMV", false};
 // made the fp32 path 6-9 us slower (first form: 20 us); down.0 alone 1 us slower (H200, fifty-second session: 208.0-208.2
 // against 206.2-207.3 us, three times). Off; kept as the base of a form that splits the input channels over more blocks.
 inline constexpr EnvSwitch kTiledDownConv{"STREHL_TILED_DOWN_CONV", false};
-
-// A benchmark count: STREHL_<NAME>=N in the environment (a whole number from 0 to at most), by_default otherwise (which
-// may be outside that range: "unset", for the caller's own choice).
-struct EnvCount {
-  const char* variable;
-  int by_default, at_most;
-};
 
 // the streamed product's gathered im2col (the U-Net's deep convolutions in fp32) staged a thread a channel's taps of a
 // column (nn/streamed_gemm.cu, Im2colOperand::channel_taps): the index divisions and the BatchNorm's constants and square
