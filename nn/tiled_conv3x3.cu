@@ -172,11 +172,9 @@ __global__ void __launch_bounds__(kThreads)
         if constexpr (LanePixels == 4) {
           const float4 a = *reinterpret_cast<const float4*>(p + 1);
           v[1] = a.x, v[2] = a.y, v[3] = a.z, v[4] = a.w;
-        } else if constexpr (LanePixels == 2) {
+        } else {
           const float2 a = *reinterpret_cast<const float2*>(p + 1);
           v[1] = a.x, v[2] = a.y;
-        } else {
-          v[1] = p[1];
         }
 #pragma unroll
         for (int kx = 0; kx < 3; ++kx) {

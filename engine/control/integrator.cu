@@ -133,18 +133,21 @@ void Integrator::reconstruct(const float* measurement, CorrectionSource& nonline
 void Integrator::linear_correction(const Context& on, const float* measurement) {
   // correction = -cmat s for every env: (n+2) x m times m x envs (the signals are env-major rows).
   const int rows = hddm_actuators_ + 2;
-  if (linear_enabled_ && cmat_bf16_.data()) {
+  if (!linear_enabled_) {
+    on.fill_zero(correction_.data(), correction_.bytes());
+    return;
+  }
+  if (cmat_bf16_.data()) {
     STREHL_REQUIRE(row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_bf16_.data(), measurement, measurements_,
                                   correction_.data(), rows, linear_blocks_),
                    "internal: the bf16 command matrix's product did not run");
-  } else if (linear_enabled_ && linear_blocks_ > 0 &&
-             row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_.data(), measurement, measurements_,
-                            correction_.data(), rows, linear_blocks_)) {
-    // the narrow product (at most kRowMajorGemvMaxColumns environments; more go to batched_gemm below)
-  } else if (linear_enabled_) {
-    batched_gemm(on, rows, measurements_, -1.0f, cmat_.data(), cmat_row_major_, measurement, correction_.data());
-  } else
-    on.fill_zero(correction_.data(), correction_.bytes());
+    return;
+  }
+  // the narrow product where it takes the shape (at most kRowMajorGemvMaxColumns environments), else the GEMM
+  if (linear_blocks_ > 0 && row_major_gemv(on, rows, envs_, measurements_, -1.0f, cmat_.data(), measurement,
+                                           measurements_, correction_.data(), rows, linear_blocks_))
+    return;
+  batched_gemm(on, rows, measurements_, -1.0f, cmat_.data(), cmat_row_major_, measurement, correction_.data());
 }
 
 std::vector<CarriedState> Integrator::carried_state() {
